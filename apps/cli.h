@@ -1,0 +1,55 @@
+// The dpod command line: a registry of subcommands and a small argument parser.
+// Each subcommand lives in its own apps/cmd_*.cpp and registers itself with DPOD_COMMAND, so adding a
+// command never touches main. Commands with a space in their name ("bench ops") are sub-subcommands.
+#pragma once
+#include <functional>
+#include <map>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace dpod::cli {
+
+// Parsed arguments: "--key value", "--key=value", "--flag" (no value) and positionals.
+class Args {
+ public:
+  Args(std::vector<std::string> argv);
+  bool has(const std::string& key) const;
+  std::string str(const std::string& key, const std::string& fallback = "") const;
+  std::string required(const std::string& key) const;  // throws UsageError when absent
+  long integer(const std::string& key, long fallback) const;
+  double number(const std::string& key, double fallback) const;
+  const std::vector<std::string>& positional() const { return positional_; }
+  // Throws UsageError naming any --key that is not in `known` (catches typos such as --ransac-iter).
+  void allow_only(const std::vector<std::string>& known) const;
+
+ private:
+  std::map<std::string, std::string> options_;
+  std::vector<std::string> positional_;
+};
+
+struct UsageError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+using CommandFn = std::function<int(const Args&)>;
+struct Command {
+  std::string name;     // "demo", "bench ops"
+  std::string usage;    // one line of options
+  std::string summary;  // one sentence
+  CommandFn fn;
+};
+
+std::map<std::string, Command>& registry();
+struct Registrar {
+  Registrar(Command c) { registry()[c.name] = std::move(c); }
+};
+
+}  // namespace dpod::cli
+
+#define DPOD_CONCAT2(a, b) a##b
+#define DPOD_CONCAT(a, b) DPOD_CONCAT2(a, b)
+// DPOD_COMMAND("bench ops", "--device D", "Benchmarks the layers", [](const dpod::cli::Args& a) { ...; return 0; });
+#define DPOD_COMMAND(name, usage, summary, fn) \
+  static ::dpod::cli::Registrar DPOD_CONCAT(dpod_cmd_, __LINE__)(::dpod::cli::Command{name, usage, summary, fn})

@@ -1,0 +1,139 @@
+// dpod: entry point. Finds the registered subcommand and runs it; every error ends as one clear line.
+#include <cstdio>
+#include <exception>
+#include <iostream>
+
+#include "cli.h"
+
+namespace dpod::cli {
+
+std::map<std::string, Command>& registry() {
+  static std::map<std::string, Command> commands;
+  return commands;
+}
+
+Args::Args(std::vector<std::string> argv) {
+  for (size_t i = 0; i < argv.size(); ++i) {
+    const std::string& a = argv[i];
+    if (a.rfind("--", 0) == 0 && a.size() > 2) {
+      auto eq = a.find('=');
+      if (eq != std::string::npos) {
+        options_[a.substr(2, eq - 2)] = a.substr(eq + 1);
+      } else if (i + 1 < argv.size() && (argv[i + 1].rfind("--", 0) != 0 || argv[i + 1].size() == 2)) {
+        options_[a.substr(2)] = argv[++i];
+      } else {
+        options_[a.substr(2)] = "";
+      }
+    } else {
+      positional_.push_back(a);
+    }
+  }
+}
+
+bool Args::has(const std::string& key) const { return options_.count(key) > 0; }
+
+std::string Args::str(const std::string& key, const std::string& fallback) const {
+  auto it = options_.find(key);
+  return it == options_.end() ? fallback : it->second;
+}
+
+std::string Args::required(const std::string& key) const {
+  auto it = options_.find(key);
+  if (it == options_.end() || it->second.empty()) throw UsageError("missing required option --" + key);
+  return it->second;
+}
+
+long Args::integer(const std::string& key, long fallback) const {
+  auto it = options_.find(key);
+  if (it == options_.end()) return fallback;
+  try {
+    size_t used = 0;
+    long v = std::stol(it->second, &used);
+    if (used != it->second.size()) throw std::invalid_argument("trailing");
+    return v;
+  } catch (const std::exception&) {
+    throw UsageError("--" + key + " expects an integer, got '" + it->second + "'");
+  }
+}
+
+double Args::number(const std::string& key, double fallback) const {
+  auto it = options_.find(key);
+  if (it == options_.end()) return fallback;
+  try {
+    size_t used = 0;
+    double v = std::stod(it->second, &used);
+    if (used != it->second.size()) throw std::invalid_argument("trailing");
+    return v;
+  } catch (const std::exception&) {
+    throw UsageError("--" + key + " expects a number, got '" + it->second + "'");
+  }
+}
+
+void Args::allow_only(const std::vector<std::string>& known) const {
+  for (const auto& [k, v] : options_) {
+    bool ok = false;
+    for (const auto& n : known) ok = ok || n == k;
+    if (!ok) throw UsageError("unknown option --" + k);
+  }
+}
+
+}  // namespace dpod::cli
+
+static void print_help() {
+  std::cout << "dpod: DPOD 6D object pose detection and refinement on any Vulkan device\n\n"
+               "usage: dpod COMMAND [options]   (dpod help COMMAND for its options)\n\ncommands:\n";
+  for (const auto& [name, c] : dpod::cli::registry()) {
+    std::printf("  %-16s %s\n", name.c_str(), c.summary.c_str());
+  }
+  std::cout << "\ncommon options: --device INDEX|NAME (or DPOD_DEVICE) picks the Vulkan device\n";
+}
+
+int main(int argc, char** argv) {
+  using namespace dpod::cli;
+  std::vector<std::string> args(argv + 1, argv + argc);
+  if (args.empty() || args[0] == "help" || args[0] == "--help" || args[0] == "-h") {
+    if (args.size() >= 2) {
+      std::string name = args[1] + (args.size() >= 3 ? " " + args[2] : "");
+      auto it = registry().find(name);
+      if (it == registry().end()) it = registry().find(args[1]);
+      if (it != registry().end()) {
+        std::cout << "dpod " << it->first << " " << it->second.usage << "\n  " << it->second.summary << "\n";
+        return 0;
+      }
+    }
+    print_help();
+    return args.empty() ? 1 : 0;
+  }
+  // Longest match first: "bench ops" before "bench".
+  const Command* cmd = nullptr;
+  size_t consumed = 0;
+  if (args.size() >= 2) {
+    auto it = registry().find(args[0] + " " + args[1]);
+    if (it != registry().end()) cmd = &it->second, consumed = 2;
+  }
+  if (!cmd) {
+    auto it = registry().find(args[0]);
+    if (it != registry().end()) cmd = &it->second, consumed = 1;
+  }
+  if (!cmd) {
+    std::cerr << "dpod: unknown command '" << args[0] << "' (dpod help lists them)\n";
+    return 2;
+  }
+  std::vector<std::string> rest(args.begin() + consumed, args.end());
+  bool wants_help = false;
+  for (const auto& a : rest) wants_help = wants_help || a == "--help" || a == "-h";
+  if (wants_help) {
+    std::cout << "dpod " << cmd->name << " " << cmd->usage << "\n  " << cmd->summary << "\n";
+    return 0;
+  }
+  try {
+    return cmd->fn(Args(rest));
+  } catch (const UsageError& e) {
+    std::cerr << "dpod " << cmd->name << ": " << e.what() << "\nusage: dpod " << cmd->name << " " << cmd->usage
+              << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "dpod " << cmd->name << ": error: " << e.what() << "\n";
+    return 1;
+  }
+}

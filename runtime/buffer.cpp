@@ -1,0 +1,124 @@
+#include "runtime/buffer.h"
+
+#include <utility>
+
+namespace dpod::vk {
+
+Buffer::Buffer(Device& device, uint64_t bytes, BufferKind kind) : device_(&device), size_(bytes) {
+  if (bytes == 0) bytes = 4;  // Vulkan forbids empty buffers; keep size() honest but allocate a word
+  VkBufferCreateInfo ci{VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO};
+  ci.size = bytes;
+  ci.sharingMode = VK_SHARING_MODE_EXCLUSIVE;
+  VkMemoryPropertyFlags required = 0, preferred = 0;
+  const VkBufferUsageFlags transfer = VK_BUFFER_USAGE_TRANSFER_SRC_BIT | VK_BUFFER_USAGE_TRANSFER_DST_BIT;
+  switch (kind) {
+    case BufferKind::Device:
+      ci.usage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | transfer;
+      preferred = VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT;
+      break;
+    case BufferKind::Uniform:
+      ci.usage = VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT | VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | transfer;
+      preferred = VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT;
+      break;
+    case BufferKind::Vertex:
+      ci.usage = VK_BUFFER_USAGE_VERTEX_BUFFER_BIT | VK_BUFFER_USAGE_INDEX_BUFFER_BIT |
+                 VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | transfer;
+      preferred = VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT;
+      break;
+    case BufferKind::Staging:
+      ci.usage = transfer;
+      required = VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT | VK_MEMORY_PROPERTY_HOST_COHERENT_BIT;
+      preferred = VK_MEMORY_PROPERTY_HOST_CACHED_BIT;
+      break;
+  }
+  VkDevice dev = device.handle();
+  VK_CHECK(vkCreateBuffer(dev, &ci, nullptr, &buffer_));
+  try {
+    VkMemoryRequirements req{};
+    vkGetBufferMemoryRequirements(dev, buffer_, &req);
+    uint32_t type = device.memory_type(req.memoryTypeBits, required, preferred);
+    VkMemoryAllocateInfo ai{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
+    ai.allocationSize = req.size;
+    ai.memoryTypeIndex = type;
+    VK_CHECK(vkAllocateMemory(dev, &ai, nullptr, &memory_));
+    VK_CHECK(vkBindBufferMemory(dev, buffer_, memory_, 0));
+    VkMemoryPropertyFlags f = device.memory_flags(type);
+    if ((f & VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT) && (f & VK_MEMORY_PROPERTY_HOST_COHERENT_BIT))
+      VK_CHECK(vkMapMemory(dev, memory_, 0, VK_WHOLE_SIZE, 0, &mapped_));
+  } catch (...) {
+    release();
+    throw;
+  }
+}
+
+Buffer::~Buffer() { release(); }
+
+void Buffer::release() {
+  if (!device_) return;
+  VkDevice dev = device_->handle();
+  if (mapped_) vkUnmapMemory(dev, memory_);
+  if (buffer_) vkDestroyBuffer(dev, buffer_, nullptr);
+  if (memory_) vkFreeMemory(dev, memory_, nullptr);
+  mapped_ = nullptr;
+  buffer_ = VK_NULL_HANDLE;
+  memory_ = VK_NULL_HANDLE;
+}
+
+Buffer::Buffer(Buffer&& o) noexcept
+    : device_(o.device_), buffer_(o.buffer_), memory_(o.memory_), size_(o.size_), mapped_(o.mapped_) {
+  o.buffer_ = VK_NULL_HANDLE;
+  o.memory_ = VK_NULL_HANDLE;
+  o.mapped_ = nullptr;
+}
+
+Buffer& Buffer::operator=(Buffer&& o) noexcept {
+  if (this != &o) {
+    release();
+    device_ = o.device_;
+    buffer_ = std::exchange(o.buffer_, VK_NULL_HANDLE);
+    memory_ = std::exchange(o.memory_, VK_NULL_HANDLE);
+    mapped_ = std::exchange(o.mapped_, nullptr);
+    size_ = o.size_;
+  }
+  return *this;
+}
+
+void Buffer::write(const void* data, uint64_t bytes, uint64_t offset) {
+  if (offset + bytes > size_) throw Error("Buffer::write past the end of the buffer");
+  if (bytes == 0) return;
+  if (mapped_) {
+    std::memcpy(static_cast<char*>(mapped_) + offset, data, bytes);
+    return;
+  }
+  Buffer& st = device_->staging(bytes);
+  std::memcpy(st.mapped(), data, bytes);
+  device_->run_now([&](VkCommandBuffer cmd) {
+    VkBufferCopy c{0, offset, bytes};
+    vkCmdCopyBuffer(cmd, st.handle(), buffer_, 1, &c);
+  });
+}
+
+void Buffer::read(void* data, uint64_t bytes, uint64_t offset) const {
+  if (offset + bytes > size_) throw Error("Buffer::read past the end of the buffer");
+  if (bytes == 0) return;
+  if (mapped_) {
+    std::memcpy(data, static_cast<const char*>(mapped_) + offset, bytes);
+    return;
+  }
+  Buffer& st = device_->staging(bytes);
+  device_->run_now([&](VkCommandBuffer cmd) {
+    VkBufferCopy c{offset, 0, bytes};
+    vkCmdCopyBuffer(cmd, buffer_, st.handle(), 1, &c);
+  });
+  std::memcpy(data, st.mapped(), bytes);
+}
+
+void Buffer::fill_zero() {
+  if (mapped_) {
+    std::memset(mapped_, 0, size_);
+    return;
+  }
+  device_->run_now([&](VkCommandBuffer cmd) { vkCmdFillBuffer(cmd, buffer_, 0, VK_WHOLE_SIZE, 0); });
+}
+
+}  // namespace dpod::vk

@@ -1,0 +1,316 @@
+#include "runtime/device.h"
+
+#include <algorithm>
+#include <cctype>
+#include <cstdlib>
+#include <sstream>
+
+#include "runtime/buffer.h"
+#include "runtime/pipeline.h"
+
+namespace dpod::vk {
+namespace {
+
+const char* type_name(VkPhysicalDeviceType t) {
+  switch (t) {
+    case VK_PHYSICAL_DEVICE_TYPE_DISCRETE_GPU:
+      return "discrete GPU";
+    case VK_PHYSICAL_DEVICE_TYPE_INTEGRATED_GPU:
+      return "integrated GPU";
+    case VK_PHYSICAL_DEVICE_TYPE_VIRTUAL_GPU:
+      return "virtual GPU";
+    case VK_PHYSICAL_DEVICE_TYPE_CPU:
+      return "CPU";
+    default:
+      return "other";
+  }
+}
+
+// Preference when no selector is given: real GPUs first, the CPU (lavapipe) last.
+int type_rank(VkPhysicalDeviceType t) {
+  switch (t) {
+    case VK_PHYSICAL_DEVICE_TYPE_DISCRETE_GPU:
+      return 0;
+    case VK_PHYSICAL_DEVICE_TYPE_INTEGRATED_GPU:
+      return 1;
+    case VK_PHYSICAL_DEVICE_TYPE_VIRTUAL_GPU:
+      return 2;
+    case VK_PHYSICAL_DEVICE_TYPE_CPU:
+      return 3;
+    default:
+      return 4;
+  }
+}
+
+VkInstance create_instance() {
+  load_loader();
+  uint32_t version = VK_API_VERSION_1_0;
+  if (vkEnumerateInstanceVersion) vkEnumerateInstanceVersion(&version);
+  if (version < VK_API_VERSION_1_1) throw Error("the Vulkan loader supports only Vulkan 1.0; dpod needs 1.1");
+  VkApplicationInfo app{VK_STRUCTURE_TYPE_APPLICATION_INFO};
+  app.pApplicationName = "dpod";
+  app.pEngineName = "dpod";
+  app.apiVersion = VK_API_VERSION_1_1;
+  VkInstanceCreateInfo ci{VK_STRUCTURE_TYPE_INSTANCE_CREATE_INFO};
+  ci.pApplicationInfo = &app;
+  VkInstance instance = VK_NULL_HANDLE;
+  VkResult r = vkCreateInstance(&ci, nullptr, &instance);
+  if (r == VK_ERROR_INCOMPATIBLE_DRIVER)
+    throw Error("no Vulkan driver found (VK_ERROR_INCOMPATIBLE_DRIVER): install mesa-vulkan-drivers for lavapipe");
+  VK_CHECK(r);
+  load_instance_functions(instance);
+  return instance;
+}
+
+std::vector<VkPhysicalDevice> physical_devices(VkInstance instance) {
+  uint32_t n = 0;
+  VK_CHECK(vkEnumeratePhysicalDevices(instance, &n, nullptr));
+  std::vector<VkPhysicalDevice> devs(n);
+  if (n) VK_CHECK(vkEnumeratePhysicalDevices(instance, &n, devs.data()));
+  return devs;
+}
+
+int compute_queue_family(VkPhysicalDevice pd) {
+  uint32_t n = 0;
+  vkGetPhysicalDeviceQueueFamilyProperties(pd, &n, nullptr);
+  std::vector<VkQueueFamilyProperties> fams(n);
+  vkGetPhysicalDeviceQueueFamilyProperties(pd, &n, fams.data());
+  // Prefer a family with both graphics and compute: the renderer and the network share one queue.
+  for (uint32_t i = 0; i < n; ++i)
+    if ((fams[i].queueFlags & VK_QUEUE_GRAPHICS_BIT) && (fams[i].queueFlags & VK_QUEUE_COMPUTE_BIT)) return i;
+  for (uint32_t i = 0; i < n; ++i)
+    if (fams[i].queueFlags & VK_QUEUE_COMPUTE_BIT) return i;
+  return -1;
+}
+
+DeviceInfo describe(VkPhysicalDevice pd, uint32_t index) {
+  VkPhysicalDeviceSubgroupProperties sub{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SUBGROUP_PROPERTIES};
+  VkPhysicalDeviceProperties2 p2{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
+  p2.pNext = &sub;
+  VkPhysicalDeviceProperties props{};
+  vkGetPhysicalDeviceProperties(pd, &props);
+  if (props.apiVersion >= VK_API_VERSION_1_1 && vkGetPhysicalDeviceProperties2) {
+    vkGetPhysicalDeviceProperties2(pd, &p2);
+  }
+  DeviceInfo d;
+  d.index = index;
+  d.name = props.deviceName;
+  d.type = type_name(props.deviceType);
+  d.api_version = props.apiVersion;
+  std::ostringstream dv;
+  dv << props.driverVersion;
+  d.driver_version = dv.str();
+  const auto& l = props.limits;
+  d.max_workgroup_invocations = l.maxComputeWorkGroupInvocations;
+  for (int i = 0; i < 3; ++i) d.max_workgroup_size[i] = l.maxComputeWorkGroupSize[i];
+  d.max_shared_memory = l.maxComputeSharedMemorySize;
+  d.max_storage_buffer_range = l.maxStorageBufferRange;
+  d.max_uniform_buffer_range = l.maxUniformBufferRange;
+  d.max_push_constants = l.maxPushConstantsSize;
+  d.subgroup_size = sub.subgroupSize;
+  VkPhysicalDeviceMemoryProperties mem{};
+  vkGetPhysicalDeviceMemoryProperties(pd, &mem);
+  for (uint32_t i = 0; i < mem.memoryHeapCount; ++i)
+    if (mem.memoryHeaps[i].flags & VK_MEMORY_HEAP_DEVICE_LOCAL_BIT) d.device_local_bytes += mem.memoryHeaps[i].size;
+  d.usable = props.apiVersion >= VK_API_VERSION_1_1 && compute_queue_family(pd) >= 0;
+  return d;
+}
+
+std::string lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+}  // namespace
+
+std::string DeviceInfo::api_string() const {
+  std::ostringstream s;
+  s << VK_API_VERSION_MAJOR(api_version) << "." << VK_API_VERSION_MINOR(api_version) << "."
+    << VK_API_VERSION_PATCH(api_version);
+  return s.str();
+}
+
+std::vector<DeviceInfo> list_devices() {
+  VkInstance instance = create_instance();
+  std::vector<DeviceInfo> out;
+  try {
+    auto devs = physical_devices(instance);
+    for (uint32_t i = 0; i < devs.size(); ++i) out.push_back(describe(devs[i], i));
+  } catch (...) {
+    vkDestroyInstance(instance, nullptr);
+    throw;
+  }
+  vkDestroyInstance(instance, nullptr);
+  return out;
+}
+
+Device::Device(const std::string& selector_in) {
+  std::string selector = selector_in;
+  if (selector.empty()) {
+    const char* env = std::getenv("DPOD_DEVICE");
+    if (env) selector = env;
+  }
+  instance_ = create_instance();
+  try {
+    auto devs = physical_devices(instance_);
+    if (devs.empty()) throw Error("no Vulkan device found: install mesa-vulkan-drivers (lavapipe) or a GPU driver");
+    std::vector<DeviceInfo> infos;
+    for (uint32_t i = 0; i < devs.size(); ++i) infos.push_back(describe(devs[i], i));
+    int chosen = -1;
+    if (!selector.empty()) {
+      bool numeric = std::all_of(selector.begin(), selector.end(), [](unsigned char c) { return std::isdigit(c); });
+      if (numeric) {
+        size_t idx = std::stoul(selector);
+        if (idx >= devs.size())
+          throw Error("--device " + selector + ": there are only " + std::to_string(devs.size()) +
+                      " Vulkan devices (dpod devices lists them)");
+        chosen = static_cast<int>(idx);
+      } else {
+        for (const auto& d : infos)
+          if (lower(d.name).find(lower(selector)) != std::string::npos) {
+            chosen = static_cast<int>(d.index);
+            break;
+          }
+        if (chosen < 0) throw Error("--device " + selector + ": no Vulkan device has that name (dpod devices)");
+      }
+      if (!infos[chosen].usable)
+        throw Error("Vulkan device '" + infos[chosen].name + "' lacks Vulkan 1.1 or a compute queue");
+    } else {
+      int best_rank = 99;
+      for (const auto& d : infos) {
+        if (!d.usable) continue;
+        VkPhysicalDeviceProperties p{};
+        vkGetPhysicalDeviceProperties(devs[d.index], &p);
+        int r = type_rank(p.deviceType);
+        if (r < best_rank) best_rank = r, chosen = static_cast<int>(d.index);
+      }
+      if (chosen < 0) throw Error("no Vulkan 1.1 device with a compute queue found");
+    }
+    physical_ = devs[chosen];
+    info_ = infos[chosen];
+    VkPhysicalDeviceProperties props{};
+    vkGetPhysicalDeviceProperties(physical_, &props);
+    limits_ = props.limits;
+    vkGetPhysicalDeviceMemoryProperties(physical_, &memory_);
+    queue_family_ = static_cast<uint32_t>(compute_queue_family(physical_));
+
+    float priority = 1.0f;
+    VkDeviceQueueCreateInfo qci{VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO};
+    qci.queueFamilyIndex = queue_family_;
+    qci.queueCount = 1;
+    qci.pQueuePriorities = &priority;
+    VkPhysicalDeviceFeatures supported{};
+    vkGetPhysicalDeviceFeatures(physical_, &supported);
+    VkPhysicalDeviceFeatures features{};
+    features.shaderInt64 = supported.shaderInt64;
+    features.fragmentStoresAndAtomics = supported.fragmentStoresAndAtomics;
+    VkDeviceCreateInfo dci{VK_STRUCTURE_TYPE_DEVICE_CREATE_INFO};
+    dci.queueCreateInfoCount = 1;
+    dci.pQueueCreateInfos = &qci;
+    dci.pEnabledFeatures = &features;
+    VK_CHECK(vkCreateDevice(physical_, &dci, nullptr, &device_));
+    vkGetDeviceQueue(device_, queue_family_, 0, &queue_);
+
+    VkCommandPoolCreateInfo pci{VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};
+    pci.flags = VK_COMMAND_POOL_CREATE_RESET_COMMAND_BUFFER_BIT;
+    pci.queueFamilyIndex = queue_family_;
+    VK_CHECK(vkCreateCommandPool(device_, &pci, nullptr, &command_pool_));
+    VkFenceCreateInfo fci{VK_STRUCTURE_TYPE_FENCE_CREATE_INFO};
+    VK_CHECK(vkCreateFence(device_, &fci, nullptr, &fence_));
+    VkPipelineCacheCreateInfo cci{VK_STRUCTURE_TYPE_PIPELINE_CACHE_CREATE_INFO};
+    VK_CHECK(vkCreatePipelineCache(device_, &cci, nullptr, &pipeline_cache_));
+  } catch (...) {
+    release();
+    throw;
+  }
+}
+
+Device::~Device() { release(); }
+
+void Device::release() {
+  if (device_) vkDeviceWaitIdle(device_);
+  staging_.reset();
+  pipelines_.clear();
+  if (pipeline_cache_) vkDestroyPipelineCache(device_, pipeline_cache_, nullptr);
+  if (fence_) vkDestroyFence(device_, fence_, nullptr);
+  if (command_pool_) vkDestroyCommandPool(device_, command_pool_, nullptr);
+  if (device_) vkDestroyDevice(device_, nullptr);
+  if (instance_) vkDestroyInstance(instance_, nullptr);
+  pipeline_cache_ = VK_NULL_HANDLE;
+  fence_ = VK_NULL_HANDLE;
+  command_pool_ = VK_NULL_HANDLE;
+  device_ = VK_NULL_HANDLE;
+  instance_ = VK_NULL_HANDLE;
+}
+
+uint32_t Device::memory_type(uint32_t bits, VkMemoryPropertyFlags required, VkMemoryPropertyFlags preferred) const {
+  int fallback = -1;
+  for (uint32_t i = 0; i < memory_.memoryTypeCount; ++i) {
+    if (!(bits & (1u << i))) continue;
+    VkMemoryPropertyFlags f = memory_.memoryTypes[i].propertyFlags;
+    if ((f & required) != required) continue;
+    if ((f & preferred) == preferred) return i;
+    if (fallback < 0) fallback = static_cast<int>(i);
+  }
+  if (fallback < 0) throw Error("no Vulkan memory type with the required properties");
+  return static_cast<uint32_t>(fallback);
+}
+
+VkMemoryPropertyFlags Device::memory_flags(uint32_t type) const { return memory_.memoryTypes[type].propertyFlags; }
+
+const ComputePipeline& Device::pipeline(const std::string& shader, uint32_t bindings, uint32_t push_bytes,
+                                        const std::vector<uint32_t>& spec) {
+  std::string key = shader + "/" + std::to_string(bindings) + "/" + std::to_string(push_bytes);
+  for (uint32_t v : spec) key += "/" + std::to_string(v);
+  auto it = pipelines_.find(key);
+  if (it != pipelines_.end()) return *it->second;
+  auto p = std::make_unique<ComputePipeline>(*this, pipeline_cache_, shader, bindings, push_bytes, spec);
+  auto& ref = *p;
+  pipelines_.emplace(key, std::move(p));
+  return ref;
+}
+
+void Device::submit_and_wait(VkCommandBuffer cmd) {
+  std::lock_guard<std::mutex> lock(submit_mutex_);
+  VkSubmitInfo si{VK_STRUCTURE_TYPE_SUBMIT_INFO};
+  si.commandBufferCount = 1;
+  si.pCommandBuffers = &cmd;
+  VK_CHECK(vkResetFences(device_, 1, &fence_));
+  VK_CHECK(vkQueueSubmit(queue_, 1, &si, fence_));
+  // A finite wait: a hung GPU gives an error instead of hanging the program forever.
+  VkResult r = vkWaitForFences(device_, 1, &fence_, VK_TRUE, 600ull * 1000 * 1000 * 1000);
+  if (r == VK_TIMEOUT) throw Error("the Vulkan device did not finish a submission within 600 s");
+  VK_CHECK(r);
+}
+
+void Device::run_now(const std::function<void(VkCommandBuffer)>& record) {
+  VkCommandBufferAllocateInfo ai{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
+  ai.commandPool = command_pool_;
+  ai.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
+  ai.commandBufferCount = 1;
+  VkCommandBuffer cmd = VK_NULL_HANDLE;
+  VK_CHECK(vkAllocateCommandBuffers(device_, &ai, &cmd));
+  try {
+    VkCommandBufferBeginInfo bi{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
+    bi.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
+    VK_CHECK(vkBeginCommandBuffer(cmd, &bi));
+    record(cmd);
+    VK_CHECK(vkEndCommandBuffer(cmd));
+    submit_and_wait(cmd);
+  } catch (...) {
+    vkFreeCommandBuffers(device_, command_pool_, 1, &cmd);
+    throw;
+  }
+  vkFreeCommandBuffers(device_, command_pool_, 1, &cmd);
+}
+
+Buffer& Device::staging(uint64_t bytes) {
+  if (!staging_ || staging_->size() < bytes) {
+    uint64_t size = std::max<uint64_t>(bytes, 1 << 20);
+    staging_.reset();
+    staging_ = std::make_unique<Buffer>(*this, size, BufferKind::Staging);
+  }
+  return *staging_;
+}
+
+}  // namespace dpod::vk

@@ -1,0 +1,93 @@
+// The Vulkan device: instance, physical and logical device, one compute+graphics queue, command pool, and the
+// caches that live with the device (compute pipelines keyed by shader and specialization constants, the
+// staging buffer). Every other runtime object borrows a Device& and must not outlive it.
+#pragma once
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "runtime/vk_check.h"
+
+namespace dpod::vk {
+
+struct DeviceInfo {
+  uint32_t index = 0;
+  std::string name;
+  std::string type;  // "discrete GPU", "integrated GPU", "virtual GPU", "CPU", "other"
+  uint32_t api_version = 0;
+  std::string driver_version;
+  uint32_t max_workgroup_invocations = 0;
+  uint32_t max_workgroup_size[3] = {0, 0, 0};
+  uint32_t max_shared_memory = 0;
+  uint64_t max_storage_buffer_range = 0;
+  uint32_t max_uniform_buffer_range = 0;
+  uint32_t max_push_constants = 0;
+  uint32_t subgroup_size = 0;
+  uint64_t device_local_bytes = 0;
+  bool usable = false;  // Vulkan 1.1+ with a compute queue
+  std::string api_string() const;
+};
+
+// Lists every physical device the loader reports (throws Error when there is no loader or no device).
+std::vector<DeviceInfo> list_devices();
+
+class Buffer;
+struct ComputePipeline;
+
+class Device {
+ public:
+  // selector: "" (then $DPOD_DEVICE, then the first discrete/integrated GPU, then lavapipe), an index
+  // ("1"), or a case-insensitive substring of the device name ("llvmpipe", "nvidia").
+  explicit Device(const std::string& selector = "");
+  ~Device();
+  Device(const Device&) = delete;
+  Device& operator=(const Device&) = delete;
+
+  const DeviceInfo& info() const { return info_; }
+  VkDevice handle() const { return device_; }
+  VkPhysicalDevice physical() const { return physical_; }
+  VkQueue queue() const { return queue_; }
+  uint32_t queue_family() const { return queue_family_; }
+  VkCommandPool command_pool() const { return command_pool_; }
+  const VkPhysicalDeviceLimits& limits() const { return limits_; }
+
+  // Index of a memory type allowed by type_bits with all `required` flags, preferring `preferred`.
+  uint32_t memory_type(uint32_t type_bits, VkMemoryPropertyFlags required, VkMemoryPropertyFlags preferred) const;
+  VkMemoryPropertyFlags memory_flags(uint32_t type) const;
+
+  // Cached compute pipeline for an embedded shader. Specialization constants 0..2 are the local size
+  // (x, y, z); the rest are shader-specific; all are 32-bit.
+  const ComputePipeline& pipeline(const std::string& shader, uint32_t bindings, uint32_t push_bytes,
+                                  const std::vector<uint32_t>& spec);
+
+  // Records commands with `record`, submits them and waits (used for uploads and one-off work).
+  void run_now(const std::function<void(VkCommandBuffer)>& record);
+  // Submits a recorded command buffer and waits for it to finish.
+  void submit_and_wait(VkCommandBuffer cmd);
+  // A host-visible staging buffer of at least `bytes`, reused across calls (grown, never shrunk).
+  Buffer& staging(uint64_t bytes);
+
+ private:
+  void release();  // destroys the Vulkan handles; also used when the constructor fails half-way
+
+  VkInstance instance_ = VK_NULL_HANDLE;
+  VkPhysicalDevice physical_ = VK_NULL_HANDLE;
+  VkDevice device_ = VK_NULL_HANDLE;
+  VkQueue queue_ = VK_NULL_HANDLE;
+  uint32_t queue_family_ = 0;
+  VkCommandPool command_pool_ = VK_NULL_HANDLE;
+  VkFence fence_ = VK_NULL_HANDLE;
+  VkPipelineCache pipeline_cache_ = VK_NULL_HANDLE;
+  VkPhysicalDeviceMemoryProperties memory_{};
+  VkPhysicalDeviceLimits limits_{};
+  DeviceInfo info_;
+  std::map<std::string, std::unique_ptr<ComputePipeline>> pipelines_;
+  std::unique_ptr<Buffer> staging_;
+  std::mutex submit_mutex_;
+};
+
+}  // namespace dpod::vk

@@ -1,0 +1,90 @@
+#include "runtime/ops/conv2d.h"
+
+namespace dpod::vk::ops {
+namespace {
+struct Push {
+  int32_t N, C, H, W, K, OH, OW, sh, sw, ph, pw, dh, dw, groups, has_bias;
+};
+int pick_ocb(int kg) { return kg >= 16 ? 16 : (kg >= 8 ? 8 : 4); }
+}  // namespace
+
+Conv2d::Conv2d(Device& device, const Conv2dParams& p, const std::vector<float>& weight,
+               const std::vector<float>& bias)
+    : p_(p),
+      ocb_(p.groups > 0 && p.out_channels > 0 ? pick_ocb(p.out_channels / p.groups) : 4),
+      has_bias_(!bias.empty()),
+      weight_(device, 4),
+      bias_(device, std::max<size_t>(bias.size(), 1) * 4) {
+  const std::string name = "Conv2d";
+  check_shape(p.in_channels > 0 && p.out_channels > 0 && p.groups > 0, name, "channels and groups must be > 0");
+  check_shape(p.in_channels % p.groups == 0 && p.out_channels % p.groups == 0, name,
+              "channels " + std::to_string(p.in_channels) + "->" + std::to_string(p.out_channels) +
+                  " are not divisible by groups " + std::to_string(p.groups));
+  check_shape(p.kernel_h > 0 && p.kernel_w > 0 && p.stride_h > 0 && p.stride_w > 0 && p.dilation_h > 0 &&
+                  p.dilation_w > 0,
+              name, "kernel, stride and dilation must be > 0");
+  check_shape(p.pad_top >= 0 && p.pad_left >= 0 && p.pad_bottom >= 0 && p.pad_right >= 0, name,
+              "negative padding");
+  const int cg = p.in_channels / p.groups, kg = p.out_channels / p.groups;
+  const size_t khw = static_cast<size_t>(p.kernel_h) * p.kernel_w;
+  const size_t expected = static_cast<size_t>(p.out_channels) * cg * khw;
+  check_shape(weight.size() == expected, name,
+              "weight has " + std::to_string(weight.size()) + " values, expected " + std::to_string(expected) +
+                  " (" + std::to_string(p.out_channels) + "x" + std::to_string(cg) + "x" +
+                  std::to_string(p.kernel_h) + "x" + std::to_string(p.kernel_w) + ")");
+  check_shape(bias.empty() || bias.size() == static_cast<size_t>(p.out_channels), name,
+              "bias has " + std::to_string(bias.size()) + " values, expected " + std::to_string(p.out_channels));
+  // Pack OIHW into [group][oc_block][ic][ky][kx][ocb] with zeros past the group's last channel.
+  const int nblocks = (kg + ocb_ - 1) / ocb_;
+  std::vector<float> packed(static_cast<size_t>(p.groups) * nblocks * cg * khw * ocb_, 0.0f);
+  for (int g = 0; g < p.groups; ++g)
+    for (int kl = 0; kl < kg; ++kl) {
+      const int blk = kl / ocb_, lane = kl % ocb_, k = g * kg + kl;
+      for (int ic = 0; ic < cg; ++ic)
+        for (size_t s = 0; s < khw; ++s) {
+          size_t dst = ((((static_cast<size_t>(g) * nblocks + blk) * cg + ic) * khw + s) * ocb_) + lane;
+          packed[dst] = weight[(static_cast<size_t>(k) * cg + ic) * khw + s];
+        }
+    }
+  weight_ = Buffer(device, packed.size() * 4);
+  weight_.write(packed.data(), packed.size() * 4);
+  if (has_bias_) bias_.write(bias.data(), bias.size() * 4);
+  pipeline_ = &device.pipeline("conv2d.comp", 4, sizeof(Push),
+                               {64, 1, 1, static_cast<uint32_t>(ocb_), static_cast<uint32_t>(pxb_),
+                                static_cast<uint32_t>(p.kernel_h), static_cast<uint32_t>(p.kernel_w),
+                                p.relu ? 1u : 0u});
+}
+
+Shape Conv2d::output_shape(const Shape& in) const {
+  check_shape(in.rank() == 4, "Conv2d", "input must be NCHW, got " + in.str());
+  check_shape(in.c() == p_.in_channels, "Conv2d",
+              "input " + in.str() + " has " + std::to_string(in.c()) + " channels, the layer expects " +
+                  std::to_string(p_.in_channels));
+  const int64_t eh = static_cast<int64_t>(p_.dilation_h) * (p_.kernel_h - 1) + 1;
+  const int64_t ew = static_cast<int64_t>(p_.dilation_w) * (p_.kernel_w - 1) + 1;
+  const int64_t oh = (in.h() + p_.pad_top + p_.pad_bottom - eh) / p_.stride_h + 1;
+  const int64_t ow = (in.w() + p_.pad_left + p_.pad_right - ew) / p_.stride_w + 1;
+  check_shape(oh > 0 && ow > 0, "Conv2d", "input " + in.str() + " is smaller than the kernel");
+  return Shape{in.n(), p_.out_channels, oh, ow};
+}
+
+double Conv2d::flops(const Shape& in) const {
+  Shape o = output_shape(in);
+  return 2.0 * o.numel() * (p_.in_channels / p_.groups) * p_.kernel_h * p_.kernel_w;
+}
+
+void Conv2d::record(Sequence& seq, const Tensor& in, Tensor& out) const {
+  Shape o = output_shape(in.shape());
+  check_output(out, o, "Conv2d");
+  const int kg = p_.out_channels / p_.groups;
+  Push push{to_i32(in.shape().n(), "N"), to_i32(in.shape().c(), "C"), to_i32(in.shape().h(), "H"),
+            to_i32(in.shape().w(), "W"), p_.out_channels, to_i32(o.h(), "OH"), to_i32(o.w(), "OW"),
+            p_.stride_h, p_.stride_w, p_.pad_top, p_.pad_left, p_.dilation_h, p_.dilation_w, p_.groups,
+            has_bias_ ? 1 : 0};
+  const int64_t pixels = o.h() * ((o.w() + pxb_ - 1) / pxb_);
+  const uint32_t gy = static_cast<uint32_t>(p_.groups * ((kg + ocb_ - 1) / ocb_));
+  seq.dispatch(*pipeline_, {&in.buffer(), &weight_, &bias_, &out.buffer()}, &push, sizeof(push),
+               groups_for(pixels, 64), gy, static_cast<uint32_t>(o.n()));
+}
+
+}  // namespace dpod::vk::ops

@@ -1,0 +1,40 @@
+// 2-D convolution (shaders/conv2d.comp): ONNX Conv semantics with groups, stride, dilation and asymmetric
+// padding, optional bias, optional fused ReLU. Holds its weights on the device, packed for the shader.
+#pragma once
+#include <vector>
+
+#include "runtime/ops/op_common.h"
+
+namespace dpod::vk::ops {
+
+struct Conv2dParams {
+  int in_channels = 0, out_channels = 0;
+  int kernel_h = 3, kernel_w = 3;
+  int stride_h = 1, stride_w = 1;
+  int pad_top = 0, pad_left = 0, pad_bottom = 0, pad_right = 0;
+  int dilation_h = 1, dilation_w = 1;
+  int groups = 1;
+  bool relu = false;
+};
+
+class Conv2d {
+ public:
+  // weight: OIHW (out, in/groups, kh, kw) as ONNX and PyTorch; bias: out_channels values or empty.
+  Conv2d(Device& device, const Conv2dParams& params, const std::vector<float>& weight,
+         const std::vector<float>& bias);
+  Shape output_shape(const Shape& input) const;
+  void record(Sequence& seq, const Tensor& input, Tensor& output) const;
+  const Conv2dParams& params() const { return p_; }
+  double flops(const Shape& input) const;  // 2 * multiply-adds
+
+ private:
+  Conv2dParams p_;
+  int ocb_ = 16;
+  int pxb_ = 4;
+  bool has_bias_ = false;
+  Buffer weight_;
+  Buffer bias_;
+  const ComputePipeline* pipeline_ = nullptr;
+};
+
+}  // namespace dpod::vk::ops

@@ -1,0 +1,104 @@
+#include "runtime/ops/elementwise.h"
+
+#include <algorithm>
+
+namespace dpod::vk::ops {
+
+Relu::Relu(Device& device) : pipeline_(&device.pipeline("relu.comp", 2, 4, {kLocal1D, 1, 1})) {}
+
+void Relu::record(Sequence& seq, const Tensor& in, Tensor& out) const {
+  check_output(out, in.shape(), "Relu");
+  int32_t total = to_i32(in.numel(), "Relu size");
+  seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, &total, 4, groups_for(total));
+}
+
+namespace {
+struct AddPush {
+  int32_t total, rank, relu;
+  int32_t dims[6];
+  int32_t astride[6];
+  int32_t bstride[6];
+};
+}  // namespace
+
+Add::Add(Device& device, bool relu)
+    : relu_(relu), pipeline_(&device.pipeline("add.comp", 3, sizeof(AddPush), {kLocal1D, 1, 1})) {}
+
+Shape Add::output_shape(const Shape& a, const Shape& b) {
+  size_t rank = std::max(a.rank(), b.rank());
+  check_shape(rank <= 6, "Add", "more than 6 axes");
+  std::vector<int64_t> out(rank);
+  for (size_t i = 0; i < rank; ++i) {
+    int64_t da = i < rank - a.rank() ? 1 : a.dims[i - (rank - a.rank())];
+    int64_t db = i < rank - b.rank() ? 1 : b.dims[i - (rank - b.rank())];
+    check_shape(da == db || da == 1 || db == 1, "Add",
+                "shapes " + a.str() + " and " + b.str() + " do not broadcast");
+    out[i] = std::max(da, db);
+  }
+  return Shape(out);
+}
+
+void Add::record(Sequence& seq, const Tensor& a, const Tensor& b, Tensor& out) const {
+  Shape o = output_shape(a.shape(), b.shape());
+  check_output(out, o, "Add");
+  AddPush p{};
+  p.total = to_i32(o.numel(), "Add size");
+  p.rank = static_cast<int32_t>(std::max<size_t>(o.rank(), 1));
+  p.relu = relu_ ? 1 : 0;
+  if (o.rank() == 0) {
+    p.dims[0] = 1;
+  }
+  // Strides of a and b over the output's axes; 0 where the input is broadcast.
+  auto strides = [&](const Shape& s, int32_t* dst) {
+    int64_t stride = 1;
+    for (int i = static_cast<int>(o.rank()) - 1; i >= 0; --i) {
+      int j = i - static_cast<int>(o.rank() - s.rank());
+      int64_t d = j >= 0 ? s.dims[j] : 1;
+      dst[i] = d == 1 ? 0 : static_cast<int32_t>(stride);
+      stride *= d;
+    }
+  };
+  for (size_t i = 0; i < o.rank(); ++i) p.dims[i] = static_cast<int32_t>(o.dims[i]);
+  strides(a.shape(), p.astride);
+  strides(b.shape(), p.bstride);
+  seq.dispatch(*pipeline_, {&a.buffer(), &b.buffer(), &out.buffer()}, &p, sizeof(p), groups_for(p.total));
+}
+
+namespace {
+struct BnPush {
+  int32_t total, C, HW;
+  float eps;
+};
+}  // namespace
+
+BatchNorm::BatchNorm(Device& device, const std::vector<float>& scale, const std::vector<float>& bias,
+                     const std::vector<float>& mean, const std::vector<float>& var, float epsilon)
+    : channels_(static_cast<int>(scale.size())),
+      epsilon_(epsilon),
+      scale_(device, scale.size() * 4),
+      bias_(device, bias.size() * 4),
+      mean_(device, mean.size() * 4),
+      var_(device, var.size() * 4),
+      pipeline_(&device.pipeline("batchnorm.comp", 6, sizeof(BnPush), {kLocal1D, 1, 1})) {
+  check_shape(!scale.empty() && bias.size() == scale.size() && mean.size() == scale.size() &&
+                  var.size() == scale.size(),
+              "BatchNorm", "scale, bias, mean and var must have one value per channel");
+  scale_.write(scale.data(), scale.size() * 4);
+  bias_.write(bias.data(), bias.size() * 4);
+  mean_.write(mean.data(), mean.size() * 4);
+  var_.write(var.data(), var.size() * 4);
+}
+
+void BatchNorm::record(Sequence& seq, const Tensor& in, Tensor& out) const {
+  const Shape& s = in.shape();
+  check_shape(s.rank() >= 2 && s.dims[1] == channels_, "BatchNorm",
+              "input " + s.str() + " does not have " + std::to_string(channels_) + " channels on axis 1");
+  check_output(out, s, "BatchNorm");
+  int64_t hw = 1;
+  for (size_t i = 2; i < s.rank(); ++i) hw *= s.dims[i];
+  BnPush p{to_i32(s.numel(), "BatchNorm size"), channels_, to_i32(hw, "HW"), epsilon_};
+  seq.dispatch(*pipeline_, {&in.buffer(), &scale_, &bias_, &mean_, &var_, &out.buffer()}, &p, sizeof(p),
+               groups_for(p.total));
+}
+
+}  // namespace dpod::vk::ops

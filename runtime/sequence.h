@@ -1,0 +1,50 @@
+// A command sequence (Kompute's idea): records many dispatches with a memory barrier after each, then submits
+// them once. A recorded sequence can be submitted again (a network's forward pass is recorded once per shape).
+#pragma once
+#include <initializer_list>
+#include <vector>
+
+#include "runtime/buffer.h"
+#include "runtime/pipeline.h"
+
+namespace dpod::vk {
+
+class Sequence {
+ public:
+  explicit Sequence(Device& device);
+  ~Sequence();
+  Sequence(const Sequence&) = delete;
+  Sequence& operator=(const Sequence&) = delete;
+
+  // Records one dispatch of `groups` workgroups over the given buffers (binding i = buffers[i]).
+  void dispatch(const ComputePipeline& p, std::initializer_list<const Buffer*> buffers, const void* push,
+                uint32_t push_bytes, uint32_t gx, uint32_t gy = 1, uint32_t gz = 1);
+  void dispatch(const ComputePipeline& p, const std::vector<const Buffer*>& buffers, const void* push,
+                uint32_t push_bytes, uint32_t gx, uint32_t gy = 1, uint32_t gz = 1);
+  void copy(const Buffer& src, const Buffer& dst, uint64_t bytes, uint64_t src_offset = 0, uint64_t dst_offset = 0);
+  void fill_zero(const Buffer& dst);
+  // Barrier: all earlier shader and transfer writes visible to all later reads and writes.
+  void barrier();
+  VkCommandBuffer command_buffer();  // for recording other commands (the renderer's passes)
+
+  // Ends recording (once), submits and waits. May be called again to re-run the same commands.
+  void submit();
+  // Forgets everything recorded; the sequence can record anew.
+  void reset();
+  size_t dispatch_count() const { return dispatches_; }
+  Device& device() const { return device_; }
+
+ private:
+  void begin_if_needed();
+  VkDescriptorSet allocate_set(VkDescriptorSetLayout layout, uint32_t bindings);
+
+  Device& device_;
+  VkCommandBuffer cmd_ = VK_NULL_HANDLE;
+  std::vector<VkDescriptorPool> pools_;
+  uint32_t sets_in_pool_ = 0;
+  bool recording_ = false;
+  bool ended_ = false;
+  size_t dispatches_ = 0;
+};
+
+}  // namespace dpod::vk

@@ -1,0 +1,16 @@
+#version 450
+// Concatenation along one axis: copies one input, seen as [outer][axis_in][inner], into the output
+// [outer][axis_out][inner] at offset `offset` on the axis. One dispatch per input.
+layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
+layout(std430, binding = 0) readonly buffer Input { float x[]; };
+layout(std430, binding = 1) writeonly buffer Output { float y[]; };
+layout(push_constant) uniform Params { int outer, axis_in, axis_out, offset, inner; } p;
+
+void main() {
+  int i = int(gl_GlobalInvocationID.x);
+  int per = p.axis_in * p.inner;
+  if (i >= p.outer * per) return;
+  int o = i / per;
+  int r = i - o * per;
+  y[o * p.axis_out * p.inner + p.offset * p.inner + r] = x[i];
+}

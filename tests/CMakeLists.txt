@@ -1,0 +1,30 @@
+# One GoogleTest executable per module folder (tests/runtime, tests/pose, tests/renderer, ...).
+# Tests that need ../shared read DPOD_SHARED and skip with a stated reason when it is absent.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+set(DPOD_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "Read-only datasets beside the project")
+
+file(GLOB DPOD_TEST_DIRS LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)
+foreach(DIR ${DPOD_TEST_DIRS})
+  if(IS_DIRECTORY ${DIR})
+    get_filename_component(MODULE ${DIR} NAME)
+    file(GLOB SOURCES CONFIGURE_DEPENDS ${DIR}/*.cpp)
+    if(SOURCES)
+      set(T dpod_tests_${MODULE})
+      add_executable(${T} ${SOURCES})
+      target_include_directories(${T} PRIVATE ${CMAKE_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR})
+      # Each module's tests link only that module (and what it needs), so one module's tests build alone.
+      set(LIBS dpod_runtime)
+      if(MODULE STREQUAL "pose")
+        set(LIBS dpod_pose)
+      elseif(MODULE STREQUAL "renderer")
+        set(LIBS dpod_renderer dpod_pose)
+      elseif(NOT MODULE STREQUAL "runtime")
+        set(LIBS dpod_runtime dpod_pose dpod_renderer)
+      endif()
+      target_link_libraries(${T} PRIVATE ${LIBS} GTest::gtest GTest::gtest_main)
+      gtest_discover_tests(${T} DISCOVERY_TIMEOUT 60
+        PROPERTIES ENVIRONMENT "DPOD_SHARED=${DPOD_SHARED_DIR}" TIMEOUT 600)
+    endif()
+  endif()
+endforeach()
