@@ -1,0 +1,73 @@
+// The network description: layers (name, type, inputs, parameters, named weight arrays) and the file
+// format that stores them. A file is
+//   "DPODNET\0" | u32 version | u32 header bytes | header (JSON) | u64 weight bytes | f32 weights | u32 CRC-32
+// where the CRC covers every byte before it. The JSON lists the layers in execution order, each weight as
+// [offset, count] into the float array. Readers reject a wrong magic, a newer version, a truncated file, a
+// checksum mismatch and weights out of range, with a message naming the file and the layer.
+#pragma once
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace dpod::net {
+
+constexpr uint32_t kFormatVersion = 1;
+
+struct Layer {
+  std::string name;
+  std::string type;  // input conv2d batchnorm relu maxpool upsample concat add global_avgpool fc softmax argmax
+  std::vector<std::string> inputs;
+  nlohmann::json params = nlohmann::json::object();
+  std::map<std::string, std::vector<float>> weights;
+};
+
+struct Description {
+  std::string name = "network";
+  nlohmann::json metadata = nlohmann::json::object();  // free-form: architecture, training settings, objects
+  std::vector<Layer> layers;
+  std::vector<std::string> outputs;
+  const Layer* find(const std::string& name) const;
+};
+
+uint32_t crc32(const void* data, size_t bytes, uint32_t crc = 0);
+
+// Serialises to bytes / parses bytes (`what` names the source in errors).
+std::string serialize(const Description& d);
+Description parse(const std::string& bytes, const std::string& what);
+// Writes atomically (to FILE.tmp, then rename) so an interrupted save never leaves a half-written file.
+void save(const Description& d, const std::string& path);
+Description load(const std::string& path);
+
+// Building descriptions in code: each call appends a layer and returns its name.
+class Builder {
+ public:
+  explicit Builder(std::string name = "network") { d_.name = std::move(name); }
+  std::string input(const std::string& name, std::vector<int64_t> shape);
+  std::string conv(const std::string& x, int in_ch, int out_ch, int k, int stride, int pad, bool bias,
+                   std::vector<float> weight, std::vector<float> b = {}, const std::string& name = "");
+  std::string batchnorm(const std::string& x, std::vector<float> scale, std::vector<float> bias,
+                        std::vector<float> mean, std::vector<float> var, float eps = 1e-5f,
+                        const std::string& name = "");
+  std::string relu(const std::string& x, const std::string& name = "");
+  std::string maxpool(const std::string& x, int k, int stride, int pad, const std::string& name = "");
+  std::string upsample(const std::string& x, float scale = 2.0f, const std::string& name = "");
+  std::string concat(const std::vector<std::string>& xs, const std::string& name = "");
+  std::string add(const std::string& a, const std::string& b, const std::string& name = "");
+  std::string global_avgpool(const std::string& x, const std::string& name = "");
+  std::string fc(const std::string& x, int in, int out, std::vector<float> weight, std::vector<float> bias,
+                 const std::string& name = "");
+  std::string softmax(const std::string& x, const std::string& name = "");
+  std::string argmax(const std::string& x, const std::string& name = "");
+  void output(const std::string& x) { d_.outputs.push_back(x); }
+  Description& description() { return d_; }
+
+ private:
+  std::string add_layer(Layer l, const std::string& prefix);
+  Description d_;
+  int counter_ = 0;
+};
+
+}  // namespace dpod::net

@@ -1,0 +1,157 @@
+// The network description: a small graph (conv + batchnorm + relu, max pool, residual add, bilinear upsampling,
+// concatenation, global pooling, fully connected, softmax) against the CPU reference of the unfolded graph,
+// the file round trip, and the rejection of corrupt files and mismatched shapes.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "reference_ops.h"
+#include "runtime/network.h"
+#include "test_device.h"
+
+using namespace dpod;
+
+namespace {
+
+struct Tiny {
+  net::Description desc;
+  std::vector<float> w1, b1, g, beta, mu, var, w2, fcw, fcb;
+};
+
+Tiny tiny_network() {
+  Tiny t;
+  const int C = 3, K = 6;
+  t.w1 = ref::random_floats(K * C * 9, 31);
+  t.b1 = ref::random_floats(K, 32);
+  t.g = ref::random_floats(K, 33, 0.5f, 1.5f);
+  t.beta = ref::random_floats(K, 34);
+  t.mu = ref::random_floats(K, 35);
+  t.var = ref::random_floats(K, 36, 0.2f, 1.0f);
+  t.w2 = ref::random_floats(K * K * 9, 37);
+  t.fcw = ref::random_floats(5 * 2 * K, 38);
+  t.fcb = ref::random_floats(5, 39);
+  net::Builder b("tiny");
+  auto x = b.input("image", {-1, C, -1, -1});
+  auto c1 = b.conv(x, C, K, 3, 1, 1, true, t.w1, t.b1, "conv1");
+  auto bn = b.batchnorm(c1, t.g, t.beta, t.mu, t.var, 1e-5f, "bn1");
+  auto r1 = b.relu(bn, "relu1");
+  auto p = b.maxpool(r1, 2, 2, 0, "pool");
+  auto c2 = b.conv(p, K, K, 3, 1, 1, false, t.w2, {}, "conv2");
+  auto res = b.relu(b.add(c2, p, "residual"), "relu2");
+  auto up = b.upsample(res, 2.0f, "up");
+  auto cat = b.concat({up, r1}, "cat");
+  auto gap = b.global_avgpool(cat, "gap");
+  auto fc = b.fc(gap, 2 * K, 5, t.fcw, t.fcb, "fc");
+  b.output(b.softmax(fc, "prob"));
+  b.output(up);
+  t.desc = b.description();
+  return t;
+}
+
+}  // namespace
+
+TEST(Network, ForwardMatchesUnfoldedReference) {
+  auto& dev = test_device();
+  Tiny t = tiny_network();
+  net::Network n(dev, t.desc);
+  EXPECT_EQ(n.folded_count(), 3u);  // bn1 and relu1 into conv1, relu2 into the add
+  const int N = 2, C = 3, H = 14, W = 10, K = 6;
+  auto x = ref::random_floats(N * C * H * W, 40);
+  vk::Tensor xt(dev, {N, C, H, W});
+  xt.upload(x);
+  const auto& outs = n.forward(xt);
+  ASSERT_EQ(outs.size(), 2u);
+  ASSERT_EQ(outs[0]->shape(), (vk::Shape{N, 5}));
+
+  // Reference, layer by layer, batch norm applied separately.
+  ref::ConvSpec s1{N, C, H, W, K, 3, 3, 1, 1, 1, 1, 1, 1};
+  auto c1 = ref::conv2d(s1, ref::to_double(x), ref::to_double(t.w1), ref::to_double(t.b1), false);
+  for (size_t i = 0; i < c1.size(); ++i) {
+    int k = (i / (H * W)) % K;
+    double v = (c1[i] - t.mu[k]) / std::sqrt(t.var[k] + 1e-5) * t.g[k] + t.beta[k];
+    c1[i] = std::max(v, 0.0);
+  }
+  auto p = ref::maxpool(N, K, H, W, 2, 2, 0, H / 2, W / 2, c1);
+  ref::ConvSpec s2{N, K, H / 2, W / 2, K, 3, 3, 1, 1, 1, 1, 1, 1};
+  auto c2 = ref::conv2d(s2, p, ref::to_double(t.w2), {}, false);
+  for (size_t i = 0; i < c2.size(); ++i) c2[i] = std::max(c2[i] + p[i], 0.0);
+  auto up = ref::resize_bilinear(N * K, H / 2, W / 2, H, W, 2, 2, c2);
+  EXPECT_LE(ref::bound_ratio(outs[1]->download(), up, 1e-4, 1e-4), 1.0);
+  ref::Vec gap;
+  for (int n2 = 0; n2 < N; ++n2) {
+    for (int k = 0; k < K; ++k) {
+      double sum = 0;
+      for (int i = 0; i < H * W; ++i) sum += up[(n2 * K + k) * H * W + i];
+      gap.push_back(sum / (H * W));
+    }
+    for (int k = 0; k < K; ++k) {
+      double sum = 0;
+      for (int i = 0; i < H * W; ++i) sum += c1[(n2 * K + k) * H * W + i];
+      gap.push_back(sum / (H * W));
+    }
+  }
+  auto fcb = ref::to_double(t.fcb);
+  auto logits = ref::gemm(N, 5, 2 * K, gap, false, ref::to_double(t.fcw), true, &fcb, 1, 5, 1, 1);
+  auto prob = ref::softmax_channels(N, 5, 1, logits);
+  EXPECT_LE(ref::bound_ratio(outs[0]->download(), prob, 1e-4, 1e-5), 1.0);
+
+  // A second forward with the same tensor reuses the recorded sequence and gives the same result.
+  auto again = n.forward(xt)[0]->download();
+  EXPECT_EQ(again, outs[0]->download());
+}
+
+TEST(Network, FileRoundTripAndCorruption) {
+  Tiny t = tiny_network();
+  auto path = std::filesystem::temp_directory_path() / "dpod_tiny_test.dpodnet";
+  net::save(t.desc, path.string());
+  net::Description back = net::load(path.string());
+  ASSERT_EQ(back.layers.size(), t.desc.layers.size());
+  EXPECT_EQ(back.find("conv1")->weights.at("weight"), t.w1);
+  EXPECT_EQ(back.outputs, t.desc.outputs);
+
+  std::string bytes = net::serialize(t.desc);
+  auto expect_error = [&](const std::string& data, const std::string& fragment) {
+    try {
+      net::parse(data, "test.dpodnet");
+      ADD_FAILURE() << "accepted a file that should fail with '" << fragment << "'";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+    }
+  };
+  std::string flipped = bytes;
+  flipped[bytes.size() / 2] ^= 0x10;
+  expect_error(flipped, "checksum");
+  expect_error(bytes.substr(0, bytes.size() - 9), "truncated");
+  expect_error(bytes.substr(0, 10), "truncated");
+  expect_error("GARBAGE!" + bytes.substr(8), "bad magic");
+  std::string future = bytes;
+  future[8] = 99;
+  expect_error(future, "version 99");
+  std::filesystem::remove(path);
+}
+
+TEST(Network, ShapeMismatchNamesTheLayerAndShapes) {
+  auto& dev = test_device();
+  Tiny t = tiny_network();
+  t.desc.layers[0].params["shape"] = {-1, -1, -1, -1};  // let a 4-channel input reach conv1
+  net::Network n(dev, t.desc);
+  vk::Tensor wrong(dev, {1, 4, 8, 8});
+  try {
+    n.forward(wrong);
+    FAIL() << "a 4-channel input ran through a 3-channel network";
+  } catch (const std::runtime_error& e) {
+    std::string m = e.what();
+    EXPECT_NE(m.find("conv1"), std::string::npos) << m;
+    EXPECT_NE(m.find("1x4x8x8"), std::string::npos) << m;
+  }
+  net::Description bad = tiny_network().desc;
+  bad.layers[1].weights["weight"].resize(5);
+  try {
+    net::Network broken(dev, bad);
+    FAIL() << "a convolution with 5 weights was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("conv1"), std::string::npos) << e.what();
+  }
+}
