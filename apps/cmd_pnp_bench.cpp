@@ -1,0 +1,249 @@
+// dpod bench pnp: dpod's RANSAC-PnP against OpenCV's solvePnPRansac on identical synthetic
+// correspondences (pose/synthetic.h: LineMOD camera, 100 mm object at 800 mm, Gaussian 1 px noise per axis,
+// 30% outliers inside the object's bounding box), 150 iterations and a 1 px threshold for every method.
+// Also times the pieces dpod writes itself instead of calling OpenCV, which is what justifies them.
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/eigen.hpp>
+#include <string>
+#include <vector>
+
+#include "cli.h"
+#include "pose/metrics.h"
+#include "pose/ransac_pnp.h"
+#include "pose/synthetic.h"
+
+namespace {
+
+using namespace dpod::pose;
+using Clock = std::chrono::steady_clock;
+
+double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  return error_stats(std::move(v)).median;
+}
+
+struct CvInput {
+  std::vector<cv::Point3f> object;
+  std::vector<cv::Point2f> image;
+  cv::Mat K;
+};
+
+CvInput to_cv(const SyntheticScene& s) {
+  CvInput in;
+  for (size_t i = 0; i < s.correspondences.size(); ++i) {
+    const auto& p = s.correspondences.points[i];
+    const auto& q = s.correspondences.pixels[i];
+    in.object.emplace_back(p.x(), p.y(), p.z());
+    in.image.emplace_back(q.x(), q.y());
+  }
+  cv::eigen2cv(s.K, in.K);
+  return in;
+}
+
+struct Estimate {
+  bool ok = false;
+  Eigen::Matrix3d R;
+  Eigen::Vector3d t;
+};
+
+Estimate run_opencv(const CvInput& in, int flags, int iterations, double threshold) {
+  cv::Mat rvec, tvec;
+  std::vector<int> inliers;
+  Estimate e;
+  e.ok = cv::solvePnPRansac(in.object, in.image, in.K, cv::noArray(), rvec, tvec, false, iterations,
+                            float(threshold), 0.99, inliers, flags);
+  if (e.ok) {
+    cv::Mat Rm;
+    cv::Rodrigues(rvec, Rm);
+    cv::cv2eigen(Rm, e.R);
+    e.t = Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
+  }
+  return e;
+}
+
+struct Row {
+  int points;
+  std::string method;
+  double ms, rot_deg, trans_mm, success, ratio;
+};
+
+// The pieces dpod implements itself, each against the OpenCV call it replaces, on the inliers of `s`.
+nlohmann::json bench_components(const SyntheticScene& s, int repeats) {
+  const CvInput in = to_cv(s);
+  std::vector<int> good;
+  for (size_t i = 0; i < s.outlier.size(); ++i)
+    if (!s.outlier[i]) good.push_back(int(i));
+  const Eigen::Matrix3d& K = s.K;
+  const Eigen::Matrix3d Kinv = K.inverse();
+
+  // Minimal solver: three random inlier correspondences per call.
+  const int calls = 2000 * repeats / 10 + 100;
+  std::vector<std::array<int, 3>> samples(calls);
+  uint64_t x = 12345;
+  for (auto& smp : samples)
+    for (int& k : smp)
+      x = x * 6364136223846793005ull + 1442695040888963407ull, k = good[(x >> 33) % good.size()];
+  int cv_solutions = 0, own_solutions = 0;
+  auto t0 = Clock::now();
+  for (const auto& smp : samples) {
+    std::vector<cv::Point3f> o = {in.object[smp[0]], in.object[smp[1]], in.object[smp[2]]};
+    std::vector<cv::Point2f> im = {in.image[smp[0]], in.image[smp[1]], in.image[smp[2]]};
+    std::vector<cv::Mat> rv, tv;
+    cv_solutions += cv::solveP3P(o, im, in.K, cv::noArray(), rv, tv, cv::SOLVEPNP_AP3P);
+  }
+  const double cv_p3p_us = 1000 * ms_since(t0) / calls;
+  t0 = Clock::now();
+  for (const auto& smp : samples) {
+    std::array<Eigen::Vector3d, 3> rays, pts;
+    for (int k = 0; k < 3; ++k) {
+      rays[k] = (Kinv * s.correspondences.pixels[smp[k]].cast<double>().homogeneous()).normalized();
+      pts[k] = s.correspondences.points[smp[k]].cast<double>();
+    }
+    std::array<PoseHypothesis, 4> sols;
+    own_solutions += solve_p3p(rays, pts, sols);
+  }
+  const double own_p3p_us = 1000 * ms_since(t0) / calls;
+
+  // Refinement on the inliers from the same perturbed start (2 deg, 10 mm off), 20 iterations each.
+  const Eigen::Matrix3d R0 = Eigen::AngleAxisd(2 * M_PI / 180, Eigen::Vector3d(1, 1, 0).normalized()) * s.R;
+  const Eigen::Vector3d t0v = s.t + Eigen::Vector3d(4, -3, 10);
+  std::vector<cv::Point3f> oi;
+  std::vector<cv::Point2f> ii;
+  std::vector<uint8_t> mask(s.outlier.size());
+  for (int i : good) oi.push_back(in.object[i]), ii.push_back(in.image[i]), mask[i] = 1;
+  std::vector<double> cv_ms, own_ms;
+  Eigen::Matrix3d cv_R, own_R;
+  for (int r = 0; r < repeats; ++r) {
+    cv::Mat Rm, rvec, tvec;
+    cv::eigen2cv(R0, Rm);
+    cv::Rodrigues(Rm, rvec);
+    tvec = (cv::Mat_<double>(3, 1) << t0v.x(), t0v.y(), t0v.z());
+    t0 = Clock::now();
+    cv::solvePnPRefineLM(oi, ii, in.K, cv::noArray(), rvec, tvec,
+                         cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 20, FLT_EPSILON));
+    cv_ms.push_back(ms_since(t0));
+    cv::Rodrigues(rvec, Rm);
+    cv::cv2eigen(Rm, cv_R);
+    PoseHypothesis h{R0, t0v};
+    t0 = Clock::now();
+    refine_pose_lm(s.correspondences, mask, K, h, 20);
+    own_ms.push_back(ms_since(t0));
+    own_R = h.R;
+  }
+  std::printf("\ncomponents (%zu inliers of %zu):\n", good.size(), s.outlier.size());
+  std::printf("  %-38s %9s %9s\n", "", "OpenCV", "dpod");
+  std::printf("  %-38s %9.2f %9.2f   (solutions per call %.2f / %.2f)\n", "P3P per minimal sample, us",
+              cv_p3p_us, own_p3p_us, double(cv_solutions) / calls, double(own_solutions) / calls);
+  std::printf("  %-38s %9.3f %9.3f   (rotation error after: %.4f / %.4f deg)\n",
+              "LM refinement on the inliers, ms", median(cv_ms), median(own_ms),
+              rotation_error_deg(cv_R, s.R), rotation_error_deg(own_R, s.R));
+  return {{"p3p_us", {{"opencv_ap3p", cv_p3p_us}, {"dpod", own_p3p_us}}},
+          {"refine_ms", {{"opencv_lm", median(cv_ms)}, {"dpod", median(own_ms)}}},
+          {"inliers", good.size()}};
+}
+
+int bench_pnp(const dpod::cli::Args& a) {
+  a.allow_only({"repeats", "json"});
+  const int repeats = int(a.integer("repeats", 20));
+  if (repeats < 1) throw dpod::cli::UsageError("--repeats must be at least 1");
+  const int iterations = 150;
+  const double threshold = 1.0, noise = 1.0, outliers = 0.3, diameter = 100, distance = 800;
+  std::printf(
+      "RANSAC-PnP: %d iterations, %.0f px threshold, %.0f%% outliers, %.0f px Gaussian noise per axis,\n"
+      "LineMOD camera (fx 572), %.0f mm object at %.0f mm; %d scenes per size, median ms per pose.\n"
+      "success = ADD < 10%% of the diameter; errors are medians over the scenes.\n\n",
+      iterations, threshold, 100 * outliers, noise, diameter, distance, repeats);
+  std::printf("%7s  %-22s %9s %11s %10s %9s %10s\n", "points", "method", "ms/pose", "rot err deg", "t err mm",
+              "success", "ms / dpod");
+  struct Method {
+    std::string name;
+    int flags;  // -1: dpod
+  };
+  const std::vector<Method> methods = {{"dpod (P3P + LM)", -1},
+                                       {"OpenCV AP3P", cv::SOLVEPNP_AP3P},
+                                       {"OpenCV EPnP", cv::SOLVEPNP_EPNP},
+                                       {"OpenCV ITERATIVE", cv::SOLVEPNP_ITERATIVE}};
+  RansacPnpOptions opt;
+  opt.iterations = iterations;
+  opt.threshold_px = threshold;
+  nlohmann::json rows = nlohmann::json::array();
+  SyntheticScene component_scene;
+  for (int n : {500, 2000, 10000}) {
+    std::vector<SyntheticScene> scenes;
+    std::vector<CvInput> cv_in;
+    for (int r = 0; r < repeats; ++r) {
+      scenes.push_back(
+          make_synthetic_scene({n, outliers, noise, diameter, distance, uint64_t(1000 * n + r)}));
+      cv_in.push_back(to_cv(scenes.back()));
+    }
+    if (n == 2000) component_scene = scenes.front();
+    double dpod_ms = 0;
+    for (const auto& m : methods) {
+      std::vector<double> ms, rot, trans;
+      int success = 0;
+      auto run = [&](int r) {
+        if (m.flags < 0) {
+          const auto res = ransac_pnp(scenes[r].correspondences, scenes[r].K, opt);
+          return res ? Estimate{true, res->R, res->t} : Estimate{};
+        }
+        return run_opencv(cv_in[r], m.flags, iterations, threshold);
+      };
+      run(0);  // warm-up: first-touch allocations and code
+      for (int r = 0; r < repeats; ++r) {
+        const auto t0 = Clock::now();
+        const Estimate e = run(r);
+        ms.push_back(ms_since(t0));
+        const SyntheticScene& s = scenes[r];
+        if (!e.ok) {
+          rot.push_back(180);
+          trans.push_back(1e9);
+          continue;
+        }
+        rot.push_back(rotation_error_deg(e.R, s.R));
+        trans.push_back(translation_error_mm(e.t, s.t));
+        success += correct_at(add_error(e.R, e.t, s.R, s.t, s.model), diameter);
+      }
+      const double t = median(ms);
+      if (m.flags < 0) dpod_ms = t;
+      Row row{n, m.name, t, median(rot), median(trans), 100.0 * success / repeats, t / dpod_ms};
+      std::printf("%7d  %-22s %9.3f %11.3f %10.2f %8.0f%% %9.1fx\n", row.points, row.method.c_str(), row.ms,
+                  row.rot_deg, row.trans_mm, row.success, row.ratio);
+      rows.push_back({{"points", n},
+                      {"method", m.name},
+                      {"ms_per_pose", row.ms},
+                      {"rotation_error_deg_median", row.rot_deg},
+                      {"translation_error_mm_median", row.trans_mm},
+                      {"success_percent", row.success},
+                      {"ms_relative_to_dpod", row.ratio}});
+    }
+    std::fflush(stdout);
+  }
+  nlohmann::json components = bench_components(component_scene, std::max(repeats, 5));
+  if (a.has("json")) {
+    const std::string path = a.required("json");
+    std::ofstream f(path);
+    if (!f) throw std::runtime_error("cannot write " + path);
+    f << nlohmann::json{{"iterations", iterations},     {"threshold_px", threshold},  {"noise_px", noise},
+                        {"outlier_fraction", outliers}, {"scenes_per_size", repeats}, {"rows", rows},
+                        {"components", components}}
+             .dump(2)
+      << "\n";
+    std::printf("\nwrote %s\n", path.c_str());
+  }
+  return 0;
+}
+
+}  // namespace
+
+DPOD_COMMAND("bench pnp", "[--repeats N] [--json FILE]", "RANSAC-PnP speed and accuracy against OpenCV",
+             bench_pnp);
