@@ -1,0 +1,170 @@
+// BOP IO: the result CSV round trip, small hand-written dataset files, and the real LM-O files in
+// $DPOD_SHARED/datasets/lmo when that folder exists.
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+
+#include "pose/bop_io.h"
+#include "pose/synthetic.h"
+
+using namespace dpod::pose;
+namespace fs = std::filesystem;
+
+namespace {
+
+fs::path scratch_dir() {
+  const fs::path d = fs::temp_directory_path() / ("dpod_pose_test_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  return d;
+}
+
+void write_file(const fs::path& p, const std::string& text) {
+  std::ofstream(p) << text;
+}
+
+// The LM-O folder, or empty when DPOD_SHARED is unset or does not hold it.
+fs::path lmo_dir() {
+  const char* shared = std::getenv("DPOD_SHARED");
+  if (!shared) return {};
+  const fs::path d = fs::path(shared) / "datasets" / "lmo";
+  return fs::is_directory(d) ? d : fs::path();
+}
+
+}  // namespace
+
+TEST(BopCsv, RoundTripIsExact) {
+  std::vector<BopResult> in;
+  for (int k = 0; k < 5; ++k) {
+    BopResult r;
+    r.scene_id = 2;
+    r.im_id = 3 + k;
+    r.obj_id = k + 1;
+    r.score = 0.1 * k + 1.0 / 3;
+    r.R = random_rotation(k);
+    r.t = Eigen::Vector3d(100.0 / 7 * k, -12.345678901234, 987.654321);
+    r.time_s = k == 0 ? -1 : 0.0123 * k;
+    in.push_back(r);
+  }
+  const fs::path file = scratch_dir() / "results.csv";
+  write_bop_results(file.string(), in);
+  std::ifstream f(file);
+  std::string header;
+  std::getline(f, header);
+  EXPECT_EQ(header, "scene_id,im_id,obj_id,score,R,t,time");
+  const std::vector<BopResult> out = read_bop_results(file.string());
+  ASSERT_EQ(out.size(), in.size());
+  for (size_t i = 0; i < in.size(); ++i) {
+    EXPECT_EQ(out[i].scene_id, in[i].scene_id);
+    EXPECT_EQ(out[i].im_id, in[i].im_id);
+    EXPECT_EQ(out[i].obj_id, in[i].obj_id);
+    EXPECT_EQ(out[i].score, in[i].score);
+    EXPECT_EQ(out[i].R, in[i].R);
+    EXPECT_EQ(out[i].t, in[i].t);
+    EXPECT_EQ(out[i].time_s, in[i].time_s);
+  }
+  fs::remove_all(file.parent_path());
+}
+
+TEST(BopCsv, ReadsTheChallengeLayoutAndRejectsBrokenLines) {
+  // R row-major: the second number is R(0, 1).
+  const auto r = parse_bop_results(
+      "scene_id,im_id,obj_id,score,R,t,time\r\n"
+      "2,3,1,0.5,1 2 3 4 5 6 7 8 9,10.5 -20 800,0.25\r\n");
+  ASSERT_EQ(r.size(), 1u);
+  EXPECT_EQ(r[0].R(0, 1), 2);
+  EXPECT_EQ(r[0].R(2, 0), 7);
+  EXPECT_EQ(r[0].t, Eigen::Vector3d(10.5, -20, 800));
+  EXPECT_EQ(r[0].time_s, 0.25);
+  EXPECT_THROW(parse_bop_results("2,3,1,0.5,1 2 3 4 5 6 7 8,1 2 3,1\n"), std::runtime_error);  // 8 numbers
+  EXPECT_THROW(parse_bop_results("2,3,1,0.5,1 2 3 4 5 6 7 8 9,1 2 3\n"), std::runtime_error);  // 6 fields
+  EXPECT_THROW(parse_bop_results("2,3,x,0.5,1 2 3 4 5 6 7 8 9,1 2 3,1\n"), std::runtime_error);
+  EXPECT_THROW(read_bop_results("/nonexistent/results.csv"), std::runtime_error);
+}
+
+TEST(BopJson, ModelsInfoSymmetriesAndSceneFiles) {
+  const fs::path d = scratch_dir();
+  write_file(d / "models_info.json", R"({
+    "1": {"diameter": 102.5, "min_x": -1, "min_y": -2, "min_z": -3, "size_x": 2, "size_y": 4, "size_z": 6},
+    "10": {"diameter": 164.6, "symmetries_discrete": [[-1, 0, 0, 0.5, 0, -1, 0, 0.7, 0, 0, 1, 0, 0, 0, 0, 1]]},
+    "11": {"diameter": 50, "symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}]}})");
+  const auto info = read_models_info((d / "models_info.json").string());
+  ASSERT_EQ(info.size(), 3u);
+  EXPECT_FALSE(info.at(1).symmetric());
+  EXPECT_DOUBLE_EQ(info.at(1).diameter, 102.5);
+  EXPECT_EQ(info.at(1).size, Eigen::Vector3d(2, 4, 6));
+  EXPECT_TRUE(info.at(10).symmetric());
+  ASSERT_EQ(info.at(10).symmetries_discrete.size(), 1u);
+  EXPECT_EQ(info.at(10).symmetries_discrete[0](0, 3), 0.5);  // row-major: translation in the last column
+  EXPECT_EQ(info.at(10).symmetries_discrete[0](1, 1), -1);
+  EXPECT_TRUE(info.at(11).symmetric());
+  EXPECT_EQ(info.at(11).symmetries_continuous[0].axis, Eigen::Vector3d(0, 0, 1));
+
+  write_file(d / "scene_gt.json", R"({"3": [{"cam_R_m2c": [1, 0, 0, 0, 0, -1, 0, 1, 0],
+    "cam_t_m2c": [1, 2, 800], "obj_id": 5}]})");
+  const auto gt = read_scene_gt((d / "scene_gt.json").string());
+  ASSERT_EQ(gt.at(3).size(), 1u);
+  EXPECT_EQ(gt.at(3)[0].obj_id, 5);
+  EXPECT_EQ(gt.at(3)[0].R(1, 2), -1);
+  EXPECT_EQ(gt.at(3)[0].t, Eigen::Vector3d(1, 2, 800));
+
+  write_file(d / "bad_gt.json",
+             R"({"3": [{"cam_R_m2c": [1, 0, 0], "cam_t_m2c": [1, 2, 800], "obj_id": 5}]})");
+  EXPECT_THROW(read_scene_gt((d / "bad_gt.json").string()), std::runtime_error);
+  write_file(d / "bad_key.json", R"({"three": []})");
+  EXPECT_THROW(read_scene_gt((d / "bad_key.json").string()), std::runtime_error);
+  EXPECT_THROW(read_models_info((d / "missing.json").string()), std::runtime_error);
+  fs::remove_all(d);
+}
+
+TEST(BopLmo, ReadsTheSharedDataset) {
+  const fs::path lmo = lmo_dir();
+  if (lmo.empty()) GTEST_SKIP() << "DPOD_SHARED unset or without datasets/lmo: no LM-O files to read";
+  const auto info = read_models_info((lmo / "models" / "models_info.json").string());
+  ASSERT_EQ(info.size(), 8u);
+  for (int id : {1, 5, 6, 8, 9, 10, 11, 12}) ASSERT_TRUE(info.count(id)) << id;
+  EXPECT_NEAR(info.at(1).diameter, 102.099, 1e-9);
+  EXPECT_FALSE(info.at(1).symmetric());
+  EXPECT_TRUE(info.at(10).symmetric());  // eggbox
+  EXPECT_TRUE(info.at(11).symmetric());  // glue
+  int symmetric = 0;
+  for (const auto& [id, m] : info) symmetric += m.symmetric();
+  EXPECT_EQ(symmetric, 2);
+
+  const CameraInfo cam = read_camera((lmo / "camera.json").string());
+  EXPECT_EQ(cam.width, 640);
+  EXPECT_EQ(cam.height, 480);
+  EXPECT_NEAR(cam.K(0, 0), 572.4114, 1e-9);
+  EXPECT_NEAR(cam.K(1, 2), 242.04899, 1e-9);
+
+  const fs::path scene = lmo / "test" / "000002";
+  const auto gt = read_scene_gt((scene / "scene_gt.json").string());
+  const auto gt_info = read_scene_gt_info((scene / "scene_gt_info.json").string());
+  const auto cams = read_scene_camera((scene / "scene_camera.json").string());
+  EXPECT_EQ(gt.size(), 100u);
+  EXPECT_EQ(cams.size(), 100u);
+  size_t instances = 0;
+  for (const auto& [im, poses] : gt) {
+    instances += poses.size();
+    ASSERT_EQ(gt_info.at(im).size(), poses.size()) << "im " << im;
+    EXPECT_EQ(cams.at(im).K, cam.K);
+    for (const auto& p : poses) {
+      // LM-O's ground-truth rotations are orthonormal only to ~3e-3 (as published), hence the tolerance.
+      EXPECT_NEAR((p.R.transpose() * p.R - Eigen::Matrix3d::Identity()).norm(), 0, 1e-2);
+      EXPECT_GT(p.t.z(), 300);  // BOP: objects 346-1500 mm away
+    }
+  }
+  EXPECT_EQ(instances, 778u);  // as SOURCE.md states
+  const GtPose& first = gt.at(3).front();
+  EXPECT_EQ(first.obj_id, 1);
+  EXPECT_NEAR(first.t.x(), 161.68945982, 1e-9);
+  EXPECT_NEAR(first.R(0, 1), 0.47867615, 1e-12);
+
+  const auto targets = read_test_targets((lmo / "test_targets_bop19.json").string());
+  EXPECT_EQ(targets.size(), 737u);
+  EXPECT_EQ(targets.front().scene_id, 2);
+  EXPECT_EQ(targets.front().im_id, 3);
+  for (const auto& t : targets) EXPECT_TRUE(info.count(t.obj_id)) << t.obj_id;
+}
