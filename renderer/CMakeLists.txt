@@ -9,3 +9,8 @@ add_library(dpod_renderer STATIC ${DPOD_RENDERER_SOURCES})
 target_include_directories(dpod_renderer PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(dpod_renderer PUBLIC dpod_runtime dpod_pose ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
 target_include_directories(dpod_renderer SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+# tinygltf (header only, Debian: /usr/include/tiny_gltf.h) includes <stb_image.h> and <stb_image_write.h>,
+# which libstb-dev installs under /usr/include/stb; it parses JSON with nlohmann_json (linked above).
+find_path(DPOD_TINYGLTF_INCLUDE tiny_gltf.h REQUIRED)
+find_path(DPOD_STB_INCLUDE stb_image.h PATH_SUFFIXES stb REQUIRED)
+target_include_directories(dpod_renderer SYSTEM PRIVATE ${DPOD_TINYGLTF_INCLUDE} ${DPOD_STB_INCLUDE})
