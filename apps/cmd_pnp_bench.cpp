@@ -113,6 +113,42 @@ nlohmann::json bench_components(const SyntheticScene& s, int repeats) {
     own_solutions += solve_p3p(rays, pts, sols);
   }
   const double own_p3p_us = 1000 * ms_since(t0) / calls;
+  // Accuracy on exact (noise-free, double) projections: the best solution's rotation error per sample.
+  std::vector<double> cv_err, own_err;
+  for (size_t k = 0; k < std::min<size_t>(samples.size(), 1000); ++k) {
+    std::vector<cv::Point3d> o;
+    std::vector<cv::Point2d> im;
+    std::array<Eigen::Vector3d, 3> rays, pts;
+    for (int j = 0; j < 3; ++j) {
+      pts[j] = s.model[samples[k][j]].cast<double>();
+      const Eigen::Vector3d pc = s.R * pts[j] + s.t;
+      const Eigen::Vector2d px = (K * pc).hnormalized();
+      o.emplace_back(pts[j].x(), pts[j].y(), pts[j].z());
+      im.emplace_back(px.x(), px.y());
+      rays[j] = (Kinv * px.homogeneous()).normalized();
+    }
+    std::vector<cv::Mat> rv, tv;
+    double best = 180;
+    const int n = cv::solveP3P(o, im, in.K, cv::noArray(), rv, tv, cv::SOLVEPNP_AP3P);
+    for (int j = 0; j < n; ++j) {
+      cv::Mat Rm;
+      cv::Rodrigues(rv[j], Rm);
+      Eigen::Matrix3d R;
+      cv::cv2eigen(Rm, R);
+      best = std::min(best, rotation_error_deg(R, s.R));
+    }
+    cv_err.push_back(best);
+    std::array<PoseHypothesis, 4> sols;
+    best = 180;
+    const int m = solve_p3p(rays, pts, sols);
+    for (int j = 0; j < m; ++j) best = std::min(best, rotation_error_deg(sols[j].R, s.R));
+    own_err.push_back(best);
+  }
+  const ErrorStats cv_acc = error_stats(cv_err), own_acc = error_stats(own_err);
+  // Samples where no solution is within 1e-3 deg: near-degenerate triangles, where every P3P solver fails.
+  auto missed = [](const std::vector<double>& e) {
+    return 100.0 * std::count_if(e.begin(), e.end(), [](double v) { return v > 1e-3; }) / e.size();
+  };
 
   // Refinement on the inliers from the same perturbed start (2 deg, 10 mm off), 20 iterations each.
   const Eigen::Matrix3d R0 = Eigen::AngleAxisd(2 * M_PI / 180, Eigen::Vector3d(1, 1, 0).normalized()) * s.R;
@@ -144,10 +180,15 @@ nlohmann::json bench_components(const SyntheticScene& s, int repeats) {
   std::printf("  %-38s %9s %9s\n", "", "OpenCV", "dpod");
   std::printf("  %-38s %9.2f %9.2f   (solutions per call %.2f / %.2f)\n", "P3P per minimal sample, us",
               cv_p3p_us, own_p3p_us, double(cv_solutions) / calls, double(own_solutions) / calls);
+  std::printf("  %-38s %8.1f%% %8.1f%%   (median rotation error %.0e / %.0e deg)\n",
+              "P3P on exact data: samples missed", missed(cv_err), missed(own_err), cv_acc.median,
+              own_acc.median);
   std::printf("  %-38s %9.3f %9.3f   (rotation error after: %.4f / %.4f deg)\n",
               "LM refinement on the inliers, ms", median(cv_ms), median(own_ms),
               rotation_error_deg(cv_R, s.R), rotation_error_deg(own_R, s.R));
   return {{"p3p_us", {{"opencv_ap3p", cv_p3p_us}, {"dpod", own_p3p_us}}},
+          {"p3p_exact_missed_percent", {{"opencv_ap3p", missed(cv_err)}, {"dpod", missed(own_err)}}},
+          {"p3p_exact_median_rotation_error_deg", {{"opencv_ap3p", cv_acc.median}, {"dpod", own_acc.median}}},
           {"refine_ms", {{"opencv_lm", median(cv_ms)}, {"dpod", median(own_ms)}}},
           {"inliers", good.size()}};
 }

@@ -288,9 +288,16 @@ double refine_pose_lm(const Correspondences& c, const std::vector<uint8_t>& mask
   // The selected correspondences as columns of doubles, so that residuals and Jacobian are whole-array
   // expressions and the normal equations 27 dot products: a per-point loop with 6x6 updates was ~5x
   // slower. Buffers are reused across calls (fresh pages are slow here).
-  thread_local Eigen::ArrayXd X, Y, Z, U, V, xc, yc, zc, ok;
+  thread_local Eigen::ArrayXd X, Y, Z, U, V;
   thread_local Eigen::MatrixXd J;
-  thread_local Eigen::VectorXd r;
+  // One evaluation (camera-frame points, in-front flags, residuals) per pose; two of them, so that a
+  // rejected candidate does not overwrite the current pose's, which the next Jacobian needs.
+  struct Eval {
+    Eigen::ArrayXd xc, yc, zc, ok;
+    Eigen::VectorXd r;
+  };
+  thread_local Eval evals[2];
+  int cur = 0;
   size_t n = 0;
   for (size_t i = 0; i < c.size(); ++i) n += mask.empty() || mask[i];
   if (n == 0) return 0;
@@ -302,9 +309,11 @@ double refine_pose_lm(const Correspondences& c, const std::vector<uint8_t>& mask
     ++k;
   }
   const Eigen::Index m = Eigen::Index(n);
-  // Residuals of `h` into r (u residuals then v residuals); points behind the camera count 1e6 px each.
-  auto residuals = [&](const PoseHypothesis& h) {
+  // Residuals of `h` into e.r (u residuals then v residuals); points behind the camera count 1e6 px each.
+  auto residuals = [&](const PoseHypothesis& h, Eval& e) {
     const Eigen::Matrix3d& R = h.R;
+    auto &xc = e.xc, &yc = e.yc, &zc = e.zc, &ok = e.ok;
+    auto& r = e.r;
     xc = R(0, 0) * X + R(0, 1) * Y + R(0, 2) * Z + h.t.x();
     yc = R(1, 0) * X + R(1, 1) * Y + R(1, 2) * Z + h.t.y();
     zc = R(2, 0) * X + R(2, 1) * Y + R(2, 2) * Z + h.t.z();
@@ -312,11 +321,12 @@ double refine_pose_lm(const Correspondences& c, const std::vector<uint8_t>& mask
     r.resize(2 * m);
     r.head(m) = ((in.fx * xc + in.sk * yc) / zc + in.cx - U).matrix();
     r.tail(m) = (in.fy * yc / zc + in.cy - V).matrix();
-    r.head(m).array() = ok * r.head(m).array() + (1 - ok) * 1e6;
-    r.tail(m).array() *= ok;
+    // select(), not arithmetic with ok: the division above made those entries inf or NaN.
+    r.head(m).array() = (zc > 0).select(r.head(m).array(), 1e6);
+    r.tail(m).array() = (zc > 0).select(r.tail(m).array(), 0.0);
     return r.squaredNorm();
   };
-  double current = residuals(pose);
+  double current = residuals(pose, evals[cur]);
   if (n < 3) return std::sqrt(current / n);  // under-determined: leave the pose alone
 
   using Mat6 = Eigen::Matrix<double, 6, 6>;
@@ -330,9 +340,10 @@ double refine_pose_lm(const Correspondences& c, const std::vector<uint8_t>& mask
     if (stale) {
       // Normal equations for the left perturbation Pc' = exp([w]) Pc + dt, whose Jacobian is
       // dPc/dw = -[Pc]x, dPc/dt = I: for a row a = d(pixel)/dPc, d(pixel)/dw = Pc x a.
-      // xc, yc, zc, ok and r hold the current pose (the last accepted evaluation).
+      const Eval& e = evals[cur];
+      const auto &xc = e.xc, &yc = e.yc, &zc = e.zc;
       J.resize(2 * m, 6);
-      const Eigen::ArrayXd iz = ok / zc.max(1e-12);
+      const Eigen::ArrayXd iz = e.ok / zc.max(1e-12);
       const Eigen::ArrayXd au0 = in.fx * iz, au1 = in.sk * iz, au2 = -(in.fx * xc + in.sk * yc) * iz * iz;
       const Eigen::ArrayXd av1 = in.fy * iz, av2 = -in.fy * yc * iz * iz;
       J.col(0).head(m) = (yc * au2 - zc * au1).matrix();
@@ -350,24 +361,24 @@ double refine_pose_lm(const Correspondences& c, const std::vector<uint8_t>& mask
       // 21 column dot products: for a 6-column J, Eigen's GEMM spends its time packing, not multiplying.
       for (int a = 0; a < 6; ++a) {
         for (int b = a; b < 6; ++b) H(a, b) = H(b, a) = J.col(a).dot(J.col(b));
-        g(a) = J.col(a).dot(r);
+        g(a) = J.col(a).dot(e.r);
       }
       stale = false;
     }
     Mat6 Hd = H;
     Hd.diagonal() *= (1 + lambda);
     const Vec6 delta = -Hd.ldlt().solve(g);
-    // The decrease the linear model promises; when even that is at rounding level, we are done.
+    // The decrease the linear model promises; when even that is negligible, we are done.
     const double predicted = -(2 * g.dot(delta) + delta.dot(H * delta));
-    if (!(predicted > 1e-12 * current)) break;
+    if (!(predicted > 1e-10 * current)) break;
     const double angle = delta.head<3>().norm();
     const Eigen::Matrix3d dR = angle > 0
                                    ? Eigen::AngleAxisd(angle, delta.head<3>() / angle).toRotationMatrix()
                                    : Eigen::Matrix3d::Identity();
     const PoseHypothesis cand{dR * pose.R, dR * pose.t + delta.tail<3>()};
-    const PoseHypothesis keep = pose;
-    const double cc = residuals(cand);
+    const double cc = residuals(cand, evals[cur ^ 1]);
     if (cc < current) {
+      cur ^= 1;
       const double gain = current - cc;
       pose = cand;
       current = cc;
@@ -375,8 +386,9 @@ double refine_pose_lm(const Correspondences& c, const std::vector<uint8_t>& mask
       lambda = std::max(lambda * 0.1, 1e-12);
       if (gain < 1e-9 * current) break;  // converged
     } else {
+      // At the minimum, rounding makes tiny steps fail forever: stop once the possible gain is negligible.
+      if (predicted < 1e-6 * current) break;
       lambda *= 10;
-      residuals(keep);  // the buffers must describe the current pose again
     }
   }
   return std::sqrt(current / n);

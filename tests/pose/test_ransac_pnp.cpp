@@ -16,7 +16,7 @@ TEST(Quartic, FindsAllFourRealRoots) {
   std::array<double, 4> r;
   const int n = solve_quartic_real({-3.0, 9.5, -7.0, -0.5, 1.0}, r);
   ASSERT_EQ(n, 4);
-  std::sort(r.data(), r.data() + n);
+  std::sort(r.begin(), r.end());
   EXPECT_NEAR(r[0], -3, 1e-9);
   EXPECT_NEAR(r[1], 0.5, 1e-9);
   EXPECT_NEAR(r[2], 1, 1e-9);
@@ -28,7 +28,7 @@ TEST(Quartic, TwoRealRootsAndAComplexPair) {
   std::array<double, 4> r;
   const int n = solve_quartic_real({-1.0, -3.75, 0.0, -3.75, 1.0}, r);
   ASSERT_EQ(n, 2);
-  std::sort(r.data(), r.data() + n);
+  if (r[0] > r[1]) std::swap(r[0], r[1]);
   EXPECT_NEAR(r[0], -0.25, 1e-9);
   EXPECT_NEAR(r[1], 4, 1e-9);
 }
