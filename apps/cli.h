@@ -51,5 +51,7 @@ struct Registrar {
 #define DPOD_CONCAT2(a, b) a##b
 #define DPOD_CONCAT(a, b) DPOD_CONCAT2(a, b)
 // DPOD_COMMAND("bench ops", "--device D", "Benchmarks the layers", [](const dpod::cli::Args& a) { ...; return 0; });
-#define DPOD_COMMAND(name, usage, summary, fn) \
-  static ::dpod::cli::Registrar DPOD_CONCAT(dpod_cmd_, __LINE__)(::dpod::cli::Command{name, usage, summary, fn})
+// Variadic so that a lambda body with commas needs no extra parentheses.
+#define DPOD_COMMAND(name, usage, summary, ...)                     \
+  static ::dpod::cli::Registrar DPOD_CONCAT(dpod_cmd_, __LINE__)( \
+      ::dpod::cli::Command{name, usage, summary, __VA_ARGS__})

@@ -6,4 +6,7 @@ target_include_directories(dpod_runtime PUBLIC ${CMAKE_SOURCE_DIR})
 # Entry points are loaded with dlopen (runtime/vulkan_api.cpp): headers only, no link to libvulkan.
 target_compile_definitions(dpod_runtime PUBLIC VK_NO_PROTOTYPES)
 target_link_libraries(dpod_runtime PUBLIC Vulkan::Headers dpod_shaders nlohmann_json::nlohmann_json
-                      Threads::Threads ${CMAKE_DL_LIBS})
+                      Threads::Threads Eigen3::Eigen ${CMAKE_DL_LIBS})
+if(OpenMP_CXX_FOUND)
+  target_link_libraries(dpod_runtime PUBLIC OpenMP::OpenMP_CXX)  # Eigen's multithreaded GEMM (CPU baseline)
+endif()

@@ -108,6 +108,8 @@ DeviceInfo describe(VkPhysicalDevice pd, uint32_t index) {
   d.max_uniform_buffer_range = l.maxUniformBufferRange;
   d.max_push_constants = l.maxPushConstantsSize;
   d.subgroup_size = sub.subgroupSize;
+  d.subgroup_shuffle = (sub.supportedStages & VK_SHADER_STAGE_COMPUTE_BIT) &&
+                       (sub.supportedOperations & VK_SUBGROUP_FEATURE_SHUFFLE_BIT);
   VkPhysicalDeviceMemoryProperties mem{};
   vkGetPhysicalDeviceMemoryProperties(pd, &mem);
   for (uint32_t i = 0; i < mem.memoryHeapCount; ++i)

@@ -27,6 +27,7 @@ struct DeviceInfo {
   uint32_t max_uniform_buffer_range = 0;
   uint32_t max_push_constants = 0;
   uint32_t subgroup_size = 0;
+  bool subgroup_shuffle = false;  // compute shaders may use subgroupShuffle (GL_KHR_shader_subgroup_shuffle)
   uint64_t device_local_bytes = 0;
   bool usable = false;  // Vulkan 1.1+ with a compute queue
   std::string api_string() const;

@@ -1,17 +1,29 @@
 #include "runtime/ops/conv2d.h"
 
+#include <cstdlib>
+
 namespace dpod::vk::ops {
 namespace {
 struct Push {
   int32_t N, C, H, W, K, OH, OW, sh, sw, ph, pw, dh, dw, groups, has_bias;
 };
 int pick_ocb(int kg) { return kg >= 16 ? 16 : (kg >= 8 ? 8 : 4); }
+
+// The subgroup variant pays off where per-lane loads are the bottleneck and the subgroup is narrow enough
+// that OCB = 16 channels are a whole number of subgroups; DPOD_CONV=plain forces the plain shader.
+bool want_subgroup(const Device& d, int kg) {
+  const char* env = std::getenv("DPOD_CONV");
+  if (env && std::string(env) == "plain") return false;
+  uint32_t sg = d.info().subgroup_size;
+  return d.info().subgroup_shuffle && (sg == 4 || sg == 8 || sg == 16) && kg >= 8;
+}
 }  // namespace
 
 Conv2d::Conv2d(Device& device, const Conv2dParams& p, const std::vector<float>& weight,
                const std::vector<float>& bias)
     : p_(p),
       ocb_(p.groups > 0 && p.out_channels > 0 ? pick_ocb(p.out_channels / p.groups) : 4),
+      subgroup_(p.groups > 0 && want_subgroup(device, p.out_channels / p.groups)),
       has_bias_(!bias.empty()),
       weight_(device, 4),
       bias_(device, std::max<size_t>(bias.size(), 1) * 4) {
@@ -34,6 +46,13 @@ Conv2d::Conv2d(Device& device, const Conv2dParams& p, const std::vector<float>& 
                   std::to_string(p.kernel_h) + "x" + std::to_string(p.kernel_w) + ")");
   check_shape(bias.empty() || bias.size() == static_cast<size_t>(p.out_channels), name,
               "bias has " + std::to_string(bias.size()) + " values, expected " + std::to_string(p.out_channels));
+  if (subgroup_) {
+    // One subgroup per workgroup: small feature maps (7x7 in ResNet's last stage) then waste no lanes.
+    ocb_ = 16;
+    local_ = device.info().subgroup_size;
+  }
+  if (const char* e = std::getenv("DPOD_PXB")) pxb_ = std::atoi(e);
+  if (const char* e = std::getenv("DPOD_OCB"); e && subgroup_) ocb_ = std::atoi(e);
   // Pack OIHW into [group][oc_block][ic][ky][kx][ocb] with zeros past the group's last channel.
   const int nblocks = (kg + ocb_ - 1) / ocb_;
   std::vector<float> packed(static_cast<size_t>(p.groups) * nblocks * cg * khw * ocb_, 0.0f);
@@ -49,10 +68,15 @@ Conv2d::Conv2d(Device& device, const Conv2dParams& p, const std::vector<float>& 
   weight_ = Buffer(device, packed.size() * 4);
   weight_.write(packed.data(), packed.size() * 4);
   if (has_bias_) bias_.write(bias.data(), bias.size() * 4);
-  pipeline_ = &device.pipeline("conv2d.comp", 4, sizeof(Push),
-                               {64, 1, 1, static_cast<uint32_t>(ocb_), static_cast<uint32_t>(pxb_),
-                                static_cast<uint32_t>(p.kernel_h), static_cast<uint32_t>(p.kernel_w),
-                                p.relu ? 1u : 0u});
+  auto u = [](int v) { return static_cast<uint32_t>(v); };
+  if (subgroup_) {
+    pipeline_ = &device.pipeline("conv2d_sg.comp", 4, sizeof(Push),
+                                 {local_, 1, 1, u(ocb_), u(pxb_), u(p.kernel_h), u(p.kernel_w), p.relu ? 1u : 0u,
+                                  u(p.stride_w), u(p.dilation_w), device.info().subgroup_size});
+  } else {
+    pipeline_ = &device.pipeline("conv2d.comp", 4, sizeof(Push),
+                                 {64, 1, 1, u(ocb_), u(pxb_), u(p.kernel_h), u(p.kernel_w), p.relu ? 1u : 0u});
+  }
 }
 
 Shape Conv2d::output_shape(const Shape& in) const {
@@ -84,7 +108,7 @@ void Conv2d::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   const int64_t pixels = o.h() * ((o.w() + pxb_ - 1) / pxb_);
   const uint32_t gy = static_cast<uint32_t>(p_.groups * ((kg + ocb_ - 1) / ocb_));
   seq.dispatch(*pipeline_, {&in.buffer(), &weight_, &bias_, &out.buffer()}, &push, sizeof(push),
-               groups_for(pixels, 64), gy, static_cast<uint32_t>(o.n()));
+               groups_for(pixels, local_), gy, static_cast<uint32_t>(o.n()));
 }
 
 }  // namespace dpod::vk::ops

@@ -25,12 +25,15 @@ class Conv2d {
   Shape output_shape(const Shape& input) const;
   void record(Sequence& seq, const Tensor& input, Tensor& output) const;
   const Conv2dParams& params() const { return p_; }
+  bool uses_subgroup_variant() const { return subgroup_; }
   double flops(const Shape& input) const;  // 2 * multiply-adds
 
  private:
   Conv2dParams p_;
   int ocb_ = 16;
   int pxb_ = 4;
+  uint32_t local_ = 64;  // invocations per workgroup
+  bool subgroup_ = false;  // shaders/conv2d_sg.comp instead of conv2d.comp
   bool has_bias_ = false;
   Buffer weight_;
   Buffer bias_;

@@ -1,5 +1,7 @@
 #include "runtime/ops/gemm.h"
 
+#include <cstdlib>
+
 namespace dpod::vk::ops {
 namespace {
 struct GemmPush {
@@ -8,10 +10,22 @@ struct GemmPush {
   int32_t has_c, relu;
 };
 constexpr uint32_t kTile = 4;
+constexpr uint32_t kSgRows = 16, kSgCols = 4;
+
+// As for convolution: the subgroup variant where shuffles exist and the subgroup divides 16 rows.
+bool want_subgroup(const Device& d) {
+  const char* env = std::getenv("DPOD_CONV");
+  if (env && std::string(env) == "plain") return false;
+  uint32_t sg = d.info().subgroup_size;
+  return d.info().subgroup_shuffle && (sg == 4 || sg == 8 || sg == 16);
+}
 }  // namespace
 
-Gemm::Gemm(Device& device, const GemmParams& p)
-    : p_(p), pipeline_(&device.pipeline("gemm.comp", 4, sizeof(GemmPush), {16, 4, 1, kTile, kTile})) {}
+Gemm::Gemm(Device& device, const GemmParams& p) : p_(p), subgroup_(want_subgroup(device)) {
+  const uint32_t sg = device.info().subgroup_size;
+  pipeline_ = subgroup_ ? &device.pipeline("gemm_sg.comp", 4, sizeof(GemmPush), {sg, 1, 1, kSgRows, kSgCols, sg})
+                        : &device.pipeline("gemm.comp", 4, sizeof(GemmPush), {16, 4, 1, kTile, kTile});
+}
 
 Shape Gemm::output_shape(const Shape& a, const Shape& b) const {
   check_shape(a.rank() == 2 && b.rank() == 2, "Gemm", "A and B must be 2-D, got " + a.str() + " and " + b.str());
@@ -51,8 +65,14 @@ void Gemm::record(Sequence& seq, const Tensor& a, const Tensor& b, const Tensor*
     g.scm = cm == 1 ? 0 : to_i32(cn, "ldc");
   }
   const Buffer& cb = c ? c->buffer() : y.buffer();  // unused binding when there is no C
-  seq.dispatch(*pipeline_, {&a.buffer(), &b.buffer(), &cb, &y.buffer()}, &g, sizeof(g),
-               groups_for((N + kTile - 1) / kTile, 16), groups_for((M + kTile - 1) / kTile, 4), 1);
+  if (subgroup_) {
+    const uint32_t sg = pipeline_->local_size[0];
+    seq.dispatch(*pipeline_, {&a.buffer(), &b.buffer(), &cb, &y.buffer()}, &g, sizeof(g),
+                 groups_for((N + kSgCols - 1) / kSgCols, sg), groups_for(M, kSgRows), 1);
+  } else {
+    seq.dispatch(*pipeline_, {&a.buffer(), &b.buffer(), &cb, &y.buffer()}, &g, sizeof(g),
+                 groups_for((N + kTile - 1) / kTile, 16), groups_for((M + kTile - 1) / kTile, 4), 1);
+  }
 }
 
 FullyConnected::FullyConnected(Device& device, int in, int out, const std::vector<float>& weight,

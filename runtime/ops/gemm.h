@@ -24,7 +24,8 @@ class Gemm {
 
  private:
   GemmParams p_;
-  const ComputePipeline* pipeline_;
+  bool subgroup_ = false;  // shaders/gemm_sg.comp instead of gemm.comp
+  const ComputePipeline* pipeline_ = nullptr;
 };
 
 // Fully connected layer over N x in (or N x in x 1 x 1): y = x W^T + b, weights [out, in] held on the device.

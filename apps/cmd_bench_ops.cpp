@@ -1,0 +1,129 @@
+// dpod bench ops: the layers and a whole ResNet-18 on the chosen Vulkan device, each next to Eigen on the CPU
+// doing the same arithmetic in the same run (ratio = Eigen ms / dpod ms; > 1 means dpod is faster).
+#include <Eigen/Core>
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "bench_util.h"
+#include "cli.h"
+#include "runtime/architectures.h"
+#include "runtime/cpu_baseline.h"
+#include "runtime/network.h"
+#include "runtime/ops/conv2d.h"
+#include "runtime/ops/gemm.h"
+
+using namespace dpod;
+
+namespace {
+
+std::vector<float> randoms(size_t n, uint32_t seed) {
+  std::vector<float> v(n);
+  uint32_t s = seed;
+  for (auto& x : v) {
+    s = s * 1664525u + 1013904223u;
+    x = static_cast<float>((s >> 8) & 0xffff) / 32768.0f - 1.0f;
+  }
+  return v;
+}
+
+double max_rel_diff(const std::vector<float>& a, const std::vector<float>& b) {
+  double scale = 1e-6, worst = 0;
+  for (float x : b) scale = std::max(scale, static_cast<double>(std::abs(x)));
+  for (size_t i = 0; i < a.size() && i < b.size(); ++i) worst = std::max(worst, std::abs(double(a[i]) - b[i]));
+  return a.size() == b.size() ? worst / scale : INFINITY;
+}
+
+struct Row {
+  std::string name;
+  double flops, dpod_ms, cpu_ms, diff;
+};
+
+Row bench_conv(vk::Device& dev, const std::string& name, int C, int K, int k, int H, int W, int repeats) {
+  const int pad = k / 2;
+  auto x = randoms(static_cast<size_t>(C) * H * W, 1), w = randoms(static_cast<size_t>(K) * C * k * k, 2);
+  std::vector<float> b(K, 0.1f);
+  vk::ops::Conv2d conv(dev, vk::ops::Conv2dParams{C, K, k, k, 1, 1, pad, pad, pad, pad}, w, b);
+  vk::Tensor xt(dev, {1, C, H, W});
+  xt.upload(x);
+  vk::Tensor yt(dev, conv.output_shape(xt.shape()));
+  vk::Sequence seq(dev);
+  conv.record(seq, xt, yt);
+  double gpu = bench::median_ms([&] { seq.submit(); }, repeats);
+  net::CpuTensor cx{{1, C, H, W}, x}, cy;
+  std::vector<float> col;
+  double cpu = bench::median_ms([&] { net::cpu_conv2d(cx, w, b, K, k, 1, pad, cy, col); }, repeats);
+  return {name, conv.flops(xt.shape()), gpu, cpu, max_rel_diff(yt.download(), cy.data)};
+}
+
+Row bench_gemm(vk::Device& dev, int n, int repeats) {
+  auto a = randoms(static_cast<size_t>(n) * n, 3), b = randoms(static_cast<size_t>(n) * n, 4);
+  vk::ops::Gemm g(dev, {});
+  vk::Tensor at(dev, {n, n}), bt(dev, {n, n}), yt(dev, {n, n});
+  at.upload(a);
+  bt.upload(b);
+  vk::Sequence seq(dev);
+  g.record(seq, at, bt, nullptr, yt);
+  double gpu = bench::median_ms([&] { seq.submit(); }, repeats);
+  std::vector<float> c(static_cast<size_t>(n) * n);
+  double cpu = bench::median_ms([&] { net::cpu_gemm(a.data(), b.data(), c.data(), n, n, n); }, repeats);
+  std::string name = "GEMM " + std::to_string(n) + "x" + std::to_string(n) + "x" + std::to_string(n);
+  return {name, vk::ops::Gemm::flops(n, n, n), gpu, cpu, max_rel_diff(yt.download(), c)};
+}
+
+Row bench_resnet(vk::Device& dev, int repeats) {
+  net::Description d = net::resnet18(1000, 224, 224, 7);
+  net::Network n(dev, d);
+  auto x = randoms(3 * 224 * 224, 5);
+  vk::Tensor xt(dev, {1, 3, 224, 224});
+  xt.upload(x);
+  std::vector<float> out;
+  double gpu = bench::median_ms([&] { n.forward(xt); }, repeats);
+  out = n.forward(xt)[0]->download();
+  net::CpuNetwork cpu_net(d);
+  net::CpuTensor cx{{1, 3, 224, 224}, x};
+  std::vector<net::CpuTensor> cy;
+  double cpu = bench::median_ms([&] { cy = cpu_net.forward(cx); }, repeats);
+  return {"ResNet-18 forward 1x3x224x224", n.flops(xt.shape()), gpu, cpu, max_rel_diff(out, cy[0].data)};
+}
+
+}  // namespace
+
+DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|gemm|resnet] [--json FILE]",
+             "Layer and ResNet-18 speed on the Vulkan device against Eigen on the CPU",
+             [](const cli::Args& a) {
+               a.allow_only({"device", "repeats", "threads", "only", "json"});
+               const int repeats = static_cast<int>(a.integer("repeats", 5));
+               const int threads = static_cast<int>(a.integer("threads", 2));
+               if (repeats < 1 || threads < 1) throw cli::UsageError("--repeats and --threads must be >= 1");
+               Eigen::setNbThreads(threads);
+               vk::Device dev(a.str("device"));
+               const std::string only = a.str("only");
+               std::printf("device: %s (%s); CPU baseline: Eigen %d.%d.%d, %d threads; median of %d runs\n\n",
+                           dev.info().name.c_str(), dev.info().type.c_str(), EIGEN_WORLD_VERSION,
+                           EIGEN_MAJOR_VERSION, EIGEN_MINOR_VERSION, threads, repeats);
+               std::vector<Row> rows;
+               if (only.empty() || only == "conv3")
+                 rows.push_back(bench_conv(dev, "conv 3x3 64->64 @160x120", 64, 64, 3, 120, 160, repeats));
+               if (only.empty() || only == "conv1")
+                 rows.push_back(bench_conv(dev, "conv 1x1 64->256 @320x240", 64, 256, 1, 240, 320, repeats));
+               if (only.empty() || only == "gemm") rows.push_back(bench_gemm(dev, 1024, repeats));
+               if (only.empty() || only == "resnet") rows.push_back(bench_resnet(dev, repeats));
+               bench::Table t{{"case", "GFLOP", "dpod ms", "dpod GFLOP/s", "Eigen ms", "Eigen GFLOP/s",
+                               "ratio (Eigen/dpod)", "max rel diff"}};
+               nlohmann::json j = nlohmann::json::array();
+               for (const auto& r : rows) {
+                 t.rows.push_back({r.name, bench::fmt(r.flops / 1e9, 3), bench::fmt(r.dpod_ms),
+                                   bench::fmt(r.flops / r.dpod_ms / 1e6, 1), bench::fmt(r.cpu_ms),
+                                   bench::fmt(r.flops / r.cpu_ms / 1e6, 1), bench::fmt(r.cpu_ms / r.dpod_ms, 3),
+                                   bench::fmt(r.diff * 1e6, 2) + "e-6"});
+                 j.push_back({{"case", r.name}, {"gflop", r.flops / 1e9}, {"dpod_ms", r.dpod_ms}, {"eigen_ms", r.cpu_ms},
+                              {"ratio", r.cpu_ms / r.dpod_ms}, {"max_rel_diff", r.diff}});
+               }
+               t.print();
+               if (a.has("json")) {
+                 std::ofstream f(a.required("json"));
+                 f << nlohmann::json{{"device", dev.info().name}, {"rows", j}}.dump(2) << "\n";
+               }
+               return 0;
+             });

@@ -1,0 +1,24 @@
+// Network architectures built in code as Descriptions: ResNet-18 (the benchmark reference and the backbone
+// the DPOD networks are derived from). Weights are He-initialised from a seed unless loaded from a file.
+#pragma once
+#include <cstdint>
+#include <string>
+
+#include "runtime/network_file.h"
+
+namespace dpod::net {
+
+// Standard ResNet-18 (torchvision layout): conv 7x7/2, max pool, 4 stages of 2 basic blocks (64, 128, 256,
+// 512 channels), global average pooling, fully connected to `classes`. Input N x 3 x H x W.
+Description resnet18(int classes = 1000, int height = 224, int width = 224, uint32_t seed = 1);
+
+// Appends one ResNet basic block (conv3x3-bn-relu-conv3x3-bn + shortcut, relu) and returns its output.
+std::string basic_block(Builder& b, const std::string& x, int in_ch, int out_ch, int stride, uint32_t& seed,
+                        const std::string& prefix);
+
+// He-normal convolution weights (out x in x k x k) and identity-like batch-norm statistics.
+std::vector<float> he_weights(int out_ch, int in_ch, int k, uint32_t seed);
+std::string conv_bn(Builder& b, const std::string& x, int in_ch, int out_ch, int k, int stride, int pad, bool relu,
+                    uint32_t& seed, const std::string& name);
+
+}  // namespace dpod::net
