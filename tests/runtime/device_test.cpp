@@ -1,0 +1,81 @@
+// The device, buffers, tensors and sequences: selection errors, VK_CHECK's message, bounds checks.
+#include <gtest/gtest.h>
+
+#include "runtime/ops/elementwise.h"
+#include "runtime/sequence.h"
+#include "runtime/tensor.h"
+#include "test_device.h"
+
+using namespace dpod::vk;
+
+TEST(Device, ListsAtLeastOneUsableDevice) {
+  auto devs = list_devices();
+  ASSERT_FALSE(devs.empty());
+  bool usable = false;
+  for (const auto& d : devs) usable = usable || d.usable;
+  EXPECT_TRUE(usable);
+  EXPECT_GE(test_device().info().api_version, static_cast<uint32_t>(VK_API_VERSION_1_1));
+}
+
+TEST(Device, BadSelectorsGiveClearErrors) {
+  try {
+    Device d("999");
+    FAIL() << "device index 999 was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("only"), std::string::npos) << e.what();
+  }
+  try {
+    Device d("no-such-gpu-name");
+    FAIL() << "an unknown device name was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no-such-gpu-name"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Device, VkCheckNamesResultCallAndLocation) {
+  try {
+    VK_CHECK(VK_ERROR_OUT_OF_DEVICE_MEMORY);
+    FAIL();
+  } catch (const Error& e) {
+    std::string m = e.what();
+    EXPECT_NE(m.find("VK_ERROR_OUT_OF_DEVICE_MEMORY"), std::string::npos) << m;
+    EXPECT_NE(m.find("device_test.cpp"), std::string::npos) << m;
+    EXPECT_EQ(e.result, VK_ERROR_OUT_OF_DEVICE_MEMORY);
+  }
+}
+
+TEST(Tensor, RoundTripViewsAndBounds) {
+  auto& dev = test_device();
+  Tensor t(dev, {2, 3, 5, 7});
+  std::vector<float> v(t.numel());
+  for (size_t i = 0; i < v.size(); ++i) v[i] = static_cast<float>(i) * 0.5f - 3.0f;
+  t.upload(v);
+  EXPECT_EQ(t.download(), v);
+  Tensor flat = t.view({2, 105});
+  EXPECT_EQ(flat.download(), v);  // same storage
+  EXPECT_THROW(t.view({2, 104}), Error);
+  EXPECT_THROW(t.upload(std::vector<float>(10)), Error);
+  EXPECT_THROW(t.buffer().write(v.data(), 4, t.buffer().size()), Error);
+  EXPECT_THROW(Tensor(dev, {1 << 20, 1 << 20}), Error);  // larger than any storage buffer range
+}
+
+TEST(Sequence, RecordsOnceSubmitsMany) {
+  auto& dev = test_device();
+  Tensor a(dev, {1, 1, 1, 9}), b(dev, {1, 1, 1, 9});
+  a.upload(std::vector<float>{-4, -3, -2, -1, 0, 1, 2, 3, 4});
+  Sequence s(dev);
+  ops::Add add(dev);
+  add.record(s, a, a, b);  // b = 2a
+  add.record(s, b, a, a);  // a = 3a
+  EXPECT_EQ(s.dispatch_count(), 2u);
+  s.submit();
+  s.submit();  // the same commands again: a = 9 * original
+  auto r = a.download();
+  EXPECT_FLOAT_EQ(r[0], -36.0f);
+  EXPECT_FLOAT_EQ(r[8], 36.0f);
+  EXPECT_THROW(add.record(s, a, a, b), Error);  // recording after submit needs reset()
+  s.reset();
+  add.record(s, a, a, b);
+  s.submit();
+  EXPECT_FLOAT_EQ(b.download()[8], 72.0f);
+}
