@@ -71,6 +71,24 @@ Row bench_gemm(vk::Device& dev, int n, int repeats) {
   return {name, vk::ops::Gemm::flops(n, n, n), gpu, cpu, max_rel_diff(yt.download(), c)};
 }
 
+void print_profile(vk::Device& dev) {
+  net::Network n(dev, net::resnet18(1000, 224, 224, 7));
+  vk::Tensor xt(dev, {1, 3, 224, 224});
+  xt.upload(randoms(3 * 224 * 224, 5));
+  n.forward(xt);  // warm-up: first-touch of every buffer
+  auto prof = n.profile(xt);
+  bench::Table t{{"layer", "type", "output", "ms", "GFLOP/s"}};
+  double total = 0;
+  for (const auto& l : prof) {
+    total += l.ms;
+    t.rows.push_back({l.name, l.type, l.output_shape, bench::fmt(l.ms, 3),
+                      l.flops > 0 ? bench::fmt(l.flops / l.ms / 1e6, 1) : "-"});
+  }
+  t.rows.push_back({"total", "", "", bench::fmt(total, 2), ""});
+  std::printf("\nResNet-18 per layer (device timestamps):\n");
+  t.print();
+}
+
 Row bench_resnet(vk::Device& dev, int repeats) {
   net::Description d = net::resnet18(1000, 224, 224, 7);
   net::Network n(dev, d);
@@ -89,10 +107,10 @@ Row bench_resnet(vk::Device& dev, int repeats) {
 
 }  // namespace
 
-DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|gemm|resnet] [--json FILE]",
+DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|gemm|resnet] [--profile] [--json FILE]",
              "Layer and ResNet-18 speed on the Vulkan device against Eigen on the CPU",
              [](const cli::Args& a) {
-               a.allow_only({"device", "repeats", "threads", "only", "json"});
+               a.allow_only({"device", "repeats", "threads", "only", "json", "profile"});
                const int repeats = static_cast<int>(a.integer("repeats", 5));
                const int threads = static_cast<int>(a.integer("threads", 2));
                if (repeats < 1 || threads < 1) throw cli::UsageError("--repeats and --threads must be >= 1");
@@ -121,6 +139,7 @@ DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv
                               {"ratio", r.cpu_ms / r.dpod_ms}, {"max_rel_diff", r.diff}});
                }
                t.print();
+               if (a.has("profile")) print_profile(dev);
                if (a.has("json")) {
                  std::ofstream f(a.required("json"));
                  f << nlohmann::json{{"device", dev.info().name}, {"rows", j}}.dump(2) << "\n";

@@ -324,6 +324,30 @@ const std::vector<Tensor*>& Network::forward(const Tensor& input) {
   return p.outputs;
 }
 
+std::vector<Network::LayerTime> Network::profile(const Tensor& input) {
+  Plan& p = plan_for(input.shape());
+  Sequence seq(device_);
+  seq.enable_timestamps(static_cast<uint32_t>(steps_.size() * 8 + 16));
+  std::vector<size_t> ends;
+  for (size_t i = 0; i < steps_.size(); ++i) {
+    std::vector<const Tensor*> in;
+    for (int k : steps_[i]->inputs) in.push_back(k < 0 ? &input : &p.tensors[k]);
+    steps_[i]->record(seq, in, p.tensors[i]);
+    ends.push_back(seq.dispatch_count());
+  }
+  seq.submit();
+  auto t = seq.timings();
+  std::vector<LayerTime> out;
+  size_t d = 0;
+  for (size_t i = 0; i < steps_.size(); ++i) {
+    LayerTime lt{steps_[i]->name, steps_[i]->type, p.tensors[i].shape().str(), 0,
+                 steps_[i]->flops_per_output * p.tensors[i].numel()};
+    for (; d < ends[i] && d < t.size(); ++d) lt.ms += t[d].second;
+    out.push_back(lt);
+  }
+  return out;
+}
+
 std::vector<Shape> Network::output_shapes(const Shape& input) {
   Plan& p = plan_for(input);
   std::vector<Shape> out;

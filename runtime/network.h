@@ -29,6 +29,13 @@ class Network {
   // Multiply-adds x 2 of the convolution and fully connected layers for an input shape.
   double flops(const vk::Shape& input);
   size_t layer_count() const;  // after folding and fusion
+
+  // Per-layer device time for one forward pass (timestamps around every dispatch).
+  struct LayerTime {
+    std::string name, type, output_shape;
+    double ms = 0, flops = 0;
+  };
+  std::vector<LayerTime> profile(const vk::Tensor& input);
   size_t folded_count() const { return folded_; }
   const Description& description() const { return desc_; }
 

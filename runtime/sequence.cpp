@@ -15,6 +15,7 @@ Sequence::Sequence(Device& device) : device_(device) {
 }
 
 Sequence::~Sequence() {
+  if (queries_) vkDestroyQueryPool(device_.handle(), queries_, nullptr);
   for (auto p : pools_) vkDestroyDescriptorPool(device_.handle(), p, nullptr);
   vkFreeCommandBuffers(device_.handle(), device_.command_pool(), 1, &cmd_);
 }
@@ -24,7 +25,30 @@ void Sequence::begin_if_needed() {
   if (recording_) return;
   VkCommandBufferBeginInfo bi{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
   VK_CHECK(vkBeginCommandBuffer(cmd_, &bi));
+  if (queries_) vkCmdResetQueryPool(cmd_, queries_, 0, max_queries_);
   recording_ = true;
+}
+
+void Sequence::enable_timestamps(uint32_t max_dispatches) {
+  if (recording_ || ended_) throw Error("Sequence::enable_timestamps must come before recording");
+  if (!device_.limits().timestampComputeAndGraphics) throw Error("this Vulkan device has no timestamps");
+  if (queries_) vkDestroyQueryPool(device_.handle(), queries_, nullptr);
+  VkQueryPoolCreateInfo ci{VK_STRUCTURE_TYPE_QUERY_POOL_CREATE_INFO};
+  ci.queryType = VK_QUERY_TYPE_TIMESTAMP;
+  ci.queryCount = 2 * max_dispatches;
+  VK_CHECK(vkCreateQueryPool(device_.handle(), &ci, nullptr, &queries_));
+  max_queries_ = ci.queryCount;
+}
+
+std::vector<std::pair<std::string, double>> Sequence::timings() const {
+  std::vector<std::pair<std::string, double>> out;
+  if (!queries_ || labels_.empty()) return out;
+  std::vector<uint64_t> t(2 * labels_.size());
+  VK_CHECK(vkGetQueryPoolResults(device_.handle(), queries_, 0, static_cast<uint32_t>(t.size()), t.size() * 8,
+                                 t.data(), 8, VK_QUERY_RESULT_64_BIT | VK_QUERY_RESULT_WAIT_BIT));
+  const double period_ms = device_.limits().timestampPeriod * 1e-6;
+  for (size_t i = 0; i < labels_.size(); ++i) out.emplace_back(labels_[i], (t[2 * i + 1] - t[2 * i]) * period_ms);
+  return out;
 }
 
 VkCommandBuffer Sequence::command_buffer() {
@@ -77,6 +101,8 @@ void Sequence::dispatch(const ComputePipeline& p, const std::vector<const Buffer
     throw Error(p.name + ": dispatch of " + std::to_string(gx) + "x" + std::to_string(gy) + "x" +
                 std::to_string(gz) + " workgroups exceeds the device limit");
   begin_if_needed();
+  const bool timed = queries_ && labels_.size() < max_queries_ / 2;
+  if (timed) vkCmdWriteTimestamp(cmd_, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, queries_, 2 * labels_.size());
   VkDescriptorSet set = allocate_set(p.set_layout, p.bindings);
   std::vector<VkDescriptorBufferInfo> infos(buffers.size());
   std::vector<VkWriteDescriptorSet> writes(buffers.size());
@@ -95,6 +121,10 @@ void Sequence::dispatch(const ComputePipeline& p, const std::vector<const Buffer
   vkCmdBindDescriptorSets(cmd_, VK_PIPELINE_BIND_POINT_COMPUTE, p.layout, 0, 1, &set, 0, nullptr);
   if (push_bytes) vkCmdPushConstants(cmd_, p.layout, VK_SHADER_STAGE_COMPUTE_BIT, 0, push_bytes, push);
   vkCmdDispatch(cmd_, gx, gy, gz);
+  if (timed) {
+    vkCmdWriteTimestamp(cmd_, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT, queries_, 2 * labels_.size() + 1);
+    labels_.push_back(p.name);
+  }
   barrier();
   ++dispatches_;
 }
@@ -142,6 +172,7 @@ void Sequence::reset() {
   recording_ = false;
   ended_ = false;
   dispatches_ = 0;
+  labels_.clear();
 }
 
 }  // namespace dpod::vk

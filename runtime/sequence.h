@@ -2,6 +2,8 @@
 // them once. A recorded sequence can be submitted again (a network's forward pass is recorded once per shape).
 #pragma once
 #include <initializer_list>
+#include <string>
+#include <utility>
 #include <vector>
 
 #include "runtime/buffer.h"
@@ -32,6 +34,11 @@ class Sequence {
   // Forgets everything recorded; the sequence can record anew.
   void reset();
   size_t dispatch_count() const { return dispatches_; }
+
+  // Profiling: with timestamps on (before recording), every dispatch is timed on the device; after a
+  // submit, timings() gives (shader name, ms) per dispatch in recording order.
+  void enable_timestamps(uint32_t max_dispatches = 4096);
+  std::vector<std::pair<std::string, double>> timings() const;
   Device& device() const { return device_; }
 
  private:
@@ -42,6 +49,9 @@ class Sequence {
   VkCommandBuffer cmd_ = VK_NULL_HANDLE;
   std::vector<VkDescriptorPool> pools_;
   uint32_t sets_in_pool_ = 0;
+  VkQueryPool queries_ = VK_NULL_HANDLE;
+  uint32_t max_queries_ = 0;
+  std::vector<std::string> labels_;
   bool recording_ = false;
   bool ended_ = false;
   size_t dispatches_ = 0;

@@ -1,6 +1,6 @@
 #version 450
 // Elementwise a + b with NumPy broadcasting over up to 6 axes (strides of 0 on broadcast axes), optional
-// fused ReLU (the residual connection of a ResNet block).
+// fused ReLU (the residual connection of a ResNet block). rank 0 marks equal shapes (plain elementwise).
 layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
 layout(std430, binding = 0) readonly buffer A { float a[]; };
 layout(std430, binding = 1) readonly buffer B { float b[]; };
@@ -15,6 +15,11 @@ layout(push_constant) uniform Params {
 void main() {
   int i = int(gl_GlobalInvocationID.x);
   if (i >= p.total) return;
+  if (p.rank == 0) {  // same shapes: no index arithmetic (integer division is slow on SIMD CPUs)
+    float r = a[i] + b[i];
+    y[i] = p.relu != 0 ? max(r, 0.0) : r;
+    return;
+  }
   int rem = i, ia = 0, ib = 0;
   for (int d = p.rank - 1; d >= 0; --d) {
     int c = rem % p.dims[d];

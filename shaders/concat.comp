@@ -6,11 +6,9 @@ layout(std430, binding = 0) readonly buffer Input { float x[]; };
 layout(std430, binding = 1) writeonly buffer Output { float y[]; };
 layout(push_constant) uniform Params { int outer, axis_in, axis_out, offset, inner; } p;
 
+// Dispatched as (inner, axis_in, outer): no integer division per lane.
 void main() {
-  int i = int(gl_GlobalInvocationID.x);
-  int per = p.axis_in * p.inner;
-  if (i >= p.outer * per) return;
-  int o = i / per;
-  int r = i - o * per;
-  y[o * p.axis_out * p.inner + p.offset * p.inner + r] = x[i];
+  int r = int(gl_GlobalInvocationID.x), a = int(gl_GlobalInvocationID.y), o = int(gl_GlobalInvocationID.z);
+  if (r >= p.inner || a >= p.axis_in || o >= p.outer) return;
+  y[(o * p.axis_out + p.offset + a) * p.inner + r] = x[(o * p.axis_in + a) * p.inner + r];
 }

@@ -8,12 +8,11 @@ layout(push_constant) uniform Params {
   int kh, kw, sh, sw, ph, pw, dh, dw;
 } p;
 
+// Dispatched as (x, y, n*c) so that no lane divides integers (slow on SIMD CPUs such as lavapipe).
 void main() {
-  int i = int(gl_GlobalInvocationID.x);
-  if (i >= p.NC * p.OH * p.OW) return;
-  int ox = i % p.OW;
-  int oy = (i / p.OW) % p.OH;
-  int nc = i / (p.OW * p.OH);
+  int ox = int(gl_GlobalInvocationID.x), oy = int(gl_GlobalInvocationID.y), nc = int(gl_GlobalInvocationID.z);
+  if (ox >= p.OW || oy >= p.OH || nc >= p.NC) return;
+  int i = (nc * p.OH + oy) * p.OW + ox;
   int base = nc * p.H * p.W;
   float m = -3.402823466e38;
   bool any = false;

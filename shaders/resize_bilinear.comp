@@ -6,12 +6,11 @@ layout(std430, binding = 0) readonly buffer Input { float x[]; };
 layout(std430, binding = 1) writeonly buffer Output { float y[]; };
 layout(push_constant) uniform Params { int NC, H, W, OH, OW; float scale_h, scale_w; } p;
 
+// Dispatched as (x, y, n*c): no integer division per lane.
 void main() {
-  int i = int(gl_GlobalInvocationID.x);
-  if (i >= p.NC * p.OH * p.OW) return;
-  int ox = i % p.OW;
-  int oy = (i / p.OW) % p.OH;
-  int nc = i / (p.OW * p.OH);
+  int ox = int(gl_GlobalInvocationID.x), oy = int(gl_GlobalInvocationID.y), nc = int(gl_GlobalInvocationID.z);
+  if (ox >= p.OW || oy >= p.OH || nc >= p.NC) return;
+  int i = (nc * p.OH + oy) * p.OW + ox;
   float fy = (float(oy) + 0.5) / p.scale_h - 0.5;
   float fx = (float(ox) + 0.5) / p.scale_w - 0.5;
   float y0f = floor(fy), x0f = floor(fx);

@@ -61,6 +61,7 @@ void Add::record(Sequence& seq, const Tensor& a, const Tensor& b, Tensor& out) c
   for (size_t i = 0; i < o.rank(); ++i) p.dims[i] = static_cast<int32_t>(o.dims[i]);
   strides(a.shape(), p.astride);
   strides(b.shape(), p.bstride);
+  if (a.numel() == o.numel() && b.numel() == o.numel()) p.rank = 0;  // no broadcasting: the fast path
   seq.dispatch(*pipeline_, {&a.buffer(), &b.buffer(), &out.buffer()}, &p, sizeof(p), groups_for(p.total));
 }
 

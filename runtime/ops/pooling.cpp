@@ -17,7 +17,7 @@ int64_t pooled_size(int64_t in, int pad0, int pad1, int k, int s, int d, bool ce
 }  // namespace
 
 MaxPool2d::MaxPool2d(Device& device, const MaxPoolParams& p)
-    : p_(p), pipeline_(&device.pipeline("maxpool.comp", 2, sizeof(PoolPush), {kLocal1D, 1, 1})) {
+    : p_(p), pipeline_(&device.pipeline("maxpool.comp", 2, sizeof(PoolPush), {8, 8, 1})) {
   check_shape(p.kernel_h > 0 && p.kernel_w > 0 && p.stride_h > 0 && p.stride_w > 0 && p.dilation_h > 0 &&
                   p.dilation_w > 0,
               "MaxPool2d", "kernel, stride and dilation must be > 0");
@@ -38,7 +38,8 @@ void MaxPool2d::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   PoolPush p{to_i32(in.shape().n() * in.shape().c(), "NC"), to_i32(in.shape().h(), "H"),
              to_i32(in.shape().w(), "W"), to_i32(o.h(), "OH"), to_i32(o.w(), "OW"), p_.kernel_h, p_.kernel_w,
              p_.stride_h, p_.stride_w, p_.pad_top, p_.pad_left, p_.dilation_h, p_.dilation_w};
-  seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, &p, sizeof(p), groups_for(o.numel()));
+  seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, &p, sizeof(p), groups_for(o.w(), 8), groups_for(o.h(), 8),
+               static_cast<uint32_t>(p.NC));
 }
 
 GlobalAvgPool::GlobalAvgPool(Device& device)

@@ -27,7 +27,7 @@ struct ResizePush {
 }  // namespace
 
 ResizeBilinear::ResizeBilinear(Device& device, float sh, float sw)
-    : sh_(sh), sw_(sw), pipeline_(&device.pipeline("resize_bilinear.comp", 2, sizeof(ResizePush), {kLocal1D, 1, 1})) {
+    : sh_(sh), sw_(sw), pipeline_(&device.pipeline("resize_bilinear.comp", 2, sizeof(ResizePush), {8, 8, 1})) {
   check_shape(sh > 0 && sw > 0 && std::isfinite(sh) && std::isfinite(sw), "ResizeBilinear", "scales must be > 0");
 }
 
@@ -45,7 +45,8 @@ void ResizeBilinear::record(Sequence& seq, const Tensor& in, Tensor& out) const 
   const Shape& s = in.shape();
   ResizePush p{to_i32(s.numel() / std::max<int64_t>(s.h() * s.w(), 1), "NC"), to_i32(s.h(), "H"),
                to_i32(s.w(), "W"), to_i32(o.h(), "OH"), to_i32(o.w(), "OW"), sh_, sw_};
-  seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, &p, sizeof(p), groups_for(o.numel()));
+  seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, &p, sizeof(p), groups_for(o.w(), 8), groups_for(o.h(), 8),
+               static_cast<uint32_t>(p.NC));
 }
 
 Concat::Concat(Device& device, int axis)
@@ -76,7 +77,8 @@ void Concat::record(Sequence& seq, const std::vector<const Tensor*>& in, Tensor&
     AxisSplit sp = split_at(t->shape(), a);
     int32_t p[5] = {to_i32(sp.outer, "outer"), to_i32(sp.axis, "axis"), to_i32(o.dims[a], "axis"),
                     to_i32(offset, "offset"), to_i32(sp.inner, "inner")};
-    seq.dispatch(*pipeline_, {&t->buffer(), &out.buffer()}, p, sizeof(p), groups_for(t->numel()));
+    seq.dispatch(*pipeline_, {&t->buffer(), &out.buffer()}, p, sizeof(p), groups_for(sp.inner),
+                 static_cast<uint32_t>(sp.axis), static_cast<uint32_t>(sp.outer));
     offset += sp.axis;
   }
 }
