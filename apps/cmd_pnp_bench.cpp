@@ -204,13 +204,15 @@ int bench_pnp(const dpod::cli::Args& a) {
       "LineMOD camera (fx 572), %.0f mm object at %.0f mm; %d scenes per size, median ms per pose.\n"
       "success = ADD < 10%% of the diameter; errors are medians over the scenes.\n\n",
       iterations, threshold, 100 * outliers, noise, diameter, distance, repeats);
-  std::printf("%7s  %-22s %9s %11s %10s %9s %10s\n", "points", "method", "ms/pose", "rot err deg", "t err mm",
+  std::printf("%7s  %-24s %9s %11s %10s %9s %10s\n", "points", "method", "ms/pose", "rot err deg", "t err mm",
               "success", "ms / dpod");
   struct Method {
     std::string name;
-    int flags;  // -1: dpod
+    int flags;  // -1: dpod; -2: dpod refining like OpenCV, once on the 1 px inliers (what the wider
+                // refinement set buys)
   };
   const std::vector<Method> methods = {{"dpod (P3P + LM)", -1},
+                                       {"dpod, LM on 1px inliers", -2},
                                        {"OpenCV AP3P", cv::SOLVEPNP_AP3P},
                                        {"OpenCV EPnP", cv::SOLVEPNP_EPNP},
                                        {"OpenCV ITERATIVE", cv::SOLVEPNP_ITERATIVE}};
@@ -234,7 +236,9 @@ int bench_pnp(const dpod::cli::Args& a) {
       int success = 0;
       auto run = [&](int r) {
         if (m.flags < 0) {
-          const auto res = ransac_pnp(scenes[r].correspondences, scenes[r].K, opt);
+          RansacPnpOptions o = opt;
+          if (m.flags == -2) o.refine_threshold_factor = 1, o.refine_rounds = 1;
+          const auto res = ransac_pnp(scenes[r].correspondences, scenes[r].K, o);
           return res ? Estimate{true, res->R, res->t} : Estimate{};
         }
         return run_opencv(cv_in[r], m.flags, iterations, threshold);
@@ -255,9 +259,9 @@ int bench_pnp(const dpod::cli::Args& a) {
         success += correct_at(add_error(e.R, e.t, s.R, s.t, s.model), diameter);
       }
       const double t = median(ms);
-      if (m.flags < 0) dpod_ms = t;
+      if (m.flags == -1) dpod_ms = t;
       Row row{n, m.name, t, median(rot), median(trans), 100.0 * success / repeats, t / dpod_ms};
-      std::printf("%7d  %-22s %9.3f %11.3f %10.2f %8.0f%% %9.1fx\n", row.points, row.method.c_str(), row.ms,
+      std::printf("%7d  %-24s %9.3f %11.3f %10.2f %8.0f%% %9.1fx\n", row.points, row.method.c_str(), row.ms,
                   row.rot_deg, row.trans_mm, row.success, row.ratio);
       rows.push_back({{"points", n},
                       {"method", m.name},

@@ -268,8 +268,23 @@ int solve_p3p(const std::array<Eigen::Vector3d, 3>& bearings, const std::array<E
     if (!(u > 0)) continue;
     const double den = 1 + v * v - 2 * v * cb;  // |j1 - v j3|^2 > 0
     if (!(den > 0)) continue;
-    const double s1 = std::sqrt(b2 / den);
-    const Eigen::Vector3d P1 = s1 * j1, P2 = (u * s1) * j2, P3 = (v * s1) * j3;
+    Eigen::Vector3d d(std::sqrt(b2 / den), 0, 0);  // distances s1, s2, s3 along the rays
+    d.y() = u * d.x();
+    d.z() = v * d.x();
+    // A Gauss-Newton step on the three distance equations: where s1 ~ s3 the quartic's root is
+    // ill-conditioned (0.5% of random samples came out 1e-3..4e-2 deg off); one step restores ~1e-9 deg.
+    {
+      const Eigen::Vector3d F(d.x() * d.x() + d.y() * d.y() - 2 * d.x() * d.y() * cg - c2,
+                              d.x() * d.x() + d.z() * d.z() - 2 * d.x() * d.z() * cb - b2,
+                              d.y() * d.y() + d.z() * d.z() - 2 * d.y() * d.z() * ca - a2);
+      Eigen::Matrix3d Jd;
+      Jd << 2 * (d.x() - d.y() * cg), 2 * (d.y() - d.x() * cg), 0, 2 * (d.x() - d.z() * cb), 0,
+          2 * (d.z() - d.x() * cb), 0, 2 * (d.y() - d.z() * ca), 2 * (d.z() - d.y() * ca);
+      const Eigen::Vector3d step = Jd.inverse() * F;  // closed-form 3x3 inverse: cheaper than a pivoted LU
+      if (step.allFinite()) d -= step;
+    }
+    if (!(d.minCoeff() > 0)) continue;
+    const Eigen::Vector3d P1 = d.x() * j1, P2 = d.y() * j2, P3 = d.z() * j3;
     const Eigen::Vector3d f12 = P2 - P1, f13 = P3 - P1;
     Eigen::Matrix3d Fc;
     Fc.col(0) = f12.normalized();
