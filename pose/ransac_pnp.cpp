@@ -16,6 +16,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <stdexcept>
 
 namespace dpod::pose {
 namespace {
@@ -412,7 +413,9 @@ double refine_pose_lm(const Correspondences& c, const std::vector<uint8_t>& mask
 std::optional<PnpResult> ransac_pnp(const Correspondences& c, const Eigen::Matrix3d& K,
                                     const RansacPnpOptions& opt) {
   const int N = int(c.size());
-  if (N < 4 || int(c.points.size()) != N || opt.iterations <= 0) return std::nullopt;
+  if (c.points.size() != c.pixels.size())
+    throw std::invalid_argument("ransac_pnp: pixels and points differ in length");
+  if (N < 4 || opt.iterations <= 0) return std::nullopt;
   const Intrinsics in(K);
   const double thr2 = opt.threshold_px * opt.threshold_px;
   // Reused across calls: fresh pages cost more than the scoring itself on these machines.

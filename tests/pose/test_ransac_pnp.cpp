@@ -120,6 +120,9 @@ TEST(RansacPnp, TooFewPointsGiveNoPose) {
   EXPECT_FALSE(ransac_pnp(s.correspondences, s.K).has_value());
   Correspondences empty;
   EXPECT_FALSE(ransac_pnp(empty, s.K).has_value());
+  Correspondences broken = make_synthetic_scene({}).correspondences;
+  broken.points.pop_back();
+  EXPECT_THROW(ransac_pnp(broken, s.K), std::invalid_argument);
 }
 
 TEST(RansacPnp, CollinearModelPointsGiveNoPose) {
