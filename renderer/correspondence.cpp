@@ -138,19 +138,24 @@ CorrespondenceModel make_correspondence_model(const Mesh& in, Projection project
     return cm;
   }
 
-  // Seam: a triangle whose vertices' u differ by more than half a turn crosses u = 0; its vertices with
-  // small u get a duplicate with u + 1, so the triangle spans [~0.99, ~1.01] instead of the whole circle.
+  // Seam: each triangle's u values are unwrapped so that they span the shortest arc of the circle, i.e. the
+  // cut goes through the largest gap between them; vertices moved past u = 1 get a duplicate with u + 1, so a
+  // triangle crossing u = 0 spans [~0.99, ~1.01] instead of the whole turn. Triangles around a pole keep a
+  // wide span (azimuth is undefined there); they are tiny.
   std::vector<int64_t> duplicate(n, -1);
   for (size_t t = 0; t + 2 < m.indices.size(); t += 3) {
-    float umin = 2, umax = -1;
-    for (int k = 0; k < 3; ++k) {
-      float u = m.correspondence[m.indices[t + k]].x();
-      umin = std::min(umin, u), umax = std::max(umax, u);
-    }
-    if (umax - umin <= 0.5f) continue;
-    for (int k = 0; k < 3; ++k) {
-      uint32_t i = m.indices[t + k];
-      if (m.correspondence[i].x() >= 0.5f) continue;
+    int order[3] = {0, 1, 2};
+    float u[3];
+    for (int k = 0; k < 3; ++k) u[k] = m.correspondence[m.indices[t + k]].x();
+    std::sort(order, order + 3, [&](int a, int b) { return u[a] < u[b]; });
+    const float g01 = u[order[1]] - u[order[0]], g12 = u[order[2]] - u[order[1]];
+    const float g20 = u[order[0]] + 1.f - u[order[2]];
+    int lift = 0;  // how many of the smallest u move up by one turn
+    if (g01 >= g12 && g01 >= g20) lift = 1;
+    else if (g12 >= g01 && g12 >= g20) lift = 2;
+    for (int j = 0; j < lift; ++j) {
+      const int k = order[j];
+      const uint32_t i = m.indices[t + k];
       if (duplicate[i] < 0) {
         duplicate[i] = int64_t(m.positions.size());
         m.positions.push_back(m.positions[i]);

@@ -1,5 +1,6 @@
 #include "renderer/renderer.h"
 
+#include <Eigen/Geometry>
 #include <chrono>
 #include <cstring>
 #include <opencv2/imgproc.hpp>
@@ -90,6 +91,19 @@ Eigen::Matrix4d Camera::clip_from_camera() const {
   P(2, 2) = f / (f - n), P(2, 3) = -n * f / (f - n);
   P(3, 2) = 1;
   return P;
+}
+
+Pose look_at(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, const Eigen::Vector3d& up) {
+  // Camera axes in model coordinates: z forward, y down (against `up`), x = y cross z (right).
+  const Eigen::Vector3d z = (target - eye).normalized();
+  Eigen::Vector3d y = -up + up.dot(z) * z;
+  if (y.norm() < 1e-9) y = z.unitOrthogonal();  // looking along `up`: any image orientation will do
+  y.normalize();
+  const Eigen::Vector3d x = y.cross(z);
+  Pose p;
+  p.R.row(0) = x.transpose(), p.R.row(1) = y.transpose(), p.R.row(2) = z.transpose();
+  p.t = -p.R * eye;
+  return p;
 }
 
 // ---- Device resources ------------------------------------------------------------------------------------

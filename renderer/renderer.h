@@ -49,6 +49,13 @@ struct Camera {
   Eigen::Matrix4d clip_from_camera() const;
 };
 
+// A model-to-camera pose looking from `eye` at `target` (model frame, mm) with `up` pointing up in the image.
+struct Pose {
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();
+};
+Pose look_at(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, const Eigen::Vector3d& up);
+
 struct Light {
   Eigen::Vector3f position = Eigen::Vector3f::Zero();  // camera frame, mm
   Eigen::Vector3f color = Eigen::Vector3f::Ones();

@@ -1,0 +1,174 @@
+// dpod gt-info: recomputes BOP's scene_gt_info.json for one scene by rendering the GT poses (see
+// renderer/bop_scene.h for the exact semantics), optionally writes mask/ and mask_visib/ PNGs, and compares
+// with the dataset's own scene_gt_info.json when there is one.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "cli.h"
+#include "pose/bop_io.h"
+#include "renderer/bop_scene.h"
+
+namespace fs = std::filesystem;
+using namespace dpod;
+
+namespace {
+
+int first_scene(const std::string& dataset) {
+  std::vector<int> ids;
+  const fs::path test = fs::path(dataset) / "test";
+  if (!fs::is_directory(test)) throw std::runtime_error(dataset + ": no test/ folder (is this a BOP dataset?)");
+  for (const auto& d : fs::directory_iterator(test))
+    if (d.is_directory()) try {
+        ids.push_back(std::stoi(d.path().filename().string()));
+      } catch (...) {
+      }
+  if (ids.empty()) throw std::runtime_error(test.string() + " has no scene folders");
+  return *std::min_element(ids.begin(), ids.end());
+}
+
+std::string entry_json(const render::GtInfoEntry& e) {
+  nlohmann::ordered_json j;
+  j["bbox_obj"] = {e.bbox_obj[0], e.bbox_obj[1], e.bbox_obj[2], e.bbox_obj[3]};
+  j["bbox_visib"] = {e.bbox_visib[0], e.bbox_visib[1], e.bbox_visib[2], e.bbox_visib[3]};
+  j["px_count_all"] = e.px_count_all;
+  j["px_count_valid"] = e.px_count_valid;
+  j["px_count_visib"] = e.px_count_visib;
+  j["visib_fract"] = e.visib_fract;
+  return j.dump();
+}
+
+struct Case {
+  int im_id, gt_idx, obj_id;
+  int ours_px, bop_px;
+  double px_rel;  // relative px_count_all difference
+  int side_px;    // worst bbox side difference
+  bool visib_agrees;  // px_count_visib within 2%: informational, BOP used the real depth
+};
+
+}  // namespace
+
+DPOD_COMMAND(
+    "gt-info", "--dataset DIR [--scene N] [--out FILE] [--masks] [--pixel-centres bop|opencv] [--device D]",
+    "Render BOP's scene_gt_info.json (and masks) from the GT poses and compare with the dataset's",
+    [](const cli::Args& a) {
+      a.allow_only({"dataset", "scene", "out", "masks", "pixel-centres", "device"});
+      const std::string dataset = a.required("dataset");
+      const int scene = int(a.integer("scene", -1) >= 0 ? a.integer("scene", -1) : first_scene(dataset));
+      const std::string centres = a.str("pixel-centres", "bop");
+      if (centres != "bop" && centres != "opencv")
+        throw cli::UsageError("--pixel-centres expects bop or opencv, got '" + centres + "'");
+      const bool masks = a.has("masks");
+      const std::string out = a.str("out");
+      if (masks && out.empty()) throw cli::UsageError("--masks writes next to --out FILE; give --out");
+      char sdir[16];
+      std::snprintf(sdir, sizeof sdir, "%06d", scene);
+      const fs::path scene_dir = fs::path(dataset) / "test" / sdir;
+      const auto gts = pose::read_scene_gt((scene_dir / "scene_gt.json").string());
+      const auto cams = pose::read_scene_camera((scene_dir / "scene_camera.json").string());
+      const auto cam_info = pose::read_camera((fs::path(dataset) / "camera.json").string());
+      std::map<int, std::vector<pose::GtInfo>> reference;
+      const fs::path ref_path = scene_dir / "scene_gt_info.json";
+      if (fs::exists(ref_path)) reference = pose::read_scene_gt_info(ref_path.string());
+      fs::path out_dir = out.empty() ? fs::path() : fs::path(out).parent_path();
+      if (!out_dir.empty()) fs::create_directories(out_dir);
+      std::ofstream out_file;
+      if (!out.empty()) {
+        out_file.open(out);  // opened now, so a bad path fails before the rendering
+        if (!out_file) throw std::runtime_error("cannot write " + out);
+      }
+      if (masks) {
+        fs::create_directories(out_dir / "mask");
+        fs::create_directories(out_dir / "mask_visib");
+      }
+
+      vk::Device dev(a.str("device"));
+      render::Renderer renderer(dev);
+      render::ModelCache models(renderer, (fs::path(dataset) / "models").string());
+      render::GtInfoOptions opt;
+      opt.masks = masks;
+      opt.bop_pixel_centres = centres == "bop";
+
+      std::string text = "{\n";
+      std::vector<Case> cases;
+      size_t done = 0, instances = 0;
+      const auto t0 = std::chrono::steady_clock::now();
+      for (const auto& [im_id, list] : gts) {
+        auto cit = cams.find(im_id);
+        if (cit == cams.end()) throw std::runtime_error("scene_camera.json has no entry for image " + std::to_string(im_id));
+        const render::Camera cam = render::Camera::from_K(cit->second.K, cam_info.width, cam_info.height);
+        const auto entries = render::compute_gt_info(renderer, models, cam, list, opt);
+        text += (done ? ",\n  \"" : "  \"") + std::to_string(im_id) + "\": [";
+        for (size_t i = 0; i < entries.size(); ++i) {
+          text += (i ? ", " : "") + entry_json(entries[i]);
+          if (masks) {
+            char name[32];
+            std::snprintf(name, sizeof name, "%06d_%06zu.png", im_id, i);
+            cv::imwrite((out_dir / "mask" / name).string(), entries[i].mask);
+            cv::imwrite((out_dir / "mask_visib" / name).string(), entries[i].mask_visib);
+          }
+          auto rit = reference.find(im_id);
+          if (rit == reference.end() || i >= rit->second.size()) continue;
+          const pose::GtInfo& r = rit->second[i];
+          if (r.bbox_obj[0] == -1 && r.bbox_obj[1] == -1 && r.bbox_obj[2] == -1 && r.bbox_obj[3] == -1) continue;
+          const int* b = entries[i].bbox_full;
+          const int side = std::max({std::abs(b[0] - r.bbox_obj[0]), std::abs(b[1] - r.bbox_obj[1]),
+                                     std::abs(b[0] + b[2] - r.bbox_obj[0] - r.bbox_obj[2]),
+                                     std::abs(b[1] + b[3] - r.bbox_obj[1] - r.bbox_obj[3])});
+          const double rel = std::abs(entries[i].px_count_all - r.px_count_all) / std::max(1.0, double(r.px_count_all));
+          const bool visib = std::abs(entries[i].px_count_visib - r.px_count_visib) <= 0.02 * r.px_count_visib;
+          cases.push_back({im_id, int(i), list[i].obj_id, entries[i].px_count_all, r.px_count_all, rel, side, visib});
+        }
+        text += "]";
+        ++done, instances += entries.size();
+        const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        std::fprintf(stderr, "\rgt-info scene %d: image %zu/%zu, %zu instances, %.1f s", scene, done, gts.size(),
+                     instances, s);
+        std::fflush(stderr);
+      }
+      std::fprintf(stderr, "\n");
+      text += "\n}\n";
+      if (!out.empty()) {
+        if (!(out_file << text) || !(out_file.flush())) throw std::runtime_error("cannot write " + out);
+        std::printf("wrote %s (%zu images, %zu instances)%s\n", out.c_str(), done, instances,
+                    masks ? " and mask/, mask_visib/" : "");
+      }
+      if (cases.empty()) {
+        std::printf("no reference scene_gt_info.json to compare with\n");
+        return 0;
+      }
+      size_t agree = 0, px_ok = 0, bbox_ok = 0;
+      for (const auto& c : cases) {
+        const bool p = c.px_rel <= 0.02, b = c.side_px <= 2;
+        px_ok += p, bbox_ok += b, agree += p && b;
+      }
+      const double n = double(cases.size());
+      std::printf("agreement with %s (%zu instances with a valid BOP bbox, pixel centres: %s):\n",
+                  ref_path.string().c_str(), cases.size(), centres.c_str());
+      std::printf("  px_count_all within 2%% and every bbox_obj side within 2 px: %.2f%% (%zu)\n", 100 * agree / n, agree);
+      std::printf("  px_count_all within 2%%: %.2f%%   bbox_obj sides within 2 px: %.2f%%\n", 100 * px_ok / n,
+                  100 * bbox_ok / n);
+      size_t visib_ok = 0;
+      for (const auto& c : cases) visib_ok += c.visib_agrees;
+      std::printf("  px_count_visib within 2%%: %.2f%% (informational: BOP's visibility used the real depth, which also "
+                  "sees occluders without a model, e.g. LM-O's benchvise)\n", 100 * visib_ok / n);
+      std::vector<double> rels;
+      for (const auto& c : cases) rels.push_back(c.px_rel);
+      std::sort(rels.begin(), rels.end());
+      std::printf("  px_count_all relative difference: median %.3f%%, 95th percentile %.3f%%, max %.3f%%\n",
+                  100 * rels[rels.size() / 2], 100 * rels[size_t(0.95 * (rels.size() - 1))], 100 * rels.back());
+      std::sort(cases.begin(), cases.end(), [](const Case& x, const Case& y) {
+        return std::max(x.px_rel / 0.02, x.side_px / 2.0) > std::max(y.px_rel / 0.02, y.side_px / 2.0);
+      });
+      std::printf("  worst cases:\n");
+      for (size_t i = 0; i < std::min<size_t>(5, cases.size()); ++i) {
+        const Case& c = cases[i];
+        std::printf("    im %d gt %d obj %d: px_count_all %d vs %d (%.2f%%), bbox side off by %d px\n", c.im_id, c.gt_idx,
+                    c.obj_id, c.ours_px, c.bop_px, 100 * c.px_rel, c.side_px);
+      }
+      return 0;
+    });
