@@ -63,7 +63,7 @@ std::vector<Region> decode_regions(const cv::Mat& mask, const cv::Mat& u, const 
     throw std::invalid_argument("decode_regions: connectivity must be 4 or 8");
   const std::vector<ClassBox> present =
       mask.type() == CV_8U ? classes_present<uint8_t>(mask) : classes_present<int32_t>(mask);
-  const double s = opt.pixel_scale;
+  const double s = opt.pixel_scale, c0 = opt.pixel_centre;
   std::vector<Region> regions;
   // Per-frame images reused across calls: on these machines fresh pages cost more than the labelling.
   thread_local cv::Mat binary, labels, stats, centroids;
@@ -98,9 +98,8 @@ std::vector<Region> decode_regions(const cv::Mat& mask, const cv::Mat& u, const 
             ++r.dropped;
             continue;
           }
-          const int fx = x + roi.x, fy = y + roi.y;
-          r.correspondences.add(Eigen::Vector2f(float((fx + 0.5) * s - 0.5), float((fy + 0.5) * s - 0.5)),
-                                *p);
+          const double px = (x + roi.x + 0.5) * s - 0.5 + c0, py = (y + roi.y + 0.5) * s - 0.5 + c0;
+          r.correspondences.add(Eigen::Vector2f(float(px), float(py)), *p);
         }
       }
       regions.push_back(std::move(r));

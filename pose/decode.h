@@ -19,8 +19,12 @@ struct DecodeOptions {
   int connectivity = 8;    // 4 or 8
   // Image pixels per map pixel, when the network's heads run at a lower resolution than the camera K
   // (e.g. 2 for 320x240 maps and a 640x480 K). Map pixel (x, y) covers image pixels whose centre is
-  // ((x + 0.5) s - 0.5, (y + 0.5) s - 0.5), which is where its correspondence is placed.
+  // ((x + 0.5) s - 0.5, (y + 0.5) s - 0.5) + pixel_centre, which is where its correspondence is placed.
   double pixel_scale = 1.0;
+  // Image coordinate of a pixel's centre, the convention the maps were rendered / trained with: 0 for
+  // OpenCV's (centre of pixel i at i, which K assumes in solvePnP), 0.5 for renderers that cast rays through
+  // i + 0.5 (BOP's). A mismatch is a half-pixel bias, about 0.7 mm sideways at 800 mm with LM-O's camera.
+  double pixel_centre = 0.0;
 };
 
 struct Region {

@@ -20,7 +20,9 @@ struct OracleInstance {
   Eigen::Matrix3d K;
   Eigen::Matrix3d R_gt;
   Eigen::Vector3d t_gt;
-  Correspondences correspondences;  // each visible pixel and the model point seen there
+  // Each visible pixel and the model point seen there. The pixel coordinate must be where its ray went
+  // through, in K's convention: a renderer casting rays through i + 0.5 passes i + 0.5, not i.
+  Correspondences correspondences;
 };
 
 // What the metrics need of an object: its evaluation points (BOP models_eval), diameter and symmetry.

@@ -81,6 +81,13 @@ TEST(Decode, TwoInstancesOfOneClassGiveTwoRegions) {
   ASSERT_EQ(half.size(), 2u);
   EXPECT_EQ(half[0].bbox.width, 2 * regions[0].bbox.width);
   EXPECT_FLOAT_EQ(half[0].correspondences.pixels[0].x(), 2 * regions[0].correspondences.pixels[0].x() + 0.5f);
+  // Maps rendered with pixel centres at i + 0.5 (BOP's renderers) shift every correspondence by half a pixel.
+  opt.pixel_scale = 1;
+  opt.pixel_centre = 0.5;
+  const std::vector<Region> bop = decode_regions(mask, U, V, tables, opt);
+  ASSERT_EQ(bop.size(), 2u);
+  EXPECT_EQ(bop[0].correspondences.pixels[3],
+            regions[0].correspondences.pixels[3] + Eigen::Vector2f(0.5f, 0.5f));
 }
 
 TEST(Decode, RejectsMismatchedInputs) {
