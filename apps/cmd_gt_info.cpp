@@ -48,6 +48,7 @@ struct Case {
   double px_rel;  // relative px_count_all difference
   int side_px;    // worst bbox side difference
   bool visib_agrees;  // px_count_visib within 2%: informational, BOP used the real depth
+  bool fract_agrees;  // visib_fract within 0.1
 };
 
 }  // namespace
@@ -121,7 +122,8 @@ DPOD_COMMAND(
                                      std::abs(b[1] + b[3] - r.bbox_obj[1] - r.bbox_obj[3])});
           const double rel = std::abs(entries[i].px_count_all - r.px_count_all) / std::max(1.0, double(r.px_count_all));
           const bool visib = std::abs(entries[i].px_count_visib - r.px_count_visib) <= 0.02 * r.px_count_visib;
-          cases.push_back({im_id, int(i), list[i].obj_id, entries[i].px_count_all, r.px_count_all, rel, side, visib});
+          const bool fract = std::abs(entries[i].visib_fract - r.visib_fract) <= 0.1;
+          cases.push_back({im_id, int(i), list[i].obj_id, entries[i].px_count_all, r.px_count_all, rel, side, visib, fract});
         }
         text += "]";
         ++done, instances += entries.size();
@@ -152,10 +154,11 @@ DPOD_COMMAND(
       std::printf("  px_count_all within 2%% and every bbox_obj side within 2 px: %.2f%% (%zu)\n", 100 * agree / n, agree);
       std::printf("  px_count_all within 2%%: %.2f%%   bbox_obj sides within 2 px: %.2f%%\n", 100 * px_ok / n,
                   100 * bbox_ok / n);
-      size_t visib_ok = 0;
-      for (const auto& c : cases) visib_ok += c.visib_agrees;
+      size_t visib_ok = 0, fract_ok = 0;
+      for (const auto& c : cases) visib_ok += c.visib_agrees, fract_ok += c.fract_agrees;
       std::printf("  px_count_visib within 2%%: %.2f%% (informational: BOP's visibility used the real depth, which also "
-                  "sees occluders without a model, e.g. LM-O's benchvise)\n", 100 * visib_ok / n);
+                  "sees occluders without a model, e.g. LM-O's benchvise, and drops pixels without depth)\n", 100 * visib_ok / n);
+      std::printf("  visib_fract within 0.1: %.2f%% (informational)\n", 100 * fract_ok / n);
       std::vector<double> rels;
       for (const auto& c : cases) rels.push_back(c.px_rel);
       std::sort(rels.begin(), rels.end());

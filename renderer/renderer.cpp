@@ -264,12 +264,14 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
       timestamp_ns_ = device.limits().timestampPeriod;
     }
   } catch (...) {
-    this->~Renderer();  // members are plain handles (destroyed when non-null) or RAII; safe on a partial build
+    release();  // a throwing constructor runs no destructor: free what was created so far
     throw;
   }
 }
 
-Renderer::~Renderer() {
+Renderer::~Renderer() { release(); }
+
+void Renderer::release() {
   VkDevice d = device_.handle();
   vkDeviceWaitIdle(d);
   targets_.clear();

@@ -144,6 +144,7 @@ class Renderer {
   struct Targets;
   Targets& targets(int width, int height);
   void create_pipeline();
+  void release();  // destroys the handles (idempotent); shared by the destructor and a failed constructor
 
   vk::Device& device_;
   VkFormat depth_format_ = VK_FORMAT_D32_SFLOAT;
