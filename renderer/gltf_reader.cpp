@@ -291,6 +291,8 @@ Mesh load_gltf(const std::string& path) {
     while (!err.empty() && (err.back() == '\n' || err.back() == '\r')) err.pop_back();
     throw ModelError(path, "not a valid glTF 2.0 file: " + (err.empty() ? std::string("unknown error") : err));
   }
+  if (model.asset.version.empty() || model.asset.version[0] != '2')
+    throw ModelError(path, "glTF version '" + model.asset.version + "' is not supported (glTF 2.0 only)");
   Mesh mesh;
   mesh.name = path.substr(path.find_last_of('/') + 1);
   Builder b(path, model, mesh);

@@ -142,6 +142,30 @@ TEST(Models, BrokenGltfFiles) {
   expect_error(temp_file("garbage.glb", "glTF\x02\x00\x00\x00garbage"), "not a valid glTF");
 }
 
+// Broken and odd glTF samples from Debian's assimp-testmodels package, when installed.
+TEST(Models, AssimpGltfSamples) {
+  const fs::path dir = "/usr/share/assimp/models/glTF2";
+  if (!fs::is_directory(dir)) GTEST_SKIP() << "apt-get install assimp-testmodels for the glTF sample files";
+  expect_error((dir / "IndexOutOfRange/IndexOutOfRange.gltf").string(), "references vertex 255");
+  expect_error((dir / "BoxWithInfinites-glTF-Binary/BoxWithInfinites.glb").string(), "non-finite coordinate");
+  expect_error((dir / "RecursiveNodes/RecursiveNodes.gltf").string(), "a cycle?");
+  expect_error((dir / "MissingBin/BoxTextured.gltf").string(), "not found");
+  expect_error("/usr/share/assimp/models/glTF/TwoBoxes/TwoBoxes.gltf", "glTF 2.0 only");
+  Mesh box = load_model((dir / "BoxTextured-glTF-Binary/BoxTextured.glb").string());
+  EXPECT_EQ(box.triangle_count(), 12u);
+  ASSERT_EQ(box.textures.size(), 1u);
+  EXPECT_NEAR(box.diameter, 1000.f * std::sqrt(3.f), 0.1f);  // a 1 m cube, in mm
+  // Every sample either loads or fails with a ModelError; nothing else escapes.
+  for (const auto& e : fs::recursive_directory_iterator(dir)) {
+    const std::string ext = e.path().extension().string();
+    if (ext != ".gltf" && ext != ".glb") continue;
+    try {
+      load_model(e.path().string());
+    } catch (const ModelError&) {
+    }
+  }
+}
+
 TEST(Models, CorrespondenceGltfRoundTrip) {
   CorrespondenceModel cm = make_correspondence_model(test::sphere(50.f, 2), Projection::Spherical);
   const std::string path = temp_file("corr.gltf", "");
