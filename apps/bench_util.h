@@ -3,17 +3,37 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
+#include <ctime>
 #include <functional>
 #include <string>
 #include <vector>
 
 namespace dpod::bench {
 
-// Median wall time in ms of `fn` over `repeats` runs, after `warmup` untimed runs.
+// Process CPU time in ms (all threads): with DPOD_BENCH_CLOCK=cpu, benchmarks report it instead of wall
+// time, which makes A/B comparisons of kernels robust on a shared, loaded machine.
+inline double process_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
+
+// Median time in ms of `fn` over `repeats` runs, after `warmup` untimed runs (wall clock by default).
 inline double median_ms(const std::function<void()>& fn, int repeats, int warmup = 1) {
+  static const bool cpu_clock = [] {
+    const char* e = std::getenv("DPOD_BENCH_CLOCK");
+    return e && std::string(e) == "cpu";
+  }();
   for (int i = 0; i < warmup; ++i) fn();
   std::vector<double> t;
   for (int i = 0; i < std::max(repeats, 1); ++i) {
+    if (cpu_clock) {
+      double a = process_cpu_ms();
+      fn();
+      t.push_back(process_cpu_ms() - a);
+      continue;
+    }
     auto a = std::chrono::steady_clock::now();
     fn();
     auto b = std::chrono::steady_clock::now();

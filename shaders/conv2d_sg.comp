@@ -19,9 +19,13 @@ layout(constant_id = 7) const int RELU = 0;
 layout(constant_id = 8) const int SW = 1;   // stride along x
 layout(constant_id = 9) const int DW = 1;   // dilation along x
 layout(constant_id = 10) const int SG = 8;  // subgroup size
+layout(constant_id = 11) const int WVEC = 0;  // 1: weights as vec4 (OCB a multiple of 4 * SG)
+layout(constant_id = 12) const int XVEC = 0;  // 1: input rows as vec4 (1x1, stride 1, no padding, W % 4 == 0)
 
 layout(std430, binding = 0) readonly buffer Input { float x[]; };
+layout(std430, binding = 0) readonly buffer Input4 { vec4 x4[]; };  // the same buffer, read 4 floats at a time
 layout(std430, binding = 1) readonly buffer Weight { float w[]; };
+layout(std430, binding = 1) readonly buffer Weight4 { vec4 w4[]; };
 layout(std430, binding = 2) readonly buffer Bias { float bias[]; };
 layout(std430, binding = 3) writeonly buffer Output { float y[]; };
 
@@ -35,6 +39,7 @@ layout(push_constant) uniform Params {
 
 const int SEG = (PXB - 1) * SW + (KW - 1) * DW + 1;
 const int WPL = OCB / SG;
+const int WV = OCB / (4 * SG);  // vec4 weight loads per lane per tap (WVEC)
 
 void main() {
   int xblocks = (p.OW + PXB - 1) / PXB;
@@ -68,17 +73,36 @@ void main() {
       bool row = iy >= 0 && iy < p.H;
       int xr = xc + clamp(iy, 0, p.H - 1) * p.W;
       float seg[SEG];
-      for (int s = 0; s < SEG; ++s) {
-        int ix = ix0 + s;
-        seg[s] = (row && ix >= 0 && ix < p.W) ? x[xr + clamp(ix, 0, p.W - 1)] : 0.0;
+      if (XVEC != 0) {
+        // Rows and channel planes start 16-byte aligned and ix0 is a multiple of PXB (a multiple of 4).
+        for (int s = 0; s < SEG / 4; ++s) {
+          int ix = ix0 + 4 * s;
+          vec4 v = (row && ix < p.W) ? x4[(xr + min(ix, p.W - 4)) / 4] : vec4(0.0);
+          for (int e = 0; e < 4; ++e) seg[4 * s + e] = v[e];
+        }
+      } else {
+        for (int s = 0; s < SEG; ++s) {
+          int ix = ix0 + s;
+          seg[s] = (row && ix >= 0 && ix < p.W) ? x[xr + clamp(ix, 0, p.W - 1)] : 0.0;
+        }
       }
       for (int kx = 0; kx < KW; ++kx) {
-        int wi = wbase + ((ic * KH + ky) * KW + kx) * OCB + int(lane);
-        float wl[WPL];
-        for (int m = 0; m < WPL; ++m) wl[m] = w[wi + m * SG];
-        for (int j = 0; j < OCB; ++j) {
-          float wj = subgroupShuffle(wl[j / SG], uint(j % SG));
-          for (int i = 0; i < PXB; ++i) acc[i][j] += seg[i * SW + kx * DW] * wj;
+        int tap = wbase + ((ic * KH + ky) * KW + kx) * OCB;
+        if (WVEC != 0) {
+          // Lane l holds channels 4l..4l+3 (+ 4 SG m): one vec4 load per lane covers 4 SG channels.
+          vec4 wl[WV];
+          for (int m = 0; m < WV; ++m) wl[m] = w4[tap / 4 + m * SG + int(lane)];
+          for (int j = 0; j < OCB; ++j) {
+            float wj = subgroupShuffle(wl[j / (4 * SG)][j % 4], uint((j / 4) % SG));
+            for (int i = 0; i < PXB; ++i) acc[i][j] += seg[i * SW + kx * DW] * wj;
+          }
+        } else {
+          float wl[WPL];
+          for (int m = 0; m < WPL; ++m) wl[m] = w[tap + int(lane) + m * SG];
+          for (int j = 0; j < OCB; ++j) {
+            float wj = subgroupShuffle(wl[j / SG], uint(j % SG));
+            for (int i = 0; i < PXB; ++i) acc[i][j] += seg[i * SW + kx * DW] * wj;
+          }
         }
       }
     }

@@ -1,5 +1,6 @@
 #include "runtime/ops/conv2d.h"
 
+#include <algorithm>
 #include <cstdlib>
 
 namespace dpod::vk::ops {
@@ -48,11 +49,20 @@ Conv2d::Conv2d(Device& device, const Conv2dParams& p, const std::vector<float>& 
               "bias has " + std::to_string(bias.size()) + " values, expected " + std::to_string(p.out_channels));
   if (subgroup_) {
     // One subgroup per workgroup: small feature maps (7x7 in ResNet's last stage) then waste no lanes.
-    ocb_ = 16;
     local_ = device.info().subgroup_size;
+    // Blocking measured with `dpod bench ops` on lavapipe: 1x1 convolutions are load-bound and want more
+    // pixels per invocation; 3x3 ones reuse each input row segment over 3 taps and prefer 4.
+    ocb_ = p.out_channels / p.groups >= 32 ? 32 : 16;
+    pxb_ = (p.kernel_h == 1 && p.kernel_w == 1) ? 8 : 4;
+    // Tuning knobs for such measurements on other devices.
+    if (const char* e = std::getenv("DPOD_PXB")) pxb_ = std::max(1, std::atoi(e));
+    if (const char* e = std::getenv("DPOD_OCB")) ocb_ = std::max(16, std::atoi(e) / 16 * 16);
   }
-  if (const char* e = std::getenv("DPOD_PXB")) pxb_ = std::atoi(e);
-  if (const char* e = std::getenv("DPOD_OCB"); e && subgroup_) ocb_ = std::atoi(e);
+  const int sgs = static_cast<int>(device.info().subgroup_size);
+  wvec_ = subgroup_ && ocb_ % (4 * sgs) == 0 && !std::getenv("DPOD_NO_WVEC");
+  // Vector input loads need every row and plane 16-byte aligned and whole vec4s per invocation.
+  xvec_ = subgroup_ && p.kernel_h == 1 && p.kernel_w == 1 && p.stride_w == 1 && p.pad_left == 0 &&
+          p.pad_right == 0 && pxb_ % 4 == 0 && !std::getenv("DPOD_NO_XVEC");
   // Pack OIHW into [group][oc_block][ic][ky][kx][ocb] with zeros past the group's last channel.
   const int nblocks = (kg + ocb_ - 1) / ocb_;
   std::vector<float> packed(static_cast<size_t>(p.groups) * nblocks * cg * khw * ocb_, 0.0f);
@@ -70,9 +80,14 @@ Conv2d::Conv2d(Device& device, const Conv2dParams& p, const std::vector<float>& 
   if (has_bias_) bias_.write(bias.data(), bias.size() * 4);
   auto u = [](int v) { return static_cast<uint32_t>(v); };
   if (subgroup_) {
-    pipeline_ = &device.pipeline("conv2d_sg.comp", 4, sizeof(Push),
-                                 {local_, 1, 1, u(ocb_), u(pxb_), u(p.kernel_h), u(p.kernel_w), p.relu ? 1u : 0u,
-                                  u(p.stride_w), u(p.dilation_w), device.info().subgroup_size});
+    auto make = [&](bool xvec) {
+      return &device.pipeline("conv2d_sg.comp", 4, sizeof(Push),
+                              {local_, 1, 1, u(ocb_), u(pxb_), u(p.kernel_h), u(p.kernel_w), p.relu ? 1u : 0u,
+                               u(p.stride_w), u(p.dilation_w), device.info().subgroup_size, wvec_ ? 1u : 0u,
+                               xvec ? 1u : 0u});
+    };
+    pipeline_ = make(false);
+    if (xvec_) pipeline_xvec_ = make(true);
   } else {
     pipeline_ = &device.pipeline("conv2d.comp", 4, sizeof(Push),
                                  {64, 1, 1, u(ocb_), u(pxb_), u(p.kernel_h), u(p.kernel_w), p.relu ? 1u : 0u});
@@ -107,7 +122,9 @@ void Conv2d::record(Sequence& seq, const Tensor& in, Tensor& out) const {
             has_bias_ ? 1 : 0};
   const int64_t pixels = o.h() * ((o.w() + pxb_ - 1) / pxb_);
   const uint32_t gy = static_cast<uint32_t>(p_.groups * ((kg + ocb_ - 1) / ocb_));
-  seq.dispatch(*pipeline_, {&in.buffer(), &weight_, &bias_, &out.buffer()}, &push, sizeof(push),
+  const bool vec_rows = pipeline_xvec_ && in.shape().w() % 4 == 0;
+  seq.dispatch(vec_rows ? *pipeline_xvec_ : *pipeline_, {&in.buffer(), &weight_, &bias_, &out.buffer()}, &push,
+               sizeof(push),
                groups_for(pixels, local_), gy, static_cast<uint32_t>(o.n()));
 }
 

@@ -34,10 +34,13 @@ class Conv2d {
   int pxb_ = 4;
   uint32_t local_ = 64;  // invocations per workgroup
   bool subgroup_ = false;  // shaders/conv2d_sg.comp instead of conv2d.comp
+  bool wvec_ = false;      // conv2d_sg: weights loaded as vec4
+  bool xvec_ = false;      // conv2d_sg: input rows loaded as vec4 (needs W % 4 == 0, checked per input)
   bool has_bias_ = false;
   Buffer weight_;
   Buffer bias_;
   const ComputePipeline* pipeline_ = nullptr;
+  const ComputePipeline* pipeline_xvec_ = nullptr;  // for inputs with W % 4 == 0 when xvec_
 };
 
 }  // namespace dpod::vk::ops

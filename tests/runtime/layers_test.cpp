@@ -56,7 +56,10 @@ INSTANTIATE_TEST_SUITE_P(
                       ConvCase{{2, 3, 23, 21, 13, 7, 7, 2, 2, 3, 3, 3, 3}, true, true},
                       ConvCase{{1, 12, 15, 13, 12, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 12}, true, false},  // depthwise
                       ConvCase{{1, 6, 11, 10, 9, 3, 2, 1, 2, 0, 1, 2, 0, 1, 1, 3}, false, false},   // groups, asym
-                      ConvCase{{3, 64, 9, 7, 67, 3, 3, 1, 1, 1, 1, 1, 1}, true, false}));
+                      ConvCase{{3, 64, 9, 7, 67, 3, 3, 1, 1, 1, 1, 1, 1}, true, false},
+                      // 1x1 with W % 4 == 0: the vector-load path of conv2d_sg; 40 = one full + one partial block
+                      ConvCase{{2, 9, 6, 12, 40, 1, 1}, true, true},
+                      ConvCase{{1, 16, 5, 20, 32, 1, 1}, false, false}));
 
 TEST(Layers, MaxPoolMatchesReference) {
   Device& dev = test_device();

@@ -1,0 +1,119 @@
+#include "runtime/ops/conv2d_backward.h"
+
+#include <string>
+
+namespace dpod::vk::ops {
+namespace {
+constexpr uint32_t kReduceLocal = 64;  // power of two, at most the shaders' kMaxLocal
+}
+
+Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
+    : p_(p),
+      dummy_bias_(device, 4),
+      forward_(&device.pipeline("conv2d_train.comp", 4, sizeof(Push), {8, 8, 1})),
+      grad_input_(&device.pipeline("conv2d_grad_input.comp", 3, sizeof(Push), {8, 8, 1})),
+      grad_weight_(&device.pipeline("conv2d_grad_weight.comp", 3, sizeof(Push), {16, 4, 1})) {
+  const std::string name = "Conv2dTrain";
+  check_shape(!p.relu, name, "fused ReLU is not differentiable here; use Relu + ReluBackward");
+  check_shape(p.in_channels > 0 && p.out_channels > 0 && p.groups > 0, name, "channels and groups must be > 0");
+  check_shape(p.in_channels % p.groups == 0 && p.out_channels % p.groups == 0, name,
+              "channels " + std::to_string(p.in_channels) + "->" + std::to_string(p.out_channels) +
+                  " are not divisible by groups " + std::to_string(p.groups));
+  check_shape(p.kernel_h > 0 && p.kernel_w > 0 && p.stride_h > 0 && p.stride_w > 0 && p.dilation_h > 0 &&
+                  p.dilation_w > 0,
+              name, "kernel, stride and dilation must be > 0");
+  check_shape(p.pad_top >= 0 && p.pad_left >= 0 && p.pad_bottom >= 0 && p.pad_right >= 0, name,
+              "negative padding");
+}
+
+Shape Conv2dTrain::output_shape(const Shape& in) const {
+  check_shape(in.rank() == 4, "Conv2dTrain", "input must be NCHW, got " + in.str());
+  check_shape(in.c() == p_.in_channels, "Conv2dTrain",
+              "input " + in.str() + " has " + std::to_string(in.c()) + " channels, the layer expects " +
+                  std::to_string(p_.in_channels));
+  const int64_t eh = static_cast<int64_t>(p_.dilation_h) * (p_.kernel_h - 1) + 1;
+  const int64_t ew = static_cast<int64_t>(p_.dilation_w) * (p_.kernel_w - 1) + 1;
+  const int64_t oh = (in.h() + p_.pad_top + p_.pad_bottom - eh) / p_.stride_h + 1;
+  const int64_t ow = (in.w() + p_.pad_left + p_.pad_right - ew) / p_.stride_w + 1;
+  check_shape(oh > 0 && ow > 0, "Conv2dTrain", "input " + in.str() + " is smaller than the kernel");
+  return Shape{in.n(), p_.out_channels, oh, ow};
+}
+
+Shape Conv2dTrain::weight_shape() const {
+  return Shape{p_.out_channels, p_.in_channels / p_.groups, p_.kernel_h, p_.kernel_w};
+}
+
+Conv2dTrain::Push Conv2dTrain::push(const Shape& x, int32_t flag) const {
+  Shape o = output_shape(x);
+  return Push{to_i32(x.n(), "N"), to_i32(x.c(), "C"), to_i32(x.h(), "H"), to_i32(x.w(), "W"),
+              p_.out_channels, to_i32(o.h(), "OH"), to_i32(o.w(), "OW"), p_.kernel_h, p_.kernel_w,
+              p_.stride_h, p_.stride_w, p_.pad_top, p_.pad_left, p_.dilation_h, p_.dilation_w, p_.groups, flag};
+}
+
+void Conv2dTrain::check_x(const Tensor& x) const {
+  to_i32(x.numel(), "Conv2dTrain input size");
+  to_i32(output_shape(x.shape()).numel(), "Conv2dTrain output size");
+}
+
+void Conv2dTrain::record_forward(Sequence& seq, const Tensor& x, const Tensor& w, const Tensor* bias,
+                                 Tensor& y) const {
+  check_x(x);
+  Shape o = output_shape(x.shape());
+  check_output(y, o, "Conv2dTrain");
+  check_shape(w.numel() == weight_shape().numel(), "Conv2dTrain",
+              "weight " + w.shape().str() + ", expected " + weight_shape().str());
+  check_shape(!bias || bias->numel() == p_.out_channels, "Conv2dTrain",
+              "bias " + (bias ? bias->shape().str() : std::string()) + ", expected " +
+                  std::to_string(p_.out_channels) + " values");
+  Push ps = push(x.shape(), bias ? 1 : 0);
+  const Buffer& b = bias ? bias->buffer() : dummy_bias_;
+  seq.dispatch(*forward_, {&x.buffer(), &w.buffer(), &b, &y.buffer()}, &ps, sizeof(ps), groups_for(o.w(), 8),
+               groups_for(o.h(), 8), static_cast<uint32_t>(o.n() * o.c()));
+}
+
+void Conv2dTrain::record_input_grad(Sequence& seq, const Tensor& dy, const Tensor& w, Tensor& dx,
+                                    bool accumulate) const {
+  check_x(dx);
+  check_output(dy, output_shape(dx.shape()), "Conv2dTrain input grad (dy)");
+  check_shape(w.numel() == weight_shape().numel(), "Conv2dTrain",
+              "weight " + w.shape().str() + ", expected " + weight_shape().str());
+  Push ps = push(dx.shape(), accumulate ? 1 : 0);
+  const Shape& s = dx.shape();
+  seq.dispatch(*grad_input_, {&dy.buffer(), &w.buffer(), &dx.buffer()}, &ps, sizeof(ps), groups_for(s.w(), 8),
+               groups_for(s.h(), 8), static_cast<uint32_t>(s.n() * s.c()));
+}
+
+void Conv2dTrain::record_weight_grad(Sequence& seq, const Tensor& x, const Tensor& dy, Tensor& dw,
+                                     bool accumulate) const {
+  check_x(x);
+  check_output(dy, output_shape(x.shape()), "Conv2dTrain weight grad (dy)");
+  check_output(dw, weight_shape(), "Conv2dTrain weight grad");
+  Push ps = push(x.shape(), accumulate ? 1 : 0);
+  seq.dispatch(*grad_weight_, {&x.buffer(), &dy.buffer(), &dw.buffer()}, &ps, sizeof(ps),
+               groups_for(p_.kernel_h * p_.kernel_w, 16), groups_for(p_.in_channels / p_.groups, 4),
+               static_cast<uint32_t>(p_.out_channels));
+}
+
+void Conv2dTrain::record_bias_grad(Sequence& seq, const Tensor& dy, Tensor& db, bool accumulate) const {
+  check_shape(dy.shape().rank() == 4 && dy.shape().c() == p_.out_channels, "Conv2dTrain bias grad",
+              "dy " + dy.shape().str() + " does not have " + std::to_string(p_.out_channels) + " channels");
+  record_channel_sum(seq, dy, db, accumulate);
+}
+
+void record_channel_sum(Sequence& seq, const Tensor& x, Tensor& out, bool accumulate, float alpha) {
+  const Shape& s = x.shape();
+  check_shape(s.rank() >= 2, "ChannelSum", "input must be N x C x ..., got " + s.str());
+  int64_t hw = 1;
+  for (size_t i = 2; i < s.rank(); ++i) hw *= s.dims[i];
+  check_shape(out.numel() == s.dims[1], "ChannelSum",
+              "output " + out.shape().str() + " does not hold " + std::to_string(s.dims[1]) + " channels");
+  struct {
+    int32_t N, C, HW, accumulate;
+    float alpha;
+  } p{to_i32(s.dims[0], "N"), to_i32(s.dims[1], "C"), to_i32(hw, "HW"), accumulate ? 1 : 0, alpha};
+  to_i32(s.numel(), "ChannelSum size");
+  const auto& pl = x.device().pipeline("channel_sum.comp", 2, sizeof(p), {kReduceLocal, 1, 1});
+  seq.dispatch(pl, {&x.buffer(), &out.buffer()}, &p, sizeof(p), 1, static_cast<uint32_t>(p.C), 1);
+}
+
+}  // namespace dpod::vk::ops

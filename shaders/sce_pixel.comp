@@ -1,0 +1,30 @@
+#version 450
+// Softmax cross-entropy over channels, per pixel (ONNX SoftmaxCrossEntropyLoss on [N, C, d...] seen as
+// [N, C, P]): l = -w[y] * log_softmax(z)[y], counted weight w[y] (1 without class weights), both 0 where
+// y == ignore_index or y is outside [0, C). Optionally writes the log-probabilities. Dispatched (p, n).
+layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
+layout(std430, binding = 0) readonly buffer Logits { float z[]; };
+layout(std430, binding = 1) readonly buffer Labels { int label[]; };
+layout(std430, binding = 2) readonly buffer Weights { float cw[]; };
+layout(std430, binding = 3) writeonly buffer Loss { float loss[]; };     // [N * P]: w[y] * l
+layout(std430, binding = 4) writeonly buffer Wsum { float wpix[]; };     // [N * P]: w[y] or 0
+layout(std430, binding = 5) writeonly buffer LogProb { float logp[]; };  // [N, C, P], when write_log_prob
+layout(push_constant) uniform Params { int N, C, P, ignore_index, has_weights, write_log_prob; } p;
+
+void main() {
+  int px = int(gl_GlobalInvocationID.x), n = int(gl_GlobalInvocationID.y);
+  if (px >= p.P || n >= p.N) return;
+  int base = n * p.C * p.P + px;
+  float m = z[base];
+  for (int c = 1; c < p.C; ++c) m = max(m, z[base + c * p.P]);
+  float s = 0.0;
+  for (int c = 0; c < p.C; ++c) s += exp(z[base + c * p.P] - m);
+  float lse = m + log(s);
+  if (p.write_log_prob != 0)
+    for (int c = 0; c < p.C; ++c) logp[base + c * p.P] = z[base + c * p.P] - lse;
+  int y = label[n * p.P + px];
+  bool counted = y != p.ignore_index && y >= 0 && y < p.C;
+  float w = counted ? (p.has_weights != 0 ? cw[y] : 1.0) : 0.0;
+  loss[n * p.P + px] = counted ? w * (lse - z[base + y * p.P]) : 0.0;
+  wpix[n * p.P + px] = w;
+}
