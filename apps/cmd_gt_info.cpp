@@ -21,7 +21,8 @@ namespace {
 int first_scene(const std::string& dataset) {
   std::vector<int> ids;
   const fs::path test = fs::path(dataset) / "test";
-  if (!fs::is_directory(test)) throw std::runtime_error(dataset + ": no test/ folder (is this a BOP dataset?)");
+  if (!fs::is_directory(test))
+    throw std::runtime_error(dataset + ": no test/ folder (is this a BOP dataset?)");
   for (const auto& d : fs::directory_iterator(test))
     if (d.is_directory()) try {
         ids.push_back(std::stoi(d.path().filename().string()));
@@ -45,8 +46,8 @@ std::string entry_json(const render::GtInfoEntry& e) {
 struct Case {
   int im_id, gt_idx, obj_id;
   int ours_px, bop_px;
-  double px_rel;  // relative px_count_all difference
-  int side_px;    // worst bbox side difference
+  double px_rel;      // relative px_count_all difference
+  int side_px;        // worst bbox side difference
   bool visib_agrees;  // px_count_visib within 2%: informational, BOP used the real depth
   bool fract_agrees;  // visib_fract within 0.1
 };
@@ -100,7 +101,8 @@ DPOD_COMMAND(
       const auto t0 = std::chrono::steady_clock::now();
       for (const auto& [im_id, list] : gts) {
         auto cit = cams.find(im_id);
-        if (cit == cams.end()) throw std::runtime_error("scene_camera.json has no entry for image " + std::to_string(im_id));
+        if (cit == cams.end())
+          throw std::runtime_error("scene_camera.json has no entry for image " + std::to_string(im_id));
         const render::Camera cam = render::Camera::from_K(cit->second.K, cam_info.width, cam_info.height);
         const auto entries = render::compute_gt_info(renderer, models, cam, list, opt);
         text += (done ? ",\n  \"" : "  \"") + std::to_string(im_id) + "\": [";
@@ -115,21 +117,25 @@ DPOD_COMMAND(
           auto rit = reference.find(im_id);
           if (rit == reference.end() || i >= rit->second.size()) continue;
           const pose::GtInfo& r = rit->second[i];
-          if (r.bbox_obj[0] == -1 && r.bbox_obj[1] == -1 && r.bbox_obj[2] == -1 && r.bbox_obj[3] == -1) continue;
+          if (r.bbox_obj[0] == -1 && r.bbox_obj[1] == -1 && r.bbox_obj[2] == -1 && r.bbox_obj[3] == -1)
+            continue;
           const int* b = entries[i].bbox_full;
           const int side = std::max({std::abs(b[0] - r.bbox_obj[0]), std::abs(b[1] - r.bbox_obj[1]),
                                      std::abs(b[0] + b[2] - r.bbox_obj[0] - r.bbox_obj[2]),
                                      std::abs(b[1] + b[3] - r.bbox_obj[1] - r.bbox_obj[3])});
-          const double rel = std::abs(entries[i].px_count_all - r.px_count_all) / std::max(1.0, double(r.px_count_all));
-          const bool visib = std::abs(entries[i].px_count_visib - r.px_count_visib) <= 0.02 * r.px_count_visib;
+          const double rel =
+              std::abs(entries[i].px_count_all - r.px_count_all) / std::max(1.0, double(r.px_count_all));
+          const bool visib =
+              std::abs(entries[i].px_count_visib - r.px_count_visib) <= 0.02 * r.px_count_visib;
           const bool fract = std::abs(entries[i].visib_fract - r.visib_fract) <= 0.1;
-          cases.push_back({im_id, int(i), list[i].obj_id, entries[i].px_count_all, r.px_count_all, rel, side, visib, fract});
+          cases.push_back({im_id, int(i), list[i].obj_id, entries[i].px_count_all, r.px_count_all, rel, side,
+                           visib, fract});
         }
         text += "]";
         ++done, instances += entries.size();
         const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-        std::fprintf(stderr, "\rgt-info scene %d: image %zu/%zu, %zu instances, %.1f s", scene, done, gts.size(),
-                     instances, s);
+        std::fprintf(stderr, "\rgt-info scene %d: image %zu/%zu, %zu instances, %.1f s", scene, done,
+                     gts.size(), instances, s);
         std::fflush(stderr);
       }
       std::fprintf(stderr, "\n");
@@ -151,27 +157,32 @@ DPOD_COMMAND(
       const double n = double(cases.size());
       std::printf("agreement with %s (%zu instances with a valid BOP bbox, pixel centres: %s):\n",
                   ref_path.string().c_str(), cases.size(), centres.c_str());
-      std::printf("  px_count_all within 2%% and every bbox_obj side within 2 px: %.2f%% (%zu)\n", 100 * agree / n, agree);
+      std::printf("  px_count_all within 2%% and every bbox_obj side within 2 px: %.2f%% (%zu)\n",
+                  100 * agree / n, agree);
       std::printf("  px_count_all within 2%%: %.2f%%   bbox_obj sides within 2 px: %.2f%%\n", 100 * px_ok / n,
                   100 * bbox_ok / n);
       size_t visib_ok = 0, fract_ok = 0;
       for (const auto& c : cases) visib_ok += c.visib_agrees, fract_ok += c.fract_agrees;
-      std::printf("  px_count_visib within 2%%: %.2f%% (informational: BOP's visibility used the real depth, which also "
-                  "sees occluders without a model, e.g. LM-O's benchvise, and drops pixels without depth)\n", 100 * visib_ok / n);
+      std::printf(
+          "  px_count_visib within 2%%: %.2f%% (informational: BOP's visibility used the real depth, which "
+          "also "
+          "sees occluders without a model, e.g. LM-O's benchvise, and drops pixels without depth)\n",
+          100 * visib_ok / n);
       std::printf("  visib_fract within 0.1: %.2f%% (informational)\n", 100 * fract_ok / n);
       std::vector<double> rels;
       for (const auto& c : cases) rels.push_back(c.px_rel);
       std::sort(rels.begin(), rels.end());
       std::printf("  px_count_all relative difference: median %.3f%%, 95th percentile %.3f%%, max %.3f%%\n",
-                  100 * rels[rels.size() / 2], 100 * rels[size_t(0.95 * (rels.size() - 1))], 100 * rels.back());
+                  100 * rels[rels.size() / 2], 100 * rels[size_t(0.95 * (rels.size() - 1))],
+                  100 * rels.back());
       std::sort(cases.begin(), cases.end(), [](const Case& x, const Case& y) {
         return std::max(x.px_rel / 0.02, x.side_px / 2.0) > std::max(y.px_rel / 0.02, y.side_px / 2.0);
       });
       std::printf("  worst cases:\n");
       for (size_t i = 0; i < std::min<size_t>(5, cases.size()); ++i) {
         const Case& c = cases[i];
-        std::printf("    im %d gt %d obj %d: px_count_all %d vs %d (%.2f%%), bbox side off by %d px\n", c.im_id, c.gt_idx,
-                    c.obj_id, c.ours_px, c.bop_px, 100 * c.px_rel, c.side_px);
+        std::printf("    im %d gt %d obj %d: px_count_all %d vs %d (%.2f%%), bbox side off by %d px\n",
+                    c.im_id, c.gt_idx, c.obj_id, c.ours_px, c.bop_px, 100 * c.px_rel, c.side_px);
       }
       return 0;
     });

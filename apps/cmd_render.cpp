@@ -25,7 +25,8 @@ DPOD_COMMAND("render", "--dataset DIR --image ID [--scene N] [--projection P] --
                const auto gts = pose::read_scene_gt((scene_dir / "scene_gt.json").string());
                const auto cams = pose::read_scene_camera((scene_dir / "scene_camera.json").string());
                if (!gts.count(im_id) || !cams.count(im_id))
-                 throw std::runtime_error("image " + std::to_string(im_id) + " is not in " + scene_dir.string());
+                 throw std::runtime_error("image " + std::to_string(im_id) + " is not in " +
+                                          scene_dir.string());
                const auto info = pose::read_camera((dataset / "camera.json").string());
                vk::Device dev(a.str("device"));
                render::Renderer renderer(dev);
@@ -48,7 +49,8 @@ DPOD_COMMAND("render", "--dataset DIR --image ID [--scene N] [--projection P] --
                cv::Mat depth16;
                f.depth.convertTo(depth16, CV_16U);  // BOP depth PNG convention: mm, 0 = none
                cv::imwrite((out / "depth.png").string(), depth16);
-               cv::Mat inst(f.rgb.size(), CV_8UC3, cv::Scalar(0, 0, 0)), uv(f.rgb.size(), CV_8UC3, cv::Scalar(0, 0, 0));
+               cv::Mat inst(f.rgb.size(), CV_8UC3, cv::Scalar(0, 0, 0)),
+                   uv(f.rgb.size(), CV_8UC3, cv::Scalar(0, 0, 0));
                for (int y = 0; y < inst.rows; ++y)
                  for (int x = 0; x < inst.cols; ++x) {
                    const int k = f.instance_id.at<uint16_t>(y, x);
@@ -78,7 +80,7 @@ DPOD_COMMAND("render", "--dataset DIR --image ID [--scene N] [--projection P] --
                  }
                  save_rgb("overlay.png", overlay);
                }
-               std::printf("image %d: %zu objects; wrote rgb.png depth.png instances.png uv.png%s to %s\n", im_id,
-                           list.size(), photo.empty() ? "" : " overlay.png", out.string().c_str());
+               std::printf("image %d: %zu objects; wrote rgb.png depth.png instances.png uv.png%s to %s\n",
+                           im_id, list.size(), photo.empty() ? "" : " overlay.png", out.string().c_str());
                return 0;
              });

@@ -43,7 +43,8 @@ DPOD_COMMAND("texture", "--model FILE [--projection spherical|cylindrical|uvw] -
                fs::create_directories(out);
                render::Mesh mesh = render::load_model(model_path);
                render::CorrespondenceModel cm = render::make_correspondence_model(mesh, proj);
-               const std::string stem = fs::path(model_path).stem().string() + "_" + render::projection_name(proj);
+               const std::string stem =
+                   fs::path(model_path).stem().string() + "_" + render::projection_name(proj);
                const fs::path gltf = out / (stem + ".gltf");
                render::write_correspondence_gltf(cm, gltf.string());
 
@@ -62,7 +63,8 @@ DPOD_COMMAND("texture", "--model FILE [--projection spherical|cylindrical|uvw] -
                const char* names[4] = {"front", "left", "back", "top"};
                const Eigen::Vector3d dirs[4] = {{0, -1, 0.5}, {1, 0, 0.5}, {0, 1, 0.5}, {0.05, 0.05, 1}};
                for (int v = 0; v < 4; ++v) {
-                 render::Pose p = render::look_at(c + dist * dirs[v].normalized(), c, Eigen::Vector3d::UnitZ());
+                 render::Pose p =
+                     render::look_at(c + dist * dirs[v].normalized(), c, Eigen::Vector3d::UnitZ());
                  render::Frame f = renderer.render(cam, {render::Object{gpu, p.R, p.t, 1, 1}});
                  cv::Mat rgb = f.rgb.clone(), uv = uv_picture(f);
                  label(rgb, names[v]);
@@ -71,7 +73,8 @@ DPOD_COMMAND("texture", "--model FILE [--projection spherical|cylindrical|uvw] -
                  uv.copyTo(preview(cv::Rect(v * S, S, S, S)));
                }
                cv::Mat table = render::table_image(cm);
-               if (proj == render::Projection::UVW) table = render::class_texture()(cv::Rect(0, 0, S, S)).clone();
+               if (proj == render::Projection::UVW)
+                 table = render::class_texture()(cv::Rect(0, 0, S, S)).clone();
                if (table.channels() == 4) cv::cvtColor(table, table, cv::COLOR_RGBA2RGB);
                cv::Mat shown = table.clone();
                label(shown, proj == render::Projection::UVW ? "uvw: analytic" : "table xyz (row v, col u)");
@@ -87,8 +90,8 @@ DPOD_COMMAND("texture", "--model FILE [--projection spherical|cylindrical|uvw] -
                cv::cvtColor(table, bgr, cv::COLOR_RGB2BGR);
                cv::imwrite(table_png.string(), bgr);
                std::printf("%s: %zu vertices (%zu after seam duplication), %zu triangles, diameter %.2f mm\n",
-                           model_path.c_str(), mesh.vertex_count(), cm.mesh.vertex_count(), mesh.triangle_count(),
-                           mesh.diameter);
+                           model_path.c_str(), mesh.vertex_count(), cm.mesh.vertex_count(),
+                           mesh.triangle_count(), mesh.diameter);
                if (proj != render::Projection::UVW)
                  std::printf("table: %zu of 65536 cells valid, %zu covered by several surface layers\n",
                              cm.occupied_cells, cm.ambiguous_cells);

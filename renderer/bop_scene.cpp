@@ -25,8 +25,12 @@ ModelCache::Entry& ModelCache::get(int obj_id) {
   return entries_.emplace(obj_id, std::move(e)).first->second;
 }
 
-const Mesh& ModelCache::mesh(int obj_id) { return get(obj_id).mesh; }
-std::shared_ptr<const GpuMesh> ModelCache::gpu(int obj_id) { return get(obj_id).gpu; }
+const Mesh& ModelCache::mesh(int obj_id) {
+  return get(obj_id).mesh;
+}
+std::shared_ptr<const GpuMesh> ModelCache::gpu(int obj_id) {
+  return get(obj_id).gpu;
+}
 const CorrespondenceModel* ModelCache::correspondence(int obj_id) {
   Entry& e = get(obj_id);
   return e.corr ? &*e.corr : nullptr;
@@ -51,7 +55,8 @@ void bbox_of(const cv::Mat& mask, int dx, int dy, int* out) {
 
 // Pixel rectangle containing the projected vertices (OpenCV convention), widened by a margin; the renderer's
 // silhouette of a mesh never leaves the hull of its projected vertices.
-cv::Rect projected_box(const Mesh& mesh, const Camera& cam, const Eigen::Matrix3d& R, const Eigen::Vector3d& t) {
+cv::Rect projected_box(const Mesh& mesh, const Camera& cam, const Eigen::Matrix3d& R,
+                       const Eigen::Vector3d& t) {
   double x0 = 1e18, y0 = 1e18, x1 = -1e18, y1 = -1e18;
   const Eigen::Matrix3d K = cam.K();
   for (const auto& p : mesh.positions) {
@@ -91,7 +96,8 @@ std::vector<GtInfoEntry> compute_gt_info(Renderer& renderer, ModelCache& models,
     Object alone = all[i];
     alone.instance_id = 1;
     const cv::Mat solo =
-        renderer.render(camera.crop(region.x, region.y, region.width, region.height), {alone}, ro).instance_id;
+        renderer.render(camera.crop(region.x, region.y, region.width, region.height), {alone}, ro)
+            .instance_id;
     const cv::Mat full = solo != 0;
     e.px_count_all = cv::countNonZero(full);
     bbox_of(full, region.x, region.y, e.bbox_full);
@@ -112,7 +118,8 @@ std::vector<GtInfoEntry> compute_gt_info(Renderer& renderer, ModelCache& models,
   return out;
 }
 
-std::vector<InstancePixels> oracle_correspondences(Renderer& renderer, ModelCache& models, const Camera& camera,
+std::vector<InstancePixels> oracle_correspondences(Renderer& renderer, ModelCache& models,
+                                                   const Camera& camera,
                                                    const std::vector<pose::GtPose>& gts) {
   std::vector<Object> all;
   for (size_t i = 0; i < gts.size(); ++i)

@@ -60,7 +60,8 @@ struct GtInfoOptions {
 };
 
 std::vector<GtInfoEntry> compute_gt_info(Renderer& renderer, ModelCache& models, const Camera& camera,
-                                         const std::vector<pose::GtPose>& gts, const GtInfoOptions& options = {});
+                                         const std::vector<pose::GtPose>& gts,
+                                         const GtInfoOptions& options = {});
 
 // Oracle correspondences for one image: for each GT instance (in scene_gt order), the pixels where it is
 // visible (occlusion among the GT objects), the (u, v) classes rendered there, the exact model point there
@@ -69,10 +70,12 @@ struct InstancePixels {
   int obj_id = 0;
   std::vector<cv::Point> pixels;
   std::vector<cv::Vec2b> uv;
-  std::vector<Eigen::Vector3f> points;   // exact (xyz attachment), model frame, mm
-  std::vector<Eigen::Vector3f> decoded;  // table lookup of uv; NaN where the cell is invalid (never, in practice)
+  std::vector<Eigen::Vector3f> points;  // exact (xyz attachment), model frame, mm
+  std::vector<Eigen::Vector3f>
+      decoded;  // table lookup of uv; NaN where the cell is invalid (never, in practice)
 };
-std::vector<InstancePixels> oracle_correspondences(Renderer& renderer, ModelCache& models, const Camera& camera,
+std::vector<InstancePixels> oracle_correspondences(Renderer& renderer, ModelCache& models,
+                                                   const Camera& camera,
                                                    const std::vector<pose::GtPose>& gts);
 
 }  // namespace dpod::render

@@ -10,8 +10,8 @@ constexpr float kPi = 3.14159265358979f;
 
 // Barycentric coordinates of the point of triangle (a, b, c) closest to p (Ericson, Real-Time Collision
 // Detection 5.1.5), in 2D. Degenerate (zero-area) triangles fall back to the closest of the three edges.
-Eigen::Vector3f closest_barycentric(const Eigen::Vector2f& p, const Eigen::Vector2f& a, const Eigen::Vector2f& b,
-                                    const Eigen::Vector2f& c) {
+Eigen::Vector3f closest_barycentric(const Eigen::Vector2f& p, const Eigen::Vector2f& a,
+                                    const Eigen::Vector2f& b, const Eigen::Vector2f& c) {
   const Eigen::Vector2f ab = b - a, ac = c - a, ap = p - a;
   const float d1 = ab.dot(ap), d2 = ac.dot(ap);
   if (d1 <= 0 && d2 <= 0) return {1, 0, 0};
@@ -151,8 +151,10 @@ CorrespondenceModel make_correspondence_model(const Mesh& in, Projection project
     const float g01 = u[order[1]] - u[order[0]], g12 = u[order[2]] - u[order[1]];
     const float g20 = u[order[0]] + 1.f - u[order[2]];
     int lift = 0;  // how many of the smallest u move up by one turn
-    if (g01 >= g12 && g01 >= g20) lift = 1;
-    else if (g12 >= g01 && g12 >= g20) lift = 2;
+    if (g01 >= g12 && g01 >= g20)
+      lift = 1;
+    else if (g12 >= g01 && g12 >= g20)
+      lift = 2;
     for (int j = 0; j < lift; ++j) {
       const int k = order[j];
       const uint32_t i = m.indices[t + k];
@@ -190,7 +192,8 @@ CorrespondenceModel make_correspondence_model(const Mesh& in, Projection project
     const Eigen::Vector2f lo = tri[0].cwiseMin(tri[1]).cwiseMin(tri[2]);
     const Eigen::Vector2f hi = tri[0].cwiseMax(tri[1]).cwiseMax(tri[2]);
     const int cu0 = int(std::floor(lo.x())), cu1 = int(std::floor(hi.x()));
-    const int cv0 = std::max(0, int(std::floor(lo.y()))), cv1 = std::min(kClasses - 1, int(std::floor(hi.y())));
+    const int cv0 = std::max(0, int(std::floor(lo.y()))),
+              cv1 = std::min(kClasses - 1, int(std::floor(hi.y())));
     for (int cu = cu0; cu <= cu1; ++cu) {
       for (int cv = cv0; cv <= cv1; ++cv) {
         if (!overlaps_cell(tri, float(cu), float(cv))) continue;
@@ -228,7 +231,8 @@ cv::Mat table_image(const CorrespondenceModel& model) {
     for (int v = 0; v < kClasses; ++v) {
       const Eigen::Vector3f* p = model.table.lookup(u, v);
       if (!p) continue;
-      Eigen::Vector3f q = ((*p - model.bbox_min).cwiseQuotient(model.bbox_size) * 255.f).cwiseMax(0).cwiseMin(255);
+      Eigen::Vector3f q =
+          ((*p - model.bbox_min).cwiseQuotient(model.bbox_size) * 255.f).cwiseMax(0).cwiseMin(255);
       img.at<cv::Vec3b>(v, u) = cv::Vec3b(uint8_t(q.x()), uint8_t(q.y()), uint8_t(q.z()));
     }
   return img;

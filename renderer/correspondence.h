@@ -36,7 +36,7 @@ struct CorrespondenceModel {
   Mesh mesh;
   // (u, v) -> 3D point for spherical/cylindrical; empty (size 0) for UVW, which decodes analytically.
   pose::CorrespondenceTable table;
-  size_t occupied_cells = 0;  // valid table cells
+  size_t occupied_cells = 0;   // valid table cells
   size_t ambiguous_cells = 0;  // cells that several distinct surface layers project into (concavities)
 
   bool wraps_u() const { return projection != Projection::UVW; }

@@ -26,7 +26,8 @@ class Reader {
 
   // Reads accessor `index` as floats, `want` components per element (fewer in the file: padded with
   // `pad`; integer types normalised when the accessor says so, or when `force_normalise`).
-  std::vector<float> floats(int index, int want, const char* what, bool force_normalise = false, float pad = 1) {
+  std::vector<float> floats(int index, int want, const char* what, bool force_normalise = false,
+                            float pad = 1) {
     const tinygltf::Accessor& a = accessor(index, what);
     const int comps = tinygltf::GetNumComponentsInType(uint32_t(a.type));
     if (comps <= 0 || comps > 4) fail(std::string(what) + " accessor has an unsupported type");
@@ -135,7 +136,8 @@ Eigen::Matrix4d node_matrix(const tinygltf::Node& n) {
     return M;
   }
   Eigen::Affine3d T = Eigen::Affine3d::Identity();
-  if (n.translation.size() == 3) T.translate(Eigen::Vector3d(n.translation[0], n.translation[1], n.translation[2]));
+  if (n.translation.size() == 3)
+    T.translate(Eigen::Vector3d(n.translation[0], n.translation[1], n.translation[2]));
   if (n.rotation.size() == 4)  // glTF quaternions are (x, y, z, w)
     T.rotate(Eigen::Quaterniond(n.rotation[3], n.rotation[0], n.rotation[1], n.rotation[2]).normalized());
   if (n.scale.size() == 3) T.scale(Eigen::Vector3d(n.scale[0], n.scale[1], n.scale[2]));
@@ -144,16 +146,19 @@ Eigen::Matrix4d node_matrix(const tinygltf::Node& n) {
 
 class Builder {
  public:
-  Builder(const std::string& file, const tinygltf::Model& m, Mesh& out) : file_(file), m_(m), r_(file, m), out_(out) {}
+  Builder(const std::string& file, const tinygltf::Model& m, Mesh& out)
+      : file_(file), m_(m), r_(file, m), out_(out) {}
 
   void node(int index, const Eigen::Matrix4d& parent, int depth) {
-    if (index < 0 || size_t(index) >= m_.nodes.size()) r_.fail("node " + std::to_string(index) + " does not exist");
+    if (index < 0 || size_t(index) >= m_.nodes.size())
+      r_.fail("node " + std::to_string(index) + " does not exist");
     if (depth > 64) r_.fail("the node hierarchy is deeper than 64 levels (a cycle?)");
     const auto& n = m_.nodes[index];
     const Eigen::Matrix4d M = parent * node_matrix(n);
     if (!M.allFinite()) r_.fail("node " + std::to_string(index) + " has a non-finite transform");
     if (n.mesh >= 0) {
-      if (size_t(n.mesh) >= m_.meshes.size()) r_.fail("node references missing mesh " + std::to_string(n.mesh));
+      if (size_t(n.mesh) >= m_.meshes.size())
+        r_.fail("node references missing mesh " + std::to_string(n.mesh));
       for (const auto& prim : m_.meshes[n.mesh].primitives) primitive(prim, M);
     }
     for (int c : n.children) node(c, M, depth + 1);
@@ -165,7 +170,8 @@ class Builder {
     if (material < 0) return -1;
     if (size_t(material) >= m_.materials.size()) r_.fail("primitive references missing material");
     const auto& pbr = m_.materials[material].pbrMetallicRoughness;
-    for (size_t i = 0; i < 4 && i < pbr.baseColorFactor.size(); ++i) (*factor)[i] = float(pbr.baseColorFactor[i]);
+    for (size_t i = 0; i < 4 && i < pbr.baseColorFactor.size(); ++i)
+      (*factor)[i] = float(pbr.baseColorFactor[i]);
     int tex = pbr.baseColorTexture.index;
     if (tex < 0) return -1;
     if (size_t(tex) >= m_.textures.size()) r_.fail("material references missing texture");
@@ -174,7 +180,8 @@ class Builder {
     auto it = image_to_texture_.find(src);
     if (it != image_to_texture_.end()) return it->second;
     const auto& img = m_.images[src];
-    if (img.width <= 0 || img.height <= 0 || img.image.empty()) r_.fail("image " + std::to_string(src) + " is empty");
+    if (img.width <= 0 || img.height <= 0 || img.image.empty())
+      r_.fail("image " + std::to_string(src) + " is empty");
     if (img.bits != 8 || img.component < 1 || img.component > 4 ||
         img.image.size() < size_t(img.width) * img.height * img.component)
       r_.fail("image " + std::to_string(src) + " has an unsupported pixel format");
@@ -194,7 +201,8 @@ class Builder {
 
   void primitive(const tinygltf::Primitive& prim, const Eigen::Matrix4d& M) {
     const int mode = prim.mode < 0 ? TINYGLTF_MODE_TRIANGLES : prim.mode;
-    if (mode != TINYGLTF_MODE_TRIANGLES && mode != TINYGLTF_MODE_TRIANGLE_STRIP && mode != TINYGLTF_MODE_TRIANGLE_FAN)
+    if (mode != TINYGLTF_MODE_TRIANGLES && mode != TINYGLTF_MODE_TRIANGLE_STRIP &&
+        mode != TINYGLTF_MODE_TRIANGLE_FAN)
       return;  // points and lines have no surface
     auto pos_it = prim.attributes.find("POSITION");
     if (pos_it == prim.attributes.end()) r_.fail("a primitive has no POSITION attribute");
@@ -227,9 +235,12 @@ class Builder {
       tri.assign(idx.begin(), idx.end() - idx.size() % 3);
     } else {
       for (size_t i = 2; i < idx.size(); ++i) {
-        if (mode == TINYGLTF_MODE_TRIANGLE_FAN) tri.insert(tri.end(), {idx[0], idx[i - 1], idx[i]});
-        else if (i % 2 == 0) tri.insert(tri.end(), {idx[i - 2], idx[i - 1], idx[i]});
-        else tri.insert(tri.end(), {idx[i - 1], idx[i - 2], idx[i]});  // keeps strip winding consistent
+        if (mode == TINYGLTF_MODE_TRIANGLE_FAN)
+          tri.insert(tri.end(), {idx[0], idx[i - 1], idx[i]});
+        else if (i % 2 == 0)
+          tri.insert(tri.end(), {idx[i - 2], idx[i - 1], idx[i]});
+        else
+          tri.insert(tri.end(), {idx[i - 1], idx[i - 2], idx[i]});  // keeps strip winding consistent
       }
     }
     if (tri.empty()) return;
@@ -249,7 +260,8 @@ class Builder {
       Eigen::Vector3f c = factor.head<3>();
       if (!col.empty()) c = c.cwiseProduct(Eigen::Vector3f(col[4 * i], col[4 * i + 1], col[4 * i + 2]));
       out_.colors.push_back(c);
-      out_.texcoords.push_back(tex.empty() ? Eigen::Vector2f::Zero() : Eigen::Vector2f(tex[2 * i], tex[2 * i + 1]));
+      out_.texcoords.push_back(tex.empty() ? Eigen::Vector2f::Zero()
+                                           : Eigen::Vector2f(tex[2 * i], tex[2 * i + 1]));
     }
     if (nrm.empty()) missing_normals_ = true;
     MeshPart part{uint32_t(out_.indices.size()), uint32_t(tri.size()), tex.empty() ? -1 : texture};
@@ -279,7 +291,8 @@ Mesh load_gltf(const std::string& path) {
   tinygltf::TinyGLTF loader;
   tinygltf::Model model;
   std::string err, warn;
-  const bool binary = path.size() >= 4 && (path.substr(path.size() - 4) == ".glb" || path.substr(path.size() - 4) == ".GLB");
+  const bool binary =
+      path.size() >= 4 && (path.substr(path.size() - 4) == ".glb" || path.substr(path.size() - 4) == ".GLB");
   bool ok = false;
   try {
     ok = binary ? loader.LoadBinaryFromFile(&model, &err, &warn, path)
@@ -289,7 +302,8 @@ Mesh load_gltf(const std::string& path) {
   }
   if (!ok) {
     while (!err.empty() && (err.back() == '\n' || err.back() == '\r')) err.pop_back();
-    throw ModelError(path, "not a valid glTF 2.0 file: " + (err.empty() ? std::string("unknown error") : err));
+    throw ModelError(path,
+                     "not a valid glTF 2.0 file: " + (err.empty() ? std::string("unknown error") : err));
   }
   if (model.asset.version.empty() || model.asset.version[0] != '2')
     throw ModelError(path, "glTF version '" + model.asset.version + "' is not supported (glTF 2.0 only)");
@@ -311,7 +325,8 @@ Mesh load_gltf(const std::string& path) {
       if (!is_child[i]) roots.push_back(int(i));
   }
   for (int r : roots) b.node(r, Eigen::Matrix4d::Identity(), 0);
-  if (mesh.positions.empty() || mesh.indices.empty()) throw ModelError(path, "the glTF scene contains no triangles");
+  if (mesh.positions.empty() || mesh.indices.empty())
+    throw ModelError(path, "the glTF scene contains no triangles");
   bool any_texture = false;
   for (const auto& p : mesh.parts) any_texture = any_texture || p.texture >= 0;
   if (!any_texture) mesh.texcoords.clear();

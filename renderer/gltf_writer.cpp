@@ -64,17 +64,18 @@ void write_correspondence_gltf(const CorrespondenceModel& cm, const std::string&
   m.accessors[a].minValues = {lo.x(), lo.y(), lo.z()};  // required for POSITION by the spec
   m.accessors[a].maxValues = {hi.x(), hi.y(), hi.z()};
   prim.attributes["POSITION"] = a;
-  prim.attributes["NORMAL"] = add_accessor(m, add_view(m, nrm.data(), nrm.size() * 4, TINYGLTF_TARGET_ARRAY_BUFFER),
-                                           TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3, n);
-  prim.attributes["COLOR_0"] = add_accessor(m, add_view(m, col.data(), col.size() * 4, TINYGLTF_TARGET_ARRAY_BUFFER),
-                                            TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3, n);
-  prim.attributes["TEXCOORD_0"] = add_accessor(
-      m, add_view(m, uv.data(), uv.size() * 4, TINYGLTF_TARGET_ARRAY_BUFFER), TINYGLTF_COMPONENT_TYPE_FLOAT,
-      TINYGLTF_TYPE_VEC2, n);
-  prim.indices = add_accessor(m,
-                              add_view(m, mesh.indices.data(), mesh.indices.size() * 4,
-                                       TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER),
-                              TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT, TINYGLTF_TYPE_SCALAR, mesh.indices.size());
+  prim.attributes["NORMAL"] =
+      add_accessor(m, add_view(m, nrm.data(), nrm.size() * 4, TINYGLTF_TARGET_ARRAY_BUFFER),
+                   TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3, n);
+  prim.attributes["COLOR_0"] =
+      add_accessor(m, add_view(m, col.data(), col.size() * 4, TINYGLTF_TARGET_ARRAY_BUFFER),
+                   TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3, n);
+  prim.attributes["TEXCOORD_0"] =
+      add_accessor(m, add_view(m, uv.data(), uv.size() * 4, TINYGLTF_TARGET_ARRAY_BUFFER),
+                   TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC2, n);
+  prim.indices = add_accessor(
+      m, add_view(m, mesh.indices.data(), mesh.indices.size() * 4, TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER),
+      TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT, TINYGLTF_TYPE_SCALAR, mesh.indices.size());
 
   // The class texture: texel (u, v) = (u, v, 0); NEAREST so classes do not blend, REPEAT on u for the seam.
   const cv::Mat tex = class_texture();

@@ -67,8 +67,8 @@ void Mesh::validate(const std::string& file) const {
   if (indices.size() % 3) throw ModelError(file, "the index count is not a multiple of 3");
   auto same = [&](size_t m, const char* what) {
     if (m != 0 && m != n)
-      throw ModelError(file, std::string(what) + " count " + std::to_string(m) + " differs from the vertex count " +
-                                 std::to_string(n));
+      throw ModelError(file, std::string(what) + " count " + std::to_string(m) +
+                                 " differs from the vertex count " + std::to_string(n));
   };
   same(normals.size(), "normal");
   same(colors.size(), "colour");
@@ -84,8 +84,9 @@ void Mesh::validate(const std::string& file) const {
       throw ModelError(file, "texture coordinate " + std::to_string(i) + " is not finite");
   for (size_t i = 0; i < indices.size(); ++i)
     if (indices[i] >= n)
-      throw ModelError(file, "face " + std::to_string(i / 3) + " references vertex " + std::to_string(indices[i]) +
-                                 " but there are only " + std::to_string(n) + " vertices");
+      throw ModelError(file, "face " + std::to_string(i / 3) + " references vertex " +
+                                 std::to_string(indices[i]) + " but there are only " + std::to_string(n) +
+                                 " vertices");
   if (parts.empty()) throw ModelError(file, "the mesh has no parts");
   for (const auto& p : parts) {
     if (size_t(p.first_index) + p.index_count > indices.size() || p.index_count % 3)

@@ -19,10 +19,12 @@ enum class Type { Int8, UInt8, Int16, UInt16, Int32, UInt32, Float32, Float64 };
 
 bool parse_type(const std::string& s, Type* t) {
   static const std::pair<const char*, Type> names[] = {
-      {"char", Type::Int8},     {"int8", Type::Int8},     {"uchar", Type::UInt8},     {"uint8", Type::UInt8},
-      {"short", Type::Int16},   {"int16", Type::Int16},   {"ushort", Type::UInt16},   {"uint16", Type::UInt16},
-      {"int", Type::Int32},     {"int32", Type::Int32},   {"uint", Type::UInt32},     {"uint32", Type::UInt32},
-      {"float", Type::Float32}, {"float32", Type::Float32}, {"double", Type::Float64}, {"float64", Type::Float64}};
+      {"char", Type::Int8},      {"int8", Type::Int8},       {"uchar", Type::UInt8},
+      {"uint8", Type::UInt8},    {"short", Type::Int16},     {"int16", Type::Int16},
+      {"ushort", Type::UInt16},  {"uint16", Type::UInt16},   {"int", Type::Int32},
+      {"int32", Type::Int32},    {"uint", Type::UInt32},     {"uint32", Type::UInt32},
+      {"float", Type::Float32},  {"float32", Type::Float32}, {"double", Type::Float64},
+      {"float64", Type::Float64}};
   for (auto& [n, v] : names)
     if (s == n) return *t = v, true;
   return false;
@@ -172,10 +174,14 @@ Mesh load_ply(const std::string& path) {
     } else if (key == "format") {
       std::string f;
       ls >> f;
-      if (f == "ascii") format = Format::Ascii;
-      else if (f == "binary_little_endian") format = Format::BinaryLE;
-      else if (f == "binary_big_endian") format = Format::BinaryBE;
-      else throw ModelError(path, "unknown PLY format '" + f + "'");
+      if (f == "ascii")
+        format = Format::Ascii;
+      else if (f == "binary_little_endian")
+        format = Format::BinaryLE;
+      else if (f == "binary_big_endian")
+        format = Format::BinaryBE;
+      else
+        throw ModelError(path, "unknown PLY format '" + f + "'");
       have_format = true;
     } else if (key == "element") {
       Element e;
@@ -252,7 +258,8 @@ Mesh load_ply(const std::string& path) {
           continue;
         }
         double cnt = body.read(p.count_type, e.name + " " + std::to_string(i));
-        if (cnt < 0 || cnt > 1e6) throw ModelError(path, e.name + " " + std::to_string(i) + " has a bad list size");
+        if (cnt < 0 || cnt > 1e6)
+          throw ModelError(path, e.name + " " + std::to_string(i) + " has a bad list size");
         poly.clear();
         for (int j = 0; j < int(cnt); ++j) {
           double v = body.read(p.type, e.name + " " + std::to_string(i) + " of " + std::to_string(e.count));
@@ -275,10 +282,12 @@ Mesh load_ply(const std::string& path) {
       }
       if (is_vertex) {
         mesh.positions[i] = Eigen::Vector3f(float(vals[ix]), float(vals[iy]), float(vals[iz]));
-        if (have_normals) mesh.normals[i] = Eigen::Vector3f(float(vals[inx]), float(vals[iny]), float(vals[inz]));
+        if (have_normals)
+          mesh.normals[i] = Eigen::Vector3f(float(vals[inx]), float(vals[iny]), float(vals[inz]));
         if (have_colors) {
           // uchar colours are 0..255; float colours are already 0..1.
-          float scale = e.props[ir].type == Type::Float32 || e.props[ir].type == Type::Float64 ? 1.f : 1.f / 255.f;
+          float scale =
+              e.props[ir].type == Type::Float32 || e.props[ir].type == Type::Float64 ? 1.f : 1.f / 255.f;
           mesh.colors[i] = Eigen::Vector3f(float(vals[ir]), float(vals[ig]), float(vals[ib])) * scale;
         }
         if (have_uv) mesh.texcoords[i] = Eigen::Vector2f(float(vals[iu]), float(vals[iv]));

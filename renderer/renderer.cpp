@@ -14,8 +14,9 @@ namespace {
 
 // Attachment order = fragment shader output locations.
 enum Attachment { kRgb = 0, kDepth, kIds, kCorr, kXyz, kColorCount };
-constexpr VkFormat kFormats[kColorCount] = {VK_FORMAT_R8G8B8A8_UNORM, VK_FORMAT_R32_SFLOAT, VK_FORMAT_R16G16_UINT,
-                                            VK_FORMAT_R8G8B8A8_UINT, VK_FORMAT_R32G32B32A32_SFLOAT};
+constexpr VkFormat kFormats[kColorCount] = {VK_FORMAT_R8G8B8A8_UNORM, VK_FORMAT_R32_SFLOAT,
+                                            VK_FORMAT_R16G16_UINT, VK_FORMAT_R8G8B8A8_UINT,
+                                            VK_FORMAT_R32G32B32A32_SFLOAT};
 constexpr uint32_t kTexelBytes[kColorCount] = {4, 4, 4, 4, 16};
 constexpr uint32_t kVertexFloats = 14;  // position 3, normal 3, colour 3, texcoord 2, correspondence 3
 constexpr uint32_t kMaxLights = 8;
@@ -52,7 +53,8 @@ VkShaderModule make_module(VkDevice d, const char* name) {
 
 }  // namespace
 
-// ---- Camera ------------------------------------------------------------------------------------------------
+// ---- Camera
+// ------------------------------------------------------------------------------------------------
 
 Camera Camera::from_K(const Eigen::Matrix3d& K, int width, int height) {
   Camera c;
@@ -79,9 +81,10 @@ Camera Camera::bop_pixel_centres() const {
   return c;
 }
 
-// OpenCV puts image coordinate u = fx x/z + skew y/z + cx at the centre of pixel u; Vulkan's pixel centres are
-// at window coordinate i + 0.5 and window x = (x_ndc + 1) W / 2 (y likewise, y down with a positive viewport
-// height). So x_ndc = (2 u + 1) / W - 1, which is linear in (x, y, z) / z: clip x = (2fx/W) x + (2skew/W) y
+// OpenCV puts image coordinate u = fx x/z + skew y/z + cx at the centre of pixel u; Vulkan's pixel centres
+// are at window coordinate i + 0.5 and window x = (x_ndc + 1) W / 2 (y likewise, y down with a positive
+// viewport height). So x_ndc = (2 u + 1) / W - 1, which is linear in (x, y, z) / z: clip x = (2fx/W) x +
+// (2skew/W) y
 // + ((2cx + 1)/W - 1) z with clip w = z. Depth: z_ndc = A + B / z maps near -> 0 and far -> 1.
 Eigen::Matrix4d Camera::clip_from_camera() const {
   const double W = width, H = height, n = near_mm, f = far_mm;
@@ -113,8 +116,10 @@ GpuMesh::~GpuMesh() {
 }
 
 struct Renderer::Targets {
-  Targets(vk::Device& d, VkRenderPass pass, VkFormat depth_format, int w, int h) : device(d), width(w), height(h) {
-    const VkImageUsageFlags color_usage = VK_IMAGE_USAGE_COLOR_ATTACHMENT_BIT | VK_IMAGE_USAGE_TRANSFER_SRC_BIT;
+  Targets(vk::Device& d, VkRenderPass pass, VkFormat depth_format, int w, int h)
+      : device(d), width(w), height(h) {
+    const VkImageUsageFlags color_usage =
+        VK_IMAGE_USAGE_COLOR_ATTACHMENT_BIT | VK_IMAGE_USAGE_TRANSFER_SRC_BIT;
     VkImageView views[kColorCount + 1];
     for (int i = 0; i < kColorCount; ++i) {
       color[i] = std::make_unique<GpuImage>(d, w, h, kFormats[i], color_usage, VK_IMAGE_ASPECT_COLOR_BIT);
@@ -185,12 +190,21 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
     sub.pDepthStencilAttachment = &depth_ref;
     VkSubpassDependency deps[2]{};
     // Before: the previous frame's copies out of these images must finish before they are cleared.
-    deps[0] = {VK_SUBPASS_EXTERNAL, 0, VK_PIPELINE_STAGE_TRANSFER_BIT,
-               VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT | VK_PIPELINE_STAGE_EARLY_FRAGMENT_TESTS_BIT, 0,
-               VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT | VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_WRITE_BIT, 0};
+    deps[0] = {VK_SUBPASS_EXTERNAL,
+               0,
+               VK_PIPELINE_STAGE_TRANSFER_BIT,
+               VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT | VK_PIPELINE_STAGE_EARLY_FRAGMENT_TESTS_BIT,
+               0,
+               VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT | VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_WRITE_BIT,
+               0};
     // After: attachment writes visible to the copies into buffers.
-    deps[1] = {0, VK_SUBPASS_EXTERNAL, VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT, VK_PIPELINE_STAGE_TRANSFER_BIT,
-               VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT, VK_ACCESS_TRANSFER_READ_BIT, 0};
+    deps[1] = {0,
+               VK_SUBPASS_EXTERNAL,
+               VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT,
+               VK_PIPELINE_STAGE_TRANSFER_BIT,
+               VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT,
+               VK_ACCESS_TRANSFER_READ_BIT,
+               0};
     VkRenderPassCreateInfo rci{VK_STRUCTURE_TYPE_RENDER_PASS_CREATE_INFO};
     rci.attachmentCount = kColorCount + 1;
     rci.pAttachments = att;
@@ -200,13 +214,14 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
     rci.pDependencies = deps;
     VK_CHECK(vkCreateRenderPass(d, &rci, nullptr, &render_pass_));
 
-    VkDescriptorSetLayoutBinding fb{0, VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, 1, VK_SHADER_STAGE_FRAGMENT_BIT, nullptr};
+    VkDescriptorSetLayoutBinding fb{0, VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, 1, VK_SHADER_STAGE_FRAGMENT_BIT,
+                                    nullptr};
     VkDescriptorSetLayoutCreateInfo lci{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO};
     lci.bindingCount = 1;
     lci.pBindings = &fb;
     VK_CHECK(vkCreateDescriptorSetLayout(d, &lci, nullptr, &frame_layout_));
-    VkDescriptorSetLayoutBinding tb{0, VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER, 1, VK_SHADER_STAGE_FRAGMENT_BIT,
-                                    nullptr};
+    VkDescriptorSetLayoutBinding tb{0, VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER, 1,
+                                    VK_SHADER_STAGE_FRAGMENT_BIT, nullptr};
     lci.pBindings = &tb;
     VK_CHECK(vkCreateDescriptorSetLayout(d, &lci, nullptr, &texture_layout_));
     VkDescriptorSetLayout sets[2] = {frame_layout_, texture_layout_};
@@ -246,8 +261,8 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
     vkUpdateDescriptorSets(d, 1, &w, 0, nullptr);
 
     white_ = std::make_unique<GpuImage>(device, 1, 1, VK_FORMAT_R8G8B8A8_UNORM,
-                                               VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT,
-                                               VK_IMAGE_ASPECT_COLOR_BIT);
+                                        VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT,
+                                        VK_IMAGE_ASPECT_COLOR_BIT);
     const uint32_t white = 0xffffffffu;
     white_->upload(&white, 4);
 
@@ -269,7 +284,9 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
   }
 }
 
-Renderer::~Renderer() { release(); }
+Renderer::~Renderer() {
+  release();
+}
 
 void Renderer::release() {
   VkDevice d = device_.handle();
@@ -287,7 +304,8 @@ void Renderer::release() {
   if (texture_layout_) vkDestroyDescriptorSetLayout(d, texture_layout_, nullptr);
   if (frame_layout_) vkDestroyDescriptorSetLayout(d, frame_layout_, nullptr);
   if (render_pass_) vkDestroyRenderPass(d, render_pass_, nullptr);
-  queries_ = VK_NULL_HANDLE, frame_pool_ = VK_NULL_HANDLE, sampler_ = VK_NULL_HANDLE, pipeline_ = VK_NULL_HANDLE;
+  queries_ = VK_NULL_HANDLE, frame_pool_ = VK_NULL_HANDLE, sampler_ = VK_NULL_HANDLE,
+  pipeline_ = VK_NULL_HANDLE;
   vert_ = frag_ = VK_NULL_HANDLE, pipeline_layout_ = VK_NULL_HANDLE, render_pass_ = VK_NULL_HANDLE;
   texture_layout_ = frame_layout_ = VK_NULL_HANDLE;
 }
@@ -297,10 +315,20 @@ void Renderer::create_pipeline() {
   vert_ = make_module(d, "render_mesh.vert");
   frag_ = make_module(d, "render_mesh.frag");
   VkPipelineShaderStageCreateInfo stages[2]{};
-  stages[0] = {VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO, nullptr, 0, VK_SHADER_STAGE_VERTEX_BIT, vert_,
-               "main", nullptr};
-  stages[1] = {VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO, nullptr, 0, VK_SHADER_STAGE_FRAGMENT_BIT, frag_,
-               "main", nullptr};
+  stages[0] = {VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO,
+               nullptr,
+               0,
+               VK_SHADER_STAGE_VERTEX_BIT,
+               vert_,
+               "main",
+               nullptr};
+  stages[1] = {VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO,
+               nullptr,
+               0,
+               VK_SHADER_STAGE_FRAGMENT_BIT,
+               frag_,
+               "main",
+               nullptr};
   VkVertexInputBindingDescription binding{0, kVertexFloats * 4, VK_VERTEX_INPUT_RATE_VERTEX};
   VkVertexInputAttributeDescription attrs[5] = {{0, 0, VK_FORMAT_R32G32B32_SFLOAT, 0},
                                                 {1, 0, VK_FORMAT_R32G32B32_SFLOAT, 12},
@@ -330,8 +358,8 @@ void Renderer::create_pipeline() {
   ds.depthCompareOp = VK_COMPARE_OP_LESS;
   VkPipelineColorBlendAttachmentState blend[kColorCount]{};
   for (auto& b : blend)
-    b.colorWriteMask =
-        VK_COLOR_COMPONENT_R_BIT | VK_COLOR_COMPONENT_G_BIT | VK_COLOR_COMPONENT_B_BIT | VK_COLOR_COMPONENT_A_BIT;
+    b.colorWriteMask = VK_COLOR_COMPONENT_R_BIT | VK_COLOR_COMPONENT_G_BIT | VK_COLOR_COMPONENT_B_BIT |
+                       VK_COLOR_COMPONENT_A_BIT;
   VkPipelineColorBlendStateCreateInfo cb{VK_STRUCTURE_TYPE_PIPELINE_COLOR_BLEND_STATE_CREATE_INFO};
   cb.attachmentCount = kColorCount;
   cb.pAttachments = blend;
@@ -391,8 +419,8 @@ std::shared_ptr<GpuMesh> Renderer::upload(const Mesh& mesh) {
   for (const auto& c : mesh.correspondence) g->wrap_u_ = g->wrap_u_ || c.x() >= 1.f;
   for (const auto& tex : mesh.textures) {
     auto t = std::make_unique<GpuImage>(device_, tex.cols, tex.rows, VK_FORMAT_R8G8B8A8_UNORM,
-                                          VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT,
-                                          VK_IMAGE_ASPECT_COLOR_BIT);
+                                        VK_IMAGE_USAGE_SAMPLED_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT,
+                                        VK_IMAGE_ASPECT_COLOR_BIT);
     cv::Mat c = tex.isContinuous() ? tex : tex.clone();
     t->upload(c.data, c.total() * 4);
     g->textures_.push_back(std::move(t));
@@ -425,7 +453,8 @@ std::shared_ptr<GpuMesh> Renderer::upload(const Mesh& mesh) {
 }
 
 Frame Renderer::render(const Camera& cam, const std::vector<Object>& objects, const RenderOptions& opt) {
-  if (cam.width <= 0 || cam.height <= 0) throw std::runtime_error("render: the camera has an empty image size");
+  if (cam.width <= 0 || cam.height <= 0)
+    throw std::runtime_error("render: the camera has an empty image size");
   if (!(cam.near_mm > 0 && cam.far_mm > cam.near_mm))
     throw std::runtime_error("render: need 0 < near < far (got " + std::to_string(cam.near_mm) + ", " +
                              std::to_string(cam.far_mm) + ")");
@@ -439,7 +468,8 @@ Frame Renderer::render(const Camera& cam, const std::vector<Object>& objects, co
   ubo.params[0] = float(s.lights.size()), ubo.params[1] = s.diffuse, ubo.params[2] = s.specular;
   ubo.params[3] = s.shininess;
   for (size_t i = 0; i < s.lights.size(); ++i)
-    for (int k = 0; k < 3; ++k) ubo.light_pos[i][k] = s.lights[i].position[k], ubo.light_color[i][k] = s.lights[i].color[k];
+    for (int k = 0; k < 3; ++k)
+      ubo.light_pos[i][k] = s.lights[i].position[k], ubo.light_color[i][k] = s.lights[i].color[k];
   frame_ubo_->write(&ubo, sizeof(ubo));
 
   const Eigen::Matrix4d P = cam.clip_from_camera();
@@ -464,7 +494,8 @@ Frame Renderer::render(const Camera& cam, const std::vector<Object>& objects, co
   VkRect2D scissor{{0, 0}, {W, H}};
   vkCmdSetViewport(cmd, 0, 1, &viewport);
   vkCmdSetScissor(cmd, 0, 1, &scissor);
-  vkCmdBindDescriptorSets(cmd, VK_PIPELINE_BIND_POINT_GRAPHICS, pipeline_layout_, 0, 1, &frame_set_, 0, nullptr);
+  vkCmdBindDescriptorSets(cmd, VK_PIPELINE_BIND_POINT_GRAPHICS, pipeline_layout_, 0, 1, &frame_set_, 0,
+                          nullptr);
   for (const Object& o : objects) {
     if (!o.mesh) throw std::runtime_error("render: an object has no mesh");
     const GpuMesh& g = *o.mesh;
@@ -486,7 +517,8 @@ Frame Renderer::render(const Camera& cam, const std::vector<Object>& objects, co
       push.flags = base_flags | (part.textured ? 1u : 0u);
       vkCmdPushConstants(cmd, pipeline_layout_, VK_SHADER_STAGE_VERTEX_BIT | VK_SHADER_STAGE_FRAGMENT_BIT, 0,
                          sizeof(push), &push);
-      vkCmdBindDescriptorSets(cmd, VK_PIPELINE_BIND_POINT_GRAPHICS, pipeline_layout_, 1, 1, &part.set, 0, nullptr);
+      vkCmdBindDescriptorSets(cmd, VK_PIPELINE_BIND_POINT_GRAPHICS, pipeline_layout_, 1, 1, &part.set, 0,
+                              nullptr);
       vkCmdDrawIndexed(cmd, part.count, 1, part.first, 0, 0);
     }
   }
@@ -542,7 +574,8 @@ Frame Renderer::render(const Camera& cam, const std::vector<Object>& objects, co
   const auto t0 = std::chrono::steady_clock::now();
   uint8_t* base = static_cast<uint8_t*>(tg.host->mapped());
   const int h = int(H), w = int(W);
-  if (opt.rgb) cv::cvtColor(cv::Mat(h, w, CV_8UC4, base + tg.host_offset[kRgb]), frame.rgb, cv::COLOR_RGBA2RGB);
+  if (opt.rgb)
+    cv::cvtColor(cv::Mat(h, w, CV_8UC4, base + tg.host_offset[kRgb]), frame.rgb, cv::COLOR_RGBA2RGB);
   if (opt.depth) frame.depth = cv::Mat(h, w, CV_32F, base + tg.host_offset[kDepth]).clone();
   if (opt.ids) {
     cv::Mat ch[2];
@@ -557,7 +590,8 @@ Frame Renderer::render(const Camera& cam, const std::vector<Object>& objects, co
     cv::Mat outs[] = {frame.uv, frame.w};
     cv::mixChannels(&corr, 1, outs, 2, from_to, 3);
   }
-  if (opt.xyz) cv::cvtColor(cv::Mat(h, w, CV_32FC4, base + tg.host_offset[kXyz]), frame.xyz, cv::COLOR_RGBA2RGB);
+  if (opt.xyz)
+    cv::cvtColor(cv::Mat(h, w, CV_32FC4, base + tg.host_offset[kXyz]), frame.xyz, cv::COLOR_RGBA2RGB);
   frame.host_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   return frame;
 }

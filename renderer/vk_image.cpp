@@ -6,8 +6,8 @@
 
 namespace dpod::render {
 
-GpuImage::GpuImage(vk::Device& device, uint32_t width, uint32_t height, VkFormat format, VkImageUsageFlags usage,
-                   VkImageAspectFlags aspect)
+GpuImage::GpuImage(vk::Device& device, uint32_t width, uint32_t height, VkFormat format,
+                   VkImageUsageFlags usage, VkImageAspectFlags aspect)
     : device_(device), format_(format), width_(width), height_(height), aspect_(aspect) {
   const auto& lim = device.limits();
   if (width == 0 || height == 0 || width > lim.maxImageDimension2D || height > lim.maxImageDimension2D)
@@ -46,7 +46,9 @@ GpuImage::GpuImage(vk::Device& device, uint32_t width, uint32_t height, VkFormat
   }
 }
 
-GpuImage::~GpuImage() { release(); }
+GpuImage::~GpuImage() {
+  release();
+}
 
 void GpuImage::release() {
   VkDevice d = device_.handle();
@@ -58,7 +60,8 @@ void GpuImage::release() {
   memory_ = VK_NULL_HANDLE;
 }
 
-void transition(VkCommandBuffer cmd, VkImage image, VkImageAspectFlags aspect, VkImageLayout from, VkImageLayout to) {
+void transition(VkCommandBuffer cmd, VkImage image, VkImageAspectFlags aspect, VkImageLayout from,
+                VkImageLayout to) {
   VkImageMemoryBarrier b{VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER};
   b.srcAccessMask = VK_ACCESS_MEMORY_WRITE_BIT;
   b.dstAccessMask = VK_ACCESS_MEMORY_READ_BIT | VK_ACCESS_MEMORY_WRITE_BIT;
@@ -68,8 +71,8 @@ void transition(VkCommandBuffer cmd, VkImage image, VkImageAspectFlags aspect, V
   b.dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED;
   b.image = image;
   b.subresourceRange = {aspect, 0, 1, 0, 1};
-  vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_ALL_COMMANDS_BIT, VK_PIPELINE_STAGE_ALL_COMMANDS_BIT, 0, 0, nullptr, 0,
-                       nullptr, 1, &b);
+  vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_ALL_COMMANDS_BIT, VK_PIPELINE_STAGE_ALL_COMMANDS_BIT, 0, 0,
+                       nullptr, 0, nullptr, 1, &b);
 }
 
 void GpuImage::upload(const void* data, uint64_t bytes) {
@@ -81,7 +84,8 @@ void GpuImage::upload(const void* data, uint64_t bytes) {
     c.imageSubresource = {aspect_, 0, 0, 1};
     c.imageExtent = {width_, height_, 1};
     vkCmdCopyBufferToImage(cmd, staging.handle(), image_, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, 1, &c);
-    transition(cmd, image_, aspect_, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
+    transition(cmd, image_, aspect_, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL,
+               VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL);
   });
 }
 

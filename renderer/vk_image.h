@@ -36,6 +36,7 @@ class GpuImage {
 };
 
 // Records a layout transition with a full barrier (for one-off uploads; not on the per-frame path).
-void transition(VkCommandBuffer cmd, VkImage image, VkImageAspectFlags aspect, VkImageLayout from, VkImageLayout to);
+void transition(VkCommandBuffer cmd, VkImage image, VkImageAspectFlags aspect, VkImageLayout from,
+                VkImageLayout to);
 
 }  // namespace dpod::render

@@ -40,7 +40,8 @@ TEST(BopScene, GtInfoMatchesLmoOnFirstImages) {
       const pose::GtInfo& b = ref.at(im)[i];
       if (b.bbox_obj[0] == -1 && b.bbox_obj[2] == -1) continue;
       EXPECT_NEAR(out[i].px_count_all, b.px_count_all, 0.02 * b.px_count_all) << "im " << im << " gt " << i;
-      for (int k = 0; k < 4; ++k) EXPECT_NEAR(out[i].bbox_obj[k], b.bbox_obj[k], 2) << "im " << im << " gt " << i;
+      for (int k = 0; k < 4; ++k)
+        EXPECT_NEAR(out[i].bbox_obj[k], b.bbox_obj[k], 2) << "im " << im << " gt " << i;
       // px_count_visib is not compared: BOP's comes from the real depth (unmodelled occluders, missing depth,
       // and a 15 mm tolerance that counts surface just behind a touching occluder as visible).
       EXPECT_LE(out[i].px_count_visib, out[i].px_count_all);
@@ -58,7 +59,8 @@ TEST(BopScene, OracleCorrespondencesDecodeNearTheSurface) {
   Renderer r(device());
   ModelCache models(r, (lmo() / "models").string(), Projection::Spherical);
   const int im = gts.begin()->first;
-  const auto pix = oracle_correspondences(r, models, Camera::from_K(cams.at(im).K, 640, 480), gts.begin()->second);
+  const auto pix =
+      oracle_correspondences(r, models, Camera::from_K(cams.at(im).K, 640, 480), gts.begin()->second);
   ASSERT_EQ(pix.size(), gts.begin()->second.size());
   size_t total = 0, near = 0, invalid = 0;
   for (const auto& ip : pix) {

@@ -74,8 +74,8 @@ TEST(Correspondence, SphericalRoundTripOnSphere) {
 TEST(Correspondence, CylindricalRoundTripOnSphere) {
   Renderer r(device());
   CorrespondenceModel cm = make_correspondence_model(test::sphere(50.f, 5), Projection::Cylindrical);
-  // Cylindrical cells: 2pi r / 256 around, height / 256 along z, but a cell near the poles stretches along the
-  // surface by up to the slope; bound generously by the azimuth arc plus the steepest v extent measured.
+  // Cylindrical cells: 2pi r / 256 around, height / 256 along z, but a cell near the poles stretches along
+  // the surface by up to the slope; bound generously by the azimuth arc plus the steepest v extent measured.
   RoundTrip rt = round_trip(r, cm, 50.0 * 2 * M_PI / 256 * 1.5, 400);
   EXPECT_EQ(rt.invalid, 0u);
   EXPECT_GT(double(rt.within) / rt.pixels, 0.97) << "worst " << rt.worst;
@@ -96,8 +96,9 @@ TEST(Correspondence, SeamTrianglesAreDuplicatedNotStretched) {
   size_t beyond = 0, wide = 0;
   for (size_t t = 0; t < m.indices.size(); t += 3) {
     float lo = 9, hi = -9;
-    for (int k = 0; k < 3; ++k) lo = std::min(lo, m.correspondence[m.indices[t + k]].x()),
-                                hi = std::max(hi, m.correspondence[m.indices[t + k]].x());
+    for (int k = 0; k < 3; ++k)
+      lo = std::min(lo, m.correspondence[m.indices[t + k]].x()),
+      hi = std::max(hi, m.correspondence[m.indices[t + k]].x());
     wide += hi - lo > 0.5f;
     beyond += hi >= 1.f;
   }
@@ -118,10 +119,11 @@ TEST(Correspondence, LmoApeRoundTrip) {
     CorrespondenceModel cm = make_correspondence_model(ape, p);
     RoundTrip rt = round_trip(r, cm, 0.05 * ape.diameter, 600);
     std::sort(rt.errors.begin(), rt.errors.end());
-    std::printf("  ape %s: %zu pixels, %zu table cells (%zu with several layers), median %.2f mm, "
-                "within 5%% of the diameter %.1f%%\n",
-                projection_name(p), rt.pixels, cm.occupied_cells, cm.ambiguous_cells,
-                rt.errors[rt.errors.size() / 2], 100.0 * rt.within / rt.pixels);
+    std::printf(
+        "  ape %s: %zu pixels, %zu table cells (%zu with several layers), median %.2f mm, "
+        "within 5%% of the diameter %.1f%%\n",
+        projection_name(p), rt.pixels, cm.occupied_cells, cm.ambiguous_cells, rt.errors[rt.errors.size() / 2],
+        100.0 * rt.within / rt.pixels);
     EXPECT_EQ(rt.invalid, 0u);
     EXPECT_GT(double(rt.within) / rt.pixels, 0.8);
   }

@@ -22,7 +22,8 @@ inline Mesh finish(Mesh m, const char* name) {
 inline Mesh plane(float size, int n = 4) {
   Mesh m;
   for (int j = 0; j <= n; ++j)
-    for (int i = 0; i <= n; ++i) m.positions.emplace_back(size * (float(i) / n - 0.5f), size * (float(j) / n - 0.5f), 0.f);
+    for (int i = 0; i <= n; ++i)
+      m.positions.emplace_back(size * (float(i) / n - 0.5f), size * (float(j) / n - 0.5f), 0.f);
   for (int j = 0; j < n; ++j)
     for (int i = 0; i < n; ++i) {
       uint32_t a = j * (n + 1) + i, b = a + 1, c = a + n + 1, d = c + 1;
@@ -35,10 +36,12 @@ inline Mesh plane(float size, int n = 4) {
 inline Mesh sphere(float radius, int levels = 4) {
   Mesh m;
   const float t = (1.f + std::sqrt(5.f)) / 2.f;
-  std::vector<Eigen::Vector3f> v = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0}, {0, -1, t}, {0, 1, t},
-                                    {0, -1, -t}, {0, 1, -t}, {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
-  std::vector<uint32_t> f = {0, 11, 5, 0, 5, 1, 0, 1, 7, 0, 7, 10, 0, 10, 11, 1, 5, 9, 5, 11, 4, 11, 10, 2, 10, 7, 6,
-                             7, 1, 8, 3, 9, 4, 3, 4, 2, 3, 2, 6, 3, 6, 8, 3, 8, 9, 4, 9, 5, 2, 4, 11, 6, 2, 10, 8, 6, 7, 9, 8, 1};
+  std::vector<Eigen::Vector3f> v = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0},
+                                    {0, -1, t}, {0, 1, t}, {0, -1, -t}, {0, 1, -t},
+                                    {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
+  std::vector<uint32_t> f = {0, 11, 5,  0, 5,  1, 0, 1, 7, 0, 7,  10, 0, 10, 11, 1, 5, 9, 5, 11,
+                             4, 11, 10, 2, 10, 7, 6, 7, 1, 8, 3,  9,  4, 3,  4,  2, 3, 2, 6, 3,
+                             6, 8,  3,  8, 9,  4, 9, 5, 2, 4, 11, 6,  2, 10, 8,  6, 7, 9, 8, 1};
   for (auto& p : v) p.normalize();
   for (int l = 0; l < levels; ++l) {
     std::map<std::pair<uint32_t, uint32_t>, uint32_t> mid;
@@ -51,7 +54,8 @@ inline Mesh sphere(float radius, int levels = 4) {
     };
     std::vector<uint32_t> g;
     for (size_t i = 0; i < f.size(); i += 3) {
-      uint32_t a = f[i], b = f[i + 1], c = f[i + 2], ab = midpoint(a, b), bc = midpoint(b, c), ca = midpoint(c, a);
+      uint32_t a = f[i], b = f[i + 1], c = f[i + 2], ab = midpoint(a, b), bc = midpoint(b, c),
+               ca = midpoint(c, a);
       g.insert(g.end(), {a, ab, ca, b, bc, ab, c, ca, bc, ab, bc, ca});
     }
     f = g;
@@ -61,6 +65,8 @@ inline Mesh sphere(float radius, int levels = 4) {
   return finish(m, "sphere");
 }
 
-inline const char* shared_dir() { return std::getenv("DPOD_SHARED"); }
+inline const char* shared_dir() {
+  return std::getenv("DPOD_SHARED");
+}
 
 }  // namespace dpod::render::test

@@ -51,7 +51,8 @@ TEST(Models, AsciiPly) {
 
 TEST(Models, BinaryPlyWithQuadFace) {
   std::string h =
-      "ply\nformat binary_little_endian 1.0\ncomment test\nelement vertex 4\nproperty float x\nproperty float y\n"
+      "ply\nformat binary_little_endian 1.0\ncomment test\nelement vertex 4\nproperty float x\nproperty "
+      "float y\n"
       "property float z\nproperty float nx\nproperty float ny\nproperty float nz\nelement face 1\n"
       "property list uchar uint vertex_indices\nend_header\n";
   std::string body;
@@ -108,18 +109,20 @@ std::string gltf(const std::string& node, const std::vector<float>& pos, const s
   const size_t pb = pos.size() * 4, ib = idx.size() * 2;
   return R"({"asset":{"version":"2.0"},"scene":0,"scenes":[{"nodes":[0]}],"nodes":[)" + node +
          R"(],"meshes":[{"primitives":[{"attributes":{"POSITION":0},"indices":1}]}],)"
-         R"("buffers":[{"byteLength":)" + std::to_string(pb + ib) +
-         R"(,"uri":"data:application/octet-stream;base64,)" + enc + R"("}],)"
-         R"("bufferViews":[{"buffer":0,"byteOffset":0,"byteLength":)" + std::to_string(pb) +
-         R"(},{"buffer":0,"byteOffset":)" + std::to_string(pb) + R"(,"byteLength":)" + std::to_string(ib) +
-         R"(}],"accessors":[{"bufferView":0,"componentType":5126,"count":)" + std::to_string(pos.size() / 3) +
+         R"("buffers":[{"byteLength":)" +
+         std::to_string(pb + ib) + R"(,"uri":"data:application/octet-stream;base64,)" + enc +
+         R"("}],)"
+         R"("bufferViews":[{"buffer":0,"byteOffset":0,"byteLength":)" +
+         std::to_string(pb) + R"(},{"buffer":0,"byteOffset":)" + std::to_string(pb) + R"(,"byteLength":)" +
+         std::to_string(ib) + R"(}],"accessors":[{"bufferView":0,"componentType":5126,"count":)" +
+         std::to_string(pos.size() / 3) +
          R"(,"type":"VEC3","max":[1,1,0],"min":[0,0,0]},{"bufferView":1,"componentType":5123,"count":)" +
          std::to_string(index_count) + R"(,"type":"SCALAR"}]})";
 }
 
 TEST(Models, GltfNodeTransformAndMetres) {
-  Mesh m = load_model(temp_file("tri.gltf", gltf(R"({"mesh":0,"translation":[1,0,0]})", {0, 0, 0, 0.1f, 0, 0, 0, 0.1f, 0},
-                                                 {0, 1, 2}, 3)));
+  Mesh m = load_model(temp_file("tri.gltf", gltf(R"({"mesh":0,"translation":[1,0,0]})",
+                                                 {0, 0, 0, 0.1f, 0, 0, 0, 0.1f, 0}, {0, 1, 2}, 3)));
   ASSERT_EQ(m.vertex_count(), 3u);
   EXPECT_NEAR(m.positions[0].x(), 1000.f, 1e-3);  // 1 m -> 1000 mm
   EXPECT_NEAR(m.positions[1].x(), 1100.f, 1e-3);
@@ -172,7 +175,8 @@ TEST(Models, CorrespondenceGltfRoundTrip) {
   write_correspondence_gltf(cm, path);
   Mesh back = load_model(path);
   ASSERT_EQ(back.vertex_count(), cm.mesh.vertex_count());
-  for (size_t i = 0; i < back.vertex_count(); ++i) ASSERT_LT((back.positions[i] - cm.mesh.positions[i]).norm(), 1e-3);
+  for (size_t i = 0; i < back.vertex_count(); ++i)
+    ASSERT_LT((back.positions[i] - cm.mesh.positions[i]).norm(), 1e-3);
   ASSERT_EQ(back.textures.size(), 1u);
   EXPECT_EQ(back.textures[0].cols, 256);
 }

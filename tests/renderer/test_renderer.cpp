@@ -78,8 +78,9 @@ void check_projection(const Camera& cam, double max_px) {
     }
   cv::Rect box = cv::boundingRect(cv::Mat(f.instance_id == 7));
   float minx = 1e9f, maxx = -1e9f, miny = 1e9f, maxy = -1e9f;
-  for (auto& q : proj) minx = std::min(minx, q.x), maxx = std::max(maxx, q.x), miny = std::min(miny, q.y),
-                       maxy = std::max(maxy, q.y);
+  for (auto& q : proj)
+    minx = std::min(minx, q.x), maxx = std::max(maxx, q.x), miny = std::min(miny, q.y),
+    maxy = std::max(maxy, q.y);
   EXPECT_NEAR(box.x, minx, 1.0);
   EXPECT_NEAR(box.y, miny, 1.0);
   EXPECT_NEAR(box.x + box.width - 1, maxx, 1.0);
@@ -153,11 +154,13 @@ TEST(Renderer, DeviceTensorsMatchHostImages) {
   Mesh m = test::sphere(60.f, 3);
   m.correspondence.resize(m.positions.size());
   for (size_t i = 0; i < m.positions.size(); ++i)
-    m.correspondence[i] = Eigen::Vector3f(0.5f + m.positions[i].x() / 121.f, 0.5f + m.positions[i].y() / 121.f, 0);
+    m.correspondence[i] =
+        Eigen::Vector3f(0.5f + m.positions[i].x() / 121.f, 0.5f + m.positions[i].y() / 121.f, 0);
   auto mesh = r.upload(m);
   RenderOptions opt;
   opt.tensors = true;
-  Frame f = r.render(Camera{}.crop(250, 170, 160, 140), {Object{mesh, rot(0.1, 0.2, 0.3), {0, 0, 500}, 4, 2}}, opt);
+  Frame f =
+      r.render(Camera{}.crop(250, 170, 160, 140), {Object{mesh, rot(0.1, 0.2, 0.3), {0, 0, 500}, 4, 2}}, opt);
   ASSERT_TRUE(f.device.has_value());
   const int H = f.rgb.rows, W = f.rgb.cols, N = H * W;
   EXPECT_EQ(f.device->rgb.shape(), (vk::Shape{1, 3, H, W}));
