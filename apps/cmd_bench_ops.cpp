@@ -89,6 +89,22 @@ void print_profile(vk::Device& dev) {
   t.print();
 }
 
+Row bench_network(vk::Device& dev, const net::Description& d, const std::string& name, int H, int W,
+                  int repeats) {
+  net::Network n(dev, d);
+  auto x = randoms(3 * static_cast<size_t>(H) * W, 5);
+  vk::Tensor xt(dev, {1, 3, H, W});
+  xt.upload(x);
+  double gpu = bench::median_ms([&] { n.forward(xt); }, repeats);
+  auto outs = n.forward(xt);
+  std::vector<float> out = outs.back()->download();
+  net::CpuNetwork cpu_net(d);
+  net::CpuTensor cx{{1, 3, H, W}, x};
+  std::vector<net::CpuTensor> cy;
+  double cpu = bench::median_ms([&] { cy = cpu_net.forward(cx); }, repeats);
+  return {name, n.flops(xt.shape()), gpu, cpu, max_rel_diff(out, cy.back().data)};
+}
+
 Row bench_resnet(vk::Device& dev, int repeats) {
   net::Description d = net::resnet18(1000, 224, 224, 7);
   net::Network n(dev, d);
@@ -107,7 +123,7 @@ Row bench_resnet(vk::Device& dev, int repeats) {
 
 }  // namespace
 
-DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|gemm|resnet] [--profile] [--json FILE]",
+DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|gemm|resnet|dpod-small|dpod-paper] [--profile] [--json FILE]",
              "Layer and ResNet-18 speed on the Vulkan device against Eigen on the CPU",
              [](const cli::Args& a) {
                a.allow_only({"device", "repeats", "threads", "only", "json", "profile"});
@@ -127,6 +143,12 @@ DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv
                  rows.push_back(bench_conv(dev, "conv 1x1 64->256 @320x240", 64, 256, 1, 240, 320, repeats));
                if (only.empty() || only == "gemm") rows.push_back(bench_gemm(dev, 1024, repeats));
                if (only.empty() || only == "resnet") rows.push_back(bench_resnet(dev, repeats));
+               for (const std::string preset : {"small", "paper"}) {
+                 if (!only.empty() && only != "dpod-" + preset) continue;
+                 auto cfg = net::DpodNetConfig::from_preset(preset, 8);
+                 rows.push_back(bench_network(dev, net::dpod_network(cfg), "DPOD " + preset + " forward 1x3x240x320",
+                                              240, 320, repeats));
+               }
                bench::Table t{{"case", "GFLOP", "dpod ms", "dpod GFLOP/s", "Eigen ms", "Eigen GFLOP/s",
                                "ratio (Eigen/dpod)", "max rel diff"}};
                nlohmann::json j = nlohmann::json::array();

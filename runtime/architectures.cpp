@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <random>
+#include <stdexcept>
 
 namespace dpod::net {
 
@@ -50,6 +51,74 @@ Description resnet18(int classes, int height, int width, uint32_t seed) {
   std::vector<float> w(static_cast<size_t>(classes) * 512), bias(classes, 0.0f);
   for (auto& v : w) v = d(rng);
   b.output(b.fc(x, 512, classes, w, bias, "fc"));
+  return b.description();
+}
+
+DpodNetConfig DpodNetConfig::from_preset(const std::string& preset, int objects) {
+  if (preset != "paper" && preset != "small")
+    throw std::runtime_error("unknown network preset '" + preset + "' (paper or small)");
+  DpodNetConfig c;
+  c.preset = preset;
+  c.objects = objects;
+  return c;
+}
+
+namespace {
+// A 1x1 classifier convolution with bias, small random weights (logits start near uniform).
+std::string classifier(Builder& b, const std::string& x, int in_ch, int classes, uint32_t& seed,
+                       const std::string& name) {
+  std::vector<float> w = he_weights(classes, in_ch, 1, seed++);
+  for (auto& v : w) v *= 0.1f;
+  return b.conv(x, in_ch, classes, 1, 1, 0, true, w, std::vector<float>(classes, 0.0f), name);
+}
+
+}  // namespace
+
+Description dpod_network(const DpodNetConfig& c, uint32_t seed) {
+  if (c.height % 16 || c.width % 16 || c.height <= 0 || c.width <= 0)
+    throw std::runtime_error("DPOD network input " + std::to_string(c.width) + "x" + std::to_string(c.height) +
+                             " must be a positive multiple of 16");
+  if (c.objects < 1 || c.objects > 254) throw std::runtime_error("DPOD network: 1 to 254 objects");
+  const bool paper = c.preset == "paper";
+  const int w0 = c.width_base > 0 ? c.width_base : (paper ? 64 : 16);
+  Builder b("dpod-" + c.preset);
+  b.description().metadata = {{"architecture", "dpod"}, {"preset", c.preset}, {"objects", c.objects},
+                              {"height", c.height}, {"width", c.width}, {"width_base", w0}};
+  auto x = b.input("image", {-1, 3, c.height, c.width});
+  auto s2 = conv_bn(b, x, 3, w0, 7, 2, 3, true, seed, "enc_conv1");  // 1/2
+  auto s4 = b.maxpool(s2, 3, 2, 1, "enc_pool");                       // 1/4
+  s4 = basic_block(b, s4, w0, w0, 1, seed, "enc_l1_0");
+  s4 = basic_block(b, s4, w0, w0, 1, seed, "enc_l1_1");
+  auto s8 = basic_block(b, s4, w0, 2 * w0, 2, seed, "enc_l2_0");  // 1/8
+  s8 = basic_block(b, s8, 2 * w0, 2 * w0, 1, seed, "enc_l2_1");
+  auto s16 = basic_block(b, s8, 2 * w0, 4 * w0, 2, seed, "enc_l3_0");  // 1/16
+  s16 = basic_block(b, s16, 4 * w0, 4 * w0, 1, seed, "enc_l3_1");
+
+  // One decoder: up x2 + concat skip + conv3x3-bn-relu, four times, to full resolution.
+  auto decode = [&](const std::string& p) {
+    auto d = b.upsample(s16, 2.0f, p + "_up8");
+    d = b.concat({d, s8}, p + "_cat8");
+    d = conv_bn(b, d, 4 * w0 + 2 * w0, 2 * w0, 3, 1, 1, true, seed, p + "_conv8");
+    d = b.upsample(d, 2.0f, p + "_up4");
+    d = b.concat({d, s4}, p + "_cat4");
+    d = conv_bn(b, d, 2 * w0 + w0, w0, 3, 1, 1, true, seed, p + "_conv4");
+    d = b.upsample(d, 2.0f, p + "_up2");
+    d = b.concat({d, s2}, p + "_cat2");
+    d = conv_bn(b, d, 2 * w0, w0, 3, 1, 1, true, seed, p + "_conv2");
+    d = b.upsample(d, 2.0f, p + "_up1");
+    return conv_bn(b, d, w0, w0, 3, 1, 1, true, seed, p + "_conv1");
+  };
+  std::string fm, fu, fv;
+  if (paper) {
+    fm = decode("dec_mask");
+    fu = decode("dec_u");
+    fv = decode("dec_v");
+  } else {
+    fm = fu = fv = decode("dec");
+  }
+  b.output(classifier(b, fm, w0, c.objects + 1, seed, "mask"));
+  b.output(classifier(b, fu, w0, c.classes_uv, seed, "u"));
+  b.output(classifier(b, fv, w0, c.classes_uv, seed, "v"));
   return b.description();
 }
 

@@ -12,6 +12,21 @@ namespace dpod::net {
 // 512 channels), global average pooling, fully connected to `classes`. Input N x 3 x H x W.
 Description resnet18(int classes = 1000, int height = 224, int width = 224, uint32_t seed = 1);
 
+// DPOD's correspondence network: a ResNet-like encoder (conv 7x7/2, max pool, three stages of basic blocks
+// to 1/16 resolution), decoders of bilinear upsampling x2 + 3x3 convolution with skip connections back to
+// full resolution, and three per-pixel heads: ID mask (objects + background), U (256 classes), V (256).
+struct DpodNetConfig {
+  std::string preset = "small";  // "paper": ResNet-18 widths 64/128/256, one decoder per head;
+                                 // "small": quarter width 16/32/64, one decoder shared by the heads
+  int objects = 8;               // mask classes = objects + 1
+  int height = 240, width = 320; // input size (multiples of 16)
+  int width_base = 0;            // 0: the preset's; otherwise the first stage's channels
+  int classes_uv = 256;
+  static DpodNetConfig from_preset(const std::string& preset, int objects);
+};
+// Outputs, in order: "mask" (N x objects+1 x H x W logits), "u" and "v" (N x 256 x H x W logits).
+Description dpod_network(const DpodNetConfig& config, uint32_t seed = 1);
+
 // Appends one ResNet basic block (conv3x3-bn-relu-conv3x3-bn + shortcut, relu) and returns its output.
 std::string basic_block(Builder& b, const std::string& x, int in_ch, int out_ch, int stride, uint32_t& seed,
                         const std::string& prefix);

@@ -144,6 +144,38 @@ std::vector<CpuTensor> CpuNetwork::forward(const CpuTensor& input) {
       if (l.weights.count("bias"))
         for (int64_t n = 0; n < N; ++n)
           for (int o = 0; o < fout; ++o) out.data[n * fout + o] += l.weights.at("bias")[o];
+    } else if (l.type == "upsample") {
+      // Bilinear x2, half_pixel, edge-clamped (as ops::ResizeBilinear).
+      const auto& x = in(0);
+      const int64_t NC = x.dims[0] * x.dims[1], H = x.dims[2], W = x.dims[3], OH = 2 * H, OW = 2 * W;
+      out.dims = {x.dims[0], x.dims[1], OH, OW};
+      out.data.resize(NC * OH * OW);
+      for (int64_t nc = 0; nc < NC; ++nc)
+        for (int64_t oy = 0; oy < OH; ++oy) {
+          float fy = (oy + 0.5f) / 2 - 0.5f, y0f = std::floor(fy), ay = fy - y0f;
+          int64_t y0 = std::clamp<int64_t>(static_cast<int64_t>(y0f), 0, H - 1), y1 = std::min(H - 1, std::max<int64_t>(0, static_cast<int64_t>(y0f) + 1));
+          for (int64_t ox = 0; ox < OW; ++ox) {
+            float fx = (ox + 0.5f) / 2 - 0.5f, x0f = std::floor(fx), ax = fx - x0f;
+            int64_t x0 = std::clamp<int64_t>(static_cast<int64_t>(x0f), 0, W - 1), x1 = std::min(W - 1, std::max<int64_t>(0, static_cast<int64_t>(x0f) + 1));
+            const float* r0 = x.data.data() + (nc * H + y0) * W;
+            const float* r1 = x.data.data() + (nc * H + y1) * W;
+            float top = r0[x0] + (r0[x1] - r0[x0]) * ax, bot = r1[x0] + (r1[x1] - r1[x0]) * ax;
+            out.data[(nc * OH + oy) * OW + ox] = top + (bot - top) * ay;
+          }
+        }
+    } else if (l.type == "concat") {
+      const auto& a = in(0);
+      int64_t N = a.dims[0], HW = a.numel() / (a.dims[0] * a.dims[1]), C = 0;
+      for (size_t i = 0; i < l.inputs.size(); ++i) C += in(i).dims[1];
+      out.dims = {N, C, a.dims[2], a.dims[3]};
+      out.data.clear();
+      out.data.reserve(N * C * HW);
+      for (int64_t n = 0; n < N; ++n)
+        for (size_t i = 0; i < l.inputs.size(); ++i) {
+          const auto& t = in(i);
+          const float* src = t.data.data() + n * t.dims[1] * HW;
+          out.data.insert(out.data.end(), src, src + t.dims[1] * HW);
+        }
     } else {
       throw std::runtime_error("CPU baseline: layer type '" + l.type + "' not supported");
     }

@@ -12,6 +12,7 @@ PACKAGES=(
   libopencv-dev libeigen3-dev
   libgtest-dev googletest
   libonnx-testdata
+  assimp-testmodels   # broken and valid glTF samples for the model-loader tests (optional)
 )
 
 if [ "${SKIP_APT:-0}" != "1" ]; then

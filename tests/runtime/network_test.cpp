@@ -8,6 +8,7 @@
 #include <fstream>
 
 #include "reference_ops.h"
+#include "runtime/architectures.h"
 #include "runtime/network.h"
 #include "test_device.h"
 
@@ -154,4 +155,25 @@ TEST(Network, ShapeMismatchNamesTheLayerAndShapes) {
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("conv1"), std::string::npos) << e.what();
   }
+}
+
+TEST(Network, DpodPresetsGiveTheThreeHeads) {
+  auto& dev = test_device();
+  for (const std::string preset : {"small", "paper"}) {
+    auto cfg = net::DpodNetConfig::from_preset(preset, 3);
+    cfg.height = 32, cfg.width = 48;
+    net::Network n(dev, net::dpod_network(cfg));
+    vk::Tensor x(dev, {2, 3, 32, 48});
+    x.upload(ref::random_floats(x.numel(), 41));
+    const auto& outs = n.forward(x);
+    ASSERT_EQ(outs.size(), 3u);
+    EXPECT_EQ(outs[0]->shape(), (vk::Shape{2, 4, 32, 48})) << preset;
+    EXPECT_EQ(outs[1]->shape(), (vk::Shape{2, 256, 32, 48})) << preset;
+    EXPECT_EQ(outs[2]->shape(), (vk::Shape{2, 256, 32, 48})) << preset;
+    for (float v : outs[1]->download()) ASSERT_TRUE(std::isfinite(v));
+  }
+  EXPECT_THROW(net::DpodNetConfig::from_preset("huge", 3), std::runtime_error);
+  auto bad = net::DpodNetConfig::from_preset("small", 3);
+  bad.height = 30;
+  EXPECT_THROW(net::dpod_network(bad), std::runtime_error);
 }
