@@ -59,7 +59,14 @@ INSTANTIATE_TEST_SUITE_P(
                       ConvCase{{3, 64, 9, 7, 67, 3, 3, 1, 1, 1, 1, 1, 1}, true, false},
                       // 1x1 with W % 4 == 0: the vector-load path of conv2d_sg; 40 = one full + one partial block
                       ConvCase{{2, 9, 6, 12, 40, 1, 1}, true, true},
-                      ConvCase{{1, 16, 5, 20, 32, 1, 1}, false, false}));
+                      ConvCase{{1, 16, 5, 20, 32, 1, 1}, false, false}),
+    [](const ::testing::TestParamInfo<ConvCase>& info) {
+      const auto& s = info.param.s;
+      return "n" + std::to_string(s.N) + "c" + std::to_string(s.C) + "h" + std::to_string(s.H) + "w" +
+             std::to_string(s.W) + "k" + std::to_string(s.K) + "_" + std::to_string(s.kh) + "x" +
+             std::to_string(s.kw) + "s" + std::to_string(s.sh) + "d" + std::to_string(s.dh) + "g" +
+             std::to_string(s.groups);
+    });
 
 TEST(Layers, MaxPoolMatchesReference) {
   Device& dev = test_device();
