@@ -1,14 +1,14 @@
 #version 450
 // Gradient of the reduced softmax cross-entropy w.r.t. the logits:
-//   dz[c] (+)= factor * w[y] * (softmax(z)[c] - [c == y]),  0 on pixels that do not count,
-// factor from sce_reduce.comp (grad_scale, divided by sum(w) for "mean"). Dispatched (p, n).
+//   dz[c] (+)= grad_scale * factor * w[y] * (softmax(z)[c] - [c == y]),  0 on pixels that do not count,
+// factor from sce_reduce.comp (1 / sum(w) for "mean", else 1). Dispatched (p, n).
 layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
 layout(std430, binding = 0) readonly buffer Logits { float z[]; };
 layout(std430, binding = 1) readonly buffer Labels { int label[]; };
 layout(std430, binding = 2) readonly buffer Weights { float cw[]; };
 layout(std430, binding = 3) readonly buffer Stats { float stats[]; };
 layout(std430, binding = 4) buffer Dz { float dz[]; };
-layout(push_constant) uniform Params { int N, C, P, ignore_index, has_weights, accumulate; } p;
+layout(push_constant) uniform Params { int N, C, P, ignore_index, has_weights, accumulate; float grad_scale; } p;
 
 void main() {
   int px = int(gl_GlobalInvocationID.x), n = int(gl_GlobalInvocationID.y);
@@ -16,7 +16,7 @@ void main() {
   int base = n * p.C * p.P + px;
   int y = label[n * p.P + px];
   bool counted = y != p.ignore_index && y >= 0 && y < p.C;
-  float f = counted ? stats[2] * (p.has_weights != 0 ? cw[y] : 1.0) : 0.0;
+  float f = counted ? p.grad_scale * stats[2] * (p.has_weights != 0 ? cw[y] : 1.0) : 0.0;
   float m = z[base];
   for (int c = 1; c < p.C; ++c) m = max(m, z[base + c * p.P]);
   float s = 0.0;
