@@ -69,6 +69,12 @@ std::string serialize(const Description& d) {
     layers.push_back(j);
   }
   h["layers"] = layers;
+  nlohmann::json blobs = nlohmann::json::object();
+  for (const auto& [k, v] : d.blobs) {
+    blobs[k] = {blob.size(), v.size()};
+    blob.insert(blob.end(), v.begin(), v.end());
+  }
+  h["blobs"] = blobs;
   std::string header = h.dump();
   std::string out(kMagic, 8);
   put<uint32_t>(out, kFormatVersion);
@@ -124,6 +130,14 @@ Description parse(const std::string& s, const std::string& what) {
         l.weights[k] = std::move(w);
       }
       d.layers.push_back(std::move(l));
+    }
+    const nlohmann::json blobs = h.value("blobs", nlohmann::json::object());  // a named copy: items() borrows
+    for (const auto& [k, v] : blobs.items()) {
+      uint64_t off = v.at(0).get<uint64_t>(), cnt = v.at(1).get<uint64_t>();
+      if (off > nfloats || cnt > nfloats - off) throw std::runtime_error("blob '" + k + "' lies outside the weight data");
+      std::vector<float> w(cnt);
+      std::memcpy(w.data(), s.data() + weights_at + off * 4, cnt * 4);
+      d.blobs[k] = std::move(w);
     }
   } catch (const nlohmann::json::exception& e) {
     throw std::runtime_error(what + ": malformed network header: " + e.what());

@@ -2,7 +2,7 @@
 // format that stores them. A file is
 //   "DPODNET\0" | u32 version | u32 header bytes | header (JSON) | u64 weight bytes | f32 weights | u32 CRC-32
 // where the CRC covers every byte before it. The JSON lists the layers in execution order, each weight as
-// [offset, count] into the float array. Readers reject a wrong magic, a newer version, a truncated file, a
+// [offset, count] into the float array; "blobs" lists the extra arrays the same way. Readers reject a wrong magic, a newer version, a truncated file, a
 // checksum mismatch and weights out of range, with a message naming the file and the layer.
 #pragma once
 #include <cstdint>
@@ -29,6 +29,9 @@ struct Description {
   nlohmann::json metadata = nlohmann::json::object();  // free-form: architecture, training settings, objects
   std::vector<Layer> layers;
   std::vector<std::string> outputs;
+  // Named float arrays that are not layer weights (a detector's correspondence tables, a trainer's
+  // optimizer state), stored in the same checksummed weight data.
+  std::map<std::string, std::vector<float>> blobs;
   const Layer* find(const std::string& name) const;
 };
 

@@ -105,12 +105,16 @@ TEST(Network, ForwardMatchesUnfoldedReference) {
 
 TEST(Network, FileRoundTripAndCorruption) {
   Tiny t = tiny_network();
+  t.desc.blobs["table/1"] = {1.5f, -2.0f, 3.25f};
+  t.desc.metadata["objects"] = {{{"id", 1}, {"diameter", 102.1}}};
   auto path = std::filesystem::temp_directory_path() / "dpod_tiny_test.dpodnet";
   net::save(t.desc, path.string());
   net::Description back = net::load(path.string());
   ASSERT_EQ(back.layers.size(), t.desc.layers.size());
   EXPECT_EQ(back.find("conv1")->weights.at("weight"), t.w1);
   EXPECT_EQ(back.outputs, t.desc.outputs);
+  EXPECT_EQ(back.blobs.at("table/1"), t.desc.blobs.at("table/1"));
+  EXPECT_EQ(back.metadata, t.desc.metadata);
 
   std::string bytes = net::serialize(t.desc);
   auto expect_error = [&](const std::string& data, const std::string& fragment) {
