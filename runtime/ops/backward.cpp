@@ -23,7 +23,8 @@ void record_accumulate(Sequence& seq, const Tensor& src, Tensor& dst, bool accum
 ReluBackward::ReluBackward(Device& device)
     : pipeline_(&device.pipeline("relu_grad.comp", 3, 8, {kLocal1D, 1, 1})) {}
 
-void ReluBackward::record(Sequence& seq, const Tensor& y, const Tensor& dy, Tensor& dx, bool accumulate) const {
+void ReluBackward::record(Sequence& seq, const Tensor& y, const Tensor& dy, Tensor& dx,
+                          bool accumulate) const {
   check_output(dy, y.shape(), "ReluBackward (dy)");
   check_output(dx, y.shape(), "ReluBackward (dx)");
   int32_t p[2] = {to_i32(y.numel(), "ReluBackward size"), accumulate ? 1 : 0};
@@ -92,9 +93,20 @@ MaxPool2dTrain::MaxPool2dTrain(Device& device, const MaxPoolParams& p)
 
 MaxPool2dTrain::Push MaxPool2dTrain::push(const Shape& in, bool accumulate) const {
   Shape o = output_shape(in);
-  return Push{to_i32(in.n() * in.c(), "NC"), to_i32(in.h(), "H"), to_i32(in.w(), "W"), to_i32(o.h(), "OH"),
-              to_i32(o.w(), "OW"), p_.kernel_h, p_.kernel_w, p_.stride_h, p_.stride_w, p_.pad_top, p_.pad_left,
-              p_.dilation_h, p_.dilation_w, accumulate ? 1 : 0};
+  return Push{to_i32(in.n() * in.c(), "NC"),
+              to_i32(in.h(), "H"),
+              to_i32(in.w(), "W"),
+              to_i32(o.h(), "OH"),
+              to_i32(o.w(), "OW"),
+              p_.kernel_h,
+              p_.kernel_w,
+              p_.stride_h,
+              p_.stride_w,
+              p_.pad_top,
+              p_.pad_left,
+              p_.dilation_h,
+              p_.dilation_w,
+              accumulate ? 1 : 0};
 }
 
 void MaxPool2dTrain::record_forward(Sequence& seq, const Tensor& x, Tensor& y) {
@@ -144,11 +156,16 @@ void ResizeBilinearBackward::record(Sequence& seq, const Tensor& dy, Tensor& dx,
   od[od.size() - 2] = static_cast<int64_t>(std::floor(s.h() * static_cast<double>(sh_)));
   od[od.size() - 1] = static_cast<int64_t>(std::floor(s.w() * static_cast<double>(sw_)));
   check_output(dy, Shape(od), "ResizeBilinearBackward (dy)");
-  ResizeGradPush p{to_i32(s.numel() / std::max<int64_t>(s.h() * s.w(), 1), "NC"), to_i32(s.h(), "H"),
-                   to_i32(s.w(), "W"), to_i32(od[od.size() - 2], "OH"), to_i32(od.back(), "OW"), sh_, sw_,
+  ResizeGradPush p{to_i32(s.numel() / std::max<int64_t>(s.h() * s.w(), 1), "NC"),
+                   to_i32(s.h(), "H"),
+                   to_i32(s.w(), "W"),
+                   to_i32(od[od.size() - 2], "OH"),
+                   to_i32(od.back(), "OW"),
+                   sh_,
+                   sw_,
                    accumulate ? 1 : 0};
-  seq.dispatch(*pipeline_, {&dy.buffer(), &dx.buffer()}, &p, sizeof(p), groups_for(s.w(), 8), groups_for(s.h(), 8),
-               static_cast<uint32_t>(p.NC));
+  seq.dispatch(*pipeline_, {&dy.buffer(), &dx.buffer()}, &p, sizeof(p), groups_for(s.w(), 8),
+               groups_for(s.h(), 8), static_cast<uint32_t>(p.NC));
 }
 
 ConcatBackward::ConcatBackward(Device& device, int axis)
@@ -162,12 +179,14 @@ void ConcatBackward::record(Sequence& seq, const Tensor& dy, const std::vector<T
   for (Tensor* dx : dxs) {
     const Shape& s = dx->shape();
     bool same = s.rank() == dy.shape().rank();
-    for (size_t k = 0; same && k < s.rank(); ++k) same = static_cast<int>(k) == a || s.dims[k] == dy.shape().dims[k];
-    check_shape(same && offset + s.dims[a] <= dy.shape().dims[a], "ConcatBackward",
-                "input " + s.str() + " is not a slice of " + dy.shape().str() + " along axis " + std::to_string(a));
+    for (size_t k = 0; same && k < s.rank(); ++k)
+      same = static_cast<int>(k) == a || s.dims[k] == dy.shape().dims[k];
+    check_shape(
+        same && offset + s.dims[a] <= dy.shape().dims[a], "ConcatBackward",
+        "input " + s.str() + " is not a slice of " + dy.shape().str() + " along axis " + std::to_string(a));
     AxisSplit sp = split_at(s, a);
-    int32_t p[6] = {to_i32(sp.outer, "outer"), to_i32(sp.axis, "axis"), to_i32(dy.shape().dims[a], "axis"),
-                    to_i32(offset, "offset"), to_i32(sp.inner, "inner"), accumulate ? 1 : 0};
+    int32_t p[6] = {to_i32(sp.outer, "outer"), to_i32(sp.axis, "axis"),   to_i32(dy.shape().dims[a], "axis"),
+                    to_i32(offset, "offset"),  to_i32(sp.inner, "inner"), accumulate ? 1 : 0};
     seq.dispatch(*pipeline_, {&dy.buffer(), &dx->buffer()}, p, sizeof(p), groups_for(sp.inner),
                  static_cast<uint32_t>(sp.axis), static_cast<uint32_t>(sp.outer));
     offset += sp.axis;
@@ -197,7 +216,8 @@ void FullyConnectedTrain::record_forward(Sequence& seq, const Tensor& x, const T
                                          Tensor& y) const {
   Shape o = output_shape(x.shape());
   check_output(y, o, "FullyConnectedTrain");
-  check_shape(w.numel() == static_cast<int64_t>(in_) * out_ && (!b || b->numel() == out_), "FullyConnectedTrain",
+  check_shape(w.numel() == static_cast<int64_t>(in_) * out_ && (!b || b->numel() == out_),
+              "FullyConnectedTrain",
               "weight must be " + std::to_string(out_) + "x" + std::to_string(in_) + " and bias " +
                   std::to_string(out_));
   Tensor x2 = x.view(Shape{x.shape().dims[0], in_});
@@ -212,7 +232,8 @@ void FullyConnectedTrain::record_forward(Sequence& seq, const Tensor& x, const T
 }
 
 Tensor& FullyConnectedTrain::scratch(const Shape& s, int which) {
-  if (!scratch_[which] || scratch_[which]->shape() != s) scratch_[which] = std::make_unique<Tensor>(device_, s);
+  if (!scratch_[which] || scratch_[which]->shape() != s)
+    scratch_[which] = std::make_unique<Tensor>(device_, s);
   return *scratch_[which];
 }
 

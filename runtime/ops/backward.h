@@ -14,7 +14,8 @@
 namespace dpod::vk::ops {
 
 // dst (+)= alpha * src, elementwise (shaders/grad_accumulate.comp).
-void record_accumulate(Sequence& seq, const Tensor& src, Tensor& dst, bool accumulate = true, float alpha = 1.0f);
+void record_accumulate(Sequence& seq, const Tensor& src, Tensor& dst, bool accumulate = true,
+                       float alpha = 1.0f);
 
 // ReLU: dx (+)= dy * [y > 0], y the forward's output (its input gives the same mask).
 class ReluBackward {
@@ -67,7 +68,8 @@ class MaxPool2dTrain {
   MaxPoolParams p_;
   MaxPool2d shape_;  // the forward layer, for its output-shape rules (ceil mode)
   std::unique_ptr<Buffer> indices_;
-  std::vector<std::unique_ptr<Buffer>> retired_;  // outgrown index buffers that recorded sequences may still use
+  std::vector<std::unique_ptr<Buffer>>
+      retired_;  // outgrown index buffers that recorded sequences may still use
   Shape indexed_input_;
   const ComputePipeline* forward_;
   const ComputePipeline* backward_;
@@ -90,7 +92,8 @@ class ResizeBilinearBackward {
 class ConcatBackward {
  public:
   ConcatBackward(Device& device, int axis = 1);
-  void record(Sequence& seq, const Tensor& dy, const std::vector<Tensor*>& dxs, bool accumulate = false) const;
+  void record(Sequence& seq, const Tensor& dy, const std::vector<Tensor*>& dxs,
+              bool accumulate = false) const;
 
  private:
   int axis_;
@@ -106,8 +109,8 @@ class FullyConnectedTrain {
   Shape output_shape(const Shape& input) const;
   void record_forward(Sequence& seq, const Tensor& x, const Tensor& w, const Tensor* b, Tensor& y) const;
   // Any of dx, dw, db may be null. With accumulate, dx and dw go through a scratch tensor and an add.
-  void record_backward(Sequence& seq, const Tensor& x, const Tensor& dy, const Tensor& w, Tensor* dx, Tensor* dw,
-                       Tensor* db, bool accumulate = false);
+  void record_backward(Sequence& seq, const Tensor& x, const Tensor& dy, const Tensor& w, Tensor* dx,
+                       Tensor* dw, Tensor* db, bool accumulate = false);
 
  private:
   Tensor& scratch(const Shape& s, int which);

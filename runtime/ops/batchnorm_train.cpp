@@ -55,19 +55,20 @@ void BatchNormTrain::record_forward(Sequence& seq, const Tensor& x, const Tensor
                                     bool update_running) const {
   check_input(x, "input");
   check_output(y, x.shape(), "BatchNormTrain");
-  for (const Tensor* t : {&gamma, &beta, static_cast<const Tensor*>(&running_mean),
-                          static_cast<const Tensor*>(&running_var)})
+  for (const Tensor* t :
+       {&gamma, &beta, static_cast<const Tensor*>(&running_mean), static_cast<const Tensor*>(&running_var)})
     check_shape(t->numel() == channels_, "BatchNormTrain",
                 "gamma, beta and running statistics need " + std::to_string(channels_) + " values, got " +
                     t->shape().str());
   const Shape& s = x.shape();
-  StatsPush sp{to_i32(s.dims[0], "N"), channels_, to_i32(spatial(s), "HW"), update_running ? 1 : 0, momentum_};
-  seq.dispatch(*stats_, {&x.buffer(), &mean_.buffer(), &var_.buffer(), &running_mean.buffer(),
-                         &running_var.buffer()},
+  StatsPush sp{to_i32(s.dims[0], "N"), channels_, to_i32(spatial(s), "HW"), update_running ? 1 : 0,
+               momentum_};
+  seq.dispatch(*stats_,
+               {&x.buffer(), &mean_.buffer(), &var_.buffer(), &running_mean.buffer(), &running_var.buffer()},
                &sp, sizeof(sp), 1, static_cast<uint32_t>(channels_), 1);
   NormPush np{to_i32(s.numel(), "size"), channels_, sp.HW, eps_};
-  seq.dispatch(*normalize_, {&x.buffer(), &gamma.buffer(), &beta.buffer(), &mean_.buffer(), &var_.buffer(),
-                             &y.buffer()},
+  seq.dispatch(*normalize_,
+               {&x.buffer(), &gamma.buffer(), &beta.buffer(), &mean_.buffer(), &var_.buffer(), &y.buffer()},
                &np, sizeof(np), groups_for(np.total));
 }
 
@@ -77,15 +78,18 @@ void BatchNormTrain::record_backward(Sequence& seq, const Tensor& x, const Tenso
   check_output(dy, x.shape(), "BatchNormTrain backward (dy)");
   check_output(dx, x.shape(), "BatchNormTrain backward (dx)");
   for (const Tensor* t : {&gamma, static_cast<const Tensor*>(&dgamma), static_cast<const Tensor*>(&dbeta)})
-    check_shape(t->numel() == channels_, "BatchNormTrain",
-                "gamma and its gradients need " + std::to_string(channels_) + " values, got " + t->shape().str());
+    check_shape(
+        t->numel() == channels_, "BatchNormTrain",
+        "gamma and its gradients need " + std::to_string(channels_) + " values, got " + t->shape().str());
   const Shape& s = x.shape();
   GradPush gp{to_i32(s.dims[0], "N"), channels_, to_i32(spatial(s), "HW"), accumulate ? 1 : 0, eps_};
-  seq.dispatch(*grad_reduce_, {&x.buffer(), &dy.buffer(), &mean_.buffer(), &var_.buffer(), &sums_.buffer(),
-                               &dgamma.buffer(), &dbeta.buffer()},
+  seq.dispatch(*grad_reduce_,
+               {&x.buffer(), &dy.buffer(), &mean_.buffer(), &var_.buffer(), &sums_.buffer(), &dgamma.buffer(),
+                &dbeta.buffer()},
                &gp, sizeof(gp), 1, static_cast<uint32_t>(channels_), 1);
-  seq.dispatch(*grad_input_, {&x.buffer(), &dy.buffer(), &mean_.buffer(), &var_.buffer(), &gamma.buffer(),
-                              &sums_.buffer(), &dx.buffer()},
+  seq.dispatch(*grad_input_,
+               {&x.buffer(), &dy.buffer(), &mean_.buffer(), &var_.buffer(), &gamma.buffer(), &sums_.buffer(),
+                &dx.buffer()},
                &gp, sizeof(gp), groups_for(gp.HW), static_cast<uint32_t>(channels_),
                static_cast<uint32_t>(gp.N));
 }

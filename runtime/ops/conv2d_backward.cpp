@@ -15,7 +15,8 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
       grad_weight_(&device.pipeline("conv2d_grad_weight.comp", 3, sizeof(Push), {16, 4, 1})) {
   const std::string name = "Conv2dTrain";
   check_shape(!p.relu, name, "fused ReLU is not differentiable here; use Relu + ReluBackward");
-  check_shape(p.in_channels > 0 && p.out_channels > 0 && p.groups > 0, name, "channels and groups must be > 0");
+  check_shape(p.in_channels > 0 && p.out_channels > 0 && p.groups > 0, name,
+              "channels and groups must be > 0");
   check_shape(p.in_channels % p.groups == 0 && p.out_channels % p.groups == 0, name,
               "channels " + std::to_string(p.in_channels) + "->" + std::to_string(p.out_channels) +
                   " are not divisible by groups " + std::to_string(p.groups));
@@ -45,9 +46,23 @@ Shape Conv2dTrain::weight_shape() const {
 
 Conv2dTrain::Push Conv2dTrain::push(const Shape& x, int32_t flag) const {
   Shape o = output_shape(x);
-  return Push{to_i32(x.n(), "N"), to_i32(x.c(), "C"), to_i32(x.h(), "H"), to_i32(x.w(), "W"),
-              p_.out_channels, to_i32(o.h(), "OH"), to_i32(o.w(), "OW"), p_.kernel_h, p_.kernel_w,
-              p_.stride_h, p_.stride_w, p_.pad_top, p_.pad_left, p_.dilation_h, p_.dilation_w, p_.groups, flag};
+  return Push{to_i32(x.n(), "N"),
+              to_i32(x.c(), "C"),
+              to_i32(x.h(), "H"),
+              to_i32(x.w(), "W"),
+              p_.out_channels,
+              to_i32(o.h(), "OH"),
+              to_i32(o.w(), "OW"),
+              p_.kernel_h,
+              p_.kernel_w,
+              p_.stride_h,
+              p_.stride_w,
+              p_.pad_top,
+              p_.pad_left,
+              p_.dilation_h,
+              p_.dilation_w,
+              p_.groups,
+              flag};
 }
 
 void Conv2dTrain::check_x(const Tensor& x) const {

@@ -2,7 +2,8 @@
 // optimizer, so they cannot be packed once as Conv2d's are) and the three gradients, each one shader:
 // input (shaders/conv2d_grad_input.comp), weight (shaders/conv2d_grad_weight.comp) and bias
 // (shaders/channel_sum.comp). Any kernel, stride, padding, dilation and groups; no fused ReLU (use Relu and
-// ReluBackward, whose backward needs the activation). All gradients gather (no atomics) and are deterministic.
+// ReluBackward, whose backward needs the activation). All gradients gather (no atomics) and are
+// deterministic.
 #pragma once
 #include "runtime/ops/conv2d.h"
 #include "runtime/ops/op_common.h"
@@ -21,7 +22,8 @@ class Conv2dTrain {
   void record_forward(Sequence& seq, const Tensor& x, const Tensor& w, const Tensor* bias, Tensor& y) const;
   // Each gradient overwrites its output, or adds to it when accumulate is true (a tensor that feeds
   // several layers sums their gradients).
-  void record_input_grad(Sequence& seq, const Tensor& dy, const Tensor& w, Tensor& dx, bool accumulate = false) const;
+  void record_input_grad(Sequence& seq, const Tensor& dy, const Tensor& w, Tensor& dx,
+                         bool accumulate = false) const;
   void record_weight_grad(Sequence& seq, const Tensor& x, const Tensor& dy, Tensor& dw,
                           bool accumulate = false) const;
   void record_bias_grad(Sequence& seq, const Tensor& dy, Tensor& db, bool accumulate = false) const;

@@ -16,7 +16,9 @@ struct GradPush {
   float grad_scale;
 };
 // No label is INT_MIN by accident: the "no ignore_index" sentinel (labels outside [0, C) never count anyway).
-int32_t ignore_value(const CrossEntropyParams& p) { return p.ignore_index.value_or(INT32_MIN); }
+int32_t ignore_value(const CrossEntropyParams& p) {
+  return p.ignore_index.value_or(INT32_MIN);
+}
 }  // namespace
 
 std::vector<float> mask_class_weights(int num_classes, float background_weight) {
@@ -95,8 +97,8 @@ void SoftmaxCrossEntropy::ensure_scratch(int64_t pixels) {
   pixel_weight_ = std::make_unique<Buffer>(device_, bytes);
 }
 
-void SoftmaxCrossEntropy::record_forward(Sequence& seq, const Tensor& logits, const Tensor& labels, Tensor& loss,
-                                         Tensor* log_prob) {
+void SoftmaxCrossEntropy::record_forward(Sequence& seq, const Tensor& logits, const Tensor& labels,
+                                         Tensor& loss, Tensor* log_prob) {
   Dims d = dims(logits, labels);
   to_i32(logits.numel(), "SoftmaxCrossEntropy size");
   check_output(loss, loss_shape(logits.shape()), "SoftmaxCrossEntropy (loss)");
@@ -104,11 +106,13 @@ void SoftmaxCrossEntropy::record_forward(Sequence& seq, const Tensor& logits, co
   const int64_t pixels = static_cast<int64_t>(d.N) * d.P;
   ensure_scratch(pixels);
   const bool none = p_.reduction == Reduction::kNone;
-  // For kNone the per-pixel losses go straight to the output; the reduction still runs for the gradient factor.
+  // For kNone the per-pixel losses go straight to the output; the reduction still runs for the gradient
+  // factor.
   const Buffer& per_pixel = none ? loss.buffer() : *pixel_loss_;
   PixelPush pp{d.N, d.C, d.P, ignore_value(p_), p_.class_weights.empty() ? 0 : 1, log_prob ? 1 : 0};
-  seq.dispatch(*pixel_, {&logits.buffer(), &labels.buffer(), &weights_, &per_pixel, pixel_weight_.get(),
-                         log_prob ? &log_prob->buffer() : dummy_.get()},
+  seq.dispatch(*pixel_,
+               {&logits.buffer(), &labels.buffer(), &weights_, &per_pixel, pixel_weight_.get(),
+                log_prob ? &log_prob->buffer() : dummy_.get()},
                &pp, sizeof(pp), groups_for(d.P, 8), groups_for(d.N, 8), 1);
   int32_t rp[2] = {to_i32(pixels, "pixels"), p_.reduction == Reduction::kMean ? 1 : 0};
   seq.dispatch(*reduce_, {&per_pixel, pixel_weight_.get(), none ? dummy_.get() : &loss.buffer(), &stats_}, rp,
@@ -121,7 +125,8 @@ void SoftmaxCrossEntropy::record_backward(Sequence& seq, const Tensor& logits, c
   check_shape(forward_recorded_, "SoftmaxCrossEntropy", "backward recorded before any forward");
   Dims d = dims(logits, labels);
   check_output(dlogits, logits.shape(), "SoftmaxCrossEntropy (dlogits)");
-  GradPush gp{d.N, d.C, d.P, ignore_value(p_), p_.class_weights.empty() ? 0 : 1, accumulate ? 1 : 0, grad_scale};
+  GradPush gp{d.N,       d.C, d.P, ignore_value(p_), p_.class_weights.empty() ? 0 : 1, accumulate ? 1 : 0,
+              grad_scale};
   seq.dispatch(*grad_, {&logits.buffer(), &labels.buffer(), &weights_, &stats_, &dlogits.buffer()}, &gp,
                sizeof(gp), groups_for(d.P, 8), groups_for(d.N, 8), 1);
 }

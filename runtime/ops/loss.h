@@ -5,8 +5,8 @@
 //   - mask head: class weights with the background (class 0) down-weighted: mask_class_weights();
 //   - U and V heads: 256 classes counted only on object pixels: labels outside the object set to
 //     ignore_index with record_mask_labels().
-// Labels are int32 held in a Tensor's buffer (upload with upload_labels()). Labels outside [0, C) that are not
-// ignore_index are treated as ignored (ONNX leaves them undefined) so that no shader reads out of bounds.
+// Labels are int32 held in a Tensor's buffer (upload with upload_labels()). Labels outside [0, C) that are
+// not ignore_index are treated as ignored (ONNX leaves them undefined) so that no shader reads out of bounds.
 #pragma once
 #include <cstdint>
 #include <memory>
@@ -31,8 +31,10 @@ std::vector<float> mask_class_weights(int num_classes, float background_weight);
 void upload_labels(Tensor& labels, const std::vector<int32_t>& values);
 std::vector<int32_t> download_labels(const Tensor& labels);
 
-// out = mask != 0 ? labels : ignore_index, elementwise over int32 tensors of one size (shaders/mask_labels.comp).
-void record_mask_labels(Sequence& seq, const Tensor& labels, const Tensor& mask, int32_t ignore_index, Tensor& out);
+// out = mask != 0 ? labels : ignore_index, elementwise over int32 tensors of one size
+// (shaders/mask_labels.comp).
+void record_mask_labels(Sequence& seq, const Tensor& labels, const Tensor& mask, int32_t ignore_index,
+                        Tensor& out);
 
 class SoftmaxCrossEntropy {
  public:

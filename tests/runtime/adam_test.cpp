@@ -56,7 +56,8 @@ TEST(AdamOptimizer, MatchesDoublePrecisionAdamOverSteps) {
   for (int s = 0; s < steps; ++s) {
     // Gradients of varied magnitude, a few exactly zero (then only weight decay moves the parameter).
     auto gs = ref::random_floats(n, 10 + s, -1.0f, 1.0f);
-    for (int i = 0; i < n; ++i) gs[i] *= (i % 10 == 0) ? 0.0f : std::pow(10.0f, static_cast<float>(i % 5) - 2.0f);
+    for (int i = 0; i < n; ++i)
+      gs[i] *= (i % 10 == 0) ? 0.0f : std::pow(10.0f, static_cast<float>(i % 5) - 2.0f);
     g.upload(gs);
     adam.next_step();
     seq.submit();

@@ -1,10 +1,10 @@
 // Gradient checks of every backward layer against central finite differences of a double-precision
 // reference forward (reference_ops.h, grad_check.h) on random inputs of odd sizes. Each test takes the scalar
 // L = sum(r * f(x)) for a random upstream gradient r, runs the device backward with dy = r, and compares each
-// gradient with dL/d(input) by finite differences. The error is max |device - fd| / max |fd| (grad::rel_error)
-// and must stay below kBound = 1e-4: fp32 sums of at most a few hundred terms stay near 1e-6, while a wrong
-// index, weight or missing term gives errors of order 1 (GradCheck.DetectsAWrongGradient shows the measure
-// catches a single wrong entry).
+// gradient with dL/d(input) by finite differences. The error is max |device - fd| / max |fd|
+// (grad::rel_error) and must stay below kBound = 1e-4: fp32 sums of at most a few hundred terms stay near
+// 1e-6, while a wrong index, weight or missing term gives errors of order 1 (GradCheck.DetectsAWrongGradient
+// shows the measure catches a single wrong entry).
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -34,7 +34,9 @@ Tensor make(const Shape& s, const std::vector<float>& v) {
 Tensor filled(const Shape& s, float value) {
   return make(s, std::vector<float>(static_cast<size_t>(s.numel()), value));
 }
-Vec d(const std::vector<float>& v) { return ref::to_double(v); }
+Vec d(const std::vector<float>& v) {
+  return ref::to_double(v);
+}
 
 struct ConvCase {
   const char* name;
@@ -68,8 +70,9 @@ TEST(GradConv2d, InputWeightAndBiasMatchFiniteDifferences) {
     ops::Conv2dTrain conv(test_device(), p);
     const Shape xs{s.N, s.C, s.H, s.W}, ys{s.N, s.K, s.OH(), s.OW()};
     ASSERT_EQ(conv.output_shape(xs), ys) << c.name;
-    auto x = ref::random_floats(xs.numel(), seed++), w = ref::random_floats(conv.weight_shape().numel(), seed++),
-         b = ref::random_floats(s.K, seed++), r = ref::random_floats(ys.numel(), seed++);
+    auto x = ref::random_floats(xs.numel(), seed++),
+         w = ref::random_floats(conv.weight_shape().numel(), seed++), b = ref::random_floats(s.K, seed++),
+         r = ref::random_floats(ys.numel(), seed++);
     Tensor xt = make(xs, x), wt = make(conv.weight_shape(), w), bt = make(Shape{s.K}, b), rt = make(ys, r);
     Tensor yt(test_device(), ys), dx(test_device(), xs), dw(test_device(), conv.weight_shape()),
         db(test_device(), Shape{s.K});
@@ -98,10 +101,11 @@ TEST(GradConv2d, AccumulateAddsToTheExistingGradient) {
   p.in_channels = 3, p.out_channels = 4, p.pad_top = p.pad_left = p.pad_bottom = p.pad_right = 1;
   ops::Conv2dTrain conv(test_device(), p);
   const Shape xs{2, 3, 7, 9}, ys = conv.output_shape(xs);
-  Tensor xt = make(xs, ref::random_floats(xs.numel(), 3)), wt = make(conv.weight_shape(), ref::random_floats(108, 4));
+  Tensor xt = make(xs, ref::random_floats(xs.numel(), 3)),
+         wt = make(conv.weight_shape(), ref::random_floats(108, 4));
   Tensor rt = make(ys, ref::random_floats(ys.numel(), 5));
   Tensor once(test_device(), xs), twice = filled(xs, 0.0f), dw = filled(conv.weight_shape(), 0.0f),
-         dw_once(test_device(), conv.weight_shape());
+                                  dw_once(test_device(), conv.weight_shape());
   Sequence seq(test_device());
   conv.record_input_grad(seq, rt, wt, once);
   conv.record_input_grad(seq, rt, wt, twice, true);
@@ -124,7 +128,8 @@ TEST(GradBatchNorm, TrainingForwardRunningStatsAndBackward) {
   std::vector<float> rm0 = {0.1f, -0.2f, 0.3f}, rv0 = {1.0f, 0.5f, 2.0f};
   Tensor xt = make(xs, x), gt = make(Shape{C}, gamma), bt = make(Shape{C}, beta), rt = make(xs, r);
   Tensor rm = make(Shape{C}, rm0), rv = make(Shape{C}, rv0);
-  Tensor yt(test_device(), xs), dx(test_device(), xs), dg(test_device(), Shape{C}), dbt(test_device(), Shape{C});
+  Tensor yt(test_device(), xs), dx(test_device(), xs), dg(test_device(), Shape{C}),
+      dbt(test_device(), Shape{C});
   ops::BatchNormTrain bn(test_device(), C, eps, momentum);
   Sequence seq(test_device());
   bn.record_forward(seq, xt, gt, bt, rm, rv, yt);
@@ -142,12 +147,16 @@ TEST(GradBatchNorm, TrainingForwardRunningStatsAndBackward) {
   }
   EXPECT_LT(ref::bound_ratio(rm.download(), want_rm, 1e-5, 1e-6), 1.0);
   EXPECT_LT(ref::bound_ratio(rv.download(), want_rv, 1e-5, 1e-6), 1.0);
-  Vec gx = grad::numeric([&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, v, G, B, eps)); }, X);
-  Vec gg = grad::numeric([&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, X, v, B, eps)); }, G);
-  Vec gb = grad::numeric([&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, X, G, v, eps)); }, B);
+  Vec gx = grad::numeric(
+      [&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, v, G, B, eps)); }, X);
+  Vec gg = grad::numeric(
+      [&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, X, v, B, eps)); }, G);
+  Vec gb = grad::numeric(
+      [&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, X, G, v, eps)); }, B);
   double ex = grad::rel_error(dx.download(), gx), eg = grad::rel_error(dg.download(), gg),
          eb = grad::rel_error(dbt.download(), gb);
-  std::printf("[grad] batchnorm (training) 2x3x7x9             dx %.2e  dgamma %.2e  dbeta %.2e\n", ex, eg, eb);
+  std::printf("[grad] batchnorm (training) 2x3x7x9             dx %.2e  dgamma %.2e  dbeta %.2e\n", ex, eg,
+              eb);
   EXPECT_LT(ex, kBound);
   EXPECT_LT(eg, kBound);
   EXPECT_LT(eb, kBound);
@@ -197,8 +206,16 @@ TEST(GradMaxPool, MatchesFiniteDifferences) {
     seq.submit();
     const int NC = static_cast<int>(c.xs.n() * c.xs.c()), H = static_cast<int>(c.xs.h()),
               W = static_cast<int>(c.xs.w());
-    grad::Pool gp{c.p.kernel_h, c.p.kernel_w, c.p.stride_h,   c.p.stride_w,          c.p.pad_top,
-                  c.p.pad_left, c.p.dilation_h, c.p.dilation_w, static_cast<int>(ys.h()), static_cast<int>(ys.w())};
+    grad::Pool gp{c.p.kernel_h,
+                  c.p.kernel_w,
+                  c.p.stride_h,
+                  c.p.stride_w,
+                  c.p.pad_top,
+                  c.p.pad_left,
+                  c.p.dilation_h,
+                  c.p.dilation_w,
+                  static_cast<int>(ys.h()),
+                  static_cast<int>(ys.w())};
     const Vec R = d(r);
     EXPECT_LT(ref::bound_ratio(yt.download(), grad::maxpool(NC, H, W, gp, d(x)), 0, 1e-7), 1.0) << c.name;
     Vec g = grad::numeric([&](const Vec& v) { return grad::dot(R, grad::maxpool(NC, H, W, gp, v)); }, d(x));
@@ -233,7 +250,8 @@ TEST(GradResizeBilinear, MatchesFiniteDifferences) {
     const int OH = static_cast<int>(ys.h()), OW = static_cast<int>(ys.w());
     const Vec R = d(r);
     Vec g = grad::numeric(
-        [&](const Vec& v) { return grad::dot(R, ref::resize_bilinear(NC, H, W, OH, OW, c.sh, c.sw, v)); }, d(x));
+        [&](const Vec& v) { return grad::dot(R, ref::resize_bilinear(NC, H, W, OH, OW, c.sh, c.sw, v)); },
+        d(x));
     double e = grad::rel_error(dx.download(), g);
     std::printf("[grad] resize_bilinear %-25s dx %.2e\n", c.name, e);
     EXPECT_LT(e, kBound) << c.name;
@@ -259,7 +277,8 @@ TEST(GradConcat, SplitsTheGradient) {
     for (int n = 0; n < N; ++n)
       for (int c = 0; c < ch[k]; ++c)
         for (int p = 0; p < H * W; ++p)
-          want[(static_cast<size_t>(n) * ch[k] + c) * H * W + p] = r[(static_cast<size_t>(n) * 6 + offset + c) * H * W + p];
+          want[(static_cast<size_t>(n) * ch[k] + c) * H * W + p] =
+              r[(static_cast<size_t>(n) * 6 + offset + c) * H * W + p];
     worst = std::max(worst, grad::rel_error(dxs[k].download(), want));
     offset += ch[k];
   }
@@ -287,9 +306,10 @@ TEST(GradAdd, BroadcastInputsSumOverTheBroadcastAxes) {
         for (int64_t c = 0; c < 3; ++c)
           for (int64_t h = 0; h < 7; ++h)
             for (int64_t w = 0; w < 9; ++w) {
-              int64_t bi = (((bd[0] == 1 ? 0 : n) * bd[1] + (bd[1] == 1 ? 0 : c)) * bd[2] + (bd[2] == 1 ? 0 : h)) *
-                               bd[3] +
-                           (bd[3] == 1 ? 0 : w);
+              int64_t bi =
+                  (((bd[0] == 1 ? 0 : n) * bd[1] + (bd[1] == 1 ? 0 : c)) * bd[2] + (bd[2] == 1 ? 0 : h)) *
+                      bd[3] +
+                  (bd[3] == 1 ? 0 : w);
               int64_t i = ((n * 3 + c) * 7 + h) * 9 + w;
               y[i] = A[i] + B[bi];
             }
@@ -334,11 +354,12 @@ TEST(GradFullyConnected, InputWeightAndBiasMatchFiniteDifferences) {
   const int N = 3, IN = 13, OUT = 7;
   for (bool spatial : {false, true}) {
     const Shape xs = spatial ? Shape{N, IN, 1, 1} : Shape{N, IN};
-    auto x = ref::random_floats(N * IN, 90), w = ref::random_floats(OUT * IN, 91), b = ref::random_floats(OUT, 92),
-         r = ref::random_floats(N * OUT, 93);
-    Tensor xt = make(xs, x), wt = make(Shape{OUT, IN}, w), bt = make(Shape{OUT}, b), rt = make(Shape{N, OUT}, r);
+    auto x = ref::random_floats(N * IN, 90), w = ref::random_floats(OUT * IN, 91),
+         b = ref::random_floats(OUT, 92), r = ref::random_floats(N * OUT, 93);
+    Tensor xt = make(xs, x), wt = make(Shape{OUT, IN}, w), bt = make(Shape{OUT}, b),
+           rt = make(Shape{N, OUT}, r);
     Tensor yt(test_device(), Shape{N, OUT}), dx(test_device(), xs), dw = filled(Shape{OUT, IN}, 0.25f),
-        db(test_device(), Shape{OUT});
+                                                                    db(test_device(), Shape{OUT});
     ops::FullyConnectedTrain fc(test_device(), IN, OUT);
     Sequence seq(test_device());
     fc.record_forward(seq, xt, wt, &bt, yt);

@@ -55,7 +55,8 @@ TEST(LossSoftmaxCrossEntropy, GradientMatchesFiniteDifferences) {
     const Shape zs{N, C, H, W};
     auto z = ref::random_floats(zs.numel(), seed++, -3.0f, 3.0f);
     auto labels = random_labels(static_cast<size_t>(N) * P, C, seed++, kIgnore, c.ignore ? 0.3 : 0.0);
-    std::vector<float> w = c.weights ? std::vector<float>{0.2f, 1.0f, 1.5f, 0.7f, 2.0f} : std::vector<float>{};
+    std::vector<float> w =
+        c.weights ? std::vector<float>{0.2f, 1.0f, 1.5f, 0.7f, 2.0f} : std::vector<float>{};
     ops::CrossEntropyParams p{c.reduction, c.ignore ? std::optional<int32_t>(kIgnore) : std::nullopt, w};
     ops::SoftmaxCrossEntropy ce(test_device(), C, p);
     Tensor zt = make(zs, z), lt(test_device(), Shape{N, H, W}), dz(test_device(), zs);
@@ -74,7 +75,10 @@ TEST(LossSoftmaxCrossEntropy, GradientMatchesFiniteDifferences) {
       EXPECT_NEAR(loss.download()[0], want, 1e-5 * std::abs(want)) << c.name;
     }
     Vec g = grad::numeric(
-        [&](const Vec& v) { return kScale * grad::cross_entropy(N, C, P, v, labels, Wd, kIgnore, c.ref_reduction); }, Z);
+        [&](const Vec& v) {
+          return kScale * grad::cross_entropy(N, C, P, v, labels, Wd, kIgnore, c.ref_reduction);
+        },
+        Z);
     double e = grad::rel_error(dz.download(), g);
     std::printf("[grad] softmax cross-entropy 2x5x7x9 %-34s dlogits %.2e\n", c.name, e);
     EXPECT_LT(e, 1e-4) << c.name;
@@ -114,7 +118,8 @@ struct Outcome {
   std::string detail;
 };
 
-// Runs one test_sce_* case: a single SoftmaxCrossEntropyLoss node (scores, labels[, weights]) -> loss[, log_prob].
+// Runs one test_sce_* case: a single SoftmaxCrossEntropyLoss node (scores, labels[, weights]) -> loss[,
+// log_prob].
 Outcome run_sce_case(const fs::path& dir) {
   try {
     auto model = dpod::onnx::read_model((dir / "model.onnx").string());
@@ -123,7 +128,9 @@ Outcome run_sce_case(const fs::path& dir) {
     const auto& node = model.nodes[0];
     const std::string red = node.attr_string("reduction", "mean");
     ops::CrossEntropyParams p;
-    p.reduction = red == "none" ? ops::Reduction::kNone : red == "sum" ? ops::Reduction::kSum : ops::Reduction::kMean;
+    p.reduction = red == "none"  ? ops::Reduction::kNone
+                  : red == "sum" ? ops::Reduction::kSum
+                                 : ops::Reduction::kMean;
     if (node.attr("ignore_index")) p.ignore_index = static_cast<int32_t>(node.attr_int("ignore_index", 0));
     double worst = 0;
     int sets = 0;
@@ -145,7 +152,8 @@ Outcome run_sce_case(const fs::path& dir) {
       ce.record_forward(seq, zt, lt, loss, want_logp ? &logp : nullptr);
       seq.submit();
       for (size_t o = 0; o < node.outputs.size(); ++o) {
-        auto expected = dpod::onnx::read_tensor((e.path() / ("output_" + std::to_string(o) + ".pb")).string());
+        auto expected =
+            dpod::onnx::read_tensor((e.path() / ("output_" + std::to_string(o) + ".pb")).string());
         auto got = (o == 0 ? loss : logp).download();
         if (static_cast<int64_t>(got.size()) != std::max<int64_t>(expected.numel(), 1))
           return {1, "output " + std::to_string(o) + " size mismatch"};

@@ -1,6 +1,7 @@
 // A short training run on the device: a tiny network built from the training layers
 //   conv3x3(3->8)-BN-ReLU -> maxpool 2x2 -> conv3x3(8->8)-ReLU -> upsample x2 -> concat with the first ReLU
-//   -> conv1x1(16->4) -> per-pixel softmax cross-entropy (background class down-weighted, as DPOD's mask loss)
+//   -> conv1x1(16->4) -> per-pixel softmax cross-entropy (background class down-weighted, as DPOD's mask
+//   loss)
 // trained with Adam on one fixed batch. The labels are a function of the input pixel (the signs of two input
 // channels), so the network can fit them; the loss must fall below half of the first step's loss within 30
 // steps. The forward, backward and optimizer step are recorded once into one sequence and submitted per step.
@@ -24,7 +25,9 @@ using namespace dpod::vk;
 
 namespace {
 
-Device& dev() { return test_device(); }
+Device& dev() {
+  return test_device();
+}
 
 // A parameter with its gradient, initialised uniformly in +-scale.
 struct Param {
@@ -55,8 +58,8 @@ TEST(TrainTinyNetwork, AdamLowersThePerPixelCrossEntropy) {
   std::vector<int32_t> labels(static_cast<size_t>(N) * H * W);
   for (int n = 0; n < N; ++n)
     for (int p = 0; p < H * W; ++p)
-      labels[static_cast<size_t>(n) * H * W + p] = (x[(n * 3 + 0) * H * W + p] > 0 ? 1 : 0) +
-                                                    (x[(n * 3 + 1) * H * W + p] > 0 ? 2 : 0);
+      labels[static_cast<size_t>(n) * H * W + p] =
+          (x[(n * 3 + 0) * H * W + p] > 0 ? 1 : 0) + (x[(n * 3 + 1) * H * W + p] > 0 ? 2 : 0);
   Tensor xt(dev(), xs), lt(dev(), Shape{N, H, W});
   xt.upload(x);
   ops::upload_labels(lt, labels);
@@ -72,7 +75,8 @@ TEST(TrainTinyNetwork, AdamLowersThePerPixelCrossEntropy) {
   ops::ResizeBilinearBackward up_b(dev(), 2.0f, 2.0f);
   ops::Concat concat(dev(), 1);
   ops::ConcatBackward concat_b(dev(), 1);
-  ops::SoftmaxCrossEntropy ce(dev(), K, {ops::Reduction::kMean, std::nullopt, ops::mask_class_weights(K, 0.5f)});
+  ops::SoftmaxCrossEntropy ce(dev(), K,
+                              {ops::Reduction::kMean, std::nullopt, ops::mask_class_weights(K, 0.5f)});
   Param w1(conv1.weight_shape(), 1 / std::sqrt(27.0f), 11), b1(Shape{C1}, 0.0f), gamma(Shape{C1}, 1.0f),
       beta(Shape{C1}, 0.0f), w2(conv2.weight_shape(), 1 / std::sqrt(72.0f), 12), b2(Shape{C1}, 0.0f),
       w3(conv3.weight_shape(), 1 / std::sqrt(16.0f), 13), b3(Shape{K}, 0.0f);
@@ -81,8 +85,8 @@ TEST(TrainTinyNetwork, AdamLowersThePerPixelCrossEntropy) {
   run_var.upload(std::vector<float>(C1, 1.0f));
 
   // Activations and their gradients.
-  Tensor a1(dev(), f1), n1(dev(), f1), r1(dev(), f1), p1(dev(), f2), a2(dev(), f2), r2(dev(), f2), u(dev(), f1),
-      c(dev(), cat), z(dev(), zs), loss(dev(), Shape{1});
+  Tensor a1(dev(), f1), n1(dev(), f1), r1(dev(), f1), p1(dev(), f2), a2(dev(), f2), r2(dev(), f2),
+      u(dev(), f1), c(dev(), cat), z(dev(), zs), loss(dev(), Shape{1});
   Tensor dz(dev(), zs), dc(dev(), cat), du(dev(), f1), dr1(dev(), f1), dr2(dev(), f2), da2(dev(), f2),
       dp1(dev(), f2), dn1(dev(), f1), da1(dev(), f1);
 
@@ -133,7 +137,8 @@ TEST(TrainTinyNetwork, AdamLowersThePerPixelCrossEntropy) {
     losses.push_back(loss.download()[0]);  // the loss before this step's update
   }
   double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::printf("[train] %zu dispatches per step, %d steps in %.2f s; loss", seq.dispatch_count(), kSteps, secs);
+  std::printf("[train] %zu dispatches per step, %d steps in %.2f s; loss", seq.dispatch_count(), kSteps,
+              secs);
   for (int s = 0; s < kSteps; s += 5) std::printf(" %d: %.4f", s + 1, losses[s]);
   std::printf(" %d: %.4f\n", kSteps, losses.back());
   ASSERT_TRUE(std::isfinite(losses.back()));
