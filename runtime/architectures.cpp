@@ -94,7 +94,9 @@ Description dpod_network(const DpodNetConfig& c, uint32_t seed) {
   auto s16 = basic_block(b, s8, 2 * w0, 4 * w0, 2, seed, "enc_l3_0");  // 1/16
   s16 = basic_block(b, s16, 4 * w0, 4 * w0, 1, seed, "enc_l3_1");
 
-  // One decoder: up x2 + concat skip + conv3x3-bn-relu, four times, to full resolution.
+  // One decoder: up x2 + concat skip + conv3x3-bn-relu, three times, to half resolution. The heads run at
+  // half resolution: the 256-class logits at full resolution would be 4x the memory and time (they dominate
+  // training), and a correspondence per 2x2 pixels is still thousands per object for PnP.
   auto decode = [&](const std::string& p) {
     auto d = b.upsample(s16, 2.0f, p + "_up8");
     d = b.concat({d, s8}, p + "_cat8");
@@ -104,9 +106,7 @@ Description dpod_network(const DpodNetConfig& c, uint32_t seed) {
     d = conv_bn(b, d, 2 * w0 + w0, w0, 3, 1, 1, true, seed, p + "_conv4");
     d = b.upsample(d, 2.0f, p + "_up2");
     d = b.concat({d, s2}, p + "_cat2");
-    d = conv_bn(b, d, 2 * w0, w0, 3, 1, 1, true, seed, p + "_conv2");
-    d = b.upsample(d, 2.0f, p + "_up1");
-    return conv_bn(b, d, w0, w0, 3, 1, 1, true, seed, p + "_conv1");
+    return conv_bn(b, d, 2 * w0, w0, 3, 1, 1, true, seed, p + "_conv2");
   };
   std::string fm, fu, fv;
   if (paper) {

@@ -14,7 +14,7 @@ Description resnet18(int classes = 1000, int height = 224, int width = 224, uint
 
 // DPOD's correspondence network: a ResNet-like encoder (conv 7x7/2, max pool, three stages of basic blocks
 // to 1/16 resolution), decoders of bilinear upsampling x2 + 3x3 convolution with skip connections back to
-// full resolution, and three per-pixel heads: ID mask (objects + background), U (256 classes), V (256).
+// half resolution, and three per-pixel heads there: ID mask (objects + background), U (256), V (256).
 struct DpodNetConfig {
   std::string preset = "small";  // "paper": ResNet-18 widths 64/128/256, one decoder per head;
                                  // "small": quarter width 16/32/64, one decoder shared by the heads
@@ -24,7 +24,7 @@ struct DpodNetConfig {
   int classes_uv = 256;
   static DpodNetConfig from_preset(const std::string& preset, int objects);
 };
-// Outputs, in order: "mask" (N x objects+1 x H x W logits), "u" and "v" (N x 256 x H x W logits).
+// Outputs, in order: "mask" (N x objects+1 x H/2 x W/2 logits), "u" and "v" (N x 256 x H/2 x W/2 logits).
 Description dpod_network(const DpodNetConfig& config, uint32_t seed = 1);
 
 // Appends one ResNet basic block (conv3x3-bn-relu-conv3x3-bn + shortcut, relu) and returns its output.

@@ -173,10 +173,17 @@ ConcatBackward::ConcatBackward(Device& device, int axis)
 
 void ConcatBackward::record(Sequence& seq, const Tensor& dy, const std::vector<Tensor*>& dxs,
                             bool accumulate) const {
+  record(seq, dy, dxs, std::vector<bool>(dxs.size(), accumulate));
+}
+
+void ConcatBackward::record(Sequence& seq, const Tensor& dy, const std::vector<Tensor*>& dxs,
+                            const std::vector<bool>& accumulate) const {
+  check_shape(accumulate.size() == dxs.size(), "ConcatBackward", "one accumulate flag per input");
   const int a = normalize_axis(axis_, dy.shape().rank(), "ConcatBackward");
   int64_t offset = 0;
   for (Tensor* dx : dxs) check_shape(dx != nullptr, "ConcatBackward", "null gradient (shape unknown)");
-  for (Tensor* dx : dxs) {
+  for (size_t i = 0; i < dxs.size(); ++i) {
+    Tensor* dx = dxs[i];
     const Shape& s = dx->shape();
     bool same = s.rank() == dy.shape().rank();
     for (size_t k = 0; same && k < s.rank(); ++k)
@@ -186,7 +193,7 @@ void ConcatBackward::record(Sequence& seq, const Tensor& dy, const std::vector<T
         "input " + s.str() + " is not a slice of " + dy.shape().str() + " along axis " + std::to_string(a));
     AxisSplit sp = split_at(s, a);
     int32_t p[6] = {to_i32(sp.outer, "outer"), to_i32(sp.axis, "axis"),   to_i32(dy.shape().dims[a], "axis"),
-                    to_i32(offset, "offset"),  to_i32(sp.inner, "inner"), accumulate ? 1 : 0};
+                    to_i32(offset, "offset"),  to_i32(sp.inner, "inner"), accumulate[i] ? 1 : 0};
     seq.dispatch(*pipeline_, {&dy.buffer(), &dx->buffer()}, p, sizeof(p), groups_for(sp.inner),
                  static_cast<uint32_t>(sp.axis), static_cast<uint32_t>(sp.outer));
     offset += sp.axis;

@@ -94,6 +94,9 @@ class ConcatBackward {
   ConcatBackward(Device& device, int axis = 1);
   void record(Sequence& seq, const Tensor& dy, const std::vector<Tensor*>& dxs,
               bool accumulate = false) const;
+  // One accumulate flag per input (an input that also feeds other layers adds; a fresh one overwrites).
+  void record(Sequence& seq, const Tensor& dy, const std::vector<Tensor*>& dxs,
+              const std::vector<bool>& accumulate) const;
 
  private:
   int axis_;

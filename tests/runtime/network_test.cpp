@@ -171,9 +171,9 @@ TEST(Network, DpodPresetsGiveTheThreeHeads) {
     x.upload(ref::random_floats(x.numel(), 41));
     const auto& outs = n.forward(x);
     ASSERT_EQ(outs.size(), 3u);
-    EXPECT_EQ(outs[0]->shape(), (vk::Shape{2, 4, 32, 48})) << preset;
-    EXPECT_EQ(outs[1]->shape(), (vk::Shape{2, 256, 32, 48})) << preset;
-    EXPECT_EQ(outs[2]->shape(), (vk::Shape{2, 256, 32, 48})) << preset;
+    EXPECT_EQ(outs[0]->shape(), (vk::Shape{2, 4, 16, 24})) << preset;
+    EXPECT_EQ(outs[1]->shape(), (vk::Shape{2, 256, 16, 24})) << preset;
+    EXPECT_EQ(outs[2]->shape(), (vk::Shape{2, 256, 16, 24})) << preset;
     for (float v : outs[1]->download()) ASSERT_TRUE(std::isfinite(v));
   }
   EXPECT_THROW(net::DpodNetConfig::from_preset("huge", 3), std::runtime_error);

@@ -1,0 +1,466 @@
+#include "runtime/trainer.h"
+
+#include <cmath>
+#include <map>
+#include <stdexcept>
+
+#include "runtime/ops/backward.h"
+#include "runtime/ops/batchnorm_train.h"
+#include "runtime/ops/conv2d_backward.h"
+#include "runtime/ops/elementwise.h"
+#include "runtime/ops/loss.h"
+#include "runtime/ops/pooling.h"
+#include "runtime/ops/tensor_ops.h"
+
+namespace dpod::train {
+using vk::Sequence;
+using vk::Shape;
+using vk::Tensor;
+namespace ops = vk::ops;
+
+namespace {
+constexpr int32_t kIgnore = -1;
+
+std::pair<int, int> pair_param(const nlohmann::json& p, const char* key, int fallback) {
+  if (!p.contains(key)) return {fallback, fallback};
+  const auto& v = p.at(key);
+  if (v.is_array()) return {v.at(0).get<int>(), v.at(1).get<int>()};
+  return {v.get<int>(), v.get<int>()};
+}
+
+std::array<int, 4> pad_param(const nlohmann::json& p) {
+  if (!p.contains("pad")) return {0, 0, 0, 0};
+  const auto& v = p.at("pad");
+  if (v.is_array()) return {v.at(0).get<int>(), v.at(1).get<int>(), v.at(2).get<int>(), v.at(3).get<int>()};
+  int k = v.get<int>();
+  return {k, k, k, k};
+}
+
+bool matches(const std::string& name, const std::vector<std::string>& patterns) {
+  for (const auto& p : patterns) {
+    if (!p.empty() && p.back() == '*' ? name.rfind(p.substr(0, p.size() - 1), 0) == 0 : name == p) return true;
+  }
+  return false;
+}
+}  // namespace
+
+// One layer: its ops, parameters (with gradients), activation and activation gradient.
+struct GraphTrainer::Node {
+  const net::Layer* layer = nullptr;
+  std::vector<int> inputs;  // node indices; -1 is the image
+  std::unique_ptr<Tensor> out, grad;
+  struct Param {
+    std::string name;  // the weight's name in the Description
+    std::unique_ptr<Tensor> value, grad;
+  };
+  std::vector<Param> params;
+  std::unique_ptr<Tensor> running_mean, running_var;
+  std::unique_ptr<Tensor> scratch;  // a gradient that must be added to one already written
+  std::unique_ptr<ops::Conv2dTrain> conv;
+  std::unique_ptr<ops::BatchNormTrain> bn;
+  std::unique_ptr<ops::MaxPool2dTrain> pool;
+  std::unique_ptr<ops::FullyConnectedTrain> fc;
+  float scale = 2.0f;
+  int axis = 1;
+  bool grad_written = false;
+  Tensor* param(const std::string& n) {
+    for (auto& p : params)
+      if (p.name == n) return p.value.get();
+    return nullptr;
+  }
+};
+
+struct GraphTrainer::Impl {
+  vk::Device& dev;
+  net::Description desc;
+  LossWeights lw;
+  std::vector<Node> nodes;
+  std::vector<int> heads;  // node indices of mask, u, v
+  ops::Adam adam;
+  ops::Relu relu;
+  ops::ReluBackward relu_back;
+  ops::Add add;
+  ops::AddBackward add_back;
+  ops::GlobalAvgPool gap;
+  ops::GlobalAvgPoolBackward gap_back;
+  std::unique_ptr<ops::SoftmaxCrossEntropy> loss[3];
+  std::unique_ptr<Tensor> labels[3], loss_value[3];
+  const vk::ComputePipeline* head_labels;
+  std::unique_ptr<Sequence> train_seq, eval_seq;
+  const Tensor *image = nullptr, *mask = nullptr, *u = nullptr, *v = nullptr;
+
+  Impl(vk::Device& d, const net::Description& description, LossWeights w, ops::AdamParams ap)
+      : dev(d),
+        desc(description),
+        lw(w),
+        adam(d, ap),
+        relu(d),
+        relu_back(d),
+        add(d),
+        add_back(d),
+        gap(d),
+        gap_back(d),
+        head_labels(&d.pipeline("head_labels.comp", 6, 7 * 4, {8, 8, 1})) {}
+
+  const Tensor& input_of(const Node& n, size_t k) const {
+    return n.inputs[k] < 0 ? *image : *nodes[n.inputs[k]].out;
+  }
+
+  void record_forward(Sequence& s, bool update_running) {
+    for (auto& n : nodes) {
+      const std::string& t = n.layer->type;
+      Tensor& y = *n.out;
+      const Tensor& x = input_of(n, 0);
+      if (t == "conv2d") {
+        n.conv->record_forward(s, x, *n.param("weight"), n.param("bias"), y);
+      } else if (t == "batchnorm") {
+        n.bn->record_forward(s, x, *n.param("scale"), *n.param("bias"), *n.running_mean, *n.running_var, y,
+                             update_running);
+      } else if (t == "relu") {
+        relu.record(s, x, y);
+      } else if (t == "maxpool") {
+        n.pool->record_forward(s, x, y);
+      } else if (t == "upsample") {
+        ops::ResizeBilinear(dev, n.scale, n.scale).record(s, x, y);
+      } else if (t == "concat") {
+        std::vector<const Tensor*> xs;
+        for (size_t k = 0; k < n.inputs.size(); ++k) xs.push_back(&input_of(n, k));
+        ops::Concat(dev, n.axis).record(s, xs, y);
+      } else if (t == "add") {
+        add.record(s, x, input_of(n, 1), y);
+      } else if (t == "global_avgpool") {
+        gap.record(s, x, y);
+      } else if (t == "fc") {
+        n.fc->record_forward(s, x, *n.param("weight"), n.param("bias"), y);
+      }
+    }
+  }
+
+  void record_losses(Sequence& s, bool backward) {
+    const Shape& hs = nodes[heads[0]].out->shape();
+    const int N = static_cast<int>(hs.n()), h = static_cast<int>(hs.h()), w = static_cast<int>(hs.w());
+    const Shape& ts = mask->shape();
+    const int H = static_cast<int>(ts.h()), W = static_cast<int>(ts.w());
+    int32_t push[7] = {N, H, W, h, w, H / h, kIgnore};
+    s.dispatch(*head_labels,
+               {&mask->buffer(), &u->buffer(), &v->buffer(), &labels[0]->buffer(), &labels[1]->buffer(),
+                &labels[2]->buffer()},
+               push, sizeof(push), (w + 7) / 8, (h + 7) / 8, N);
+    const float scale[3] = {lw.mask, lw.u, lw.v};
+    for (int k = 0; k < 3; ++k) {
+      Node& head = nodes[heads[k]];
+      loss[k]->record_forward(s, *head.out, *labels[k], *loss_value[k]);
+      if (backward) loss[k]->record_backward(s, *head.out, *labels[k], *head.grad, scale[k], false);
+    }
+  }
+
+  // Writes gradient `g` into node k's gradient (first writer) or adds it (later writers), via a callback
+  // that records into a target with an accumulate flag.
+  template <typename F>
+  void into_input(Sequence& s, Node& n, size_t k, F&& record) {
+    int src = n.inputs[k];
+    if (src < 0) return;  // the image needs no gradient
+    Node& m = nodes[src];
+    record(*m.grad, m.grad_written);
+    m.grad_written = true;
+  }
+
+  void record_backward(Sequence& s) {
+    for (auto& n : nodes) n.grad_written = false;
+    for (int h : heads) nodes[h].grad_written = true;
+    for (int i = static_cast<int>(nodes.size()) - 1; i >= 0; --i) {
+      Node& n = nodes[i];
+      if (!n.grad_written) continue;  // feeds nothing that has a loss
+      const std::string& t = n.layer->type;
+      const Tensor& dy = *n.grad;
+      const Tensor& x = input_of(n, 0);
+      if (t == "conv2d") {
+        Tensor* w = n.param("weight");
+        n.conv->record_weight_grad(s, x, dy, *n.params[0].grad);
+        if (n.params.size() > 1) n.conv->record_bias_grad(s, dy, *n.params[1].grad);
+        into_input(s, n, 0, [&](Tensor& dx, bool acc) { n.conv->record_input_grad(s, dy, *w, dx, acc); });
+      } else if (t == "batchnorm") {
+        into_input(s, n, 0, [&](Tensor& dx, bool acc) {
+          // dgamma and dbeta must be overwritten even when dx is added: go through scratch then.
+          Tensor& target = acc ? *n.scratch : dx;
+          n.bn->record_backward(s, x, dy, *n.param("scale"), target, *n.params[0].grad, *n.params[1].grad, false);
+          if (acc) ops::record_accumulate(s, target, dx, true);
+        });
+      } else if (t == "relu") {
+        into_input(s, n, 0, [&](Tensor& dx, bool acc) { relu_back.record(s, *n.out, dy, dx, acc); });
+      } else if (t == "maxpool") {
+        into_input(s, n, 0, [&](Tensor& dx, bool acc) { n.pool->record_backward(s, dy, dx, acc); });
+      } else if (t == "upsample") {
+        ops::ResizeBilinearBackward rb(dev, n.scale, n.scale);
+        into_input(s, n, 0, [&](Tensor& dx, bool acc) { rb.record(s, dy, dx, acc); });
+      } else if (t == "concat") {
+        std::vector<Tensor*> dxs;
+        std::vector<bool> acc;
+        for (int src : n.inputs) {
+          if (src < 0) throw std::runtime_error("trainer: concatenating the input image is not supported");
+          dxs.push_back(nodes[src].grad.get());
+          acc.push_back(nodes[src].grad_written);
+          nodes[src].grad_written = true;
+        }
+        ops::ConcatBackward(dev, n.axis).record(s, dy, dxs, acc);
+      } else if (t == "add") {
+        for (size_t k = 0; k < 2; ++k)
+          into_input(s, n, k, [&](Tensor& dx, bool acc) { add_back.record_one(s, dy, dx, acc); });
+      } else if (t == "global_avgpool") {
+        into_input(s, n, 0, [&](Tensor& dx, bool acc) { gap_back.record(s, dy, dx, acc); });
+      } else if (t == "fc") {
+        Tensor* w = n.param("weight");
+        Tensor* db = n.params.size() > 1 ? n.params[1].grad.get() : nullptr;
+        n.fc->record_backward(s, x, dy, *w, nullptr, n.params[0].grad.get(), db, false);
+        into_input(s, n, 0, [&](Tensor& dx, bool acc) {
+          n.fc->record_backward(s, x, dy, *w, &dx, nullptr, nullptr, acc);
+        });
+      }
+    }
+  }
+
+  LossTerms read_losses() const {
+    LossTerms l;
+    l.mask = loss_value[0]->download()[0];
+    l.u = loss_value[1]->download()[0];
+    l.v = loss_value[2]->download()[0];
+    l.total = lw.mask * l.mask + lw.u * l.u + lw.v * l.v;
+    return l;
+  }
+};
+
+GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeights lw, ops::AdamParams ap,
+                           std::vector<std::string> frozen)
+    : impl_(std::make_unique<Impl>(dev, d, lw, ap)) {
+  Impl& m = *impl_;
+  const auto& layers = m.desc.layers;
+  if (layers.empty() || layers[0].type != "input") throw std::runtime_error("trainer: the first layer must be the input");
+  if (m.desc.outputs.size() != 3)
+    throw std::runtime_error("trainer: the network must have three outputs (mask, u, v logits)");
+  std::map<std::string, int> index{{layers[0].name, -1}};
+  for (size_t i = 1; i < layers.size(); ++i) {
+    const net::Layer& l = layers[i];
+    try {
+      Node n;
+      n.layer = &l;
+      for (const auto& in : l.inputs) {
+        auto it = index.find(in);
+        if (it == index.end()) throw std::runtime_error("input '" + in + "' is not an earlier layer");
+        n.inputs.push_back(it->second);
+      }
+      const auto& p = l.params;
+      auto add_param = [&](const std::string& name, Shape shape) {
+        auto it = l.weights.find(name);
+        if (it == l.weights.end()) throw std::runtime_error("no '" + name + "' weights");
+        if (static_cast<int64_t>(it->second.size()) != shape.numel())
+          throw std::runtime_error("'" + name + "' has " + std::to_string(it->second.size()) + " values, expected " +
+                                   shape.str());
+        Node::Param prm{name, std::make_unique<Tensor>(dev, shape), std::make_unique<Tensor>(dev, shape)};
+        prm.value->upload(it->second);
+        n.params.push_back(std::move(prm));
+      };
+      if (l.type == "conv2d") {
+        ops::Conv2dParams cp;
+        cp.in_channels = p.at("in").get<int>();
+        cp.out_channels = p.at("out").get<int>();
+        std::tie(cp.kernel_h, cp.kernel_w) = pair_param(p, "kernel", 3);
+        std::tie(cp.stride_h, cp.stride_w) = pair_param(p, "stride", 1);
+        std::tie(cp.dilation_h, cp.dilation_w) = pair_param(p, "dilation", 1);
+        auto pads = pad_param(p);
+        cp.pad_top = pads[0], cp.pad_left = pads[1], cp.pad_bottom = pads[2], cp.pad_right = pads[3];
+        cp.groups = p.value("groups", 1);
+        if (p.value("relu", false)) throw std::runtime_error("fused ReLU is inference-only; use a relu layer");
+        n.conv = std::make_unique<ops::Conv2dTrain>(dev, cp);
+        add_param("weight", n.conv->weight_shape());
+        if (l.weights.count("bias")) add_param("bias", Shape{cp.out_channels});
+      } else if (l.type == "batchnorm") {
+        const int C = static_cast<int>(l.weights.at("scale").size());
+        n.bn = std::make_unique<ops::BatchNormTrain>(dev, C, p.value("eps", 1e-5f), p.value("momentum", 0.1f));
+        add_param("scale", Shape{C});
+        add_param("bias", Shape{C});
+        n.running_mean = std::make_unique<Tensor>(dev, Shape{C});
+        n.running_var = std::make_unique<Tensor>(dev, Shape{C});
+        n.running_mean->upload(l.weights.at("mean"));
+        n.running_var->upload(l.weights.at("var"));
+      } else if (l.type == "maxpool") {
+        ops::MaxPoolParams mp;
+        std::tie(mp.kernel_h, mp.kernel_w) = pair_param(p, "kernel", 2);
+        std::tie(mp.stride_h, mp.stride_w) = pair_param(p, "stride", 2);
+        auto pads = pad_param(p);
+        mp.pad_top = pads[0], mp.pad_left = pads[1], mp.pad_bottom = pads[2], mp.pad_right = pads[3];
+        mp.ceil_mode = p.value("ceil", false);
+        n.pool = std::make_unique<ops::MaxPool2dTrain>(dev, mp);
+      } else if (l.type == "upsample") {
+        n.scale = p.value("scale", 2.0f);
+      } else if (l.type == "concat") {
+        n.axis = p.value("axis", 1);
+      } else if (l.type == "fc") {
+        const int fin = p.at("in").get<int>(), fout = p.at("out").get<int>();
+        n.fc = std::make_unique<ops::FullyConnectedTrain>(dev, fin, fout);
+        add_param("weight", Shape{fout, fin});
+        if (l.weights.count("bias")) add_param("bias", Shape{fout});
+      } else if (l.type != "relu" && l.type != "add" && l.type != "global_avgpool") {
+        throw std::runtime_error("layer type '" + l.type + "' cannot be trained");
+      }
+      index[l.name] = static_cast<int>(m.nodes.size());
+      m.nodes.push_back(std::move(n));
+    } catch (const std::exception& e) {
+      throw std::runtime_error("trainer: layer '" + l.name + "' (" + l.type + "): " + e.what());
+    }
+  }
+  for (const auto& o : m.desc.outputs) {
+    auto it = index.find(o);
+    if (it == index.end() || it->second < 0) throw std::runtime_error("trainer: output '" + o + "' is not a layer");
+    m.heads.push_back(it->second);
+  }
+  for (auto& n : m.nodes) {
+    bool is_frozen = matches(n.layer->name, frozen);
+    for (auto& prm : n.params) m.adam.add(*prm.value, *prm.grad, is_frozen);
+  }
+}
+
+GraphTrainer::~GraphTrainer() = default;
+
+void GraphTrainer::bind(const Tensor& image, const Tensor& mask, const Tensor& u, const Tensor& v) {
+  Impl& m = *impl_;
+  m.image = &image, m.mask = &mask, m.u = &u, m.v = &v;
+  // Shapes, then every activation and gradient tensor, allocated once per batch shape.
+  std::vector<Shape> shapes;
+  for (auto& n : m.nodes) {
+    auto in = [&](size_t k) { return n.inputs[k] < 0 ? image.shape() : shapes[n.inputs[k]]; };
+    const std::string& t = n.layer->type;
+    Shape s;
+    try {
+      if (t == "conv2d") {
+        s = n.conv->output_shape(in(0));
+      } else if (t == "maxpool") {
+        s = n.pool->output_shape(in(0));
+      } else if (t == "upsample") {
+        s = ops::ResizeBilinear(m.dev, n.scale, n.scale).output_shape(in(0));
+      } else if (t == "concat") {
+        std::vector<Shape> xs;
+        for (size_t k = 0; k < n.inputs.size(); ++k) xs.push_back(in(k));
+        s = ops::Concat(m.dev, n.axis).output_shape(xs);
+      } else if (t == "add") {
+        s = ops::Add::output_shape(in(0), in(1));
+      } else if (t == "global_avgpool") {
+        s = ops::GlobalAvgPool::output_shape(in(0));
+      } else if (t == "fc") {
+        s = n.fc->output_shape(in(0));
+      } else {
+        s = in(0);
+      }
+    } catch (const std::exception& e) {
+      throw std::runtime_error("trainer: layer '" + n.layer->name + "' with input " + in(0).str() + ": " + e.what());
+    }
+    shapes.push_back(s);
+    if (!n.out || n.out->shape() != s) {
+      n.out = std::make_unique<Tensor>(m.dev, s);
+      n.grad = std::make_unique<Tensor>(m.dev, s);
+    }
+    if (t == "batchnorm") n.scratch = std::make_unique<Tensor>(m.dev, in(0));
+  }
+  const Shape& hs = shapes[m.heads[0]];
+  const Shape& ts = mask.shape();
+  if (ts.rank() != 4 || ts.c() != 1 || u.shape() != ts || v.shape() != ts || ts.n() != image.shape().n() ||
+      ts.h() != image.shape().h() || ts.w() != image.shape().w())
+    throw std::runtime_error("trainer: targets must be N x 1 x H x W like the image " + image.shape().str() +
+                             ", got mask " + ts.str() + ", u " + u.shape().str() + ", v " + v.shape().str());
+  if (ts.h() % hs.h() != 0 || ts.w() % hs.w() != 0 || ts.h() / hs.h() != ts.w() / hs.w())
+    throw std::runtime_error("trainer: head resolution " + hs.str() + " does not divide the target's " + ts.str());
+  const int classes[3] = {static_cast<int>(shapes[m.heads[0]].c()), static_cast<int>(shapes[m.heads[1]].c()),
+                          static_cast<int>(shapes[m.heads[2]].c())};
+  for (int k = 0; k < 3; ++k) {
+    ops::CrossEntropyParams cp;
+    if (k == 0) {
+      cp.class_weights = ops::mask_class_weights(classes[0], m.lw.background);
+    } else {
+      cp.ignore_index = kIgnore;
+    }
+    m.loss[k] = std::make_unique<ops::SoftmaxCrossEntropy>(m.dev, classes[k], cp);
+    m.labels[k] = std::make_unique<Tensor>(m.dev, Shape{hs.n(), hs.h(), hs.w()});
+    m.loss_value[k] = std::make_unique<Tensor>(m.dev, Shape{1});
+  }
+  m.train_seq = std::make_unique<Sequence>(m.dev);
+  m.record_forward(*m.train_seq, true);
+  m.record_losses(*m.train_seq, true);
+  m.record_backward(*m.train_seq);
+  m.adam.record(*m.train_seq);
+  m.eval_seq.reset();
+}
+
+LossTerms GraphTrainer::step() {
+  Impl& m = *impl_;
+  if (!m.train_seq) throw std::runtime_error("trainer: bind() the batch tensors before step()");
+  m.adam.next_step();
+  m.train_seq->submit();
+  return m.read_losses();
+}
+
+LossTerms GraphTrainer::evaluate() {
+  Impl& m = *impl_;
+  if (!m.train_seq) throw std::runtime_error("trainer: bind() the batch tensors before evaluate()");
+  if (!m.eval_seq) {
+    m.eval_seq = std::make_unique<Sequence>(m.dev);
+    m.record_forward(*m.eval_seq, false);
+    m.record_losses(*m.eval_seq, false);
+  }
+  m.eval_seq->submit();
+  return m.read_losses();
+}
+
+int GraphTrainer::steps_done() const { return impl_->adam.step(); }
+
+size_t GraphTrainer::parameter_count() const {
+  size_t n = 0;
+  for (const auto& node : impl_->nodes)
+    for (const auto& p : node.params) n += static_cast<size_t>(p.value->numel());
+  return n;
+}
+
+net::Description GraphTrainer::export_description(bool optimizer) const {
+  const Impl& m = *impl_;
+  net::Description d = m.desc;
+  int slot = 0;
+  for (size_t i = 0; i < m.nodes.size(); ++i) {
+    const Node& n = m.nodes[i];
+    net::Layer& l = d.layers[i + 1];
+    for (const auto& p : n.params) {
+      l.weights[p.name] = p.value->download();
+      if (optimizer) {
+        d.blobs["adam/" + l.name + "/" + p.name + "/m"] = m.adam.first_moment(slot).download();
+        d.blobs["adam/" + l.name + "/" + p.name + "/v"] = m.adam.second_moment(slot).download();
+      }
+      ++slot;
+    }
+    if (n.running_mean) {
+      l.weights["mean"] = n.running_mean->download();
+      l.weights["var"] = n.running_var->download();
+    }
+  }
+  if (optimizer) d.metadata["adam_step"] = m.adam.step();
+  return d;
+}
+
+void GraphTrainer::restore_optimizer(const net::Description& d) {
+  Impl& m = *impl_;
+  int slot = 0;
+  for (size_t i = 0; i < m.nodes.size(); ++i) {
+    const std::string& name = m.desc.layers[i + 1].name;
+    for (const auto& p : m.nodes[i].params) {
+      auto mi = d.blobs.find("adam/" + name + "/" + p.name + "/m");
+      auto vi = d.blobs.find("adam/" + name + "/" + p.name + "/v");
+      if (mi == d.blobs.end() || vi == d.blobs.end())
+        throw std::runtime_error("checkpoint has no optimizer state for " + name + "/" + p.name);
+      // The moments are the optimizer's own tensors; it exposes them read-only, and restoring is the one
+      // place that writes them from outside.
+      const_cast<Tensor&>(m.adam.first_moment(slot)).upload(mi->second);
+      const_cast<Tensor&>(m.adam.second_moment(slot)).upload(vi->second);
+      ++slot;
+    }
+  }
+  const int step = d.metadata.value("adam_step", 0);
+  while (m.adam.step() < step) m.adam.next_step();
+}
+
+}  // namespace dpod::train

@@ -1,0 +1,56 @@
+// Training a network Description on the device: every layer with its trainable form (runtime/ops *Train and
+// *Backward classes), parameters and their gradients as device tensors, DPOD's three losses on the heads and
+// Adam. The whole step (forward, losses, backward, update) is recorded once per batch shape and resubmitted;
+// a step costs one submit plus three scalar readbacks.
+#pragma once
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "runtime/network_file.h"
+#include "runtime/ops/adam.h"
+#include "runtime/tensor.h"
+
+namespace dpod::train {
+
+struct LossWeights {
+  float mask = 1.0f, u = 1.0f, v = 1.0f;  // total = a L_mask + b L_u + c L_v
+  float background = 0.1f;                // class weight of the background in L_mask
+};
+
+struct LossTerms {
+  float mask = 0, u = 0, v = 0, total = 0;
+};
+
+class GraphTrainer {
+ public:
+  // The description's outputs must be the three heads (mask, u, v logits, as net::dpod_network makes).
+  // Layers named in `frozen` (exact names or prefixes ending in '*') are not updated.
+  GraphTrainer(vk::Device& device, const net::Description& description, LossWeights weights = {},
+               vk::ops::AdamParams adam = {}, std::vector<std::string> frozen = {});
+  ~GraphTrainer();
+
+  // Binds the batch tensors (image N x 3 x H x W in [0, 1]; mask, u, v N x 1 x H x W class values as floats,
+  // at the image's resolution: they are sampled at the heads' resolution) and records the training step.
+  // Bind again only when the tensors or their shapes change.
+  void bind(const vk::Tensor& image, const vk::Tensor& mask, const vk::Tensor& u, const vk::Tensor& v);
+  // One optimizer step on the bound tensors' current contents.
+  LossTerms step();
+  // Forward and losses only (no update), e.g. for validation.
+  LossTerms evaluate();
+
+  int steps_done() const;
+  // The current weights (batch-norm running statistics included) as a Description for inference or saving;
+  // with optimizer = true also Adam's moments and step count (for resuming).
+  net::Description export_description(bool optimizer = false) const;
+  // Restores Adam's moments and step from a description exported with optimizer = true.
+  void restore_optimizer(const net::Description& d);
+  size_t parameter_count() const;
+
+ private:
+  struct Node;
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace dpod::train

@@ -1,0 +1,96 @@
+// The graph trainer: a tiny DPOD network learns a fixed synthetic batch (the loss must fall), and an
+// exported checkpoint with optimizer state resumes to exactly the same next step.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "reference_ops.h"
+#include "runtime/architectures.h"
+#include "runtime/trainer.h"
+#include "test_device.h"
+
+using namespace dpod;
+
+namespace {
+
+struct Batch {
+  vk::Tensor image, mask, u, v;
+  explicit Batch(vk::Device& d, int N, int H, int W)
+      : image(d, {N, 3, H, W}), mask(d, {N, 1, H, W}), u(d, {N, 1, H, W}), v(d, {N, 1, H, W}) {
+    // Two "objects": a bright square (class 1) and a dark disc (class 2) on noise; u and v are linear codes
+    // over each object, as a correspondence map would be.
+    std::vector<float> img = ref::random_floats(image.numel(), 51, 0.3f, 0.7f), m(mask.numel(), 0.f),
+                       uu(mask.numel(), 0.f), vv(mask.numel(), 0.f);
+    for (int n = 0; n < N; ++n)
+      for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x) {
+          int i = (n * H + y) * W + x;
+          int cls = 0;
+          if (x >= 4 + 3 * n && x < 20 + 3 * n && y >= 4 && y < 20) cls = 1;
+          if ((x - 34) * (x - 34) + (y - 20 + n) * (y - 20 + n) < 64) cls = 2;
+          m[i] = static_cast<float>(cls);
+          if (cls) {
+            uu[i] = static_cast<float>((x * 5) % 256);
+            vv[i] = static_cast<float>((y * 7) % 256);
+            for (int c = 0; c < 3; ++c) img[((n * 3 + c) * H + y) * W + x] = cls == 1 ? 0.9f - 0.2f * c : 0.1f + 0.1f * c;
+          }
+        }
+    image.upload(img);
+    mask.upload(m);
+    u.upload(uu);
+    v.upload(vv);
+  }
+};
+
+net::Description tiny_dpod() {
+  auto cfg = net::DpodNetConfig::from_preset("small", 2);
+  cfg.height = 32, cfg.width = 48, cfg.width_base = 8;
+  return net::dpod_network(cfg, 3);
+}
+
+}  // namespace
+
+TEST(Trainer, LowersTheLossOnAFixedBatch) {
+  auto& dev = test_device();
+  Batch b(dev, 2, 32, 48);
+  // A larger learning rate than DPOD's 3e-4, so that 40 steps show learning rather than noise.
+  vk::ops::AdamParams adam;
+  adam.lr = 1e-2f;
+  train::GraphTrainer t(dev, tiny_dpod(), {}, adam);
+  t.bind(b.image, b.mask, b.u, b.v);
+  auto first = t.step();
+  ASSERT_TRUE(std::isfinite(first.total)) << first.total;
+  EXPECT_GT(first.u, 4.0f);  // about log(256) = 5.5 at the start
+  train::LossTerms last;
+  for (int i = 0; i < 40; ++i) last = t.step();
+  EXPECT_EQ(t.steps_done(), 41);
+  EXPECT_LT(last.total, 0.6f * first.total) << "first " << first.total << " last " << last.total;
+  EXPECT_LT(last.mask, first.mask);
+  std::printf("loss %.3f -> %.3f after %d steps (mask %.3f -> %.3f, u %.3f -> %.3f)\n", first.total, last.total,
+              t.steps_done(), first.mask, last.mask, first.u, last.u);
+}
+
+TEST(Trainer, CheckpointResumesExactly) {
+  auto& dev = test_device();
+  Batch b(dev, 2, 32, 48);
+  train::GraphTrainer a(dev, tiny_dpod());
+  a.bind(b.image, b.mask, b.u, b.v);
+  for (int i = 0; i < 3; ++i) a.step();
+  net::Description ckpt = net::parse(net::serialize(a.export_description(true)), "checkpoint");
+  train::GraphTrainer resumed(dev, ckpt);
+  resumed.restore_optimizer(ckpt);
+  resumed.bind(b.image, b.mask, b.u, b.v);
+  EXPECT_EQ(resumed.steps_done(), 3);
+  auto la = a.step(), lb = resumed.step();
+  EXPECT_FLOAT_EQ(la.total, lb.total);
+  EXPECT_FLOAT_EQ(la.mask, lb.mask);
+}
+
+TEST(Trainer, RejectsMismatchedTargets) {
+  auto& dev = test_device();
+  Batch b(dev, 2, 32, 48);
+  vk::Tensor small(dev, {2, 1, 16, 24});
+  train::GraphTrainer t(dev, tiny_dpod());
+  EXPECT_THROW(t.bind(b.image, small, b.u, b.v), std::runtime_error);
+  EXPECT_THROW(t.step(), std::runtime_error);  // nothing bound
+}
