@@ -1,0 +1,284 @@
+#include "renderer/synthetic.h"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <numeric>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <stdexcept>
+
+#include "runtime/sequence.h"
+
+namespace dpod::render {
+namespace fs = std::filesystem;
+
+namespace {
+constexpr double kPi = 3.14159265358979323846;
+constexpr uint32_t kLocal = 16;  // 16x16 pixel tiles; z = batch image
+constexpr size_t kMaxCachedBackgrounds = 64;
+
+struct BackgroundPush {
+  int32_t width, height;
+  uint32_t seed;
+  int32_t shapes;
+};
+struct CompositePush {
+  int32_t width, height, batch;
+};
+struct JitterParams {  // std430 layout of synth_composite.comp's Jitter
+  float brightness, contrast, saturation, sigma;
+  uint32_t key, pad[3];
+};
+
+bool is_image_file(const fs::path& p) {
+  std::string e = p.extension().string();
+  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return e == ".png" || e == ".jpg" || e == ".jpeg" || e == ".bmp" || e == ".tif" || e == ".tiff";
+}
+}  // namespace
+
+SynthObject make_synth_object(Renderer& renderer, const CorrespondenceModel& model, uint16_t class_id) {
+  SynthObject o;
+  o.mesh = renderer.upload(model.mesh);
+  o.class_id = class_id;
+  o.centre = 0.5f * (model.mesh.bbox_min + model.mesh.bbox_max);
+  o.radius = 0.5f * (model.mesh.bbox_max - model.mesh.bbox_min).norm();
+  return o;
+}
+
+SyntheticGenerator::SyntheticGenerator(vk::Device& device, Renderer& renderer,
+                                       std::vector<SynthObject> objects, SynthConfig config, uint64_t seed)
+    : device_(device),
+      renderer_(renderer),
+      objects_(std::move(objects)),
+      config_(std::move(config)),
+      rng_(seed) {
+  if (objects_.empty()) throw std::invalid_argument("SyntheticGenerator: no objects");
+  if (&renderer.device() != &device)
+    throw std::invalid_argument("SyntheticGenerator: the renderer uses another device");
+  const SynthConfig& c = config_;
+  if (c.width <= 0 || c.height <= 0) throw std::invalid_argument("SyntheticGenerator: empty image size");
+  if (c.min_objects < 0 || c.max_objects < c.min_objects)
+    throw std::invalid_argument("SyntheticGenerator: need 0 <= min_objects <= max_objects");
+  if (!(c.min_distance > 0 && c.max_distance >= c.min_distance))
+    throw std::invalid_argument("SyntheticGenerator: need 0 < min_distance <= max_distance");
+  if (c.max_lights < 1 || c.max_lights > 8) throw std::invalid_argument("SyntheticGenerator: 1..8 lights");
+  if (c.background_shapes < 0 || c.background_shapes > 64)
+    throw std::invalid_argument("SyntheticGenerator: background_shapes must be 0..64");
+  for (size_t i = 0; i < objects_.size(); ++i) {
+    SynthObject& o = objects_[i];
+    if (!o.mesh)
+      throw std::invalid_argument("SyntheticGenerator: object " + std::to_string(i) + " has no mesh");
+    if (!o.mesh->has_correspondence())
+      throw std::invalid_argument("SyntheticGenerator: object " + std::to_string(i) +
+                                  " has no correspondence (upload the correspondence model's mesh)");
+    if (o.class_id == 0) o.class_id = uint16_t(i + 1);
+  }
+  if (c.K) {
+    camera_ = Camera::from_K(*c.K, c.width, c.height);
+  } else {
+    // LineMOD's K is for 640x480: scale focal lengths and principal point to the requested size.
+    Camera lm;
+    const double sx = c.width / 640.0, sy = c.height / 480.0;
+    Eigen::Matrix3d K = lm.K();
+    K.row(0) *= sx;
+    K.row(1) *= sy;
+    camera_ = Camera::from_K(K, c.width, c.height);
+  }
+  camera_.near_mm = 10.f;
+  camera_.far_mm = std::max(10000.f, 4 * c.max_distance);
+  if (!c.backgrounds.empty()) {
+    if (!fs::is_directory(c.backgrounds))
+      throw std::invalid_argument("SyntheticGenerator: no background folder " + c.backgrounds);
+    for (const auto& e : fs::recursive_directory_iterator(c.backgrounds))
+      if (e.is_regular_file() && is_image_file(e.path())) background_files_.push_back(e.path().string());
+    // Sorted, so that the file an index names does not depend on the file system's listing order.
+    std::sort(background_files_.begin(), background_files_.end());
+    if (background_files_.empty())
+      throw std::invalid_argument("SyntheticGenerator: no images in " + c.backgrounds);
+  }
+}
+
+double SyntheticGenerator::uniform() {
+  return double(rng_() >> 11) * 0x1.0p-53;
+}
+
+int SyntheticGenerator::integer(int lo, int hi) {
+  // Multiply-shift instead of std::uniform_int_distribution, whose algorithm the standard leaves open.
+  const uint64_t span = uint64_t(hi - lo) + 1;
+  return lo + int((unsigned __int128)(rng_()) * span >> 64);
+}
+
+Pose SyntheticGenerator::viewpoint_pose(const Eigen::Vector3d& centre, const Eigen::Vector3d& dir,
+                                        double distance, double inplane, const Eigen::Vector2d& pixel,
+                                        const Eigen::Matrix3d& K) {
+  // Model z up in the image where it can be (look_at falls back to any orientation at the pole, where the
+  // in-plane rotation makes every orientation equally likely anyway).
+  const Pose look = look_at(centre + distance * dir, centre, Eigen::Vector3d::UnitZ());
+  const Eigen::Matrix3d Rz = Eigen::AngleAxisd(inplane, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  // Turning the whole rig about the camera centre moves the object's image without changing where the
+  // camera is relative to the object (still on the hemisphere) and keeps the perspective exact.
+  const Eigen::Vector3d ray = (K.inverse() * Eigen::Vector3d(pixel.x(), pixel.y(), 1)).normalized();
+  const Eigen::Matrix3d turn =
+      Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), ray).toRotationMatrix();
+  Pose p;
+  p.R = turn * Rz * look.R;
+  p.t = turn * Rz * look.t;
+  return p;
+}
+
+SynthImageInfo SyntheticGenerator::sample_image() {
+  const SynthConfig& c = config_;
+  SynthImageInfo info;
+  const int classes = int(objects_.size());
+  const int count = std::min(integer(c.min_objects, c.max_objects), classes);
+  // Distinct classes per image (partial Fisher-Yates), so that a mask class is one instance.
+  std::vector<int> order(classes);
+  std::iota(order.begin(), order.end(), 0);
+  for (int i = 0; i < count; ++i) std::swap(order[i], order[integer(i, classes - 1)]);
+  const Eigen::Matrix3d K = camera_.K();
+  const double f = std::max(K(0, 0), K(1, 1)), W = c.width, H = c.height;
+  const double z_min = std::sin(std::clamp<double>(c.min_elevation_deg, 0, 90) * kPi / 180);
+  for (int i = 0; i < count; ++i) {
+    const SynthObject& o = objects_[order[i]];
+    // Uniform on the spherical cap z >= z_min: z uniform (Archimedes), azimuth uniform.
+    const double z = uniform(z_min, 1), phi = uniform(0, 2 * kPi), s = std::sqrt(std::max(0.0, 1 - z * z));
+    const Eigen::Vector3d dir(s * std::cos(phi), s * std::sin(phi), z);
+    const double distance = uniform(c.min_distance, c.max_distance);
+    const double inplane = uniform(c.min_inplane_deg, c.max_inplane_deg) * kPi / 180;
+    // Keep the bounding sphere's image inside the frame; centre objects too large for it.
+    const double r_px = f * o.radius / distance;
+    const double mx = std::min(r_px, W / 2), my = std::min(r_px, H / 2);
+    const Eigen::Vector2d pixel(uniform(mx, W - mx), uniform(my, H - my));
+    const Pose p = viewpoint_pose(o.centre.cast<double>(), dir, distance, inplane, pixel, K);
+    info.instances.push_back({order[i], o.class_id, p.R, p.t});
+  }
+  // Lights around the camera, in front of and a little behind it, 1-3 m away; colours near white.
+  Shading& sh = info.shading;
+  const int lights = integer(1, c.max_lights);
+  sh.lights.clear();
+  for (int i = 0; i < lights; ++i) {
+    Light l;
+    l.position =
+        Eigen::Vector3f(float(uniform(-1500, 1500)), float(uniform(-1500, 1500)), float(uniform(-500, 800)));
+    const float intensity = float(uniform(0.6, 1.1) / std::sqrt(double(lights)));
+    for (int k = 0; k < 3; ++k) l.color[k] = intensity * float(uniform(0.75, 1.0));
+    sh.lights.push_back(l);
+  }
+  const float ambient = float(uniform(c.min_ambient, c.max_ambient));
+  for (int k = 0; k < 3; ++k) sh.ambient[k] = ambient * float(uniform(0.85, 1.0));
+  sh.diffuse = float(uniform(0.5, 0.9));
+  sh.specular = float(uniform(0.0, 0.4));
+  sh.shininess = float(uniform(8, 64));
+  info.brightness = float(1 + uniform(-c.brightness, c.brightness));
+  info.contrast = float(1 + uniform(-c.contrast, c.contrast));
+  info.saturation = float(1 + uniform(-c.saturation, c.saturation));
+  info.noise_sigma = float(uniform(0, c.noise));
+  if (!background_files_.empty()) info.background = integer(0, int(background_files_.size()) - 1);
+  return info;
+}
+
+cv::Mat SyntheticGenerator::background_crop(int index) {
+  auto it = background_cache_.find(index);
+  if (it == background_cache_.end()) {
+    // A bounded cache: decoding dominates otherwise; eviction never changes the output, only the cost.
+    if (background_cache_.size() >= kMaxCachedBackgrounds) background_cache_.erase(background_cache_.begin());
+    cv::Mat bgr = cv::imread(background_files_[index], cv::IMREAD_COLOR);
+    if (bgr.empty()) throw std::runtime_error("SyntheticGenerator: cannot read " + background_files_[index]);
+    cv::Mat rgb;
+    cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+    it = background_cache_.emplace(index, rgb).first;
+  }
+  const cv::Mat& img = it->second;
+  // A random crop of the target's aspect ratio, 40-100% of the largest one that fits, then resized.
+  const double aspect = double(config_.width) / config_.height;
+  const double max_w = std::min<double>(img.cols, img.rows * aspect);
+  const double scale = uniform(0.4, 1.0);
+  const int cw = std::max(1, int(max_w * scale)), ch = std::max(1, int(max_w * scale / aspect));
+  const int x0 = integer(0, std::max(0, img.cols - cw)), y0 = integer(0, std::max(0, img.rows - ch));
+  const bool flip = uniform() < 0.5;
+  cv::Mat crop = img(cv::Rect(x0, y0, std::min(cw, img.cols - x0), std::min(ch, img.rows - y0))), out;
+  cv::resize(crop, out, cv::Size(config_.width, config_.height), 0, 0,
+             crop.cols > config_.width ? cv::INTER_AREA : cv::INTER_LINEAR);
+  if (flip) cv::flip(out, out, 1);
+  return out;
+}
+
+SynthBatch SyntheticGenerator::next_batch(int B) {
+  if (B <= 0) throw std::invalid_argument("SyntheticGenerator::next_batch: batch size must be positive");
+  const int W = config_.width, H = config_.height;
+  const int64_t plane = int64_t(W) * H;
+  SynthBatch batch{vk::Tensor(device_, {B, 3, H, W}),
+                   vk::Tensor(device_, {B, 1, H, W}),
+                   vk::Tensor(device_, {B, 1, H, W}),
+                   vk::Tensor(device_, {B, 1, H, W}),
+                   vk::Tensor(device_, {B, 3, H, W}),
+                   camera_,
+                   {}};
+  // Host sampling first, in a fixed order, so the stream does not depend on the device work below.
+  std::vector<JitterParams> jitter(B);
+  std::vector<float> host_bg;
+  for (int b = 0; b < B; ++b) {
+    SynthImageInfo info = sample_image();
+    jitter[b] = {info.brightness,  info.contrast,    info.saturation,
+                 info.noise_sigma, uint32_t(rng_()), {0, 0, 0}};
+    if (info.background >= 0) {
+      if (host_bg.empty()) host_bg.resize(size_t(B) * 3 * plane);
+      cv::Mat rgb = background_crop(info.background), f;
+      rgb.convertTo(f, CV_32FC3, 1.0 / 255);
+      cv::Mat planes[3];
+      for (int k = 0; k < 3; ++k)
+        planes[k] = cv::Mat(H, W, CV_32F, host_bg.data() + (size_t(b) * 3 + k) * plane);
+      cv::split(f, planes);  // writes straight into the planar host buffer
+    }
+    batch.info.push_back(std::move(info));
+  }
+  const uint32_t bg_seed = uint32_t(rng_());
+  if (!host_bg.empty()) batch.background.upload(host_bg);
+
+  // One render pass per image; the frames' device tensors live until the batch's sequence has run.
+  std::vector<DeviceFrame> frames;
+  frames.reserve(B);
+  RenderOptions opt;
+  opt.rgb = opt.depth = opt.ids = opt.uv = opt.xyz = false;
+  opt.tensors = true;
+  for (int b = 0; b < B; ++b) {
+    std::vector<Object> objs;
+    const auto& inst = batch.info[b].instances;
+    for (size_t i = 0; i < inst.size(); ++i)
+      objs.push_back(
+          {objects_[inst[i].object].mesh, inst[i].R, inst[i].t, inst[i].class_id, uint16_t(i + 1)});
+    opt.shading = batch.info[b].shading;
+    frames.push_back(std::move(*renderer_.render(camera_, objs, opt).device));
+  }
+
+  vk::Tensor rgb(device_, {B, 3, H, W}), ids(device_, {B, 2, H, W}), uv(device_, {B, 2, H, W});
+  vk::Buffer params(device_, sizeof(JitterParams) * B);
+  params.write(jitter.data(), sizeof(JitterParams) * B);
+  vk::Sequence seq(device_);
+  for (int b = 0; b < B; ++b) {
+    seq.copy(frames[b].rgb.buffer(), rgb.buffer(), 3 * plane * 4, 0, uint64_t(b) * 3 * plane * 4);
+    seq.copy(frames[b].ids.buffer(), ids.buffer(), 2 * plane * 4, 0, uint64_t(b) * 2 * plane * 4);
+    seq.copy(frames[b].uv.buffer(), uv.buffer(), 2 * plane * 4, 0, uint64_t(b) * 2 * plane * 4);
+  }
+  const uint32_t gx = (W + kLocal - 1) / kLocal, gy = (H + kLocal - 1) / kLocal;
+  if (host_bg.empty()) {
+    const auto& pipe =
+        device_.pipeline("synth_background.comp", 1, sizeof(BackgroundPush), {kLocal, kLocal, 1});
+    BackgroundPush bp{W, H, bg_seed, config_.background_shapes};
+    seq.dispatch(pipe, {&batch.background.buffer()}, &bp, sizeof bp, gx, gy, uint32_t(B));
+  }
+  seq.barrier();
+  const auto& comp = device_.pipeline("synth_composite.comp", 9, sizeof(CompositePush), {kLocal, kLocal, 1});
+  CompositePush cp{W, H, B};
+  seq.dispatch(comp,
+               {&rgb.buffer(), &ids.buffer(), &uv.buffer(), &batch.background.buffer(), &params,
+                &batch.image.buffer(), &batch.mask.buffer(), &batch.u.buffer(), &batch.v.buffer()},
+               &cp, sizeof cp, gx, gy, uint32_t(B));
+  seq.submit();
+  return batch;
+}
+
+}  // namespace dpod::render

@@ -1,0 +1,120 @@
+// Online synthetic training data for DPOD (Zakharov et al. 2019, sec. 3.4): objects rendered from random
+// viewpoints on the upper hemisphere with random lights, pasted over random backgrounds, then colour
+// jitter and noise. Everything a batch consists of stays on the device; the host only samples the scene
+// parameters (poses, lights, jitter) from a seeded engine, so a seed fixes a batch bit for bit.
+//
+// Pipeline per batch (see synthetic.cpp):
+//   host   sample objects, poses, lights, jitter per image (std::mt19937_64, raw outputs only, so no
+//          implementation-defined std:: distribution enters the sequence)
+//   device one render pass per image (all its objects, the depth buffer resolving mutual occlusion)
+//   device backgrounds: procedural (shaders/synth_background.comp) or crops of --backgrounds images
+//          (decoded and cropped on the host with OpenCV, uploaded)
+//   device composite + jitter + Gaussian noise over the whole batch (shaders/synth_composite.comp)
+#pragma once
+#include <Eigen/Core>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <optional>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "renderer/correspondence.h"
+#include "renderer/renderer.h"
+
+namespace dpod::render {
+
+// One object class the generator may draw.
+struct SynthObject {
+  std::shared_ptr<const GpuMesh> mesh;  // uploaded correspondence mesh (so the renderer fills uv)
+  uint16_t class_id = 0;                // mask value: 1..255; 0 = take index in the list + 1
+  Eigen::Vector3f centre = Eigen::Vector3f::Zero();  // bbox centre of the model (mm): the look-at point
+  float radius = 0;  // mm, bounding sphere about `centre`: keeps the projection inside the image
+};
+// From a correspondence model: uploads its mesh and takes centre and radius from its bounding box.
+SynthObject make_synth_object(Renderer& renderer, const CorrespondenceModel& model, uint16_t class_id);
+
+struct SynthConfig {
+  int width = 320, height = 240;
+  // Camera intrinsics; nullopt = LineMOD's K (640x480) scaled to width x height, so the field of view and
+  // thus the object sizes at a given distance stay those of the real data at this resolution.
+  std::optional<Eigen::Matrix3d> K;
+  int min_objects = 1, max_objects = 4;           // per image, distinct classes (capped at the class count)
+  float min_distance = 450, max_distance = 1100;  // mm, camera to object centre
+  float min_inplane_deg = -30, max_inplane_deg = 30;  // rotation about the optical axis
+  float min_elevation_deg = 0;                        // 0 = whole upper hemisphere, 90 = top only
+  std::string backgrounds;                            // folder of images; empty = procedural
+  int background_shapes = 40;                         // procedural: shapes per background (<= 64)
+  // Lighting: 1..max_lights point lights at 1-3 m around the scene, colours near white.
+  int max_lights = 3;
+  float min_ambient = 0.1f, max_ambient = 0.5f;
+  // Jitter ranges (uniform per image). brightness: multiply by 1 + U(-b, b); contrast: about 0.5 with factor
+  // 1 + U(-c, c); saturation: blend with the pixel's luma, factor 1 + U(-s, s); noise: Gaussian with sigma
+  // U(0, noise) in [0, 1] units, independent per pixel and channel. All zero = no jitter.
+  float brightness = 0.25f, contrast = 0.25f, saturation = 0.3f, noise = 0.03f;
+};
+
+// One placed object of a sampled image (host copy of what was rendered).
+struct SynthInstance {
+  int object = 0;  // index into the generator's object list
+  uint16_t class_id = 0;
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();  // model to camera
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();      // mm
+};
+
+struct SynthImageInfo {
+  std::vector<SynthInstance> instances;  // instance_id = index + 1, drawn in this order
+  Shading shading;                       // lights of this image
+  float brightness = 1, contrast = 1, saturation = 1, noise_sigma = 0;
+  int background = -1;  // index into the background file list, -1 = procedural
+};
+
+struct SynthBatch {
+  vk::Tensor image;       // Bx3xHxW, RGB in [0, 1], after jitter and noise
+  vk::Tensor mask;        // Bx1xHxW, class id as float, 0 = background
+  vk::Tensor u, v;        // Bx1xHxW, correspondence classes 0..255 as float; 0 where mask == 0
+  vk::Tensor background;  // Bx3xHxW, the background pasted behind the objects (before jitter)
+  Camera camera;
+  std::vector<SynthImageInfo> info;  // per image
+};
+
+class SyntheticGenerator {
+ public:
+  // `objects` must be non-empty, their meshes uploaded by `renderer` (which must use `device`).
+  SyntheticGenerator(vk::Device& device, Renderer& renderer, std::vector<SynthObject> objects,
+                     SynthConfig config = {}, uint64_t seed = 0);
+
+  // Renders and composites the next B images. Successive calls continue one deterministic stream: the
+  // k-th batch of a generator depends only on (seed, config, objects, the sizes of batches 0..k).
+  SynthBatch next_batch(int batch_size);
+
+  const Camera& camera() const { return camera_; }
+  const SynthConfig& config() const { return config_; }
+  const std::vector<SynthObject>& objects() const { return objects_; }
+  const std::vector<std::string>& background_files() const { return background_files_; }
+
+  // The model-to-camera pose of a viewpoint: camera at `centre + distance * dir` (model frame, dir a unit
+  // vector with dir.z >= 0) looking at `centre`, rotated by `inplane` (rad) about the optical axis, then
+  // turned as a whole about the camera centre so that `centre` projects to `pixel`. Public for tests.
+  static Pose viewpoint_pose(const Eigen::Vector3d& centre, const Eigen::Vector3d& dir, double distance,
+                             double inplane, const Eigen::Vector2d& pixel, const Eigen::Matrix3d& K);
+
+ private:
+  double uniform();  // [0, 1) from 53 raw bits
+  double uniform(double lo, double hi) { return lo + (hi - lo) * uniform(); }
+  int integer(int lo, int hi);  // [lo, hi]
+  SynthImageInfo sample_image();
+  cv::Mat background_crop(int index);
+
+  vk::Device& device_;
+  Renderer& renderer_;
+  std::vector<SynthObject> objects_;
+  SynthConfig config_;
+  Camera camera_;
+  std::mt19937_64 rng_;
+  std::vector<std::string> background_files_;
+  std::map<int, cv::Mat> background_cache_;  // decoded RGB backgrounds (bounded, see background_crop)
+};
+
+}  // namespace dpod::render
