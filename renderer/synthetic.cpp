@@ -2,6 +2,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <numeric>
@@ -22,8 +23,9 @@ constexpr size_t kMaxCachedBackgrounds = 64;
 struct BackgroundPush {
   int32_t width, height;
   uint32_t seed;
-  int32_t shapes;
+  int32_t shapes, batch;
 };
+constexpr int kShapeStride = 3 + 4 * 64;  // vec4 per image in the shape buffer (synth_shapes.comp)
 struct CompositePush {
   int32_t width, height, batch;
 };
@@ -217,6 +219,11 @@ SynthBatch SyntheticGenerator::next_batch(int B) {
                    vk::Tensor(device_, {B, 3, H, W}),
                    camera_,
                    {}};
+  using Clock = std::chrono::steady_clock;
+  auto ms_since = [](Clock::time_point t) {
+    return std::chrono::duration<double, std::milli>(Clock::now() - t).count();
+  };
+  auto t0 = Clock::now();
   // Host sampling first, in a fixed order, so the stream does not depend on the device work below.
   std::vector<JitterParams> jitter(B);
   std::vector<float> host_bg;
@@ -237,6 +244,8 @@ SynthBatch SyntheticGenerator::next_batch(int B) {
   }
   const uint32_t bg_seed = uint32_t(rng_());
   if (!host_bg.empty()) batch.background.upload(host_bg);
+  batch.sample_ms = ms_since(t0);
+  t0 = Clock::now();
 
   // One render pass per image; the frames' device tensors live until the batch's sequence has run.
   std::vector<DeviceFrame> frames;
@@ -254,6 +263,8 @@ SynthBatch SyntheticGenerator::next_batch(int B) {
     frames.push_back(std::move(*renderer_.render(camera_, objs, opt).device));
   }
 
+  batch.render_ms = ms_since(t0);
+  t0 = Clock::now();
   vk::Tensor rgb(device_, {B, 3, H, W}), ids(device_, {B, 2, H, W}), uv(device_, {B, 2, H, W});
   vk::Buffer params(device_, sizeof(JitterParams) * B);
   params.write(jitter.data(), sizeof(JitterParams) * B);
@@ -264,11 +275,15 @@ SynthBatch SyntheticGenerator::next_batch(int B) {
     seq.copy(frames[b].uv.buffer(), uv.buffer(), 2 * plane * 4, 0, uint64_t(b) * 2 * plane * 4);
   }
   const uint32_t gx = (W + kLocal - 1) / kLocal, gy = (H + kLocal - 1) / kLocal;
+  std::unique_ptr<vk::Buffer> shapes;
   if (host_bg.empty()) {
-    const auto& pipe =
-        device_.pipeline("synth_background.comp", 1, sizeof(BackgroundPush), {kLocal, kLocal, 1});
-    BackgroundPush bp{W, H, bg_seed, config_.background_shapes};
-    seq.dispatch(pipe, {&batch.background.buffer()}, &bp, sizeof bp, gx, gy, uint32_t(B));
+    shapes = std::make_unique<vk::Buffer>(device_, uint64_t(B) * kShapeStride * 16);
+    const auto& draw = device_.pipeline("synth_shapes.comp", 1, sizeof(BackgroundPush), {65, 1, 1});
+    const auto& paint =
+        device_.pipeline("synth_background.comp", 2, sizeof(BackgroundPush), {kLocal, kLocal, 1});
+    BackgroundPush bp{W, H, bg_seed, config_.background_shapes, B};
+    seq.dispatch(draw, {shapes.get()}, &bp, sizeof bp, 1, uint32_t(B));
+    seq.dispatch(paint, {&batch.background.buffer(), shapes.get()}, &bp, sizeof bp, gx, gy, uint32_t(B));
   }
   seq.barrier();
   const auto& comp = device_.pipeline("synth_composite.comp", 9, sizeof(CompositePush), {kLocal, kLocal, 1});
@@ -278,6 +293,7 @@ SynthBatch SyntheticGenerator::next_batch(int B) {
                 &batch.image.buffer(), &batch.mask.buffer(), &batch.u.buffer(), &batch.v.buffer()},
                &cp, sizeof cp, gx, gy, uint32_t(B));
   seq.submit();
+  batch.composite_ms = ms_since(t0);
   return batch;
 }
 

@@ -77,6 +77,9 @@ struct SynthBatch {
   vk::Tensor background;  // Bx3xHxW, the background pasted behind the objects (before jitter)
   Camera camera;
   std::vector<SynthImageInfo> info;  // per image
+  // Wall time (ms) of the parts of next_batch: host sampling and background crops, the render passes,
+  // and the background + composite sequence.
+  double sample_ms = 0, render_ms = 0, composite_ms = 0;
 };
 
 class SyntheticGenerator {

@@ -1,0 +1,202 @@
+// dpod synth: writes synthetic training samples (image, mask, (u, v) target) as PNGs to look at, and prints
+// the generator's throughput; dpod bench synth times next_batch alone.
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "bench_util.h"
+#include "cli.h"
+#include "renderer/synthetic.h"
+
+namespace fs = std::filesystem;
+using namespace dpod;
+
+namespace {
+
+bool is_model_file(const fs::path& p) {
+  std::string e = p.extension().string();
+  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return e == ".ply" || e == ".gltf" || e == ".glb";
+}
+
+// --models: a folder (every model file in it, sorted: a BOP models/ folder gives obj ids in order) or a
+// comma-separated list of files; positional arguments add more files.
+std::vector<std::string> model_files(const cli::Args& a) {
+  std::vector<std::string> files;
+  std::stringstream list(a.required("models"));
+  for (std::string item; std::getline(list, item, ',');) {
+    if (item.empty()) continue;
+    if (fs::is_directory(item)) {
+      std::vector<std::string> in_dir;
+      for (const auto& e : fs::directory_iterator(item))
+        if (e.is_regular_file() && is_model_file(e.path())) in_dir.push_back(e.path().string());
+      std::sort(in_dir.begin(), in_dir.end());
+      files.insert(files.end(), in_dir.begin(), in_dir.end());
+    } else {
+      files.push_back(item);
+    }
+  }
+  for (const auto& p : a.positional()) files.push_back(p);
+  if (files.empty()) throw cli::UsageError("--models names no model files");
+  if (files.size() > 255) throw cli::UsageError("at most 255 object classes");
+  return files;
+}
+
+render::SynthConfig config_from(const cli::Args& a) {
+  render::SynthConfig c;
+  const std::string size = a.str("size", "320x240");
+  if (std::sscanf(size.c_str(), "%dx%d", &c.width, &c.height) != 2 || c.width <= 0 || c.height <= 0)
+    throw cli::UsageError("--size wants WxH, got " + size);
+  c.backgrounds = a.str("backgrounds");
+  c.min_objects = int(a.integer("min-objects", c.min_objects));
+  c.max_objects = int(a.integer("max-objects", c.max_objects));
+  c.min_distance = float(a.number("min-distance", c.min_distance));
+  c.max_distance = float(a.number("max-distance", c.max_distance));
+  c.background_shapes = int(a.integer("shapes", c.background_shapes));
+  return c;
+}
+
+struct Setup {
+  vk::Device device;
+  render::Renderer renderer;
+  std::vector<render::SynthObject> objects;
+  std::vector<std::string> names;
+  Setup(const cli::Args& a) : device(a.str("device")), renderer(device) {
+    const auto projection = render::parse_projection(a.str("projection", "spherical"));
+    for (const auto& f : model_files(a)) {
+      const render::CorrespondenceModel cm =
+          render::make_correspondence_model(render::load_model(f), projection);
+      objects.push_back(render::make_synth_object(renderer, cm, uint16_t(objects.size() + 1)));
+      names.push_back(fs::path(f).filename().string());
+    }
+  }
+};
+
+const std::vector<std::string> kCommonOptions = {"models",      "size",         "backgrounds",  "min-objects",
+                                                 "max-objects", "min-distance", "max-distance", "projection",
+                                                 "device",      "seed",         "batch",        "shapes"};
+
+}  // namespace
+
+DPOD_COMMAND("synth",
+             "--models DIR|FILES --out DIR [--count N] [--seed S] [--size WxH] [--backgrounds DIR] "
+             "[--batch B] [--min-objects N] [--max-objects N] [--min-distance MM] [--max-distance MM] "
+             "[--projection P] [--device D]",
+             "Write synthetic training samples (image, mask, uv PNGs) and print the generator's images/s",
+             [](const cli::Args& a) {
+               std::vector<std::string> known = kCommonOptions;
+               known.insert(known.end(), {"out", "count"});
+               a.allow_only(known);
+               const fs::path out = a.required("out");
+               const int count = int(a.integer("count", 16)), batch = int(a.integer("batch", 8));
+               Setup s(a);
+               render::SyntheticGenerator gen(s.device, s.renderer, s.objects, config_from(a),
+                                              uint64_t(a.integer("seed", 0)));
+               for (size_t i = 0; i < s.names.size(); ++i)
+                 std::printf("class %zu: %s\n", i + 1, s.names[i].c_str());
+               fs::create_directories(out);
+               const int W = gen.config().width, H = gen.config().height, P = W * H;
+               double gen_ms = 0, render_ms = 0;
+               int done = 0;
+               std::vector<cv::Mat> sheet;  // rows image | mask | uv of the first samples, for one look
+               while (done < count) {
+                 const int B = std::min(batch, count - done);
+                 const auto t0 = std::chrono::steady_clock::now();
+                 render::SynthBatch b = gen.next_batch(B);
+                 gen_ms +=
+                     std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+                 render_ms += b.render_ms;
+                 const auto img = b.image.download(), mask = b.mask.download(), u = b.u.download(),
+                            v = b.v.download();
+                 for (int k = 0; k < B; ++k, ++done) {
+                   cv::Mat rgb(H, W, CV_8UC3), m(H, W, CV_8UC3), uv(H, W, CV_8UC3);
+                   for (int y = 0; y < H; ++y)
+                     for (int x = 0; x < W; ++x) {
+                       const int i = y * W + x;
+                       cv::Vec3b& c = rgb.at<cv::Vec3b>(y, x);
+                       for (int ch = 0; ch < 3; ++ch)  // stored BGR for imwrite
+                         c[2 - ch] = cv::saturate_cast<uint8_t>(img[(k * 3 + ch) * P + i] * 255.f + 0.5f);
+                       const int cls = int(mask[k * P + i]);
+                       // A distinct colour per class from a golden-angle hue walk; black = background.
+                       cv::Vec3b mc(0, 0, 0);
+                       if (cls) {
+                         cv::Mat hsv(1, 1, CV_8UC3, cv::Scalar((cls * 47) % 180, 220, 255)), bgr;
+                         cv::cvtColor(hsv, bgr, cv::COLOR_HSV2BGR);
+                         mc = bgr.at<cv::Vec3b>(0, 0);
+                       }
+                       m.at<cv::Vec3b>(y, x) = mc;
+                       // u in red, v in green, blue marks the object so that class (0, 0) still shows.
+                       uv.at<cv::Vec3b>(y, x) =
+                           cls ? cv::Vec3b(64, uint8_t(v[k * P + i]), uint8_t(u[k * P + i]))
+                               : cv::Vec3b(0, 0, 0);
+                     }
+                   char name[32];
+                   std::snprintf(name, sizeof name, "%06d", done);
+                   cv::imwrite((out / (std::string(name) + "_image.png")).string(), rgb);
+                   cv::imwrite((out / (std::string(name) + "_mask.png")).string(), m);
+                   cv::imwrite((out / (std::string(name) + "_uv.png")).string(), uv);
+                   if (sheet.size() < 8) {
+                     cv::Mat row;
+                     cv::hconcat(std::vector<cv::Mat>{rgb, m, uv}, row);
+                     sheet.push_back(row);
+                   }
+                 }
+               }
+               if (!sheet.empty()) {
+                 cv::Mat all;
+                 cv::vconcat(sheet, all);
+                 cv::imwrite((out / "sheet.png").string(), all);
+               }
+               std::printf(
+                   "%d samples %dx%d to %s (sheet.png: the first %zu); next_batch(%d): %.1f images/s (render "
+                   "passes %.0f%% of it)\n",
+                   count, W, H, out.string().c_str(), sheet.size(), batch, count / (gen_ms * 1e-3),
+                   100 * render_ms / gen_ms);
+               return 0;
+             });
+
+DPOD_COMMAND("bench synth",
+             "--models DIR|FILES [--batch B] [--repeats N] [--size WxH] [--backgrounds DIR] [--device D]",
+             "Benchmark the synthetic data generator: images/s of next_batch(B) and where the time goes",
+             [](const cli::Args& a) {
+               std::vector<std::string> known = kCommonOptions;
+               known.push_back("repeats");
+               a.allow_only(known);
+               const int batch = int(a.integer("batch", 8)), repeats = int(a.integer("repeats", 5));
+               Setup s(a);
+               render::SyntheticGenerator gen(s.device, s.renderer, s.objects, config_from(a),
+                                              uint64_t(a.integer("seed", 0)));
+               double sample = 0, render = 0, composite = 0;
+               int runs = 0, warm = 0;
+               const double ms = bench::median_ms(
+                   [&] {
+                     render::SynthBatch b = gen.next_batch(batch);
+                     if (warm++ == 0) return;  // the warm-up run also compiles the pipelines
+                     sample += b.sample_ms, render += b.render_ms, composite += b.composite_ms, ++runs;
+                   },
+                   repeats);
+               char buf[5][32];
+               std::snprintf(buf[0], 32, "%dx%d", gen.config().width, gen.config().height);
+               std::snprintf(buf[1], 32, "%.1f", ms);
+               std::snprintf(buf[2], 32, "%.1f", batch / (ms * 1e-3));
+               std::snprintf(buf[3], 32, "%.0f / %.0f / %.0f", sample / runs, render / runs,
+                             composite / runs);
+               bench::Table t;
+               t.header = {"objects",
+                           "size",
+                           "batch",
+                           "backgrounds",
+                           "ms/batch (median)",
+                           "images/s",
+                           "sample / render / composite ms (mean)"};
+               t.rows.push_back({std::to_string(s.objects.size()), buf[0], std::to_string(batch),
+                                 gen.config().backgrounds.empty() ? "procedural" : "folder", buf[1], buf[2],
+                                 buf[3]});
+               t.print();
+               std::printf("device: %s\n", s.device.info().name.c_str());
+               return 0;
+             });
