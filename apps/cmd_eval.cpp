@@ -1,0 +1,158 @@
+// dpod eval: pose accuracy on a BOP dataset. A correspondence source gives each evaluated GT instance its
+// 2D-3D correspondences, the pose block (RANSAC-PnP) turns them into poses, and the poses are scored per
+// object: ADD(-S) below 10% of the diameter (ADD-S for the objects models_info marks symmetric), median
+// rotation / translation errors, PnP time. --oracle takes the correspondences from renders of the GT poses
+// (renderer/bop_eval.h), optionally degraded by pixel noise and outliers: the ceiling for a perfect network.
+// The trained detector (--model) will be another source; make_source() is the one place that changes.
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <set>
+
+#include "cli.h"
+#include "pose/bop_io.h"
+#include "pose/oracle_eval.h"
+#include "renderer/bop_eval.h"
+
+using namespace dpod;
+
+namespace {
+
+struct Source {
+  std::string description;  // for the output
+  std::unique_ptr<render::Renderer> renderer;
+  std::unique_ptr<render::ModelCache> models;
+  render::CorrespondenceSource correspondences;
+};
+
+// Throws the usage errors of the source options, before anything is loaded.
+void check_source_options(const cli::Args& a) {
+  if (a.has("model"))
+    throw cli::UsageError(
+        "--model is not available yet (no trained detector); evaluate the pose block with "
+        "--oracle");
+  if (!a.has("oracle"))
+    throw cli::UsageError("give --oracle (ground-truth correspondences); --model MODEL is not available yet");
+  const std::string points = a.str("points", "decoded");
+  if (points != "decoded" && points != "exact")
+    throw cli::UsageError("--points expects decoded or exact, got '" + points + "'");
+}
+
+Source make_source(const cli::Args& a, vk::Device& dev, const std::string& dataset) {
+  check_source_options(a);
+  const std::string points = a.str("points", "decoded");
+  Source s;
+  s.description = "oracle (GT renders, " + points + " points)";
+  s.renderer = std::make_unique<render::Renderer>(dev);
+  s.models =
+      std::make_unique<render::ModelCache>(*s.renderer, dataset + "/models", render::Projection::Spherical);
+  s.correspondences =
+      render::oracle_source(*s.renderer, *s.models,
+                            points == "exact" ? render::OraclePoints::Exact : render::OraclePoints::Decoded);
+  return s;
+}
+
+pose::OracleOptions eval_options(const cli::Args& a) {
+  pose::OracleOptions o;
+  o.noise_px = a.number("noise", 0);
+  o.outlier_fraction = a.number("outliers", 0);
+  o.seed = uint64_t(a.integer("seed", 1));
+  o.ransac.iterations = int(a.integer("ransac-iters", o.ransac.iterations));
+  o.ransac.threshold_px = a.number("threshold", o.ransac.threshold_px);
+  if (o.noise_px < 0) throw cli::UsageError("--noise must be >= 0");
+  if (o.outlier_fraction < 0 || o.outlier_fraction > 1) throw cli::UsageError("--outliers must be in [0, 1]");
+  if (o.ransac.iterations < 1) throw cli::UsageError("--ransac-iters must be >= 1");
+  if (!(o.ransac.threshold_px > 0)) throw cli::UsageError("--threshold must be > 0");
+  return o;
+}
+
+void write_text(const std::string& path, const std::string& text) {
+  std::ofstream f(path);
+  if (!(f << text) || !f.flush()) throw std::runtime_error("cannot write " + path);
+}
+
+}  // namespace
+
+DPOD_COMMAND(
+    "eval",
+    "--dataset DIR --oracle [--scene N] [--noise PX] [--outliers FRAC] [--ransac-iters N] [--threshold PX] "
+    "[--min-visib 0.1] [--targets bop19|all] [--points decoded|exact] [--images N] [--seed S] [--json FILE] "
+    "[--csv FILE] [--device D]",
+    "Pose accuracy per object (ADD(-S)-0.1d, median errors) on a BOP dataset; --model comes with the "
+    "detector",
+    [](const cli::Args& a) {
+      a.allow_only({"dataset", "oracle", "model", "scene", "noise", "outliers", "ransac-iters", "threshold",
+                    "min-visib", "targets", "points", "images", "seed", "json", "csv", "device"});
+      const std::string dataset = a.required("dataset");
+      const pose::OracleOptions options = eval_options(a);
+      render::EvalSelection sel;
+      try {
+        sel.targets = render::parse_eval_targets(a.str("targets", "all"));
+      } catch (const std::invalid_argument& e) {
+        throw cli::UsageError(std::string("--") + e.what());
+      }
+      sel.min_visib = a.number("min-visib", sel.min_visib);
+      sel.max_images = int(a.integer("images", 0));
+      const std::string json_path = a.str("json"), csv_path = a.str("csv");
+      if (a.has("json") && json_path.empty()) throw cli::UsageError("--json expects a file name");
+      if (a.has("csv") && csv_path.empty()) throw cli::UsageError("--csv expects a file name");
+      check_source_options(a);
+
+      std::vector<int> scenes;
+      if (a.has("scene"))
+        scenes.push_back(int(a.integer("scene", 0)));
+      else
+        scenes = render::dataset_scenes(dataset);
+      std::vector<render::EvalImage> images;
+      for (int s : scenes) {
+        auto list = render::load_eval_images(dataset, s, sel);
+        images.insert(images.end(), std::make_move_iterator(list.begin()),
+                      std::make_move_iterator(list.end()));
+      }
+      if (images.empty()) throw std::runtime_error(dataset + ": no GT instance passes the selection");
+      std::set<int> obj_ids;
+      for (const auto& im : images)
+        for (size_t i = 0; i < im.gts.size(); ++i)
+          if (im.evaluated[i]) obj_ids.insert(im.gts[i].obj_id);
+      const auto eval_models = render::load_eval_models(dataset, obj_ids);
+
+      vk::Device dev(a.str("device"));
+      Source source = make_source(a, dev, dataset);
+      std::vector<pose::OracleInstance> instances;
+      const auto t0 = std::chrono::steady_clock::now();
+      for (size_t k = 0; k < images.size(); ++k) {
+        auto more = render::eval_instances(images[k], source.correspondences(images[k]));
+        instances.insert(instances.end(), std::make_move_iterator(more.begin()),
+                         std::make_move_iterator(more.end()));
+        const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        std::fprintf(stderr, "\reval: scene %d image %d, %zu/%zu images, %zu instances, %.1f s",
+                     images[k].scene_id, images[k].im_id, k + 1, images.size(), instances.size(), s);
+        std::fflush(stderr);
+      }
+      std::fprintf(stderr, "\neval: RANSAC-PnP on %zu instances ...\n", instances.size());
+      const pose::OracleReport report = pose::run_oracle_eval(instances, eval_models, options);
+
+      std::printf("dataset %s, %zu scene(s), %zu images, targets %s, visib_fract >= %.2f\n", dataset.c_str(),
+                  scenes.size(), images.size(), sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all",
+                  sel.min_visib);
+      std::printf("source: %s\n", source.description.c_str());
+      std::fputs(pose::format_oracle_table(report).c_str(), stdout);
+      if (!json_path.empty()) {
+        nlohmann::json j = pose::oracle_report_json(report, true);
+        j["dataset"] = dataset;
+        j["scenes"] = scenes;
+        j["images"] = images.size();
+        j["targets"] = sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all";
+        j["min_visib"] = sel.min_visib;
+        j["source"] = source.description;
+        write_text(json_path, j.dump(2) + "\n");
+        std::printf("wrote %s\n", json_path.c_str());
+      }
+      if (!csv_path.empty()) {
+        pose::write_bop_results(csv_path, pose::oracle_bop_results(report));
+        std::printf("wrote %s (BOP results)\n", csv_path.c_str());
+      }
+      return 0;
+    });

@@ -1,0 +1,71 @@
+// Pose evaluation on a BOP dataset, shared by `dpod eval` and its tests: which GT instances of which images
+// are evaluated, the objects' evaluation models (models_eval points, diameter, symmetry), and the sources
+// of 2D-3D correspondences. A source maps one image to correspondences per GT instance; the oracle source
+// renders the GT poses, the trained detector will be another source with the same signature.
+#pragma once
+#include <Eigen/Core>
+#include <functional>
+#include <map>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "pose/bop_io.h"
+#include "pose/oracle_eval.h"
+#include "renderer/bop_scene.h"
+
+namespace dpod::render {
+
+enum class EvalTargets {
+  All,    // every GT instance with visib_fract >= min_visib
+  Bop19,  // ... and only those listed in test_targets_bop19.json (image, object)
+};
+EvalTargets parse_eval_targets(const std::string& name);  // "all", "bop19"; throws std::invalid_argument
+
+struct EvalSelection {
+  EvalTargets targets = EvalTargets::All;
+  double min_visib = 0.1;  // BOP's visib_gt_min: from the dataset's scene_gt_info.json
+  int max_images = 0;      // per scene, the first ones in im_id order; 0: all
+};
+
+struct EvalImage {
+  int scene_id = 0, im_id = 0;
+  Eigen::Matrix3d K;
+  int width = 0, height = 0;
+  std::string rgb_path;             // test/SCENE/rgb/IM.png (not read here; for detectors)
+  std::vector<pose::GtPose> gts;    // all GT instances, in scene_gt order (also the occluders)
+  std::vector<double> visib_fract;  // per gts entry, from scene_gt_info.json
+  std::vector<uint8_t> evaluated;   // per gts entry: selected for the evaluation
+  int evaluated_count() const;
+};
+
+// The scene ids under DATASET/test/ (ascending); throws when there is none.
+std::vector<int> dataset_scenes(const std::string& dataset);
+// The images of one scene with their GT and the selection applied; images without a selected instance are
+// left out. Throws std::runtime_error naming the file on missing or malformed dataset files.
+std::vector<EvalImage> load_eval_images(const std::string& dataset, int scene_id,
+                                        const EvalSelection& selection = {});
+
+// Evaluation models of the given objects: points of models_eval/obj_ID.ply (models/ when the dataset has
+// no models_eval/), diameter and symmetry from models/models_info.json.
+std::map<int, pose::ObjectModel> load_eval_models(const std::string& dataset, const std::set<int>& obj_ids);
+
+// Correspondences per entry of image.gts (in that order); entries not evaluated may be left empty, and an
+// instance without correspondences counts as not found.
+using CorrespondenceSource = std::function<std::vector<pose::Correspondences>(const EvalImage& image)>;
+
+enum class OraclePoints {
+  Decoded,  // the correspondence table's point for the rendered (u, v) classes: what a perfect network gives
+  Exact,    // the interpolated surface point at the pixel
+};
+// Ground-truth correspondences: all GT objects of the image rendered together (occlusion among the modelled
+// objects; unmodelled occluders are not seen) with Camera::from_K, so pixel i shows the point projecting to
+// i (OpenCV convention, pose::DecodeOptions::pixel_centre 0) and the pixels go to PnP as they are. `models`
+// must have been made with a projection for OraclePoints::Decoded; both must outlive the source.
+CorrespondenceSource oracle_source(Renderer& renderer, ModelCache& models, OraclePoints points);
+
+// The evaluated instances of an image with their correspondences, as pose::run_oracle_eval takes them.
+std::vector<pose::OracleInstance> eval_instances(const EvalImage& image,
+                                                 std::vector<pose::Correspondences> correspondences);
+
+}  // namespace dpod::render
