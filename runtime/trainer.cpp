@@ -1,5 +1,6 @@
 #include "runtime/trainer.h"
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <stdexcept>
@@ -382,6 +383,7 @@ void GraphTrainer::bind(const Tensor& image, const Tensor& mask, const Tensor& u
     m.loss_value[k] = std::make_unique<Tensor>(m.dev, Shape{1});
   }
   m.train_seq = std::make_unique<Sequence>(m.dev);
+  if (profiling_) m.train_seq->enable_timestamps(16384);
   m.record_forward(*m.train_seq, true);
   m.record_losses(*m.train_seq, true);
   m.record_backward(*m.train_seq);
@@ -407,6 +409,15 @@ LossTerms GraphTrainer::evaluate() {
   }
   m.eval_seq->submit();
   return m.read_losses();
+}
+
+std::vector<std::pair<std::string, double>> GraphTrainer::profile() const {
+  std::map<std::string, double> by;
+  if (impl_->train_seq)
+    for (const auto& [name, ms] : impl_->train_seq->timings()) by[name] += ms;
+  std::vector<std::pair<std::string, double>> out(by.begin(), by.end());
+  std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.second > b.second; });
+  return out;
 }
 
 int GraphTrainer::steps_done() const { return impl_->adam.step(); }

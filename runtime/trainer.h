@@ -46,11 +46,15 @@ class GraphTrainer {
   // Restores Adam's moments and step from a description exported with optimizer = true.
   void restore_optimizer(const net::Description& d);
   size_t parameter_count() const;
+  // Device time of the last step per shader (requires profiling = true at bind), largest first.
+  std::vector<std::pair<std::string, double>> profile() const;
+  void set_profiling(bool on) { profiling_ = on; }
 
  private:
   struct Node;
   struct Impl;
   std::unique_ptr<Impl> impl_;
+  bool profiling_ = false;
 };
 
 }  // namespace dpod::train

@@ -94,6 +94,33 @@ Conv2d::Conv2d(Device& device, const Conv2dParams& p, const std::vector<float>& 
   }
 }
 
+Conv2d::Conv2d(Device& device, const Conv2dParams& p, bool has_bias)
+    : Conv2d(device, p,
+             std::vector<float>(static_cast<size_t>(std::max(p.out_channels, 0)) *
+                                    (p.groups > 0 ? std::max(p.in_channels, 0) / p.groups : 0) *
+                                    std::max(p.kernel_h, 0) * std::max(p.kernel_w, 0),
+                                0.0f),
+             std::vector<float>(has_bias ? std::max(p.out_channels, 0) : 0, 0.0f)) {
+  pack_ = &device.pipeline("conv2d_pack.comp", 2, 7 * 4, {64, 1, 1});
+}
+
+void Conv2d::record_pack(Sequence& seq, const Tensor& w, const Tensor* bias, bool transpose_flip) const {
+  if (!pack_) throw Error("Conv2d::record_pack: this layer was built with fixed weights");
+  const int cg = p_.in_channels / p_.groups, kg = p_.out_channels / p_.groups;
+  const int khw = p_.kernel_h * p_.kernel_w;
+  check_shape(w.numel() == static_cast<int64_t>(p_.out_channels) * cg * khw, "Conv2d",
+              "weight tensor " + w.shape().str() + " does not fit the layer");
+  check_shape(!transpose_flip || p_.groups == 1, "Conv2d", "transposed packing needs one group");
+  const int nblocks = (kg + ocb_ - 1) / ocb_;
+  const int32_t total = to_i32(static_cast<int64_t>(p_.groups) * nblocks * cg * khw * ocb_, "packed weights");
+  int32_t push[7] = {total, cg, kg, khw, ocb_, nblocks, transpose_flip ? 1 : 0};
+  seq.dispatch(*pack_, {&w.buffer(), &weight_}, push, sizeof(push), groups_for(total));
+  if (bias) {
+    check_shape(has_bias_ && bias->numel() == p_.out_channels, "Conv2d", "bias tensor does not fit the layer");
+    seq.copy(bias->buffer(), bias_, static_cast<uint64_t>(p_.out_channels) * 4);
+  }
+}
+
 Shape Conv2d::output_shape(const Shape& in) const {
   check_shape(in.rank() == 4, "Conv2d", "input must be NCHW, got " + in.str());
   check_shape(in.c() == p_.in_channels, "Conv2d",

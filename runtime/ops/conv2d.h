@@ -22,8 +22,14 @@ class Conv2d {
   // weight: OIHW (out, in/groups, kh, kw) as ONNX and PyTorch; bias: out_channels values or empty.
   Conv2d(Device& device, const Conv2dParams& params, const std::vector<float>& weight,
          const std::vector<float>& bias);
+  // Weights supplied on the device later (training): record_pack() before record() in the same sequence.
+  Conv2d(Device& device, const Conv2dParams& params, bool has_bias);
   Shape output_shape(const Shape& input) const;
   void record(Sequence& seq, const Tensor& input, Tensor& output) const;
+  // Packs OIHW weights (and copies the bias) from device tensors into this layer (shaders/conv2d_pack.comp).
+  // transpose_flip: `weight` belongs to the convolution this one is the input gradient of (stride 1, one
+  // group): out x in of this layer = its in x out, kernels flipped.
+  void record_pack(Sequence& seq, const Tensor& weight, const Tensor* bias, bool transpose_flip = false) const;
   const Conv2dParams& params() const { return p_; }
   bool uses_subgroup_variant() const { return subgroup_; }
   double flops(const Shape& input) const;  // 2 * multiply-adds
@@ -41,6 +47,7 @@ class Conv2d {
   Buffer bias_;
   const ComputePipeline* pipeline_ = nullptr;
   const ComputePipeline* pipeline_xvec_ = nullptr;  // for inputs with W % 4 == 0 when xvec_
+  const ComputePipeline* pack_ = nullptr;
 };
 
 }  // namespace dpod::vk::ops

@@ -1,6 +1,9 @@
 #include "runtime/ops/conv2d_backward.h"
 
+#include <cstdlib>
 #include <string>
+
+#include "runtime/ops/backward.h"
 
 namespace dpod::vk::ops {
 namespace {
@@ -25,6 +28,22 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
               name, "kernel, stride and dilation must be > 0");
   check_shape(p.pad_top >= 0 && p.pad_left >= 0 && p.pad_bottom >= 0 && p.pad_right >= 0, name,
               "negative padding");
+  if (!std::getenv("DPOD_TRAIN_PLAIN")) {
+    fast_forward_ = std::make_unique<Conv2d>(device, p, true);
+    const int eh = (p.kernel_h - 1) * p.dilation_h, ew = (p.kernel_w - 1) * p.dilation_w;
+    if (p.stride_h == 1 && p.stride_w == 1 && p.groups == 1 && p.pad_top <= eh && p.pad_bottom <= eh &&
+        p.pad_left <= ew && p.pad_right <= ew) {
+      Conv2dParams t = p;
+      t.in_channels = p.out_channels;
+      t.out_channels = p.in_channels;
+      t.pad_top = eh - p.pad_top, t.pad_bottom = eh - p.pad_bottom;
+      t.pad_left = ew - p.pad_left, t.pad_right = ew - p.pad_right;
+      fast_input_grad_ = std::make_unique<Conv2d>(device, t, false);
+    }
+    const uint32_t sg = device.info().subgroup_size;
+    if (p.groups == 1 && device.info().subgroup_shuffle && (sg == 4 || sg == 8 || sg == 16))
+      grad_weight_sg_ = &device.pipeline("conv2d_grad_weight_sg.comp", 3, sizeof(Push), {sg, 1, 1, 16, 4, sg});
+  }
 }
 
 Shape Conv2dTrain::output_shape(const Shape& in) const {
@@ -80,6 +99,11 @@ void Conv2dTrain::record_forward(Sequence& seq, const Tensor& x, const Tensor& w
   check_shape(!bias || bias->numel() == p_.out_channels, "Conv2dTrain",
               "bias " + (bias ? bias->shape().str() : std::string()) + ", expected " +
                   std::to_string(p_.out_channels) + " values");
+  if (fast_forward_) {
+    fast_forward_->record_pack(seq, w, bias);
+    fast_forward_->record(seq, x, y);
+    return;
+  }
   Push ps = push(x.shape(), bias ? 1 : 0);
   const Buffer& b = bias ? bias->buffer() : dummy_bias_;
   seq.dispatch(*forward_, {&x.buffer(), &w.buffer(), &b, &y.buffer()}, &ps, sizeof(ps), groups_for(o.w(), 8),
@@ -92,6 +116,17 @@ void Conv2dTrain::record_input_grad(Sequence& seq, const Tensor& dy, const Tenso
   check_output(dy, output_shape(dx.shape()), "Conv2dTrain input grad (dy)");
   check_shape(w.numel() == weight_shape().numel(), "Conv2dTrain",
               "weight " + w.shape().str() + ", expected " + weight_shape().str());
+  if (fast_input_grad_) {
+    fast_input_grad_->record_pack(seq, w, nullptr, true);
+    if (!accumulate) {
+      fast_input_grad_->record(seq, dy, dx);
+      return;
+    }
+    if (!scratch_ || scratch_->shape() != dx.shape()) scratch_ = std::make_unique<Tensor>(dx.device(), dx.shape());
+    fast_input_grad_->record(seq, dy, *scratch_);
+    record_accumulate(seq, *scratch_, dx, true);
+    return;
+  }
   Push ps = push(dx.shape(), accumulate ? 1 : 0);
   const Shape& s = dx.shape();
   seq.dispatch(*grad_input_, {&dy.buffer(), &w.buffer(), &dx.buffer()}, &ps, sizeof(ps), groups_for(s.w(), 8),
@@ -104,6 +139,12 @@ void Conv2dTrain::record_weight_grad(Sequence& seq, const Tensor& x, const Tenso
   check_output(dy, output_shape(x.shape()), "Conv2dTrain weight grad (dy)");
   check_output(dw, weight_shape(), "Conv2dTrain weight grad");
   Push ps = push(x.shape(), accumulate ? 1 : 0);
+  if (grad_weight_sg_) {
+    const int64_t cols = static_cast<int64_t>(p_.in_channels) * p_.kernel_h * p_.kernel_w;
+    seq.dispatch(*grad_weight_sg_, {&x.buffer(), &dy.buffer(), &dw.buffer()}, &ps, sizeof(ps),
+                 groups_for((cols + 3) / 4, grad_weight_sg_->local_size[0]), groups_for(p_.out_channels, 16), 1);
+    return;
+  }
   seq.dispatch(*grad_weight_, {&x.buffer(), &dy.buffer(), &dw.buffer()}, &ps, sizeof(ps),
                groups_for(p_.kernel_h * p_.kernel_w, 16), groups_for(p_.in_channels / p_.groups, 4),
                static_cast<uint32_t>(p_.out_channels));

@@ -8,6 +8,8 @@
 #include "runtime/ops/conv2d.h"
 #include "runtime/ops/op_common.h"
 
+#include <memory>
+
 namespace dpod::vk::ops {
 
 class Conv2dTrain {
@@ -36,10 +38,15 @@ class Conv2dTrain {
   void check_x(const Tensor& x) const;
 
   Conv2dParams p_;
+  // Fast paths through the inference convolution (weights repacked from the tensor each step): the forward,
+  // and the input gradient of stride-1 one-group layers as the convolution with transposed, flipped weights.
+  std::unique_ptr<Conv2d> fast_forward_, fast_input_grad_;
+  mutable std::unique_ptr<Tensor> scratch_;  // input gradient to be added to an existing one
   Buffer dummy_bias_;
   const ComputePipeline* forward_;
   const ComputePipeline* grad_input_;
   const ComputePipeline* grad_weight_;
+  const ComputePipeline* grad_weight_sg_ = nullptr;  // shaders/conv2d_grad_weight_sg.comp (one group)
 };
 
 // Records out[c] (+)= alpha * sum over n and the spatial axes of x[n, c, ...] (shaders/channel_sum.comp): the

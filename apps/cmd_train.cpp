@@ -1,0 +1,217 @@
+// dpod train: trains the DPOD correspondence network on the Vulkan device from synthetic renders of the CAD
+// models alone. Progress line with loss terms, images/s and time left; checkpoints (network, optimizer
+// state, step) written atomically every few minutes, at the end and at Ctrl-C; --resume continues exactly
+// where the checkpoint stopped: the data of step k comes from a generator seeded with (seed, k).
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdlib>
+#include <cstdio>
+#include <filesystem>
+
+#include "cli.h"
+#include "pose/bop_io.h"
+#include "renderer/detector_model.h"
+#include "renderer/synthetic.h"
+#include "runtime/architectures.h"
+#include "runtime/trainer.h"
+
+using namespace dpod;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+void on_signal(int) { g_stop = true; }
+
+uint64_t step_seed(uint64_t seed, int64_t step) {
+  uint64_t z = seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(step) + 0x632BE59BD9B4E019ull;
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  return z ^ (z >> 31);
+}
+
+std::string hms(double seconds) {
+  int s = static_cast<int>(seconds + 0.5);
+  char b[32];
+  std::snprintf(b, sizeof b, "%d:%02d:%02d", s / 3600, s / 60 % 60, s % 60);
+  return b;
+}
+
+std::pair<int, int> parse_size(const std::string& s) {
+  int w = 0, h = 0;
+  if (std::sscanf(s.c_str(), "%dx%d", &w, &h) != 2 || w <= 0 || h <= 0 || w % 16 || h % 16)
+    throw cli::UsageError("--size expects WxH, both multiples of 16 (e.g. 320x240), got '" + s + "'");
+  return {w, h};
+}
+
+// Builds the objects (correspondence models and tables) from the CAD models.
+std::vector<render::ModelObject> build_objects(const std::string& models, render::Projection proj,
+                                               std::vector<render::CorrespondenceModel>& cms) {
+  auto sources = render::list_model_sources(models);
+  std::map<int, pose::ModelInfo> info;
+  fs::path info_path = (fs::is_directory(models) ? fs::path(models) : fs::path(sources[0].path).parent_path()) /
+                       "models_info.json";
+  if (fs::exists(info_path)) info = pose::read_models_info(info_path.string());
+  std::vector<render::ModelObject> objs;
+  for (size_t i = 0; i < sources.size(); ++i) {
+    std::printf("\rpreparing correspondence models %zu/%zu: %s   ", i + 1, sources.size(), sources[i].name.c_str());
+    std::fflush(stdout);
+    render::Mesh mesh = render::load_model(sources[i].path);
+    cms.push_back(render::make_correspondence_model(mesh, proj));
+    render::ModelObject o;
+    o.class_id = static_cast<int>(i + 1);
+    o.obj_id = sources[i].obj_id;
+    o.name = sources[i].name;
+    o.source = sources[i].path;
+    o.diameter = mesh.diameter;
+    o.projection = proj;
+    o.table = cms.back().table;
+    auto it = info.find(o.obj_id);
+    if (it != info.end()) {
+      o.diameter = it->second.diameter;
+      o.symmetric = it->second.symmetric();
+    }
+    objs.push_back(std::move(o));
+  }
+  std::printf("\n");
+  return objs;
+}
+
+int run_train(const cli::Args& a) {
+  a.allow_only({"models", "out", "preset", "backgrounds", "steps", "batch", "seed", "resume", "size", "lr",
+                "checkpoint-minutes", "device", "projection", "objects-per-image", "width"});
+  const std::string out = a.required("out");
+  const int64_t steps = a.integer("steps", 20000);
+  const int batch = static_cast<int>(a.integer("batch", 4));
+  const uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));
+  const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
+  if (steps < 1 || batch < 1 || batch > 64) throw cli::UsageError("--steps >= 1 and --batch in 1..64");
+  const std::string ckpt_path = out + ".ckpt";
+  const bool resume = a.has("resume");
+  if (resume && !fs::exists(ckpt_path)) throw std::runtime_error("--resume: no checkpoint " + ckpt_path);
+
+  vk::Device dev(a.str("device"));
+  render::Renderer renderer(dev);
+  std::vector<render::CorrespondenceModel> cms;
+  render::DetectorModel model;
+  nlohmann::json training;
+  int64_t start = 0;
+  if (resume) {
+    model = render::load_detector_model(ckpt_path);
+    training = model.network.metadata.at("training");
+    start = training.value("step", 0);
+    if (training.value("seed", 0ull) != seed && a.has("seed"))
+      throw std::runtime_error("--seed differs from the checkpoint's (" + training["seed"].dump() + ")");
+    for (const auto& o : model.objects) {
+      cms.push_back(render::make_correspondence_model(render::load_model(o.source), o.projection));
+    }
+    std::printf("resuming %s at step %lld\n", ckpt_path.c_str(), static_cast<long long>(start));
+  } else {
+    const auto proj = render::parse_projection(a.str("projection", "spherical"));
+    model.objects = build_objects(a.required("models"), proj, cms);
+    auto [w, h] = parse_size(a.str("size", "320x240"));
+    auto cfg = net::DpodNetConfig::from_preset(a.str("preset", "small"), static_cast<int>(model.objects.size()));
+    cfg.width = w, cfg.height = h;
+    cfg.width_base = static_cast<int>(a.integer("width", 0));
+    model.network = net::dpod_network(cfg, static_cast<uint32_t>(seed));
+    training = {{"seed", seed}, {"batch", batch}, {"preset", cfg.preset}, {"size", {w, h}},
+                {"lr", a.number("lr", 3e-4)}, {"backgrounds", a.str("backgrounds")},
+                {"objects_per_image", a.integer("objects-per-image", 4)}, {"step", 0}};
+  }
+  training["steps"] = steps;
+  const int W = training["size"][0].get<int>(), H = training["size"][1].get<int>();
+  const int B = training["batch"].get<int>();
+
+  std::vector<render::SynthObject> synth;
+  for (size_t i = 0; i < cms.size(); ++i)
+    synth.push_back(render::make_synth_object(renderer, cms[i], static_cast<uint16_t>(model.objects[i].class_id)));
+  render::SynthConfig sc;
+  sc.width = W, sc.height = H;
+  sc.backgrounds = training.value("backgrounds", std::string());
+  sc.max_objects = std::min<int>(training.value("objects_per_image", 4), static_cast<int>(synth.size()));
+
+  vk::ops::AdamParams adam;
+  adam.lr = training.value("lr", 3e-4f);
+  train::GraphTrainer trainer(dev, model.network, {}, adam);
+  const bool profile = std::getenv("DPOD_PROFILE") != nullptr;  // per-shader device time of the first steps
+  trainer.set_profiling(profile);
+  if (resume) trainer.restore_optimizer(model.network);
+  vk::Tensor image(dev, {B, 3, H, W}), mask(dev, {B, 1, H, W}), u(dev, {B, 1, H, W}), v(dev, {B, 1, H, W});
+  trainer.bind(image, mask, u, v);
+  std::printf("%s: %zu objects, preset %s, %dx%d, batch %d, %zu parameters, device %s\n", out.c_str(),
+              model.objects.size(), training["preset"].get<std::string>().c_str(), W, H, B, trainer.parameter_count(),
+              dev.info().name.c_str());
+
+  auto save = [&](int64_t step, bool final_model) {
+    training["step"] = step;
+    render::DetectorModel m = model;
+    m.network = trainer.export_description(true);
+    m.network.metadata["training"] = training;
+    render::save_detector_model(m, ckpt_path);
+    if (final_model) {
+      m.network = trainer.export_description(false);
+      m.network.metadata["training"] = training;
+      render::save_detector_model(m, out);
+    }
+  };
+
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  using clock = std::chrono::steady_clock;
+  const auto t0 = clock::now();
+  auto last_ckpt = t0;
+  double data_s = 0, step_s = 0;
+  train::LossTerms ema{};
+  int64_t step = start;
+  for (; step < steps && !g_stop; ++step) {
+    auto ta = clock::now();
+    render::SyntheticGenerator gen(dev, renderer, synth, sc, step_seed(seed, step));
+    render::SynthBatch b = gen.next_batch(B);
+    vk::Sequence copy(dev);
+    copy.copy(b.image.buffer(), image.buffer(), image.numel() * 4);
+    copy.copy(b.mask.buffer(), mask.buffer(), mask.numel() * 4);
+    copy.copy(b.u.buffer(), u.buffer(), u.numel() * 4);
+    copy.copy(b.v.buffer(), v.buffer(), v.numel() * 4);
+    copy.submit();
+    auto tb = clock::now();
+    train::LossTerms l = trainer.step();
+    auto tc = clock::now();
+    if (profile && step < start + 2) {
+      std::printf("\n");
+      for (const auto& [name, ms] : trainer.profile()) std::printf("  %-28s %9.2f ms\n", name.c_str(), ms);
+    }
+    if (!std::isfinite(l.total)) throw std::runtime_error("the loss became " + std::to_string(l.total) + " at step " + std::to_string(step));
+    data_s += std::chrono::duration<double>(tb - ta).count();
+    step_s += std::chrono::duration<double>(tc - tb).count();
+    const float k = step == start ? 1.0f : 0.05f;
+    ema.mask += k * (l.mask - ema.mask), ema.u += k * (l.u - ema.u), ema.v += k * (l.v - ema.v);
+    ema.total += k * (l.total - ema.total);
+    const double elapsed = std::chrono::duration<double>(tc - t0).count();
+    const double per_step = elapsed / static_cast<double>(step + 1 - start);
+    std::printf("\rstep %lld/%lld  loss %.3f (mask %.3f u %.3f v %.3f)  %.2f img/s (data %.0f%%)  left %s   ",
+                static_cast<long long>(step + 1), static_cast<long long>(steps), ema.total, ema.mask, ema.u, ema.v,
+                B / per_step, 100.0 * data_s / (data_s + step_s), hms(per_step * (steps - step - 1)).c_str());
+    std::fflush(stdout);
+    if (std::chrono::duration<double>(tc - last_ckpt).count() > ckpt_minutes * 60) {
+      save(step + 1, false);
+      last_ckpt = clock::now();
+    }
+  }
+  std::printf("\n");
+  save(step, step >= steps);
+  if (g_stop) {
+    std::printf("interrupted at step %lld: checkpoint %s (continue with --resume)\n", static_cast<long long>(step),
+                ckpt_path.c_str());
+    return 130;
+  }
+  std::printf("done: %s (checkpoint %s)\n", out.c_str(), ckpt_path.c_str());
+  return 0;
+}
+
+}  // namespace
+
+DPOD_COMMAND("train",
+             "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
+             "[--seed S] [--size WxH] [--lr LR] [--resume] [--checkpoint-minutes M] [--projection P] [--device D]",
+             "Train the DPOD correspondence network on synthetic renders of the models", run_train);
