@@ -4,6 +4,7 @@
 // rotation / translation errors, PnP time. --oracle takes the correspondences from renders of the GT poses
 // (renderer/bop_eval.h), optionally degraded by pixel noise and outliers: the ceiling for a perfect network.
 // The trained detector (--model) will be another source; make_source() is the one place that changes.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -27,6 +28,23 @@ struct Source {
   render::CorrespondenceSource correspondences;
 };
 
+render::CorrespondenceOptions correspondence_options(const cli::Args& a) {
+  render::CorrespondenceOptions o;
+  try {
+    o.projection = render::parse_projection(a.str("projection", "auto"));
+    o.centre = render::parse_centre_choice(a.str("centre", "auto"));
+  } catch (const std::runtime_error& e) {
+    throw cli::UsageError(e.what());
+  }
+  if (o.projection == render::Projection::UVW)
+    throw cli::UsageError("--projection uvw has no (u, v) table; use spherical, cylindrical or auto");
+  const std::string layer = a.str("layer", "area");
+  if (layer != "outermost" && layer != "area")
+    throw cli::UsageError("--layer expects outermost or area, got '" + layer + "'");
+  o.layer = layer == "area" ? render::LayerChoice::LargestArea : render::LayerChoice::Outermost;
+  return o;
+}
+
 // Throws the usage errors of the source options, before anything is loaded.
 void check_source_options(const cli::Args& a) {
   if (a.has("model"))
@@ -38,6 +56,7 @@ void check_source_options(const cli::Args& a) {
   const std::string points = a.str("points", "decoded");
   if (points != "decoded" && points != "exact")
     throw cli::UsageError("--points expects decoded or exact, got '" + points + "'");
+  correspondence_options(a);
 }
 
 Source make_source(const cli::Args& a, vk::Device& dev, const std::string& dataset) {
@@ -47,20 +66,23 @@ Source make_source(const cli::Args& a, vk::Device& dev, const std::string& datas
   s.description = "oracle (GT renders, " + points + " points)";
   s.renderer = std::make_unique<render::Renderer>(dev);
   s.models =
-      std::make_unique<render::ModelCache>(*s.renderer, dataset + "/models", render::Projection::Spherical);
+      std::make_unique<render::ModelCache>(*s.renderer, dataset + "/models", correspondence_options(a));
   s.correspondences =
       render::oracle_source(*s.renderer, *s.models,
                             points == "exact" ? render::OraclePoints::Exact : render::OraclePoints::Decoded);
   return s;
 }
 
+// The RANSAC inlier threshold defaults to max(1 px, --noise): at the pose block's 1 px a noise of sigma
+// > 1 px leaves too few inliers per hypothesis (measured on LM-O with exact points, --noise 2 --outliers
+// 0.3: 88.4% at 1 px, 98.3% at 2 px). The pose block's own default stays 1 px.
 pose::OracleOptions eval_options(const cli::Args& a) {
   pose::OracleOptions o;
   o.noise_px = a.number("noise", 0);
   o.outlier_fraction = a.number("outliers", 0);
   o.seed = uint64_t(a.integer("seed", 1));
   o.ransac.iterations = int(a.integer("ransac-iters", o.ransac.iterations));
-  o.ransac.threshold_px = a.number("threshold", o.ransac.threshold_px);
+  o.ransac.threshold_px = a.number("threshold", std::max(o.ransac.threshold_px, o.noise_px));
   if (o.noise_px < 0) throw cli::UsageError("--noise must be >= 0");
   if (o.outlier_fraction < 0 || o.outlier_fraction > 1) throw cli::UsageError("--outliers must be in [0, 1]");
   if (o.ransac.iterations < 1) throw cli::UsageError("--ransac-iters must be >= 1");
@@ -78,13 +100,17 @@ void write_text(const std::string& path, const std::string& text) {
 DPOD_COMMAND(
     "eval",
     "--dataset DIR --oracle [--scene N] [--noise PX] [--outliers FRAC] [--ransac-iters N] [--threshold PX] "
-    "[--min-visib 0.1] [--targets bop19|all] [--points decoded|exact] [--images N] [--seed S] [--json FILE] "
-    "[--csv FILE] [--device D]",
+    "[--min-visib 0.1] [--targets bop19|all] [--points decoded|exact] "
+    "[--projection auto|spherical|cylindrical] [--centre auto|bbox|mean|centroid] [--layer area|outermost] "
+    "[--images N] [--seed S] [--json FILE] [--csv FILE] [--device D]",
     "Pose accuracy per object (ADD(-S)-0.1d, median errors) on a BOP dataset; --model comes with the "
-    "detector",
+    "detector. --threshold (RANSAC inlier reprojection error) defaults to max(1 px, --noise); "
+    "--projection/--centre/--layer choose the correspondence model (default auto: per object the variant "
+    "whose table leaves the least surface area on other layers; layered cells keep the largest layer)",
     [](const cli::Args& a) {
       a.allow_only({"dataset", "oracle", "model", "scene", "noise", "outliers", "ransac-iters", "threshold",
-                    "min-visib", "targets", "points", "images", "seed", "json", "csv", "device"});
+                    "min-visib", "targets", "points", "projection", "centre", "layer", "images", "seed",
+                    "json", "csv", "device"});
       const std::string dataset = a.required("dataset");
       const pose::OracleOptions options = eval_options(a);
       render::EvalSelection sel;
@@ -138,6 +164,12 @@ DPOD_COMMAND(
                   scenes.size(), images.size(), sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all",
                   sel.min_visib);
       std::printf("source: %s\n", source.description.c_str());
+      std::printf("RANSAC: threshold %.2f px%s, %d iterations; noise %.2f px, outliers %.2f\n",
+                  options.ransac.threshold_px, a.has("threshold") ? "" : " (default: max(1 px, --noise))",
+                  options.ransac.iterations, options.noise_px, options.outlier_fraction);
+      for (int id : obj_ids)
+        if (const render::CorrespondenceModel* cm = source.models->correspondence(id))
+          std::printf("obj %2d: %s\n", id, cm->describe().c_str());
       std::fputs(pose::format_oracle_table(report).c_str(), stdout);
       if (!json_path.empty()) {
         nlohmann::json j = pose::oracle_report_json(report, true);

@@ -7,7 +7,13 @@
 namespace dpod::render {
 
 ModelCache::ModelCache(Renderer& renderer, std::string models_dir, std::optional<Projection> projection)
-    : renderer_(renderer), dir_(std::move(models_dir)), projection_(projection) {}
+    : renderer_(renderer), dir_(std::move(models_dir)) {
+  if (projection) options_ = CorrespondenceOptions{}, options_->projection = *projection;
+}
+
+ModelCache::ModelCache(Renderer& renderer, std::string models_dir,
+                       const CorrespondenceOptions& correspondence)
+    : renderer_(renderer), dir_(std::move(models_dir)), options_(correspondence) {}
 
 std::string ModelCache::path(int obj_id) const {
   char name[32];
@@ -20,7 +26,7 @@ ModelCache::Entry& ModelCache::get(int obj_id) {
   if (it != entries_.end()) return it->second;
   Entry e;
   e.mesh = load_ply(path(obj_id));
-  if (projection_) e.corr = make_correspondence_model(e.mesh, *projection_);
+  if (options_) e.corr = make_correspondence_model(e.mesh, *options_);
   e.gpu = renderer_.upload(e.corr ? e.corr->mesh : e.mesh);
   return entries_.emplace(obj_id, std::move(e)).first->second;
 }

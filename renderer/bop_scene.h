@@ -19,6 +19,7 @@ namespace dpod::render {
 class ModelCache {
  public:
   ModelCache(Renderer& renderer, std::string models_dir, std::optional<Projection> projection = std::nullopt);
+  ModelCache(Renderer& renderer, std::string models_dir, const CorrespondenceOptions& correspondence);
   const Mesh& mesh(int obj_id);
   std::shared_ptr<const GpuMesh> gpu(int obj_id);
   const CorrespondenceModel* correspondence(int obj_id);  // nullptr without a projection
@@ -33,7 +34,7 @@ class ModelCache {
   Entry& get(int obj_id);
   Renderer& renderer_;
   std::string dir_;
-  std::optional<Projection> projection_;
+  std::optional<CorrespondenceOptions> options_;
   std::map<int, Entry> entries_;
 };
 

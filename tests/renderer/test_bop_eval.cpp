@@ -74,7 +74,7 @@ TEST(BopEval, OracleOnFirstLmoImagesIsCorrect) {
     for (const auto& g : im.gts) ids.insert(g.obj_id);
   const auto models = load_eval_models(lmo().string(), ids);
   Renderer r(device());
-  ModelCache cache(r, (lmo() / "models").string(), Projection::Spherical);
+  ModelCache cache(r, (lmo() / "models").string(), CorrespondenceOptions{});  // auto, as `dpod eval`
   auto evaluate = [&](OraclePoints points) {
     const CorrespondenceSource source = oracle_source(r, cache, points);
     std::vector<pose::OracleInstance> instances;
@@ -93,11 +93,11 @@ TEST(BopEval, OracleOnFirstLmoImagesIsCorrect) {
   EXPECT_LT(exact.all.median_translation_mm, 1.0);
   const pose::OracleReport decoded = evaluate(OraclePoints::Decoded);
   EXPECT_EQ(decoded.all.instances, exact.all.instances);
-  // The target is 99% here too. Measured 97.4% (one ape instance of 39): cells of the spherical table that
-  // several surface layers share decode to the outermost layer, and those points lie near the viewing ray,
-  // so they pass the reprojection test and bias the depth (the projection centre is the bbox centre; for
-  // the holepuncher 36397 of its 45694 cells are layered).
-  EXPECT_GE(decoded.all.correct_percent, 95.0) << pose::format_oracle_table(decoded);
+  // Cells that several surface layers share decode to one of them; the wrong-layer points lie near the
+  // viewing ray, pass the reprojection test and bias the depth. With the spherical table about the bbox
+  // centre keeping the outermost layer this gave 97.4% on all of LM-O; the automatic projection, centre and
+  // axis with the largest layer per cell give 100% there.
+  EXPECT_GE(decoded.all.correct_percent, 99.0) << pose::format_oracle_table(decoded);
   EXPECT_LT(decoded.all.median_rotation_deg, 1.0);
   EXPECT_LT(decoded.all.median_translation_mm, 5.0);
 }

@@ -107,6 +107,49 @@ TEST(Correspondence, SeamTrianglesAreDuplicatedNotStretched) {
   EXPECT_GT(m.vertex_count(), test::sphere(50.f, 3).vertex_count());
 }
 
+// A cylindrical model of an elongated, tilted ellipsoid: the axis follows its long (principal) axis, the
+// parameters live in the model, and the render (per-vertex (u, v)) decodes through the table consistently.
+TEST(Correspondence, CylinderAxisFollowsThePrincipalAxis) {
+  Mesh m = test::sphere(30.f, 5);
+  const Eigen::Matrix3f tilt =
+      Eigen::AngleAxisf(0.6f, Eigen::Vector3f(1, 1, 0).normalized()).toRotationMatrix();
+  for (auto& p : m.positions)
+    p = tilt * Eigen::Vector3f(p.x(), p.y(), 3.f * p.z()) + Eigen::Vector3f(5, -3, 2);
+  m.normals.clear();
+  m = test::finish(m, "ellipsoid");
+  CorrespondenceModel cm = make_correspondence_model(m, Projection::Cylindrical);
+  EXPECT_EQ(cm.projection, Projection::Cylindrical);
+  EXPECT_GT(std::fabs(cm.axes.row(2).dot(tilt.col(2))), 0.999f) << cm.describe();
+  EXPECT_LT((cm.centre - Eigen::Vector3f(5, -3, 2)).norm(), 0.5f) << cm.describe();
+  EXPECT_EQ(cm.ambiguous_cells, 0u) << cm.describe();
+  Renderer r(device());
+  RoundTrip rt = round_trip(r, cm, 90.0 * 2 * M_PI / 256 * 1.5, 600);
+  EXPECT_EQ(rt.invalid, 0u);
+  EXPECT_GT(double(rt.within) / rt.pixels, 0.97) << "worst " << rt.worst;
+}
+
+// Auto on the LM-O holepuncher (the most layered model): a real projection, no more wrong-layer area than
+// spherical about the bbox centre, and the explicit choices are honoured.
+TEST(Correspondence, AutoReducesLayeringOnTheHolepuncher) {
+  const char* shared = test::shared_dir();
+  const std::string path = std::string(shared ? shared : "") + "/datasets/lmo/models/obj_000012.ply";
+  if (!shared || !std::ifstream(path)) GTEST_SKIP() << "needs DPOD_SHARED with datasets/lmo";
+  const Mesh mesh = load_ply(path);
+  CorrespondenceOptions old;
+  old.projection = Projection::Spherical, old.centre = CentreChoice::Bbox, old.layer = LayerChoice::Outermost;
+  const CorrespondenceModel before = make_correspondence_model(mesh, old);
+  const CorrespondenceModel after = make_correspondence_model(mesh, CorrespondenceOptions{});
+  std::printf("  holepuncher before: %s\n  holepuncher auto:   %s\n", before.describe().c_str(),
+              after.describe().c_str());
+  EXPECT_EQ(before.projection, Projection::Spherical);
+  EXPECT_EQ(before.centre_choice, CentreChoice::Bbox);
+  EXPECT_TRUE(before.centre.isApprox(mesh.centre));
+  EXPECT_NE(after.projection, Projection::Auto);
+  EXPECT_NE(after.centre_choice, CentreChoice::Auto);
+  EXPECT_LT(after.wrong_layer_area, 0.9 * before.wrong_layer_area);
+  EXPECT_LT(after.ambiguous_cells, before.ambiguous_cells);
+}
+
 // On a real LM-O model (concave, so several layers can share a cell): report the decode error.
 TEST(Correspondence, LmoApeRoundTrip) {
   const char* shared = test::shared_dir();
@@ -115,15 +158,13 @@ TEST(Correspondence, LmoApeRoundTrip) {
   Renderer r(device());
   Mesh ape = load_ply(path);
   EXPECT_NEAR(ape.diameter, 102.099, 0.05);  // models_info.json
-  for (Projection p : {Projection::Spherical, Projection::Cylindrical}) {
+  for (Projection p : {Projection::Spherical, Projection::Cylindrical, Projection::Auto}) {
     CorrespondenceModel cm = make_correspondence_model(ape, p);
     RoundTrip rt = round_trip(r, cm, 0.05 * ape.diameter, 600);
     std::sort(rt.errors.begin(), rt.errors.end());
-    std::printf(
-        "  ape %s: %zu pixels, %zu table cells (%zu with several layers), median %.2f mm, "
-        "within 5%% of the diameter %.1f%%\n",
-        projection_name(p), rt.pixels, cm.occupied_cells, cm.ambiguous_cells, rt.errors[rt.errors.size() / 2],
-        100.0 * rt.within / rt.pixels);
+    std::printf("  ape %s: %zu pixels, %s; median %.2f mm, within 5%% of the diameter %.1f%%\n",
+                projection_name(p), rt.pixels, cm.describe().c_str(), rt.errors[rt.errors.size() / 2],
+                100.0 * rt.within / rt.pixels);
     EXPECT_EQ(rt.invalid, 0u);
     EXPECT_GT(double(rt.within) / rt.pixels, 0.8);
   }
