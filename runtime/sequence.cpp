@@ -1,5 +1,7 @@
 #include "runtime/sequence.h"
 
+#include <algorithm>
+
 namespace dpod::vk {
 namespace {
 constexpr uint32_t kSetsPerPool = 256;
@@ -127,6 +129,15 @@ void Sequence::dispatch(const ComputePipeline& p, const std::vector<const Buffer
   }
   barrier();
   ++dispatches_;
+}
+
+void Sequence::dispatch_linear(const ComputePipeline& p, std::initializer_list<const Buffer*> buffers,
+                               const void* push, uint32_t push_bytes, int64_t invocations) {
+  const int64_t groups = (invocations + p.local_size[0] - 1) / p.local_size[0];
+  const int64_t max_x = device_.limits().maxComputeWorkGroupCount[0];
+  const int64_t gy = (groups + max_x - 1) / max_x;
+  const int64_t gx = gy > 1 ? (groups + gy - 1) / gy : groups;
+  dispatch(p, buffers, push, push_bytes, static_cast<uint32_t>(gx), static_cast<uint32_t>(std::max<int64_t>(gy, 1)), 1);
 }
 
 void Sequence::barrier() {

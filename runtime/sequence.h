@@ -23,6 +23,10 @@ class Sequence {
                 uint32_t push_bytes, uint32_t gx, uint32_t gy = 1, uint32_t gz = 1);
   void dispatch(const ComputePipeline& p, const std::vector<const Buffer*>& buffers, const void* push,
                 uint32_t push_bytes, uint32_t gx, uint32_t gy = 1, uint32_t gz = 1);
+  // A 1-D dispatch of `invocations` threads; folded into (x, y) workgroups when x alone would exceed the
+  // device's limit (the shader reads its index with linear_index() from shaders/linear_index.glsl).
+  void dispatch_linear(const ComputePipeline& p, std::initializer_list<const Buffer*> buffers, const void* push,
+                       uint32_t push_bytes, int64_t invocations);
   void copy(const Buffer& src, const Buffer& dst, uint64_t bytes, uint64_t src_offset = 0, uint64_t dst_offset = 0);
   void fill_zero(const Buffer& dst);
   // Barrier: all earlier shader and transfer writes visible to all later reads and writes.

@@ -1,7 +1,9 @@
 #version 450
+#extension GL_GOOGLE_include_directive : require
 // Elementwise a + b with NumPy broadcasting over up to 6 axes (strides of 0 on broadcast axes), optional
 // fused ReLU (the residual connection of a ResNet block). rank 0 marks equal shapes (plain elementwise).
 layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
+#include "linear_index.glsl"
 layout(std430, binding = 0) readonly buffer A { float a[]; };
 layout(std430, binding = 1) readonly buffer B { float b[]; };
 layout(std430, binding = 2) writeonly buffer Output { float y[]; };
@@ -13,7 +15,7 @@ layout(push_constant) uniform Params {
 } p;
 
 void main() {
-  int i = int(gl_GlobalInvocationID.x);
+  int i = linear_index();
   if (i >= p.total) return;
   if (p.rank == 0) {  // same shapes: no index arithmetic (integer division is slow on SIMD CPUs)
     float r = a[i] + b[i];

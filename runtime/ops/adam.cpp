@@ -44,8 +44,8 @@ void Adam::record(Sequence& seq) const {
   for (const Slot& s : slots_) {
     if (s.frozen) continue;
     AdamPush p{to_i32(s.param->numel(), "size"), p_.beta1, p_.beta2, p_.eps, p_.weight_decay};
-    seq.dispatch(*pipeline_, {&s.param->buffer(), &s.grad->buffer(), &s.m.buffer(), &s.v.buffer(), &factors_},
-                 &p, sizeof(p), groups_for(p.total));
+    seq.dispatch_linear(*pipeline_, {&s.param->buffer(), &s.grad->buffer(), &s.m.buffer(), &s.v.buffer(), &factors_},
+                        &p, sizeof(p), p.total);
   }
 }
 

@@ -67,9 +67,9 @@ void BatchNormTrain::record_forward(Sequence& seq, const Tensor& x, const Tensor
                {&x.buffer(), &mean_.buffer(), &var_.buffer(), &running_mean.buffer(), &running_var.buffer()},
                &sp, sizeof(sp), 1, static_cast<uint32_t>(channels_), 1);
   NormPush np{to_i32(s.numel(), "size"), channels_, sp.HW, eps_};
-  seq.dispatch(*normalize_,
-               {&x.buffer(), &gamma.buffer(), &beta.buffer(), &mean_.buffer(), &var_.buffer(), &y.buffer()},
-               &np, sizeof(np), groups_for(np.total));
+  seq.dispatch_linear(*normalize_,
+                      {&x.buffer(), &gamma.buffer(), &beta.buffer(), &mean_.buffer(), &var_.buffer(), &y.buffer()},
+                      &np, sizeof(np), np.total);
 }
 
 void BatchNormTrain::record_backward(Sequence& seq, const Tensor& x, const Tensor& dy, const Tensor& gamma,

@@ -114,7 +114,7 @@ void Conv2d::record_pack(Sequence& seq, const Tensor& w, const Tensor* bias, boo
   const int nblocks = (kg + ocb_ - 1) / ocb_;
   const int32_t total = to_i32(static_cast<int64_t>(p_.groups) * nblocks * cg * khw * ocb_, "packed weights");
   int32_t push[7] = {total, cg, kg, khw, ocb_, nblocks, transpose_flip ? 1 : 0};
-  seq.dispatch(*pack_, {&w.buffer(), &weight_}, push, sizeof(push), groups_for(total));
+  seq.dispatch_linear(*pack_, {&w.buffer(), &weight_}, push, sizeof(push), total);
   if (bias) {
     check_shape(has_bias_ && bias->numel() == p_.out_channels, "Conv2d", "bias tensor does not fit the layer");
     seq.copy(bias->buffer(), bias_, static_cast<uint64_t>(p_.out_channels) * 4);

@@ -9,7 +9,7 @@ Relu::Relu(Device& device) : pipeline_(&device.pipeline("relu.comp", 2, 4, {kLoc
 void Relu::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   check_output(out, in.shape(), "Relu");
   int32_t total = to_i32(in.numel(), "Relu size");
-  seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, &total, 4, groups_for(total));
+  seq.dispatch_linear(*pipeline_, {&in.buffer(), &out.buffer()}, &total, 4, total);
 }
 
 namespace {
@@ -62,7 +62,7 @@ void Add::record(Sequence& seq, const Tensor& a, const Tensor& b, Tensor& out) c
   strides(a.shape(), p.astride);
   strides(b.shape(), p.bstride);
   if (a.numel() == o.numel() && b.numel() == o.numel()) p.rank = 0;  // no broadcasting: the fast path
-  seq.dispatch(*pipeline_, {&a.buffer(), &b.buffer(), &out.buffer()}, &p, sizeof(p), groups_for(p.total));
+  seq.dispatch_linear(*pipeline_, {&a.buffer(), &b.buffer(), &out.buffer()}, &p, sizeof(p), p.total);
 }
 
 namespace {
@@ -98,8 +98,8 @@ void BatchNorm::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   int64_t hw = 1;
   for (size_t i = 2; i < s.rank(); ++i) hw *= s.dims[i];
   BnPush p{to_i32(s.numel(), "BatchNorm size"), channels_, to_i32(hw, "HW"), epsilon_};
-  seq.dispatch(*pipeline_, {&in.buffer(), &scale_, &bias_, &mean_, &var_, &out.buffer()}, &p, sizeof(p),
-               groups_for(p.total));
+  seq.dispatch_linear(*pipeline_, {&in.buffer(), &scale_, &bias_, &mean_, &var_, &out.buffer()}, &p, sizeof(p),
+                      p.total);
 }
 
 }  // namespace dpod::vk::ops

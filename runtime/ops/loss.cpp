@@ -47,7 +47,7 @@ void record_mask_labels(Sequence& seq, const Tensor& labels, const Tensor& mask,
                   out.shape().str() + " differ in size");
   int32_t p[2] = {to_i32(labels.numel(), "MaskLabels size"), ignore_index};
   const auto& pl = labels.device().pipeline("mask_labels.comp", 3, sizeof(p), {kLocal1D, 1, 1});
-  seq.dispatch(pl, {&labels.buffer(), &mask.buffer(), &out.buffer()}, p, sizeof(p), groups_for(p[0]));
+  seq.dispatch_linear(pl, {&labels.buffer(), &mask.buffer(), &out.buffer()}, p, sizeof(p), p[0]);
 }
 
 SoftmaxCrossEntropy::SoftmaxCrossEntropy(Device& device, int num_classes, CrossEntropyParams params)

@@ -57,7 +57,7 @@ void GlobalAvgPool::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   Shape o = output_shape(in.shape());
   check_output(out, o, "GlobalAvgPool");
   int32_t push[2] = {to_i32(o.numel(), "NC"), to_i32(in.numel() / std::max<int64_t>(o.numel(), 1), "HW")};
-  seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, push, 8, groups_for(push[0]));
+  seq.dispatch_linear(*pipeline_, {&in.buffer(), &out.buffer()}, push, 8, push[0]);
 }
 
 }  // namespace dpod::vk::ops

@@ -90,7 +90,7 @@ void Softmax::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   check_output(out, in.shape(), "Softmax");
   AxisSplit sp = split_at(in.shape(), normalize_axis(axis_, in.shape().rank(), "Softmax"));
   int32_t p[3] = {to_i32(sp.outer, "outer"), to_i32(sp.axis, "axis"), to_i32(sp.inner, "inner")};
-  seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, p, sizeof(p), groups_for(sp.outer * sp.inner));
+  seq.dispatch_linear(*pipeline_, {&in.buffer(), &out.buffer()}, p, sizeof(p), sp.outer * sp.inner);
 }
 
 Argmax::Argmax(Device& device, int axis, bool keepdims, bool select_last)
@@ -116,7 +116,7 @@ void Argmax::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   AxisSplit sp = split_at(in.shape(), normalize_axis(axis_, in.shape().rank(), "Argmax"));
   int32_t p[4] = {to_i32(sp.outer, "outer"), to_i32(sp.axis, "axis"), to_i32(sp.inner, "inner"),
                   select_last_ ? 1 : 0};
-  seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, p, sizeof(p), groups_for(sp.outer * sp.inner));
+  seq.dispatch_linear(*pipeline_, {&in.buffer(), &out.buffer()}, p, sizeof(p), sp.outer * sp.inner);
 }
 
 std::vector<int32_t> Argmax::download_indices(const Tensor& t) {

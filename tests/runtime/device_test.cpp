@@ -79,3 +79,22 @@ TEST(Sequence, RecordsOnceSubmitsMany) {
   s.submit();
   EXPECT_FLOAT_EQ(b.download()[8], 72.0f);
 }
+
+TEST(Sequence, LinearDispatchesFoldPastTheWorkgroupLimit) {
+  auto& dev = test_device();
+  // More 64-wide workgroups than maxComputeWorkGroupCount[0] allows along x (65535 on lavapipe).
+  const int64_t n = static_cast<int64_t>(dev.limits().maxComputeWorkGroupCount[0]) * 64 + 1000;
+  if (n * 4 > static_cast<int64_t>(dev.info().max_storage_buffer_range)) GTEST_SKIP() << "buffer range too small";
+  Tensor a(dev, {n}), b(dev, {n});
+  std::vector<float> v(n, -1.0f);
+  v.back() = 7.0f;
+  v[n / 2] = 3.0f;
+  a.upload(v);
+  Sequence s(dev);
+  ops::Relu(dev).record(s, a, b);
+  s.submit();
+  auto r = b.download();
+  EXPECT_EQ(r.back(), 7.0f);
+  EXPECT_EQ(r[n / 2], 3.0f);
+  EXPECT_EQ(r[0], 0.0f);
+}
