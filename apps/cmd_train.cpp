@@ -46,7 +46,7 @@ std::pair<int, int> parse_size(const std::string& s) {
 }
 
 // Builds the objects (correspondence models and tables) from the CAD models.
-std::vector<render::ModelObject> build_objects(const std::string& models, render::Projection proj,
+std::vector<render::ModelObject> build_objects(const std::string& models, const render::CorrespondenceOptions& co,
                                                std::vector<render::CorrespondenceModel>& cms) {
   auto sources = render::list_model_sources(models);
   std::map<int, pose::ModelInfo> info;
@@ -58,14 +58,14 @@ std::vector<render::ModelObject> build_objects(const std::string& models, render
     std::printf("\rpreparing correspondence models %zu/%zu: %s   ", i + 1, sources.size(), sources[i].name.c_str());
     std::fflush(stdout);
     render::Mesh mesh = render::load_model(sources[i].path);
-    cms.push_back(render::make_correspondence_model(mesh, proj));
+    cms.push_back(render::make_correspondence_model(mesh, co));
     render::ModelObject o;
     o.class_id = static_cast<int>(i + 1);
     o.obj_id = sources[i].obj_id;
     o.name = sources[i].name;
     o.source = sources[i].path;
     o.diameter = mesh.diameter;
-    o.projection = proj;
+    o.projection = cms.back().projection;  // the one used (auto picks per model)
     o.table = cms.back().table;
     auto it = info.find(o.obj_id);
     if (it != info.end()) {
@@ -103,13 +103,15 @@ int run_train(const cli::Args& a) {
     start = training.value("step", 0);
     if (training.value("seed", 0ull) != seed && a.has("seed"))
       throw std::runtime_error("--seed differs from the checkpoint's (" + training["seed"].dump() + ")");
-    for (const auto& o : model.objects) {
-      cms.push_back(render::make_correspondence_model(render::load_model(o.source), o.projection));
-    }
+    // The same (deterministic) construction as the first run, so the renders match the stored tables.
+    render::CorrespondenceOptions co;
+    co.projection = render::parse_projection(training.value("projection", std::string("auto")));
+    for (const auto& o : model.objects) cms.push_back(render::make_correspondence_model(render::load_model(o.source), co));
     std::printf("resuming %s at step %lld\n", ckpt_path.c_str(), static_cast<long long>(start));
   } else {
-    const auto proj = render::parse_projection(a.str("projection", "spherical"));
-    model.objects = build_objects(a.required("models"), proj, cms);
+    render::CorrespondenceOptions co;
+    co.projection = render::parse_projection(a.str("projection", "auto"));
+    model.objects = build_objects(a.required("models"), co, cms);
     auto [w, h] = parse_size(a.str("size", "320x240"));
     auto cfg = net::DpodNetConfig::from_preset(a.str("preset", "small"), static_cast<int>(model.objects.size()));
     cfg.width = w, cfg.height = h;
@@ -117,7 +119,8 @@ int run_train(const cli::Args& a) {
     model.network = net::dpod_network(cfg, static_cast<uint32_t>(seed));
     training = {{"seed", seed}, {"batch", batch}, {"preset", cfg.preset}, {"size", {w, h}},
                 {"lr", a.number("lr", 3e-4)}, {"backgrounds", a.str("backgrounds")},
-                {"objects_per_image", a.integer("objects-per-image", 4)}, {"step", 0}};
+                {"objects_per_image", a.integer("objects-per-image", 4)}, {"projection", a.str("projection", "auto")},
+                {"step", 0}};
   }
   training["steps"] = steps;
   const int W = training["size"][0].get<int>(), H = training["size"][1].get<int>();
@@ -213,5 +216,5 @@ int run_train(const cli::Args& a) {
 
 DPOD_COMMAND("train",
              "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
-             "[--seed S] [--size WxH] [--lr LR] [--resume] [--checkpoint-minutes M] [--projection P] [--device D]",
+             "[--seed S] [--size WxH] [--lr LR] [--resume] [--checkpoint-minutes M] [--projection auto|spherical|cylindrical] [--device D]",
              "Train the DPOD correspondence network on synthetic renders of the models", run_train);

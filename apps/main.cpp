@@ -83,7 +83,9 @@ static void print_help() {
   std::cout << "dpod: DPOD 6D object pose detection and refinement on any Vulkan device\n\n"
                "usage: dpod COMMAND [options]   (dpod help COMMAND for its options)\n\ncommands:\n";
   for (const auto& [name, c] : dpod::cli::registry()) {
-    std::printf("  %-16s %s\n", name.c_str(), c.summary.c_str());
+    // The list shows a summary's first clause; `dpod help COMMAND` shows all of it.
+    std::string first = c.summary.substr(0, c.summary.find("; "));
+    std::printf("  %-16s %s\n", name.c_str(), first.c_str());
   }
   std::cout << "\ncommon options: --device INDEX|NAME (or DPOD_DEVICE) picks the Vulkan device\n";
 }

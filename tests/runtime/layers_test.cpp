@@ -26,6 +26,14 @@ struct ConvCase {
   bool bias, relu;
 };
 
+// gtest prints parameters; without this it dumps the struct's bytes.
+void PrintTo(const ConvCase& c, std::ostream* os) {
+  const auto& s = c.s;
+  *os << s.N << "x" << s.C << "x" << s.H << "x" << s.W << " -> " << s.K << ", kernel " << s.kh << "x" << s.kw
+      << ", stride " << s.sh << "x" << s.sw << ", dilation " << s.dh << "x" << s.dw << ", groups " << s.groups
+      << (c.bias ? ", bias" : "") << (c.relu ? ", relu" : "");
+}
+
 class ConvTest : public ::testing::TestWithParam<ConvCase> {};
 
 TEST_P(ConvTest, MatchesDoubleReference) {
