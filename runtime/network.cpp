@@ -1,5 +1,7 @@
 #include "runtime/network.h"
 
+#include "runtime/layer_params.h"
+
 #include <cmath>
 #include <map>
 #include <set>
@@ -18,22 +20,6 @@ using vk::Tensor;
 
 namespace {
 
-// Reads an int or [h, w] parameter.
-std::pair<int, int> pair_param(const nlohmann::json& p, const char* key, int fallback) {
-  if (!p.contains(key)) return {fallback, fallback};
-  const auto& v = p.at(key);
-  if (v.is_array()) return {v.at(0).get<int>(), v.at(1).get<int>()};
-  return {v.get<int>(), v.get<int>()};
-}
-
-// Reads an int or [top, left, bottom, right] padding.
-std::array<int, 4> pad_param(const nlohmann::json& p) {
-  if (!p.contains("pad")) return {0, 0, 0, 0};
-  const auto& v = p.at("pad");
-  if (v.is_array()) return {v.at(0).get<int>(), v.at(1).get<int>(), v.at(2).get<int>(), v.at(3).get<int>()};
-  int k = v.get<int>();
-  return {k, k, k, k};
-}
 
 const std::vector<float>& weight(const Layer& l, const char* key) {
   auto it = l.weights.find(key);
@@ -142,16 +128,7 @@ void Network::build() {
       std::unique_ptr<Step> step;
       std::string alias = l.name;  // the name later layers use for this step's output
       if (l.type == "conv2d") {
-        vk::ops::Conv2dParams cp;
-        cp.in_channels = p.at("in").get<int>();
-        cp.out_channels = p.at("out").get<int>();
-        std::tie(cp.kernel_h, cp.kernel_w) = pair_param(p, "kernel", 3);
-        std::tie(cp.stride_h, cp.stride_w) = pair_param(p, "stride", 1);
-        std::tie(cp.dilation_h, cp.dilation_w) = pair_param(p, "dilation", 1);
-        auto pads = pad_param(p);
-        cp.pad_top = pads[0], cp.pad_left = pads[1], cp.pad_bottom = pads[2], cp.pad_right = pads[3];
-        cp.groups = p.value("groups", 1);
-        cp.relu = p.value("relu", false);
+        vk::ops::Conv2dParams cp = conv2d_params(l);
         std::vector<float> w = weight(l, "weight");
         std::vector<float> b = l.weights.count("bias") ? l.weights.at("bias") : std::vector<float>{};
         // Fold a following batch normalization: w' = w * s, b' = (b - mean) * s + beta, s = gamma / sqrt(var + eps).
@@ -199,13 +176,7 @@ void Network::build() {
             vk::ops::Relu(device_), [](auto&, const std::vector<Shape>& s) { return s[0]; },
             [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
       } else if (l.type == "maxpool") {
-        vk::ops::MaxPoolParams mp;
-        std::tie(mp.kernel_h, mp.kernel_w) = pair_param(p, "kernel", 2);
-        std::tie(mp.stride_h, mp.stride_w) = pair_param(p, "stride", 2);
-        auto pads = pad_param(p);
-        mp.pad_top = pads[0], mp.pad_left = pads[1], mp.pad_bottom = pads[2], mp.pad_right = pads[3];
-        mp.ceil_mode = p.value("ceil", false);
-        step = unary(vk::ops::MaxPool2d(device_, mp));
+        step = unary(vk::ops::MaxPool2d(device_, maxpool_params(l)));
       } else if (l.type == "upsample") {
         float sc = p.value("scale", 2.0f);
         step = unary(vk::ops::ResizeBilinear(device_, sc, sc));

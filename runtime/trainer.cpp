@@ -5,6 +5,7 @@
 #include <map>
 #include <stdexcept>
 
+#include "runtime/layer_params.h"
 #include "runtime/ops/backward.h"
 #include "runtime/ops/batchnorm_train.h"
 #include "runtime/ops/conv2d_backward.h"
@@ -22,20 +23,6 @@ namespace ops = vk::ops;
 namespace {
 constexpr int32_t kIgnore = -1;
 
-std::pair<int, int> pair_param(const nlohmann::json& p, const char* key, int fallback) {
-  if (!p.contains(key)) return {fallback, fallback};
-  const auto& v = p.at(key);
-  if (v.is_array()) return {v.at(0).get<int>(), v.at(1).get<int>()};
-  return {v.get<int>(), v.get<int>()};
-}
-
-std::array<int, 4> pad_param(const nlohmann::json& p) {
-  if (!p.contains("pad")) return {0, 0, 0, 0};
-  const auto& v = p.at("pad");
-  if (v.is_array()) return {v.at(0).get<int>(), v.at(1).get<int>(), v.at(2).get<int>(), v.at(3).get<int>()};
-  int k = v.get<int>();
-  return {k, k, k, k};
-}
 
 bool matches(const std::string& name, const std::vector<std::string>& patterns) {
   for (const auto& p : patterns) {
@@ -261,16 +248,8 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
         n.params.push_back(std::move(prm));
       };
       if (l.type == "conv2d") {
-        ops::Conv2dParams cp;
-        cp.in_channels = p.at("in").get<int>();
-        cp.out_channels = p.at("out").get<int>();
-        std::tie(cp.kernel_h, cp.kernel_w) = pair_param(p, "kernel", 3);
-        std::tie(cp.stride_h, cp.stride_w) = pair_param(p, "stride", 1);
-        std::tie(cp.dilation_h, cp.dilation_w) = pair_param(p, "dilation", 1);
-        auto pads = pad_param(p);
-        cp.pad_top = pads[0], cp.pad_left = pads[1], cp.pad_bottom = pads[2], cp.pad_right = pads[3];
-        cp.groups = p.value("groups", 1);
-        if (p.value("relu", false)) throw std::runtime_error("fused ReLU is inference-only; use a relu layer");
+        ops::Conv2dParams cp = net::conv2d_params(l);
+        if (cp.relu) throw std::runtime_error("fused ReLU is inference-only; use a relu layer");
         n.conv = std::make_unique<ops::Conv2dTrain>(dev, cp);
         add_param("weight", n.conv->weight_shape());
         if (l.weights.count("bias")) add_param("bias", Shape{cp.out_channels});
@@ -284,13 +263,7 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
         n.running_mean->upload(l.weights.at("mean"));
         n.running_var->upload(l.weights.at("var"));
       } else if (l.type == "maxpool") {
-        ops::MaxPoolParams mp;
-        std::tie(mp.kernel_h, mp.kernel_w) = pair_param(p, "kernel", 2);
-        std::tie(mp.stride_h, mp.stride_w) = pair_param(p, "stride", 2);
-        auto pads = pad_param(p);
-        mp.pad_top = pads[0], mp.pad_left = pads[1], mp.pad_bottom = pads[2], mp.pad_right = pads[3];
-        mp.ceil_mode = p.value("ceil", false);
-        n.pool = std::make_unique<ops::MaxPool2dTrain>(dev, mp);
+        n.pool = std::make_unique<ops::MaxPool2dTrain>(dev, net::maxpool_params(l));
       } else if (l.type == "upsample") {
         n.scale = p.value("scale", 2.0f);
       } else if (l.type == "concat") {

@@ -121,18 +121,20 @@ void Conv2d::record_pack(Sequence& seq, const Tensor& w, const Tensor* bias, boo
   }
 }
 
-Shape Conv2d::output_shape(const Shape& in) const {
-  check_shape(in.rank() == 4, "Conv2d", "input must be NCHW, got " + in.str());
-  check_shape(in.c() == p_.in_channels, "Conv2d",
+Shape conv2d_output_shape(const Conv2dParams& p, const Shape& in, const char* layer) {
+  check_shape(in.rank() == 4, layer, "input must be NCHW, got " + in.str());
+  check_shape(in.c() == p.in_channels, layer,
               "input " + in.str() + " has " + std::to_string(in.c()) + " channels, the layer expects " +
-                  std::to_string(p_.in_channels));
-  const int64_t eh = static_cast<int64_t>(p_.dilation_h) * (p_.kernel_h - 1) + 1;
-  const int64_t ew = static_cast<int64_t>(p_.dilation_w) * (p_.kernel_w - 1) + 1;
-  const int64_t oh = (in.h() + p_.pad_top + p_.pad_bottom - eh) / p_.stride_h + 1;
-  const int64_t ow = (in.w() + p_.pad_left + p_.pad_right - ew) / p_.stride_w + 1;
-  check_shape(oh > 0 && ow > 0, "Conv2d", "input " + in.str() + " is smaller than the kernel");
-  return Shape{in.n(), p_.out_channels, oh, ow};
+                  std::to_string(p.in_channels));
+  const int64_t eh = static_cast<int64_t>(p.dilation_h) * (p.kernel_h - 1) + 1;
+  const int64_t ew = static_cast<int64_t>(p.dilation_w) * (p.kernel_w - 1) + 1;
+  const int64_t oh = (in.h() + p.pad_top + p.pad_bottom - eh) / p.stride_h + 1;
+  const int64_t ow = (in.w() + p.pad_left + p.pad_right - ew) / p.stride_w + 1;
+  check_shape(oh > 0 && ow > 0, layer, "input " + in.str() + " is smaller than the kernel");
+  return Shape{in.n(), p.out_channels, oh, ow};
 }
+
+Shape Conv2d::output_shape(const Shape& in) const { return conv2d_output_shape(p_, in, "Conv2d"); }
 
 double Conv2d::flops(const Shape& in) const {
   Shape o = output_shape(in);

@@ -17,6 +17,9 @@ struct Conv2dParams {
   bool relu = false;
 };
 
+// N x out x OH x OW of a convolution over `input` (NCHW); errors name `layer` and the shapes.
+Shape conv2d_output_shape(const Conv2dParams& p, const Shape& input, const char* layer);
+
 class Conv2d {
  public:
   // weight: OIHW (out, in/groups, kh, kw) as ONNX and PyTorch; bias: out_channels values or empty.

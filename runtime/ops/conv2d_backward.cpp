@@ -46,18 +46,7 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
   }
 }
 
-Shape Conv2dTrain::output_shape(const Shape& in) const {
-  check_shape(in.rank() == 4, "Conv2dTrain", "input must be NCHW, got " + in.str());
-  check_shape(in.c() == p_.in_channels, "Conv2dTrain",
-              "input " + in.str() + " has " + std::to_string(in.c()) + " channels, the layer expects " +
-                  std::to_string(p_.in_channels));
-  const int64_t eh = static_cast<int64_t>(p_.dilation_h) * (p_.kernel_h - 1) + 1;
-  const int64_t ew = static_cast<int64_t>(p_.dilation_w) * (p_.kernel_w - 1) + 1;
-  const int64_t oh = (in.h() + p_.pad_top + p_.pad_bottom - eh) / p_.stride_h + 1;
-  const int64_t ow = (in.w() + p_.pad_left + p_.pad_right - ew) / p_.stride_w + 1;
-  check_shape(oh > 0 && ow > 0, "Conv2dTrain", "input " + in.str() + " is smaller than the kernel");
-  return Shape{in.n(), p_.out_channels, oh, ow};
-}
+Shape Conv2dTrain::output_shape(const Shape& in) const { return conv2d_output_shape(p_, in, "Conv2dTrain"); }
 
 Shape Conv2dTrain::weight_shape() const {
   return Shape{p_.out_channels, p_.in_channels / p_.groups, p_.kernel_h, p_.kernel_w};
