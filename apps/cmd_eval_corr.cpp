@@ -1,0 +1,150 @@
+// dpod eval-corr: how good a trained network's masks and correspondences are, per object (the DPOD paper's
+// correspondence table): mask IoU, detection rate and the 3D correspondence error in mm, at the heads'
+// resolution (definitions in renderer/corr_eval.h). On held-out synthetic images (the training generator's
+// settings with a seed training never used) or on a BOP dataset (GT from renders of the GT poses).
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "cli.h"
+#include "renderer/bop_scene.h"
+#include "renderer/corr_eval.h"
+
+using namespace dpod;
+namespace fs = std::filesystem;
+
+namespace {
+
+// Default held-out seed: the training seed plus a large prime (training draws step k from a hash of
+// (seed, k), so neither the seed itself nor its neighbours are special; the offset only keeps the default
+// reproducible and visibly different).
+constexpr uint64_t kHeldOutOffset = 1000003;
+
+render::DetectorModel load_model_or_explain(const std::string& path) {
+  if (!fs::exists(path)) throw std::runtime_error("model file not found: " + path);
+  if (!fs::is_regular_file(path)) throw std::runtime_error("not a model file: " + path);
+  try {
+    return render::load_detector_model(path);
+  } catch (const std::exception& e) {
+    throw std::runtime_error("cannot load the DPOD model " + path + ": " + e.what());
+  }
+}
+
+// The generator objects, rebuilt from the CAD models the model was trained on; the rebuilt tables must be
+// the stored ones, or the (u, v) classes would mean other points.
+std::vector<render::SynthObject> synth_objects(render::Renderer& renderer, const render::DetectorModel& m) {
+  std::vector<render::SynthObject> out;
+  for (const auto& o : m.objects) {
+    if (o.source.empty() || !fs::exists(o.source))
+      throw std::runtime_error("object " + o.name + ": its CAD model '" + o.source +
+                               "' (recorded at training) is missing; --synthetic needs it");
+    const auto cm = render::make_correspondence_model(render::load_model(o.source), o.projection);
+    if (cm.table.valid != o.table.valid)
+      throw std::runtime_error("object " + o.name + ": " + o.source +
+                               " no longer gives the model's correspondence table (file changed?)");
+    out.push_back(render::make_synth_object(renderer, cm, uint16_t(o.class_id)));
+  }
+  return out;
+}
+
+void write_text(const std::string& path, const std::string& text) {
+  std::ofstream f(path);
+  if (!(f << text) || !f.flush()) throw std::runtime_error("cannot write " + path);
+}
+
+int run_eval_corr(const cli::Args& a) {
+  a.allow_only(
+      {"model", "synthetic", "seed", "dataset", "scene", "images", "min-visib", "json", "device", "batch"});
+  const std::string model_path = a.required("model");
+  const bool synthetic = a.has("synthetic"), bop = a.has("dataset");
+  if (synthetic == bop) throw cli::UsageError("give either --synthetic N or --dataset DIR");
+  if (synthetic && (a.has("scene") || a.has("images") || a.has("min-visib")))
+    throw cli::UsageError("--scene, --images and --min-visib go with --dataset");
+  if (bop && a.has("seed")) throw cli::UsageError("--seed goes with --synthetic");
+  const std::string json_path = a.str("json");
+  if (a.has("json") && json_path.empty()) throw cli::UsageError("--json expects a file name");
+  const long n_synth = synthetic ? a.integer("synthetic", 100) : 0;
+  if (synthetic && n_synth < 1) throw cli::UsageError("--synthetic expects a number of images >= 1");
+  const std::string dataset = a.str("dataset");
+  if (bop && !fs::is_directory(dataset)) throw std::runtime_error("dataset folder not found: " + dataset);
+
+  render::DetectorModel model = load_model_or_explain(model_path);
+  const auto [W, H] = render::training_input_size(model);
+  const nlohmann::json& training = model.network.metadata["training"];
+  const uint64_t train_seed = training.value("seed", uint64_t(1));
+
+  std::vector<render::EvalImage> images;
+  std::vector<int> scenes;
+  render::EvalSelection sel;
+  if (bop) {
+    sel.min_visib = a.number("min-visib", sel.min_visib);
+    sel.max_images = int(a.integer("images", 0));
+    if (sel.max_images < 0) throw cli::UsageError("--images must be >= 0");
+    scenes = a.has("scene") ? std::vector<int>{int(a.integer("scene", 0))} : render::dataset_scenes(dataset);
+    for (int s : scenes) {
+      auto list = render::load_eval_images(dataset, s, sel);
+      images.insert(images.end(), std::make_move_iterator(list.begin()), std::make_move_iterator(list.end()));
+    }
+    if (images.empty())
+      throw std::runtime_error(dataset + ": no image with a GT instance passing the selection");
+    if (!fs::is_directory(fs::path(dataset) / "models"))
+      throw std::runtime_error(dataset + ": no models/ folder (needed to render the GT)");
+  }
+  uint64_t seed = train_seed + kHeldOutOffset;
+  if (synthetic && a.has("seed")) {
+    seed = uint64_t(a.integer("seed", 0));
+    if (seed == train_seed)
+      throw cli::UsageError("--seed " + std::to_string(seed) + " is the model's training seed; take another");
+  }
+
+  vk::Device dev(a.str("device"));
+  render::Renderer renderer(dev);
+  const auto t0 = std::chrono::steady_clock::now();
+  auto progress = [&](size_t done, size_t total, const std::string& what) {
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::fprintf(stderr, "\reval-corr: %s, %zu/%zu images, %.1f s   ", what.c_str(), done, total, s);
+    std::fflush(stderr);
+  };
+  render::CorrReport report;
+  std::string source;
+  if (synthetic) {
+    const auto objects = synth_objects(renderer, model);
+    report = render::eval_corr_synthetic(dev, renderer, model, objects, render::training_synth_config(model),
+                                         int(n_synth), seed, progress, int(a.integer("batch", 4)));
+    source = "synthetic, " + std::to_string(n_synth) + " images, seed " + std::to_string(seed) +
+             " (training seed " + std::to_string(train_seed) + ")";
+  } else {
+    render::ModelCache models(renderer, dataset + "/models");
+    report = render::eval_corr_bop(dev, renderer, model, models, images, progress);
+    char b[128];
+    std::snprintf(b, sizeof b, ", %zu scene(s), %zu images, instances with visib_fract >= %.2f",
+                  scenes.size(), images.size(), sel.min_visib);
+    source = "dataset " + dataset + b;
+  }
+  std::fprintf(stderr, "\n");
+  std::printf("model %s: %zu objects, input %dx%d, device %s\n", model_path.c_str(), model.objects.size(), W,
+              H, dev.info().name.c_str());
+  std::printf("source: %s\n", source.c_str());
+  std::fputs(render::format_corr_table(report).c_str(), stdout);
+  if (!json_path.empty()) {
+    nlohmann::json j = render::corr_report_json(report);
+    j["model"] = model_path;
+    j["source"] = source;
+    j["input_size"] = {W, H};
+    if (synthetic) j["seed"] = seed, j["training_seed"] = train_seed;
+    if (bop) j["dataset"] = dataset, j["scenes"] = scenes, j["min_visib"] = sel.min_visib;
+    write_text(json_path, j.dump(2) + "\n");
+    std::printf("wrote %s\n", json_path.c_str());
+  }
+  return 0;
+}
+
+}  // namespace
+
+DPOD_COMMAND("eval-corr",
+             "--model MODEL (--synthetic N [--seed S] | --dataset DIR [--scene N] [--images K] "
+             "[--min-visib 0.1]) [--batch B] [--json FILE] [--device D]",
+             "Mask IoU, detection rate and correspondence error (mm) per object of a trained model, on "
+             "held-out synthetic images (default seed: training seed + 1000003) or a BOP dataset",
+             run_eval_corr);

@@ -1,0 +1,126 @@
+// Correspondence quality of a trained DPOD network, behind `dpod eval-corr` (the DPOD paper's table of mask
+// and correspondence accuracy): per object the mask IoU, the detection rate and the 3D correspondence error.
+//
+// Everything is measured at the heads' resolution (half the input): head pixel (x, y) stands for input
+// pixel (stride x, stride y), the pixel the training labels are sampled at (shaders/head_labels.comp), and
+// the ground truth comes from renders of the GT poses at the input size, sampled the same way.
+//   mask IoU      per object class c over all images: |pred = c and GT = c| / |pred = c or GT = c|
+//   detection     a GT instance counts as detected when the predicted class equals its object's class on
+//                 at least `min_coverage` (default 30%) of the instance's visible head pixels; instances
+//                 with no visible head pixel are skipped (counted apart)
+//   error (mm)    on the pixels where GT and prediction both say c: |table_c(u, v) - x|, the distance between
+//                 the correspondence table's point of the predicted (u, v) and the exact surface point x
+//                 rendered there (pixels whose predicted cell is invalid in the table are counted apart)
+#pragma once
+#include <cstdint>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "pose/metrics.h"
+#include "renderer/bop_eval.h"
+#include "renderer/detector_model.h"
+#include "renderer/renderer.h"
+#include "renderer/synthetic.h"
+
+namespace dpod::render {
+
+// Per-pixel maps at the heads' resolution, all CV_32S: class id (0 = background), u and v classes.
+struct HeadMaps {
+  cv::Mat cls, u, v;
+};
+// Ground truth: the classes (u, v only where the meshes carry a correspondence), the instance (index + 1
+// into the image's object list, 0 = none) and the exact model-frame point (CV_32FC3, mm).
+struct GtMaps : HeadMaps {
+  cv::Mat instance, xyz;
+};
+// One rendered GT instance: its class (0 = not a modelled object: an occluder only) and whether it is
+// scored for detection.
+struct GtInstance {
+  int class_id = 0;
+  bool evaluated = true;
+};
+
+struct CorrObjectStats {
+  int class_id = 0, obj_id = 0;
+  std::string name;
+  double diameter = 0;
+  int64_t gt_px = 0, pred_px = 0, intersection = 0, union_px = 0;
+  double iou = 0;                                // NaN when the class is neither in the GT nor predicted
+  int instances = 0, detected = 0, skipped = 0;  // skipped: evaluated instances without a visible head pixel
+  double detection_rate = 0;                     // NaN without instances
+  int64_t invalid_cells = 0;                     // agreeing pixels whose predicted (u, v) cell is invalid
+  pose::ErrorStats error;                        // mm, over the agreeing pixels with a valid cell
+};
+
+struct CorrReport {
+  std::vector<CorrObjectStats> objects;  // in class order
+  CorrObjectStats all;                   // pooled over the objects (IoU from the summed counts)
+  size_t images = 0;
+  double min_coverage = 0.3;
+};
+
+class CorrAccumulator {
+ public:
+  explicit CorrAccumulator(const std::vector<ModelObject>& objects, double min_coverage = 0.3);
+  // gt and pred of one image (same size); instances[k] describes instance id k + 1 of gt.instance.
+  void add(const GtMaps& gt, const std::vector<GtInstance>& instances, const HeadMaps& pred);
+  CorrReport report() const;
+
+ private:
+  struct Acc {
+    CorrObjectStats s;
+    std::vector<double> errors;
+  };
+  int index_of(int class_id) const;  // -1 for unknown classes
+  const std::vector<ModelObject>& objects_;
+  std::vector<Acc> acc_;
+  double min_coverage_;
+  size_t images_ = 0;
+};
+
+// Renders `objects` (object_id = class id, 0 for occluders; instance_id = index + 1) with `camera` at the
+// input size and samples every `stride`-th pixel into head-resolution maps.
+GtMaps render_gt_maps(Renderer& renderer, const Camera& camera, const std::vector<Object>& objects,
+                      int stride);
+
+// The network with argmax over its three heads: class, u and v per head pixel.
+class HeadPredictor {
+ public:
+  HeadPredictor(vk::Device& device, const net::Description& network);
+  ~HeadPredictor();
+  std::vector<HeadMaps> predict(const vk::Tensor& images);  // N x 3 x H x W, RGB in [0, 1]
+  int stride(int width, int height) const;                  // input pixels per head pixel
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+using CorrProgress = std::function<void(size_t done, size_t total, const std::string& what)>;
+
+// The generator settings of the model's training (metadata "training": size, objects_per_image,
+// backgrounds); throws when the model has none.
+SynthConfig training_synth_config(const DetectorModel& model);
+// The input size the network was trained at (metadata "training" size).
+std::pair<int, int> training_input_size(const DetectorModel& model);
+
+// Held-out synthetic images: `images` images of a SyntheticGenerator(config, seed) over `objects` (one per
+// model object, in the same order, made from the same correspondence models as the tables).
+CorrReport eval_corr_synthetic(vk::Device& device, Renderer& renderer, const DetectorModel& model,
+                               const std::vector<SynthObject>& objects, const SynthConfig& config, int images,
+                               uint64_t seed, const CorrProgress& progress = {}, int batch = 4);
+
+// BOP images: RGB resized to the network's input size (K scaled alike), GT from renders of all GT poses
+// (meshes from `models`; objects the model does not know only occlude). Instances flagged evaluated in
+// the image (visib_fract selection) and of a modelled object are scored for detection.
+CorrReport eval_corr_bop(vk::Device& device, Renderer& renderer, const DetectorModel& model,
+                         ModelCache& models, const std::vector<EvalImage>& images,
+                         const CorrProgress& progress = {});
+
+std::string format_corr_table(const CorrReport& report);
+nlohmann::json corr_report_json(const CorrReport& report);
+
+}  // namespace dpod::render
