@@ -84,7 +84,7 @@ int run_train(const cli::Args& a) {
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
-  const uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));
+  uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));  // on --resume: the checkpoint's
   const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
   if (steps < 1 || batch < 1 || batch > 64) throw cli::UsageError("--steps >= 1 and --batch in 1..64");
   const std::string ckpt_path = out + ".ckpt";
@@ -101,8 +101,9 @@ int run_train(const cli::Args& a) {
     model = render::load_detector_model(ckpt_path);
     training = model.network.metadata.at("training");
     start = training.value("step", 0);
-    if (training.value("seed", 0ull) != seed && a.has("seed"))
+    if (a.has("seed") && training.value("seed", 0ull) != seed)
       throw std::runtime_error("--seed differs from the checkpoint's (" + training["seed"].dump() + ")");
+    seed = training.value("seed", 1ull);
     // The same (deterministic) construction as the first run, so the renders match the stored tables.
     render::CorrespondenceOptions co;
     co.projection = render::parse_projection(training.value("projection", std::string("auto")));

@@ -43,7 +43,9 @@ struct Network::Plan {
   Shape input;
   std::vector<Tensor> tensors;  // one per step
   std::unique_ptr<Sequence> seq;
-  const Tensor* bound_input = nullptr;
+  // The input the sequence was recorded with, held (it shares the tensor's buffer) so that its storage
+  // cannot be freed and its address reused by another tensor while the recording refers to it.
+  std::unique_ptr<Tensor> bound_input;
   std::vector<Tensor*> outputs;
 };
 
@@ -281,7 +283,7 @@ Network::Plan& Network::plan_for(const Shape& input) {
 
 const std::vector<Tensor*>& Network::forward(const Tensor& input) {
   Plan& p = plan_for(input.shape());
-  if (!p.seq || p.bound_input != &input) {
+  if (!p.seq || !p.bound_input || &p.bound_input->buffer() != &input.buffer()) {
     // Record once per (shape, input tensor); later calls resubmit the same command buffer.
     p.seq = std::make_unique<Sequence>(device_);
     for (size_t i = 0; i < steps_.size(); ++i) {
@@ -289,7 +291,7 @@ const std::vector<Tensor*>& Network::forward(const Tensor& input) {
       for (int k : steps_[i]->inputs) in.push_back(k < 0 ? &input : &p.tensors[k]);
       steps_[i]->record(*p.seq, in, p.tensors[i]);
     }
-    p.bound_input = &input;
+    p.bound_input = std::make_unique<Tensor>(input);
   }
   p.seq->submit();
   return p.outputs;

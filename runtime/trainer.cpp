@@ -405,6 +405,9 @@ size_t GraphTrainer::parameter_count() const {
 net::Description GraphTrainer::export_description(bool optimizer) const {
   const Impl& m = *impl_;
   net::Description d = m.desc;
+  // Optimizer state the description was restored from is replaced (or dropped) below.
+  for (auto it = d.blobs.begin(); it != d.blobs.end();) it = it->first.rfind("adam/", 0) == 0 ? d.blobs.erase(it) : std::next(it);
+  d.metadata.erase("adam_step");
   int slot = 0;
   for (size_t i = 0; i < m.nodes.size(); ++i) {
     const Node& n = m.nodes[i];

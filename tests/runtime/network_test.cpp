@@ -99,8 +99,17 @@ TEST(Network, ForwardMatchesUnfoldedReference) {
   EXPECT_LE(ref::bound_ratio(outs[0]->download(), prob, 1e-4, 1e-5), 1.0);
 
   // A second forward with the same tensor reuses the recorded sequence and gives the same result.
+  auto first = outs[0]->download();
   auto again = n.forward(xt)[0]->download();
-  EXPECT_EQ(again, outs[0]->download());
+  EXPECT_EQ(again, first);
+  // New input tensors, one after another (the same stack slot each time): each forward must read its own.
+  for (int k = 0; k < 3; ++k) {
+    vk::Tensor fresh(dev, {N, C, H, W});
+    fresh.upload(k == 1 ? x : std::vector<float>(x.size(), 0.25f * k));
+    auto got = n.forward(fresh)[0]->download();
+    if (k == 1) EXPECT_EQ(got, first);
+    if (k != 1) EXPECT_NE(got, first);
+  }
 }
 
 TEST(Network, FileRoundTripAndCorruption) {
