@@ -110,11 +110,13 @@ int run_train(const cli::Args& a) {
     for (const auto& o : model.objects) cms.push_back(render::make_correspondence_model(render::load_model(o.source), co));
     std::printf("resuming %s at step %lld\n", ckpt_path.c_str(), static_cast<long long>(start));
   } else {
+    auto [w, h] = parse_size(a.str("size", "320x240"));  // options first: fail before the slow part
+    const std::string preset = a.str("preset", "small");
+    if (preset != "small" && preset != "paper") throw cli::UsageError("--preset is small or paper, got '" + preset + "'");
     render::CorrespondenceOptions co;
     co.projection = render::parse_projection(a.str("projection", "auto"));
     model.objects = build_objects(a.required("models"), co, cms);
-    auto [w, h] = parse_size(a.str("size", "320x240"));
-    auto cfg = net::DpodNetConfig::from_preset(a.str("preset", "small"), static_cast<int>(model.objects.size()));
+    auto cfg = net::DpodNetConfig::from_preset(preset, static_cast<int>(model.objects.size()));
     cfg.width = w, cfg.height = h;
     cfg.width_base = static_cast<int>(a.integer("width", 0));
     model.network = net::dpod_network(cfg, static_cast<uint32_t>(seed));
