@@ -13,17 +13,9 @@ namespace fs = std::filesystem;
 namespace dpod::render {
 namespace {
 
-vk::Device& device() {
-  static vk::Device d;
-  return d;
-}
+using test::device;
 
-fs::path lmo() {
-  const char* s = test::shared_dir();
-  if (!s || !fs::is_directory(s)) return {};
-  const fs::path p = fs::path(s) / "datasets" / "lmo";
-  return fs::exists(p / "test/000002/scene_gt_info.json") ? p : fs::path();
-}
+fs::path lmo() { return test::lmo_dir(); }
 
 TEST(BopEval, TargetsParse) {
   EXPECT_EQ(parse_eval_targets("all"), EvalTargets::All);

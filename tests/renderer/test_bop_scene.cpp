@@ -13,15 +13,9 @@ namespace fs = std::filesystem;
 namespace dpod::render {
 namespace {
 
-vk::Device& device() {
-  static vk::Device d;
-  return d;
-}
+using test::device;
 
-fs::path lmo() {
-  const char* s = test::shared_dir();
-  return s ? fs::path(s) / "datasets" / "lmo" : fs::path();
-}
+fs::path lmo() { return test::lmo_dir(); }
 
 TEST(BopScene, GtInfoMatchesLmoOnFirstImages) {
   if (lmo().empty() || !fs::exists(lmo() / "test/000002/scene_gt_info.json"))

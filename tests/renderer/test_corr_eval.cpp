@@ -16,10 +16,7 @@ namespace fs = std::filesystem;
 namespace dpod::render {
 namespace {
 
-vk::Device& device() {
-  static vk::Device d;
-  return d;
-}
+using test::device;
 
 // An ellipsoid: the icosphere scaled per axis (so the two objects differ in shape).
 Mesh ellipsoid(float a, float b, float c) {
@@ -155,12 +152,7 @@ TEST(CorrEval, MismatchedMapsAreRejected) {
   EXPECT_TRUE(std::isnan(acc.report().objects[0].iou));  // neither in the GT nor predicted
 }
 
-fs::path lmo() {
-  const char* s = test::shared_dir();
-  if (!s || !fs::is_directory(s)) return {};
-  const fs::path p = fs::path(s) / "datasets" / "lmo";
-  return fs::exists(p / "test/000002/scene_gt_info.json") ? p : fs::path();
-}
+fs::path lmo() { return test::lmo_dir(); }
 
 // The BOP path on two LM-O images with an untrained two-object model (obj 1 and 5; empty tables, so every
 // agreeing pixel counts as an invalid cell): shapes and instance counts.

@@ -14,10 +14,7 @@
 namespace dpod::render {
 namespace {
 
-vk::Device& device() {
-  static vk::Device d;
-  return d;
-}
+using test::device;
 
 struct RoundTrip {
   size_t pixels = 0, invalid = 0, within = 0;

@@ -2,10 +2,12 @@
 #pragma once
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
 #include <map>
 #include <string>
 
 #include "renderer/model.h"
+#include "runtime/device.h"
 
 namespace dpod::render::test {
 
@@ -67,6 +69,20 @@ inline Mesh sphere(float radius, int levels = 4) {
 
 inline const char* shared_dir() {
   return std::getenv("DPOD_SHARED");
+}
+
+// ../shared/datasets/lmo when DPOD_SHARED points at it (with the test scene), else empty.
+inline std::filesystem::path lmo_dir() {
+  const char* s = shared_dir();
+  if (!s || !std::filesystem::is_directory(s)) return {};
+  const std::filesystem::path p = std::filesystem::path(s) / "datasets" / "lmo";
+  return std::filesystem::exists(p / "test/000002/scene_gt_info.json") ? p : std::filesystem::path();
+}
+
+// One Vulkan device for all renderer tests (an instance per test file would be slow on lavapipe).
+inline vk::Device& device() {
+  static vk::Device d;
+  return d;
 }
 
 }  // namespace dpod::render::test

@@ -14,10 +14,7 @@
 namespace dpod::render {
 namespace {
 
-vk::Device& device() {
-  static vk::Device d;
-  return d;
-}
+using test::device;
 
 Eigen::Matrix3d rot(double ax, double ay, double az) {
   return (Eigen::AngleAxisd(az, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(ay, Eigen::Vector3d::UnitY()) *

@@ -15,10 +15,7 @@ namespace dpod::render {
 namespace {
 namespace fs = std::filesystem;
 
-vk::Device& device() {
-  static vk::Device d;
-  return d;
-}
+using test::device;
 
 // A box of the given half sizes, 24 vertices so that each face has its own normal.
 Mesh box(float hx, float hy, float hz) {
