@@ -29,15 +29,7 @@ Conv2d::Conv2d(Device& device, const Conv2dParams& p, const std::vector<float>& 
       weight_(device, 4),
       bias_(device, std::max<size_t>(bias.size(), 1) * 4) {
   const std::string name = "Conv2d";
-  check_shape(p.in_channels > 0 && p.out_channels > 0 && p.groups > 0, name, "channels and groups must be > 0");
-  check_shape(p.in_channels % p.groups == 0 && p.out_channels % p.groups == 0, name,
-              "channels " + std::to_string(p.in_channels) + "->" + std::to_string(p.out_channels) +
-                  " are not divisible by groups " + std::to_string(p.groups));
-  check_shape(p.kernel_h > 0 && p.kernel_w > 0 && p.stride_h > 0 && p.stride_w > 0 && p.dilation_h > 0 &&
-                  p.dilation_w > 0,
-              name, "kernel, stride and dilation must be > 0");
-  check_shape(p.pad_top >= 0 && p.pad_left >= 0 && p.pad_bottom >= 0 && p.pad_right >= 0, name,
-              "negative padding");
+  check_conv2d_params(p, name.c_str());
   const int cg = p.in_channels / p.groups, kg = p.out_channels / p.groups;
   const size_t khw = static_cast<size_t>(p.kernel_h) * p.kernel_w;
   const size_t expected = static_cast<size_t>(p.out_channels) * cg * khw;
@@ -119,6 +111,18 @@ void Conv2d::record_pack(Sequence& seq, const Tensor& w, const Tensor* bias, boo
     check_shape(has_bias_ && bias->numel() == p_.out_channels, "Conv2d", "bias tensor does not fit the layer");
     seq.copy(bias->buffer(), bias_, static_cast<uint64_t>(p_.out_channels) * 4);
   }
+}
+
+void check_conv2d_params(const Conv2dParams& p, const char* name) {
+  check_shape(p.in_channels > 0 && p.out_channels > 0 && p.groups > 0, name, "channels and groups must be > 0");
+  check_shape(p.in_channels % p.groups == 0 && p.out_channels % p.groups == 0, name,
+              "channels " + std::to_string(p.in_channels) + "->" + std::to_string(p.out_channels) +
+                  " are not divisible by groups " + std::to_string(p.groups));
+  check_shape(p.kernel_h > 0 && p.kernel_w > 0 && p.stride_h > 0 && p.stride_w > 0 && p.dilation_h > 0 &&
+                  p.dilation_w > 0,
+              name, "kernel, stride and dilation must be > 0");
+  check_shape(p.pad_top >= 0 && p.pad_left >= 0 && p.pad_bottom >= 0 && p.pad_right >= 0, name,
+              "negative padding");
 }
 
 Shape conv2d_output_shape(const Conv2dParams& p, const Shape& in, const char* layer) {

@@ -17,6 +17,8 @@ struct Conv2dParams {
   bool relu = false;
 };
 
+// Throws naming `layer` when the parameters cannot describe a convolution (channels, groups, sizes).
+void check_conv2d_params(const Conv2dParams& p, const char* layer);
 // N x out x OH x OW of a convolution over `input` (NCHW); errors name `layer` and the shapes.
 Shape conv2d_output_shape(const Conv2dParams& p, const Shape& input, const char* layer);
 

@@ -18,16 +18,7 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
       grad_weight_(&device.pipeline("conv2d_grad_weight.comp", 3, sizeof(Push), {16, 4, 1})) {
   const std::string name = "Conv2dTrain";
   check_shape(!p.relu, name, "fused ReLU is not differentiable here; use Relu + ReluBackward");
-  check_shape(p.in_channels > 0 && p.out_channels > 0 && p.groups > 0, name,
-              "channels and groups must be > 0");
-  check_shape(p.in_channels % p.groups == 0 && p.out_channels % p.groups == 0, name,
-              "channels " + std::to_string(p.in_channels) + "->" + std::to_string(p.out_channels) +
-                  " are not divisible by groups " + std::to_string(p.groups));
-  check_shape(p.kernel_h > 0 && p.kernel_w > 0 && p.stride_h > 0 && p.stride_w > 0 && p.dilation_h > 0 &&
-                  p.dilation_w > 0,
-              name, "kernel, stride and dilation must be > 0");
-  check_shape(p.pad_top >= 0 && p.pad_left >= 0 && p.pad_bottom >= 0 && p.pad_right >= 0, name,
-              "negative padding");
+  check_conv2d_params(p, name.c_str());
   if (!std::getenv("DPOD_TRAIN_PLAIN")) {
     fast_forward_ = std::make_unique<Conv2d>(device, p, true);
     const int eh = (p.kernel_h - 1) * p.dilation_h, ew = (p.kernel_w - 1) * p.dilation_w;
