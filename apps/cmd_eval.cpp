@@ -3,19 +3,25 @@
 // object: ADD(-S) below 10% of the diameter (ADD-S for the objects models_info marks symmetric), median
 // rotation / translation errors, PnP time. --oracle takes the correspondences from renders of the GT poses
 // (renderer/bop_eval.h), optionally degraded by pixel noise and outliers: the ceiling for a perfect network.
-// The trained detector (--model) will be another source; make_source() is the one place that changes.
+// --model takes them from the trained detector (renderer/detector.h): per image the network's mask and
+// (u, v) maps are decoded into regions, each gets a RANSAC-PnP pose, and each GT instance is given the
+// correspondences of the most confident region of its object in that image (none: not found); the pose
+// block then scores them as it does the oracle's (its RANSAC-PnP on those correspondences gives the
+// reported pose and confidence). --ransac-sweep repeats the scoring for 5 .. 500 RANSAC iterations.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <set>
 
 #include "cli.h"
 #include "pose/bop_io.h"
 #include "pose/oracle_eval.h"
 #include "renderer/bop_eval.h"
+#include "renderer/detector.h"
 
 using namespace dpod;
 
@@ -26,6 +32,10 @@ struct Source {
   std::unique_ptr<render::Renderer> renderer;
   std::unique_ptr<render::ModelCache> models;
   render::CorrespondenceSource correspondences;
+  // --model only: the detector and its stage times summed over the images.
+  std::unique_ptr<render::DetectorModel> model;
+  std::unique_ptr<render::Detector> detector;
+  std::shared_ptr<render::StageTimes> times = std::make_shared<render::StageTimes>();
 };
 
 render::CorrespondenceOptions correspondence_options(const cli::Args& a) {
@@ -47,20 +57,47 @@ render::CorrespondenceOptions correspondence_options(const cli::Args& a) {
 
 // Throws the usage errors of the source options, before anything is loaded.
 void check_source_options(const cli::Args& a) {
-  if (a.has("model"))
+  if (a.has("model") == a.has("oracle"))
     throw cli::UsageError(
-        "--model is not available yet (no trained detector); evaluate the pose block with "
-        "--oracle");
-  if (!a.has("oracle"))
-    throw cli::UsageError("give --oracle (ground-truth correspondences); --model MODEL is not available yet");
+        "give either --model MODEL (the trained detector) or --oracle (ground-truth correspondences)");
+  if (a.has("model") && a.str("model").empty()) throw cli::UsageError("--model expects a model file");
   const std::string points = a.str("points", "decoded");
   if (points != "decoded" && points != "exact")
     throw cli::UsageError("--points expects decoded or exact, got '" + points + "'");
   correspondence_options(a);
 }
 
-Source make_source(const cli::Args& a, vk::Device& dev, const std::string& dataset) {
+// The detector as a source: per GT instance the correspondences of its object's most confident region.
+Source detector_source(const cli::Args& a, vk::Device& dev, const pose::RansacPnpOptions& ransac) {
+  Source s;
+  const std::string path = a.str("model");
+  s.model = std::make_unique<render::DetectorModel>(render::load_model_file(path));
+  render::DetectorOptions opt;
+  opt.ransac = ransac;
+  s.detector = std::make_unique<render::Detector>(dev, *s.model, opt);
+  s.description = "detector " + path + " (input " + std::to_string(s.detector->input_width()) + "x" +
+                  std::to_string(s.detector->input_height()) + ")";
+  render::Detector* det = s.detector.get();
+  std::shared_ptr<render::StageTimes> times = s.times;
+  s.correspondences = [det, times](const render::EvalImage& im) {
+    const cv::Mat bgr = cv::imread(im.rgb_path, cv::IMREAD_COLOR);
+    if (bgr.empty()) throw std::runtime_error("cannot read image " + im.rgb_path);
+    const render::DetectionResult r = det->detect(bgr, im.K);
+    times->upload += r.times.upload, times->network += r.times.network;
+    times->decode += r.times.decode, times->pnp += r.times.pnp;
+    std::vector<pose::Correspondences> out(im.gts.size());
+    for (size_t i = 0; i < im.gts.size(); ++i)
+      if (im.evaluated[i])
+        if (const render::DetectedInstance* d = r.best(im.gts[i].obj_id)) out[i] = d->correspondences;
+    return out;
+  };
+  return s;
+}
+
+Source make_source(const cli::Args& a, vk::Device& dev, const std::string& dataset,
+                   const pose::RansacPnpOptions& ransac) {
   check_source_options(a);
+  if (a.has("model")) return detector_source(a, dev, ransac);
   const std::string points = a.str("points", "decoded");
   Source s;
   s.description = "oracle (GT renders, " + points + " points)";
@@ -99,18 +136,22 @@ void write_text(const std::string& path, const std::string& text) {
 
 DPOD_COMMAND(
     "eval",
-    "--dataset DIR --oracle [--scene N] [--noise PX] [--outliers FRAC] [--ransac-iters N] [--threshold PX] "
+    "--dataset DIR --oracle|--model MODEL [--ransac-sweep] [--scene N] [--noise PX] [--outliers FRAC] "
+    "[--ransac-iters N] [--threshold PX] "
     "[--min-visib 0.1] [--targets bop19|all] [--points decoded|exact] "
     "[--projection auto|spherical|cylindrical] [--centre auto|bbox|mean|centroid] [--layer area|outermost] "
     "[--images N] [--seed S] [--json FILE] [--csv FILE] [--device D]",
-    "Pose accuracy per object (ADD(-S)-0.1d, median errors) on a BOP dataset; --model comes with the "
-    "detector. --threshold (RANSAC inlier reprojection error) defaults to max(1 px, --noise); "
+    "Pose accuracy per object (ADD(-S)-0.1d, median errors) on a BOP dataset, from ground-truth "
+    "correspondences (--oracle) or the trained detector (--model; "
+    "--ransac-sweep: ADD and PnP time for 5 .. 500 iterations). --threshold (RANSAC inlier reprojection "
+    "error) defaults to max(1 px, --noise); "
     "--projection/--centre/--layer choose the correspondence model (default auto: per object the variant "
     "whose table leaves the least surface area on other layers; layered cells keep the largest layer)",
     [](const cli::Args& a) {
-      a.allow_only({"dataset", "oracle", "model", "scene", "noise", "outliers", "ransac-iters", "threshold",
-                    "min-visib", "targets", "points", "projection", "centre", "layer", "images", "seed",
-                    "json", "csv", "device"});
+      a.allow_only({"dataset", "oracle",   "model",        "ransac-sweep", "scene",
+                    "noise",   "outliers", "ransac-iters", "threshold",    "min-visib",
+                    "targets", "points",   "projection",   "centre",       "layer",
+                    "images",  "seed",     "json",         "csv",          "device"});
       const std::string dataset = a.required("dataset");
       const pose::OracleOptions options = eval_options(a);
       render::EvalSelection sel;
@@ -145,7 +186,7 @@ DPOD_COMMAND(
       const auto eval_models = render::load_eval_models(dataset, obj_ids);
 
       vk::Device dev(a.str("device"));
-      Source source = make_source(a, dev, dataset);
+      Source source = make_source(a, dev, dataset, options.ransac);
       std::vector<pose::OracleInstance> instances;
       const auto t0 = std::chrono::steady_clock::now();
       for (size_t k = 0; k < images.size(); ++k) {
@@ -167,10 +208,34 @@ DPOD_COMMAND(
       std::printf("RANSAC: threshold %.2f px%s, %d iterations; noise %.2f px, outliers %.2f\n",
                   options.ransac.threshold_px, a.has("threshold") ? "" : " (default: max(1 px, --noise))",
                   options.ransac.iterations, options.noise_px, options.outlier_fraction);
-      for (int id : obj_ids)
-        if (const render::CorrespondenceModel* cm = source.models->correspondence(id))
-          std::printf("obj %2d: %s\n", id, cm->describe().c_str());
+      if (source.models)
+        for (int id : obj_ids)
+          if (const render::CorrespondenceModel* cm = source.models->correspondence(id))
+            std::printf("obj %2d: %s\n", id, cm->describe().c_str());
       std::fputs(pose::format_oracle_table(report).c_str(), stdout);
+      nlohmann::json sweep = nlohmann::json::array();
+      if (source.detector) {
+        const render::StageTimes& t = *source.times;
+        const double n = double(images.size());
+        std::printf(
+            "detector, mean per image: upload %.1f ms, network %.1f ms, decode %.1f ms, PnP %.1f ms "
+            "(all regions), total %.1f ms\n",
+            t.upload / n, t.network / n, t.decode / n, t.pnp / n, t.total() / n);
+      }
+      if (a.has("ransac-sweep")) {
+        std::printf("RANSAC sweep (same correspondences):\n%10s %9s %9s %12s\n", "iterations", "ADD(-S)",
+                    "found", "PnP ms/inst");
+        for (int iters : {5, 25, 50, 100, 150, 250, 500}) {
+          pose::OracleOptions o = options;
+          o.ransac.iterations = iters;
+          const pose::OracleReport r = pose::run_oracle_eval(instances, eval_models, o);
+          std::printf("%10d %8.1f%% %9d %12.2f\n", iters, r.all.correct_percent, r.all.found, r.all.mean_ms);
+          sweep.push_back({{"iterations", iters},
+                           {"correct_percent", r.all.correct_percent},
+                           {"found", r.all.found},
+                           {"mean_ms", r.all.mean_ms}});
+        }
+      }
       if (!json_path.empty()) {
         nlohmann::json j = pose::oracle_report_json(report, true);
         j["dataset"] = dataset;
@@ -179,6 +244,15 @@ DPOD_COMMAND(
         j["targets"] = sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all";
         j["min_visib"] = sel.min_visib;
         j["source"] = source.description;
+        if (a.has("ransac-sweep")) j["ransac_sweep"] = sweep;
+        if (source.detector) {
+          const render::StageTimes& t = *source.times;
+          const double n = double(images.size());
+          j["detector_ms_per_image"] = {{"upload", t.upload / n},
+                                        {"network", t.network / n},
+                                        {"decode", t.decode / n},
+                                        {"pnp", t.pnp / n}};
+        }
         write_text(json_path, j.dump(2) + "\n");
         std::printf("wrote %s\n", json_path.c_str());
       }

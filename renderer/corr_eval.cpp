@@ -211,6 +211,30 @@ SynthConfig training_synth_config(const DetectorModel& model) {
   return sc;
 }
 
+void image_to_chw(const cv::Mat& bgr, int W, int H, std::vector<float>& chw) {
+  if (bgr.empty() || bgr.type() != CV_8UC3)
+    throw std::invalid_argument("image_to_chw: expects a CV_8UC3 image");
+  const double sx = double(W) / bgr.cols, sy = double(H) / bgr.rows;
+  cv::Mat small;
+  if (bgr.cols == W && bgr.rows == H)
+    small = bgr;
+  else
+    cv::resize(bgr, small, cv::Size(W, H), 0, 0, sx < 1 && sy < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
+  chw.resize(size_t(3) * H * W);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const cv::Vec3b p = small.at<cv::Vec3b>(y, x);
+      for (int c = 0; c < 3; ++c) chw[(size_t(c) * H + y) * W + x] = p[2 - c] / 255.f;  // BGR -> RGB
+    }
+}
+
+Eigen::Matrix3d scale_intrinsics(const Eigen::Matrix3d& K0, double sx, double sy) {
+  Eigen::Matrix3d K = K0;
+  K(0, 0) *= sx, K(0, 1) *= sx, K(1, 1) *= sy;
+  K(0, 2) = (K(0, 2) + 0.5) * sx - 0.5, K(1, 2) = (K(1, 2) + 0.5) * sy - 0.5;
+  return K;
+}
+
 namespace {
 void check_objects(const DetectorModel& model) {
   if (model.objects.empty()) throw std::runtime_error("eval-corr: the model has no objects");
@@ -266,20 +290,10 @@ CorrReport eval_corr_bop(vk::Device& device, Renderer& renderer, const DetectorM
     const EvalImage& im = images[n];
     cv::Mat bgr = cv::imread(im.rgb_path, cv::IMREAD_COLOR);
     if (bgr.empty()) throw std::runtime_error("cannot read image " + im.rgb_path);
-    const double sx = double(W) / bgr.cols, sy = double(H) / bgr.rows;
-    cv::Mat small;
-    cv::resize(bgr, small, cv::Size(W, H), 0, 0, sx < 1 && sy < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
-    for (int y = 0; y < H; ++y)
-      for (int x = 0; x < W; ++x) {
-        const cv::Vec3b p = small.at<cv::Vec3b>(y, x);
-        for (int c = 0; c < 3; ++c) chw[(size_t(c) * H + y) * W + x] = p[2 - c] / 255.f;  // BGR -> RGB
-      }
+    image_to_chw(bgr, W, H, chw);
     input.upload(chw);
     const auto pred = predictor.predict(input);
-    // cv::resize maps pixel centres x' = (x + 0.5) s - 0.5: scale K alike.
-    Eigen::Matrix3d K = im.K;
-    K(0, 0) *= sx, K(0, 1) *= sx, K(1, 1) *= sy;
-    K(0, 2) = (K(0, 2) + 0.5) * sx - 0.5, K(1, 2) = (K(1, 2) + 0.5) * sy - 0.5;
+    const Eigen::Matrix3d K = scale_intrinsics(im.K, double(W) / bgr.cols, double(H) / bgr.rows);
     std::vector<Object> objs;
     std::vector<GtInstance> inst;
     for (size_t k = 0; k < im.gts.size(); ++k) {

@@ -101,6 +101,12 @@ class HeadPredictor {
 
 using CorrProgress = std::function<void(size_t done, size_t total, const std::string& what)>;
 
+// One BGR (CV_8UC3) image as the network's input: resized to width x height (INTER_AREA when shrinking in
+// both directions, else INTER_LINEAR), RGB in [0, 1], planar (C x H x W) into `chw`.
+void image_to_chw(const cv::Mat& bgr, int width, int height, std::vector<float>& chw);
+// The intrinsics of an image resized by (sx, sy): cv::resize maps pixel centres x' = (x + 0.5) s - 0.5.
+Eigen::Matrix3d scale_intrinsics(const Eigen::Matrix3d& K, double sx, double sy);
+
 // The generator settings of the model's training (metadata "training": size, objects_per_image,
 // backgrounds); throws when the model has none.
 SynthConfig training_synth_config(const DetectorModel& model);

@@ -1,0 +1,231 @@
+// dpod detect: the trained detector on images (renderer/detector.h): network forward on the device, argmax
+// of the heads, decoding into instances and RANSAC-PnP. Prints per image and instance the pose (BOP
+// convention: model to camera, mm) and the confidence (RANSAC inlier ratio), and the stage times. --json
+// writes the same; --out writes per image an overlay (projected 3D boxes: detections blue, ground truth
+// green when a BOP scene_gt.json sits beside the image folder) next to the ID mask and the (u, v) maps.
+#include <algorithm>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "cli.h"
+#include "pose/bop_io.h"
+#include "renderer/detector.h"
+
+using namespace dpod;
+namespace fs = std::filesystem;
+
+namespace {
+
+bool is_image_name(const fs::path& p) {
+  std::string ext = p.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
+  return ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".bmp" || ext == ".tif" || ext == ".tiff";
+}
+
+std::vector<fs::path> list_images(const std::string& arg) {
+  if (!fs::exists(arg)) throw std::runtime_error("image not found: " + arg);
+  if (!fs::is_directory(arg)) {
+    if (!is_image_name(arg))
+      throw std::runtime_error(arg + ": not an image file (expects .png, .jpg, .bmp or .tif)");
+    return {fs::path(arg)};
+  }
+  std::vector<fs::path> out;
+  for (const auto& e : fs::directory_iterator(arg))
+    if (e.is_regular_file() && is_image_name(e.path())) out.push_back(e.path());
+  if (out.empty()) throw std::runtime_error(arg + ": no images (.png, .jpg, .bmp, .tif) in the folder");
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+// Any 8- or 16-bit grey, BGR or BGRA image as CV_8UC3.
+cv::Mat read_bgr(const fs::path& path) {
+  const cv::Mat m = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
+  if (m.empty())
+    throw std::runtime_error("cannot read image " + path.string() + " (corrupt or not an image)");
+  cv::Mat m8;
+  if (m.depth() == CV_8U)
+    m8 = m;
+  else if (m.depth() == CV_16U)
+    m.convertTo(m8, CV_8U, 1.0 / 257);
+  else
+    throw std::runtime_error(path.string() +
+                             ": unsupported pixel type (expects 8- or 16-bit colour or grey)");
+  cv::Mat bgr;
+  if (m8.channels() == 3)
+    bgr = m8;
+  else if (m8.channels() == 1)
+    cv::cvtColor(m8, bgr, cv::COLOR_GRAY2BGR);
+  else if (m8.channels() == 4)
+    cv::cvtColor(m8, bgr, cv::COLOR_BGRA2BGR);
+  else
+    throw std::runtime_error(path.string() + ": " + std::to_string(m8.channels()) +
+                             " channels (expects 1, 3 or 4)");
+  return bgr;
+}
+
+// BOP ground truth beside the image folder (SCENE/rgb/IM.png -> SCENE/scene_gt.json), by im_id; empty when
+// there is none.
+std::map<int, std::vector<pose::GtPose>> ground_truth_for(const fs::path& image) {
+  const fs::path gt = image.parent_path().parent_path() / "scene_gt.json";
+  if (!fs::is_regular_file(gt)) return {};
+  try {
+    return pose::read_scene_gt(gt.string());
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "detect: ignoring %s: %s\n", gt.string().c_str(), e.what());
+    return {};
+  }
+}
+
+int image_id(const fs::path& p) {
+  const std::string s = p.stem().string();
+  if (s.empty() || !std::all_of(s.begin(), s.end(), ::isdigit)) return -1;
+  return std::stoi(s);
+}
+
+nlohmann::json pose_json(const pose::Detection& d, const render::ModelObject* o) {
+  std::vector<double> R, t;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) R.push_back(d.R(r, c));
+  for (int r = 0; r < 3; ++r) t.push_back(d.t(r));
+  return {{"obj_id", d.obj_id},
+          {"class_id", d.class_id},
+          {"name", o ? o->name : ""},
+          {"cam_R_m2c", R},
+          {"cam_t_m2c", t},
+          {"confidence", d.confidence},
+          {"inliers", d.inliers},
+          {"correspondences", d.correspondences},
+          {"bbox", {d.bbox.x, d.bbox.y, d.bbox.width, d.bbox.height}},
+          {"pnp_ms", d.ms}};
+}
+
+cv::Mat overlay(const cv::Mat& bgr, const render::DetectionResult& r, const render::Detector& det,
+                const Eigen::Matrix3d& K, const std::vector<pose::GtPose>* gts) {
+  cv::Mat img = bgr.clone();
+  const auto& model = det.model();
+  auto corners = [&](int obj_id) -> std::vector<Eigen::Vector3f> {
+    for (const auto& o : model.objects)
+      if (o.obj_id == obj_id) return render::table_box_corners(o.table);
+    return {};
+  };
+  if (gts)
+    for (const auto& g : *gts) render::draw_box(img, corners(g.obj_id), g.R, g.t, K, cv::Scalar(0, 200, 0));
+  for (const auto& d : r.instances) {
+    render::draw_box(img, corners(d.pose.obj_id), d.pose.R, d.pose.t, K, cv::Scalar(255, 80, 0));
+    char label[64];
+    std::snprintf(label, sizeof label, "%d %.2f", d.pose.obj_id, d.pose.confidence);
+    cv::putText(img, label, d.pose.bbox.tl() + cv::Point(0, -3), cv::FONT_HERSHEY_SIMPLEX, 0.45,
+                cv::Scalar(255, 80, 0), 1, cv::LINE_AA);
+  }
+  const cv::Size s = bgr.size();
+  cv::Mat row;
+  cv::hconcat(std::vector<cv::Mat>{img, render::colour_classes(r.maps.cls, s),
+                                   render::class_map_image(r.maps.u, r.maps.cls, s),
+                                   render::class_map_image(r.maps.v, r.maps.cls, s)},
+              row);
+  return row;
+}
+
+int run_detect(const cli::Args& a) {
+  a.allow_only(
+      {"model", "image", "camera", "out", "json", "ransac-iters", "threshold", "min-region", "device"});
+  const std::string model_path = a.required("model"), image_arg = a.required("image");
+  const std::string camera_path = a.required("camera");
+  const std::string out_dir = a.str("out"), json_path = a.str("json");
+  if (a.has("out") && out_dir.empty()) throw cli::UsageError("--out expects a folder");
+  if (a.has("json") && json_path.empty()) throw cli::UsageError("--json expects a file name");
+  render::DetectorOptions opt;
+  opt.ransac.iterations = int(a.integer("ransac-iters", opt.ransac.iterations));
+  opt.ransac.threshold_px = a.number("threshold", opt.ransac.threshold_px);
+  opt.min_region_px = int(a.integer("min-region", opt.min_region_px));
+  if (opt.ransac.iterations < 1) throw cli::UsageError("--ransac-iters must be >= 1");
+  if (!(opt.ransac.threshold_px > 0)) throw cli::UsageError("--threshold must be > 0");
+  if (opt.min_region_px < 1) throw cli::UsageError("--min-region must be >= 1");
+
+  const std::vector<fs::path> images = list_images(image_arg);
+  if (!fs::is_regular_file(camera_path)) throw std::runtime_error("camera file not found: " + camera_path);
+  const pose::CameraInfo camera = pose::read_camera(camera_path);
+  const render::DetectorModel model = render::load_model_file(model_path);
+  if (!out_dir.empty()) fs::create_directories(out_dir);
+
+  vk::Device dev(a.str("device"));
+  render::Detector det(dev, model, opt);
+  std::printf("model %s: %zu objects, input %dx%d, heads %dx%d; RANSAC %d iterations, %.2f px\n",
+              model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(),
+              det.input_width() / det.stride(), det.input_height() / det.stride(), opt.ransac.iterations,
+              opt.ransac.threshold_px);
+  nlohmann::json out = {{"model", model_path}, {"camera", camera_path}, {"images", nlohmann::json::array()}};
+  render::StageTimes sum;
+  size_t detections = 0;
+  for (const fs::path& path : images) {
+    const cv::Mat bgr = read_bgr(path);
+    if (bgr.cols != camera.width || bgr.rows != camera.height)
+      throw std::runtime_error(path.string() + " is " + std::to_string(bgr.cols) + "x" +
+                               std::to_string(bgr.rows) + " but " + camera_path + " describes " +
+                               std::to_string(camera.width) + "x" + std::to_string(camera.height) +
+                               " images");
+    const render::DetectionResult r = det.detect(bgr, camera.K);
+    const auto& t = r.times;
+    sum.upload += t.upload, sum.network += t.network, sum.decode += t.decode, sum.pnp += t.pnp;
+    detections += r.instances.size();
+    std::printf(
+        "%s: %zu detections (%d regions); upload %.1f ms, network %.1f ms, decode %.1f ms, PnP %.1f ms\n",
+        path.string().c_str(), r.instances.size(), r.regions, t.upload, t.network, t.decode, t.pnp);
+    nlohmann::json ij = {
+        {"image", path.string()},
+        {"im_id", image_id(path)},
+        {"times_ms", {{"upload", t.upload}, {"network", t.network}, {"decode", t.decode}, {"pnp", t.pnp}}},
+        {"detections", nlohmann::json::array()}};
+    for (const auto& d : r.instances) {
+      const pose::Detection& p = d.pose;
+      const render::ModelObject* o = model.by_class(p.class_id);
+      std::printf(
+          "  obj %2d %-14.14s conf %.3f (%d/%d)  R [%.4f %.4f %.4f; %.4f %.4f %.4f; %.4f %.4f %.4f]  t [%.1f "
+          "%.1f %.1f]\n",
+          p.obj_id, o ? o->name.c_str() : "?", p.confidence, p.inliers, p.correspondences, p.R(0, 0),
+          p.R(0, 1), p.R(0, 2), p.R(1, 0), p.R(1, 1), p.R(1, 2), p.R(2, 0), p.R(2, 1), p.R(2, 2), p.t(0),
+          p.t(1), p.t(2));
+      ij["detections"].push_back(pose_json(p, o));
+    }
+    out["images"].push_back(ij);
+    if (!out_dir.empty()) {
+      const auto gt = ground_truth_for(path);
+      const auto it = gt.find(image_id(path));
+      const cv::Mat vis = overlay(bgr, r, det, camera.K, it == gt.end() ? nullptr : &it->second);
+      const fs::path file = fs::path(out_dir) / (path.stem().string() + "_detect.png");
+      if (!cv::imwrite(file.string(), vis)) throw std::runtime_error("cannot write " + file.string());
+    }
+  }
+  const double n = double(images.size());
+  std::printf(
+      "%zu images, %zu detections; mean per image: upload %.1f ms, network %.1f ms, decode %.1f ms, "
+      "PnP %.1f ms, total %.1f ms\n",
+      images.size(), detections, sum.upload / n, sum.network / n, sum.decode / n, sum.pnp / n,
+      sum.total() / n);
+  if (!out_dir.empty()) std::printf("wrote %zu overlays to %s\n", images.size(), out_dir.c_str());
+  if (!json_path.empty()) {
+    out["mean_times_ms"] = {{"upload", sum.upload / n},
+                            {"network", sum.network / n},
+                            {"decode", sum.decode / n},
+                            {"pnp", sum.pnp / n}};
+    std::ofstream f(json_path);
+    if (!(f << out.dump(2) << "\n") || !f.flush()) throw std::runtime_error("cannot write " + json_path);
+    std::printf("wrote %s\n", json_path.c_str());
+  }
+  return 0;
+}
+
+}  // namespace
+
+DPOD_COMMAND(
+    "detect",
+    "--model MODEL --image FILE|DIR --camera camera.json [--out DIR] [--json FILE] [--ransac-iters N] "
+    "[--threshold PX] [--min-region PX] [--device D]",
+    "Poses of the objects in images with a trained DPOD model (BOP convention, confidence = RANSAC "
+    "inlier ratio); --out writes overlays with the projected 3D boxes (blue; green: ground truth from "
+    "a scene_gt.json beside the image folder) next to the ID mask and the (u, v) maps",
+    run_detect);
