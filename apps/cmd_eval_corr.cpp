@@ -8,6 +8,7 @@
 #include <fstream>
 
 #include "cli.h"
+#include "renderer/detector.h"
 #include "renderer/bop_scene.h"
 #include "renderer/corr_eval.h"
 
@@ -20,16 +21,6 @@ namespace {
 // (seed, k), so neither the seed itself nor its neighbours are special; the offset only keeps the default
 // reproducible and visibly different).
 constexpr uint64_t kHeldOutOffset = 1000003;
-
-render::DetectorModel load_model_or_explain(const std::string& path) {
-  if (!fs::exists(path)) throw std::runtime_error("model file not found: " + path);
-  if (!fs::is_regular_file(path)) throw std::runtime_error("not a model file: " + path);
-  try {
-    return render::load_detector_model(path);
-  } catch (const std::exception& e) {
-    throw std::runtime_error("cannot load the DPOD model " + path + ": " + e.what());
-  }
-}
 
 // The generator objects, rebuilt from the CAD models the model was trained on; the rebuilt tables must be
 // the stored ones, or the (u, v) classes would mean other points.
@@ -69,7 +60,7 @@ int run_eval_corr(const cli::Args& a) {
   const std::string dataset = a.str("dataset");
   if (bop && !fs::is_directory(dataset)) throw std::runtime_error("dataset folder not found: " + dataset);
 
-  render::DetectorModel model = load_model_or_explain(model_path);
+  render::DetectorModel model = render::load_model_file(model_path);
   const auto [W, H] = render::training_input_size(model);
   const nlohmann::json& training = model.network.metadata["training"];
   const uint64_t train_seed = training.value("seed", uint64_t(1));
