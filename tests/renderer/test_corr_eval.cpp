@@ -10,6 +10,7 @@
 #include "renderer/corr_eval.h"
 #include "runtime/architectures.h"
 #include "test_meshes.h"
+#include "two_objects.h"
 
 namespace fs = std::filesystem;
 
@@ -18,38 +19,11 @@ namespace {
 
 using test::device;
 
-// An ellipsoid: the icosphere scaled per axis (so the two objects differ in shape).
-Mesh ellipsoid(float a, float b, float c) {
-  Mesh m = test::sphere(1.f, 3);
-  for (auto& p : m.positions) p = p.cwiseProduct(Eigen::Vector3f(a, b, c));
-  m.normals.clear();
-  return test::finish(m, "ellipsoid");
-}
-
-struct Fixture {
-  Renderer renderer{device()};
-  std::vector<CorrespondenceModel> cms;
-  std::vector<SynthObject> synth;
-  DetectorModel model;
-  SynthConfig config;
-  Fixture() {
-    cms.push_back(make_correspondence_model(test::sphere(40.f, 3), Projection::Spherical));
-    cms.push_back(make_correspondence_model(ellipsoid(55, 30, 25), Projection::Spherical));
-    for (size_t i = 0; i < cms.size(); ++i) {
-      ModelObject o;
-      o.class_id = int(i + 1), o.obj_id = int(i + 1), o.name = i ? "ellipsoid" : "sphere";
-      o.diameter = i ? 110 : 80;
-      o.table = cms[i].table;
-      model.objects.push_back(o);
-      synth.push_back(make_synth_object(renderer, cms[i], uint16_t(o.class_id)));
-    }
-    auto cfg = net::DpodNetConfig::from_preset("small", 2);
-    cfg.width = 96, cfg.height = 64, cfg.width_base = 4;
-    model.network = net::dpod_network(cfg, 3);
-    model.network.metadata["training"] = {{"size", {96, 64}}, {"seed", 1}, {"objects_per_image", 2}};
-    config = training_synth_config(model);
-    config.min_distance = 250, config.max_distance = 400;  // objects of a useful size at 96x64
-  }
+struct Fixture : test::TwoObjects {
+  Fixture()
+      : TwoObjects(
+            {{test::sphere(40.f, 3), 1, "sphere", 80}, {test::ellipsoid(55, 30, 25), 2, "ellipsoid", 110}},
+            96, 64) {}
 };
 
 TEST(CorrEval, TrainingSettingsGiveTheGeneratorConfig) {
@@ -152,7 +126,9 @@ TEST(CorrEval, MismatchedMapsAreRejected) {
   EXPECT_TRUE(std::isnan(acc.report().objects[0].iou));  // neither in the GT nor predicted
 }
 
-fs::path lmo() { return test::lmo_dir(); }
+fs::path lmo() {
+  return test::lmo_dir();
+}
 
 // The BOP path on two LM-O images with an untrained two-object model (obj 1 and 5; empty tables, so every
 // agreeing pixel counts as an invalid cell): shapes and instance counts.

@@ -11,43 +11,18 @@
 #include "renderer/detector.h"
 #include "runtime/architectures.h"
 #include "test_meshes.h"
+#include "two_objects.h"
 
 namespace dpod::render {
 namespace {
 
 using test::device;
 
-Mesh ellipsoid(float a, float b, float c) {
-  Mesh m = test::sphere(1.f, 3);
-  for (auto& p : m.positions) p = p.cwiseProduct(Eigen::Vector3f(a, b, c));
-  m.normals.clear();
-  return test::finish(m, "ellipsoid");
-}
-
-struct Fixture {
-  Renderer renderer{device()};
-  std::vector<CorrespondenceModel> cms;
-  std::vector<SynthObject> synth;
-  DetectorModel model;
-  SynthConfig config;
-  Fixture() {
-    cms.push_back(make_correspondence_model(ellipsoid(40, 35, 30), Projection::Spherical));
-    cms.push_back(make_correspondence_model(ellipsoid(55, 30, 25), Projection::Spherical));
-    for (size_t i = 0; i < cms.size(); ++i) {
-      ModelObject o;
-      o.class_id = int(i + 1), o.obj_id = int(i) * 4 + 1, o.name = i ? "long" : "round";  // obj 1 and 5
-      o.diameter = i ? 110 : 80;
-      o.table = cms[i].table;
-      model.objects.push_back(o);
-      synth.push_back(make_synth_object(renderer, cms[i], uint16_t(o.class_id)));
-    }
-    auto cfg = net::DpodNetConfig::from_preset("small", 2);
-    cfg.width = 192, cfg.height = 128, cfg.width_base = 4;
-    model.network = net::dpod_network(cfg, 3);
-    model.network.metadata["training"] = {{"size", {192, 128}}, {"seed", 1}, {"objects_per_image", 2}};
-    config = training_synth_config(model);
-    config.min_distance = 250, config.max_distance = 400;
-  }
+struct Fixture : test::TwoObjects {
+  Fixture()
+      : TwoObjects(
+            {{test::ellipsoid(40, 35, 30), 1, "round", 80}, {test::ellipsoid(55, 30, 25), 5, "long", 110}},
+            192, 128) {}
 };
 
 // The first image of a batch as 8-bit BGR.
