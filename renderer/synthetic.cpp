@@ -143,6 +143,7 @@ SynthImageInfo SyntheticGenerator::sample_image() {
   const Eigen::Matrix3d K = camera_.K();
   const double f = std::max(K(0, 0), K(1, 1)), W = c.width, H = c.height;
   const double z_min = std::sin(std::clamp<double>(c.min_elevation_deg, 0, 90) * kPi / 180);
+  std::vector<std::pair<Eigen::Vector2d, double>> placed;  // image centre and radius (px) so far
   for (int i = 0; i < count; ++i) {
     const SynthObject& o = objects_[order[i]];
     // Uniform on the spherical cap z >= z_min: z uniform (Archimedes), azimuth uniform.
@@ -153,7 +154,15 @@ SynthImageInfo SyntheticGenerator::sample_image() {
     // Keep the bounding sphere's image inside the frame; centre objects too large for it.
     const double r_px = f * o.radius / distance;
     const double mx = std::min(r_px, W / 2), my = std::min(r_px, H / 2);
-    const Eigen::Vector2d pixel(uniform(mx, W - mx), uniform(my, H - my));
+    Eigen::Vector2d pixel(uniform(mx, W - mx), uniform(my, H - my));
+    auto crowded = [&] {
+      for (size_t j = 0; j < placed.size(); ++j)
+        if ((pixel - placed[j].first).norm() < c.min_separation * (r_px + placed[j].second)) return true;
+      return false;
+    };
+    for (int attempt = 1; c.min_separation > 0 && attempt < 64 && crowded(); ++attempt)
+      pixel = Eigen::Vector2d(uniform(mx, W - mx), uniform(my, H - my));
+    placed.emplace_back(pixel, r_px);
     const Pose p = viewpoint_pose(o.centre.cast<double>(), dir, distance, inplane, pixel, K);
     info.instances.push_back({order[i], o.class_id, p.R, p.t});
   }

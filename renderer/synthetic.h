@@ -44,8 +44,12 @@ struct SynthConfig {
   float min_distance = 450, max_distance = 1100;  // mm, camera to object centre
   float min_inplane_deg = -30, max_inplane_deg = 30;  // rotation about the optical axis
   float min_elevation_deg = 0;                        // 0 = whole upper hemisphere, 90 = top only
-  std::string backgrounds;                            // folder of images; empty = procedural
-  int background_shapes = 40;                         // procedural: shapes per background (<= 64)
+  // Clutter without burying objects (the demo's scenes): object centres at least this fraction of the sum
+  // of their projected bounding radii apart, by rejection (up to 64 tries each, then the last try stands).
+  // 0 = independent positions, any occlusion (training).
+  float min_separation = 0;
+  std::string backgrounds;     // folder of images; empty = procedural
+  int background_shapes = 40;  // procedural: shapes per background (<= 64)
   // Lighting: 1..max_lights point lights at 1-3 m around the scene, colours near white.
   int max_lights = 3;
   float min_ambient = 0.1f, max_ambient = 0.5f;
