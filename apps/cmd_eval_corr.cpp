@@ -8,9 +8,9 @@
 #include <fstream>
 
 #include "cli.h"
-#include "renderer/detector.h"
 #include "renderer/bop_scene.h"
 #include "renderer/corr_eval.h"
+#include "renderer/detector.h"
 
 using namespace dpod;
 namespace fs = std::filesystem;
@@ -21,23 +21,6 @@ namespace {
 // (seed, k), so neither the seed itself nor its neighbours are special; the offset only keeps the default
 // reproducible and visibly different).
 constexpr uint64_t kHeldOutOffset = 1000003;
-
-// The generator objects, rebuilt from the CAD models the model was trained on; the rebuilt tables must be
-// the stored ones, or the (u, v) classes would mean other points.
-std::vector<render::SynthObject> synth_objects(render::Renderer& renderer, const render::DetectorModel& m) {
-  std::vector<render::SynthObject> out;
-  for (const auto& o : m.objects) {
-    if (o.source.empty() || !fs::exists(o.source))
-      throw std::runtime_error("object " + o.name + ": its CAD model '" + o.source +
-                               "' (recorded at training) is missing; --synthetic needs it");
-    const auto cm = render::make_correspondence_model(render::load_model(o.source), o.projection);
-    if (cm.table.valid != o.table.valid)
-      throw std::runtime_error("object " + o.name + ": " + o.source +
-                               " no longer gives the model's correspondence table (file changed?)");
-    out.push_back(render::make_synth_object(renderer, cm, uint16_t(o.class_id)));
-  }
-  return out;
-}
 
 void write_text(const std::string& path, const std::string& text) {
   std::ofstream f(path);
@@ -100,7 +83,7 @@ int run_eval_corr(const cli::Args& a) {
   render::CorrReport report;
   std::string source;
   if (synthetic) {
-    const auto objects = synth_objects(renderer, model);
+    const auto objects = render::synth_objects_of(renderer, model);
     report = render::eval_corr_synthetic(dev, renderer, model, objects, render::training_synth_config(model),
                                          int(n_synth), seed, progress, int(a.integer("batch", 4)));
     source = "synthetic, " + std::to_string(n_synth) + " images, seed " + std::to_string(seed) +

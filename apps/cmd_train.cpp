@@ -5,12 +5,13 @@
 #include <atomic>
 #include <chrono>
 #include <csignal>
-#include <cstdlib>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 
 #include "cli.h"
 #include "pose/bop_io.h"
+#include "renderer/corr_eval.h"
 #include "renderer/detector_model.h"
 #include "renderer/synthetic.h"
 #include "runtime/architectures.h"
@@ -22,7 +23,9 @@ namespace fs = std::filesystem;
 namespace {
 
 std::atomic<bool> g_stop{false};
-void on_signal(int) { g_stop = true; }
+void on_signal(int) {
+  g_stop = true;
+}
 
 uint64_t step_seed(uint64_t seed, int64_t step) {
   uint64_t z = seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(step) + 0x632BE59BD9B4E019ull;
@@ -45,17 +48,29 @@ std::pair<int, int> parse_size(const std::string& s) {
   return {w, h};
 }
 
+// "MIN:MAX" in mm, 0 < MIN < MAX.
+std::pair<double, double> parse_range(const std::string& s) {
+  double lo = 0, hi = 0;
+  if (std::sscanf(s.c_str(), "%lf:%lf", &lo, &hi) != 2 || !(lo > 0) || !(hi > lo))
+    throw cli::UsageError("--distance expects MIN:MAX in mm with 0 < MIN < MAX (e.g. 450:1100), got '" + s +
+                          "'");
+  return {lo, hi};
+}
+
 // Builds the objects (correspondence models and tables) from the CAD models.
-std::vector<render::ModelObject> build_objects(const std::string& models, const render::CorrespondenceOptions& co,
+std::vector<render::ModelObject> build_objects(const std::string& models,
+                                               const render::CorrespondenceOptions& co,
                                                std::vector<render::CorrespondenceModel>& cms) {
   auto sources = render::list_model_sources(models);
   std::map<int, pose::ModelInfo> info;
-  fs::path info_path = (fs::is_directory(models) ? fs::path(models) : fs::path(sources[0].path).parent_path()) /
-                       "models_info.json";
+  fs::path info_path =
+      (fs::is_directory(models) ? fs::path(models) : fs::path(sources[0].path).parent_path()) /
+      "models_info.json";
   if (fs::exists(info_path)) info = pose::read_models_info(info_path.string());
   std::vector<render::ModelObject> objs;
   for (size_t i = 0; i < sources.size(); ++i) {
-    std::printf("\rpreparing correspondence models %zu/%zu: %s   ", i + 1, sources.size(), sources[i].name.c_str());
+    std::printf("\rpreparing correspondence models %zu/%zu: %s   ", i + 1, sources.size(),
+                sources[i].name.c_str());
     std::fflush(stdout);
     render::Mesh mesh = render::load_model(sources[i].path);
     cms.push_back(render::make_correspondence_model(mesh, co));
@@ -80,7 +95,7 @@ std::vector<render::ModelObject> build_objects(const std::string& models, const 
 
 int run_train(const cli::Args& a) {
   a.allow_only({"models", "out", "preset", "backgrounds", "steps", "batch", "seed", "resume", "size", "lr",
-                "checkpoint-minutes", "device", "projection", "objects-per-image", "width"});
+                "checkpoint-minutes", "device", "projection", "objects-per-image", "width", "distance"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -104,15 +119,26 @@ int run_train(const cli::Args& a) {
     if (a.has("seed") && training.value("seed", 0ull) != seed)
       throw std::runtime_error("--seed differs from the checkpoint's (" + training["seed"].dump() + ")");
     seed = training.value("seed", 1ull);
+    if (a.has("lr")) {  // a deliberate change of schedule, recorded with the step it took effect
+      training["lr_changes"].push_back(
+          {{"step", start}, {"from", training.value("lr", 3e-4)}, {"to", a.number("lr", 3e-4)}});
+      training["lr"] = a.number("lr", 3e-4);
+    }
+    if (a.has("distance") || a.has("size") || a.has("preset") || a.has("batch"))
+      throw cli::UsageError(
+          "--distance, --size, --preset and --batch are fixed by the checkpoint on --resume");
     // The same (deterministic) construction as the first run, so the renders match the stored tables.
     render::CorrespondenceOptions co;
     co.projection = render::parse_projection(training.value("projection", std::string("auto")));
-    for (const auto& o : model.objects) cms.push_back(render::make_correspondence_model(render::load_model(o.source), co));
+    for (const auto& o : model.objects)
+      cms.push_back(render::make_correspondence_model(render::load_model(o.source), co));
     std::printf("resuming %s at step %lld\n", ckpt_path.c_str(), static_cast<long long>(start));
   } else {
     auto [w, h] = parse_size(a.str("size", "320x240"));  // options first: fail before the slow part
+    const auto [dmin, dmax] = parse_range(a.str("distance", "450:1100"));
     const std::string preset = a.str("preset", "small");
-    if (preset != "small" && preset != "paper") throw cli::UsageError("--preset is small or paper, got '" + preset + "'");
+    if (preset != "small" && preset != "paper")
+      throw cli::UsageError("--preset is small or paper, got '" + preset + "'");
     render::CorrespondenceOptions co;
     co.projection = render::parse_projection(a.str("projection", "auto"));
     model.objects = build_objects(a.required("models"), co, cms);
@@ -120,9 +146,15 @@ int run_train(const cli::Args& a) {
     cfg.width = w, cfg.height = h;
     cfg.width_base = static_cast<int>(a.integer("width", 0));
     model.network = net::dpod_network(cfg, static_cast<uint32_t>(seed));
-    training = {{"seed", seed}, {"batch", batch}, {"preset", cfg.preset}, {"size", {w, h}},
-                {"lr", a.number("lr", 3e-4)}, {"backgrounds", a.str("backgrounds")},
-                {"objects_per_image", a.integer("objects-per-image", 4)}, {"projection", a.str("projection", "auto")},
+    training = {{"seed", seed},
+                {"batch", batch},
+                {"preset", cfg.preset},
+                {"size", {w, h}},
+                {"lr", a.number("lr", 3e-4)},
+                {"backgrounds", a.str("backgrounds")},
+                {"objects_per_image", a.integer("objects-per-image", 4)},
+                {"projection", a.str("projection", "auto")},
+                {"distance", {dmin, dmax}},
                 {"step", 0}};
   }
   training["steps"] = steps;
@@ -131,11 +163,10 @@ int run_train(const cli::Args& a) {
 
   std::vector<render::SynthObject> synth;
   for (size_t i = 0; i < cms.size(); ++i)
-    synth.push_back(render::make_synth_object(renderer, cms[i], static_cast<uint16_t>(model.objects[i].class_id)));
-  render::SynthConfig sc;
-  sc.width = W, sc.height = H;
-  sc.backgrounds = training.value("backgrounds", std::string());
-  sc.max_objects = std::min<int>(training.value("objects_per_image", 4), static_cast<int>(synth.size()));
+    synth.push_back(
+        render::make_synth_object(renderer, cms[i], static_cast<uint16_t>(model.objects[i].class_id)));
+  model.network.metadata["training"] = training;
+  const render::SynthConfig sc = render::training_synth_config(model);  // the one eval-corr and demo use
 
   vk::ops::AdamParams adam;
   adam.lr = training.value("lr", 3e-4f);
@@ -146,8 +177,8 @@ int run_train(const cli::Args& a) {
   vk::Tensor image(dev, {B, 3, H, W}), mask(dev, {B, 1, H, W}), u(dev, {B, 1, H, W}), v(dev, {B, 1, H, W});
   trainer.bind(image, mask, u, v);
   std::printf("%s: %zu objects, preset %s, %dx%d, batch %d, %zu parameters, device %s\n", out.c_str(),
-              model.objects.size(), training["preset"].get<std::string>().c_str(), W, H, B, trainer.parameter_count(),
-              dev.info().name.c_str());
+              model.objects.size(), training["preset"].get<std::string>().c_str(), W, H, B,
+              trainer.parameter_count(), dev.info().name.c_str());
 
   auto save = [&](int64_t step, bool final_model) {
     training["step"] = step;
@@ -187,7 +218,9 @@ int run_train(const cli::Args& a) {
       std::printf("\n");
       for (const auto& [name, ms] : trainer.profile()) std::printf("  %-28s %9.2f ms\n", name.c_str(), ms);
     }
-    if (!std::isfinite(l.total)) throw std::runtime_error("the loss became " + std::to_string(l.total) + " at step " + std::to_string(step));
+    if (!std::isfinite(l.total))
+      throw std::runtime_error("the loss became " + std::to_string(l.total) + " at step " +
+                               std::to_string(step));
     data_s += std::chrono::duration<double>(tb - ta).count();
     step_s += std::chrono::duration<double>(tc - tb).count();
     const float k = step == start ? 1.0f : 0.05f;
@@ -196,8 +229,9 @@ int run_train(const cli::Args& a) {
     const double elapsed = std::chrono::duration<double>(tc - t0).count();
     const double per_step = elapsed / static_cast<double>(step + 1 - start);
     std::printf("\rstep %lld/%lld  loss %.3f (mask %.3f u %.3f v %.3f)  %.2f img/s (data %.0f%%)  left %s   ",
-                static_cast<long long>(step + 1), static_cast<long long>(steps), ema.total, ema.mask, ema.u, ema.v,
-                B / per_step, 100.0 * data_s / (data_s + step_s), hms(per_step * (steps - step - 1)).c_str());
+                static_cast<long long>(step + 1), static_cast<long long>(steps), ema.total, ema.mask, ema.u,
+                ema.v, B / per_step, 100.0 * data_s / (data_s + step_s),
+                hms(per_step * (steps - step - 1)).c_str());
     std::fflush(stdout);
     if (std::chrono::duration<double>(tc - last_ckpt).count() > ckpt_minutes * 60) {
       save(step + 1, false);
@@ -207,8 +241,8 @@ int run_train(const cli::Args& a) {
   std::printf("\n");
   save(step, step >= steps);
   if (g_stop) {
-    std::printf("interrupted at step %lld: checkpoint %s (continue with --resume)\n", static_cast<long long>(step),
-                ckpt_path.c_str());
+    std::printf("interrupted at step %lld: checkpoint %s (continue with --resume)\n",
+                static_cast<long long>(step), ckpt_path.c_str());
     return 130;
   }
   std::printf("done: %s (checkpoint %s)\n", out.c_str(), ckpt_path.c_str());
@@ -217,7 +251,9 @@ int run_train(const cli::Args& a) {
 
 }  // namespace
 
-DPOD_COMMAND("train",
-             "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
-             "[--seed S] [--size WxH] [--lr LR] [--resume] [--checkpoint-minutes M] [--projection auto|spherical|cylindrical] [--device D]",
-             "Train the DPOD correspondence network on synthetic renders of the models", run_train);
+DPOD_COMMAND(
+    "train",
+    "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
+    "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--resume] [--checkpoint-minutes M] "
+    "[--projection auto|spherical|cylindrical] [--device D]",
+    "Train the DPOD correspondence network on synthetic renders of the models", run_train);

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <limits>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -208,7 +209,32 @@ SynthConfig training_synth_config(const DetectorModel& model) {
   sc.width = w, sc.height = h;
   sc.backgrounds = t.value("backgrounds", std::string());
   sc.max_objects = std::min<int>(t.value("objects_per_image", 4), int(model.objects.size()));
+  if (t.contains("distance")) {  // older models: the generator's default range
+    sc.min_distance = t["distance"][0].get<float>();
+    sc.max_distance = t["distance"][1].get<float>();
+  }
   return sc;
+}
+
+std::vector<SynthObject> synth_objects_of(Renderer& renderer, const DetectorModel& model,
+                                          const std::string& objects_dir,
+                                          std::vector<CorrespondenceModel>* models) {
+  std::vector<SynthObject> out;
+  for (const auto& o : model.objects) {
+    std::string path = o.source;
+    if (!objects_dir.empty())
+      path = (std::filesystem::path(objects_dir) / std::filesystem::path(o.source).filename()).string();
+    if (o.source.empty() || !std::filesystem::exists(path))
+      throw std::runtime_error("object " + o.name + ": its CAD model '" + path +
+                               "' (recorded at training: '" + o.source + "') is missing");
+    auto cm = make_correspondence_model(load_model(path), o.projection);
+    if (cm.table.valid != o.table.valid)
+      throw std::runtime_error("object " + o.name + ": " + path +
+                               " no longer gives the model's correspondence table (file changed?)");
+    out.push_back(make_synth_object(renderer, cm, uint16_t(o.class_id)));
+    if (models) models->push_back(std::move(cm));
+  }
+  return out;
 }
 
 void image_to_chw(const cv::Mat& bgr, int W, int H, std::vector<float>& chw) {

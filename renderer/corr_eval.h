@@ -110,6 +110,13 @@ Eigen::Matrix3d scale_intrinsics(const Eigen::Matrix3d& K, double sx, double sy)
 // The generator settings of the model's training (metadata "training": size, objects_per_image,
 // backgrounds); throws when the model has none.
 SynthConfig training_synth_config(const DetectorModel& model);
+// The generator objects, rebuilt from the CAD models the model was trained on (ModelObject::source; with
+// `objects_dir`, the file of the same name in that folder: a model shipped beside its objects, as the
+// demo's). The rebuilt tables must be the stored ones, or the (u, v) classes would mean other points; the
+// correspondence models go to `models` when given.
+std::vector<SynthObject> synth_objects_of(Renderer& renderer, const DetectorModel& model,
+                                          const std::string& objects_dir = "",
+                                          std::vector<CorrespondenceModel>* models = nullptr);
 // The input size the network was trained at (metadata "training" size).
 std::pair<int, int> training_input_size(const DetectorModel& model);
 
