@@ -3,3 +3,4 @@ file(GLOB DPOD_COMMAND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cmd
 add_executable(dpod main.cpp ${DPOD_COMMAND_SOURCES})
 target_link_libraries(dpod PRIVATE dpod_runtime dpod_pose dpod_renderer)
 set_target_properties(dpod PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+target_compile_definitions(dpod PRIVATE DPOD_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

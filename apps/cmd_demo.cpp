@@ -1,16 +1,136 @@
-// dpod demo: the main job (a bundled model detecting bundled, procedurally built objects in rendered scenes)
-// is not built yet: it needs a model trained on those objects (issue 6). Until then the command says so
-// and points at what runs today, instead of an "unknown command".
+// dpod demo, the main job: the bundled model (assets/demo.dpod, trained with `dpod train` on the bundled,
+// procedurally built objects in assets/objects; assets/README.md has the command) finds those objects in
+// rendered, cluttered scenes whose poses are known, and the table says how close each pose is: ADD (mm),
+// correct at 10% of the diameter, confidence, and the time of every stage. demo.png shows the first scenes
+// (detections blue, ground truth green, then the ID mask and the u, v maps).
+//
+// The scenes: apps/demo_scenes.h.
+#include <algorithm>
+#include <chrono>
 #include <cstdio>
+#include <filesystem>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "cli.h"
+#include "demo_scenes.h"
+#include "pose/metrics.h"
+#include "renderer/corr_eval.h"
+#include "renderer/detector.h"
+#include "renderer/synthetic.h"
 
-DPOD_COMMAND("demo", "[--scenes N] [--seed S]", "Detect bundled objects in rendered scenes (not available yet)",
-             [](const dpod::cli::Args&) {
-               std::fprintf(stderr,
-                            "dpod demo: not available yet: it needs a bundled model trained on bundled objects "
-                            "(issue 6).\nWhat runs today, with LM-O beside the repository:\n"
-                            "  ./build/dpod eval --dataset ../shared/datasets/lmo --oracle\n"
-                            "  ./build/dpod bench ops\n");
-               return 1;
-             });
+using namespace dpod;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Row {
+  int scene = 0, obj_id = 0;
+  std::string name;
+  double add = -1, threshold = 0, confidence = 0;  // add < 0: not detected
+  bool correct = false;
+};
+
+int run_demo(const cli::Args& a) {
+  a.allow_only({"scenes", "seed", "out", "model", "objects", "device", "ransac-iters", "threshold", "quiet"});
+  const long scenes = a.integer("scenes", 5);
+  if (scenes < 1 || scenes > 10000) throw cli::UsageError("--scenes expects 1..10000");
+  const fs::path assets = a.has("model") ? fs::path() : demo::find_assets();
+  const std::string model_path = a.has("model") ? a.str("model") : (assets / "demo.dpod").string();
+  const std::string objects_dir =
+      a.has("objects") ? a.str("objects") : (a.has("model") ? std::string() : (assets / "objects").string());
+  const std::string out_png = a.str("out", "demo.png");
+
+  const render::DetectorModel model = render::load_model_file(model_path);
+  const uint64_t train_seed = model.network.metadata["training"].value("seed", 1ull);
+  const uint64_t seed = a.has("seed") ? uint64_t(a.integer("seed", 0)) : train_seed + demo::kSeedOffset;
+  if (seed == train_seed) throw cli::UsageError("--seed is the model's training seed; take another");
+
+  vk::Device dev(a.str("device"));
+  demo::SceneSource source(dev, model, objects_dir, seed);
+  render::DetectorOptions opt;
+  opt.ransac.iterations = int(a.integer("ransac-iters", opt.ransac.iterations));
+  opt.ransac.threshold_px = a.number("threshold", 2.0);  // input pixels; a head pixel is 2
+  if (opt.ransac.iterations < 1 || !(opt.ransac.threshold_px > 0))
+    throw cli::UsageError("--ransac-iters >= 1 and --threshold > 0");
+  render::Detector det(dev, model, opt);
+  std::printf("dpod demo: model %s (%zu objects, input %dx%d), %ld scenes, seed %llu, device %s\n",
+              model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(), scenes,
+              static_cast<unsigned long long>(seed), dev.info().name.c_str());
+
+  const bool quiet = a.has("quiet");
+  if (!quiet)
+    std::printf("%-5s  %-14s  %9s  %9s  %-7s  %5s\n", "scene", "object", "ADD mm", "0.1d mm", "correct",
+                "conf");
+  std::vector<Row> rows;
+  render::StageTimes sum;
+  double render_ms = 0;
+  std::vector<cv::Mat> panels;
+  for (long s = 0; s < scenes; ++s) {
+    const demo::Scene scene = source.next();
+    const cv::Mat& bgr = scene.bgr;
+    const Eigen::Matrix3d& K = scene.K;
+    render_ms += scene.render_ms;
+    const render::DetectionResult r = det.detect(bgr, K);
+    sum.upload += r.times.upload, sum.network += r.times.network, sum.decode += r.times.decode;
+    sum.pnp += r.times.pnp;
+    std::vector<pose::GtPose> gts;
+    for (const auto& inst : scene.instances) {
+      const render::ModelObject& o = model.objects[size_t(inst.object)];
+      gts.push_back({o.obj_id, inst.R, inst.t});
+      Row row{int(s), o.obj_id, o.name};
+      row.threshold = 0.1 * o.diameter;
+      if (const render::DetectedInstance* d = r.best(o.obj_id)) {
+        const auto& pts = source.object_model(inst.object).mesh.positions;
+        row.add = o.symmetric ? pose::adds_error(d->pose.R, d->pose.t, inst.R, inst.t, pts)
+                              : pose::add_error(d->pose.R, d->pose.t, inst.R, inst.t, pts);
+        row.correct = pose::correct_at(row.add, o.diameter);
+        row.confidence = d->pose.confidence;
+      }
+      if (!quiet) {
+        char add[32] = "missed";
+        if (row.add >= 0) std::snprintf(add, sizeof add, "%.1f", row.add);
+        std::printf("%-5d  %-14s  %9s  %9.1f  %-7s  %5.2f\n", row.scene, row.name.c_str(), add, row.threshold,
+                    row.correct ? "yes" : "no", row.confidence);
+      }
+      rows.push_back(row);
+    }
+    if (panels.size() < 4) {  // the overlay at 3x, so that boxes and labels are legible
+      cv::Mat big;
+      cv::resize(bgr, big, cv::Size(), 3, 3, cv::INTER_LINEAR);
+      panels.push_back(render::detection_overlay(big, r, model, render::scale_intrinsics(K, 3, 3), &gts));
+    }
+  }
+
+  const long correct = std::count_if(rows.begin(), rows.end(), [](const Row& r) { return r.correct; });
+  const long missed = std::count_if(rows.begin(), rows.end(), [](const Row& r) { return r.add < 0; });
+  std::printf("\nper object:\n%-14s  %9s  %9s  %9s\n", "object", "instances", "correct", "%");
+  for (const auto& o : model.objects) {
+    long n = 0, c = 0;
+    for (const auto& r : rows)
+      if (r.obj_id == o.obj_id) n++, c += r.correct;
+    if (n) std::printf("%-14s  %9ld  %9ld  %8.1f%%\n", o.name.c_str(), n, c, 100.0 * c / n);
+  }
+  const double k = 1.0 / double(scenes);
+  std::printf(
+      "\nms per scene: render %.1f  upload %.1f  network %.1f  decode %.1f  pnp %.1f  (detect %.1f ms = %.1f "
+      "FPS)\n",
+      render_ms * k, sum.upload * k, sum.network * k, sum.decode * k, sum.pnp * k, sum.total() * k,
+      1000.0 / std::max(1e-9, sum.total() * k));
+  std::printf("correct at 10%% of the diameter: %ld of %zu objects (%.1f%%), %ld not detected\n", correct,
+              rows.size(), rows.empty() ? 0.0 : 100.0 * double(correct) / double(rows.size()), missed);
+  if (!out_png.empty()) {
+    cv::Mat all;
+    cv::vconcat(panels, all);
+    if (!cv::imwrite(out_png, all)) throw std::runtime_error("cannot write " + out_png);
+    std::printf("wrote %s (first %zu scenes: detections blue, ground truth green; ID mask, u, v)\n",
+                out_png.c_str(), panels.size());
+  }
+  return 0;
+}
+
+}  // namespace
+
+DPOD_COMMAND("demo", "[--scenes N] [--seed S] [--out demo.png] [--model MODEL --objects DIR] [--device D]",
+             "Detect the bundled objects in rendered scenes with the bundled model; table of ADD and timings",
+             run_demo);

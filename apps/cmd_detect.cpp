@@ -103,33 +103,6 @@ nlohmann::json pose_json(const pose::Detection& d, const render::ModelObject* o)
           {"pnp_ms", d.ms}};
 }
 
-cv::Mat overlay(const cv::Mat& bgr, const render::DetectionResult& r, const render::Detector& det,
-                const Eigen::Matrix3d& K, const std::vector<pose::GtPose>* gts) {
-  cv::Mat img = bgr.clone();
-  const auto& model = det.model();
-  auto corners = [&](int obj_id) -> std::vector<Eigen::Vector3f> {
-    for (const auto& o : model.objects)
-      if (o.obj_id == obj_id) return render::table_box_corners(o.table);
-    return {};
-  };
-  if (gts)
-    for (const auto& g : *gts) render::draw_box(img, corners(g.obj_id), g.R, g.t, K, cv::Scalar(0, 200, 0));
-  for (const auto& d : r.instances) {
-    render::draw_box(img, corners(d.pose.obj_id), d.pose.R, d.pose.t, K, cv::Scalar(255, 80, 0));
-    char label[64];
-    std::snprintf(label, sizeof label, "%d %.2f", d.pose.obj_id, d.pose.confidence);
-    cv::putText(img, label, d.pose.bbox.tl() + cv::Point(0, -3), cv::FONT_HERSHEY_SIMPLEX, 0.45,
-                cv::Scalar(255, 80, 0), 1, cv::LINE_AA);
-  }
-  const cv::Size s = bgr.size();
-  cv::Mat row;
-  cv::hconcat(std::vector<cv::Mat>{img, render::colour_classes(r.maps.cls, s),
-                                   render::class_map_image(r.maps.u, r.maps.cls, s),
-                                   render::class_map_image(r.maps.v, r.maps.cls, s)},
-              row);
-  return row;
-}
-
 int run_detect(const cli::Args& a) {
   a.allow_only(
       {"model", "image", "camera", "out", "json", "ransac-iters", "threshold", "min-region", "device"});
@@ -195,7 +168,8 @@ int run_detect(const cli::Args& a) {
     if (!out_dir.empty()) {
       const auto gt = ground_truth_for(path);
       const auto it = gt.find(image_id(path));
-      const cv::Mat vis = overlay(bgr, r, det, camera.K, it == gt.end() ? nullptr : &it->second);
+      const cv::Mat vis =
+          render::detection_overlay(bgr, r, det.model(), camera.K, it == gt.end() ? nullptr : &it->second);
       const fs::path file = fs::path(out_dir) / (path.stem().string() + "_detect.png");
       if (!cv::imwrite(file.string(), vis)) throw std::runtime_error("cannot write " + file.string());
     }

@@ -170,4 +170,30 @@ cv::Mat class_map_image(const cv::Mat& map, const cv::Mat& cls, cv::Size size) {
   return big;
 }
 
+cv::Mat detection_overlay(const cv::Mat& bgr, const DetectionResult& r, const DetectorModel& model,
+                          const Eigen::Matrix3d& K, const std::vector<pose::GtPose>* gts) {
+  cv::Mat img = bgr.clone();
+  auto corners = [&](int obj_id) -> std::vector<Eigen::Vector3f> {
+    for (const auto& o : model.objects)
+      if (o.obj_id == obj_id) return table_box_corners(o.table);
+    return {};
+  };
+  if (gts)
+    for (const auto& g : *gts) draw_box(img, corners(g.obj_id), g.R, g.t, K, cv::Scalar(0, 200, 0));
+  for (const auto& d : r.instances) {
+    draw_box(img, corners(d.pose.obj_id), d.pose.R, d.pose.t, K, cv::Scalar(255, 80, 0));
+    char label[64];
+    std::snprintf(label, sizeof label, "%d %.2f", d.pose.obj_id, d.pose.confidence);
+    cv::putText(img, label, d.pose.bbox.tl() + cv::Point(0, -3), cv::FONT_HERSHEY_SIMPLEX, 0.45,
+                cv::Scalar(255, 80, 0), 1, cv::LINE_AA);
+  }
+  const cv::Size s = bgr.size();
+  cv::Mat row;
+  cv::hconcat(
+      std::vector<cv::Mat>{img, colour_classes(r.maps.cls, s), class_map_image(r.maps.u, r.maps.cls, s),
+                           class_map_image(r.maps.v, r.maps.cls, s)},
+      row);
+  return row;
+}
+
 }  // namespace dpod::render

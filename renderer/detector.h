@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "pose/bop_io.h"
 #include "pose/estimate.h"
 #include "renderer/corr_eval.h"
 #include "renderer/detector_model.h"
@@ -90,6 +91,10 @@ void draw_box(cv::Mat& image, const std::vector<Eigen::Vector3f>& corners, const
 // The class map in colours (0 black) and a (u or v) class map in the jet colour map (black off the mask),
 // CV_8UC3, resized (nearest) to
 // `size`.
+// The detect overlay: the image with the projected 3D boxes (detections blue with obj_id and confidence,
+// ground truth green when given), then the ID mask, the u and the v map, side by side (CV_8UC3).
+cv::Mat detection_overlay(const cv::Mat& bgr, const DetectionResult& result, const DetectorModel& model,
+                          const Eigen::Matrix3d& K, const std::vector<pose::GtPose>* gts = nullptr);
 cv::Mat colour_classes(const cv::Mat& cls, cv::Size size);
 cv::Mat class_map_image(const cv::Mat& map, const cv::Mat& cls, cv::Size size);
 

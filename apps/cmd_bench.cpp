@@ -1,0 +1,122 @@
+// dpod bench: the detector's runtime table, as the DPOD paper's: ms per stage (render of the scene, upload,
+// network, decode, PnP) and frames per second per object, on the chosen device, over the demo's scenes (the
+// bundled model and objects, apps/demo_scenes.h) or another model's. The network stage is quoted against
+// the same network run on the CPU with Eigen in the same run (ratio = Eigen ms / device ms), since these
+// machines are shared and absolute times drift.
+#include <Eigen/Core>
+#include <algorithm>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "bench_util.h"
+#include "cli.h"
+#include "demo_scenes.h"
+#include "renderer/detector.h"
+#include "runtime/cpu_baseline.h"
+
+using namespace dpod;
+
+namespace {
+
+struct Series {
+  std::vector<double> v;
+  void add(double x) { v.push_back(x); }
+  double median() const {
+    if (v.empty()) return 0;
+    std::vector<double> s = v;
+    std::sort(s.begin(), s.end());
+    return s[s.size() / 2];
+  }
+  double mean() const {
+    double m = 0;
+    for (double x : v) m += x;
+    return v.empty() ? 0 : m / double(v.size());
+  }
+};
+
+std::string fmt(double x, const char* f = "%.2f") {
+  char b[32];
+  std::snprintf(b, sizeof b, f, x);
+  return b;
+}
+
+int run_bench(const cli::Args& a) {
+  a.allow_only({"scenes", "seed", "model", "objects", "device", "json", "cpu-repeats"});
+  const long scenes = a.integer("scenes", 20);
+  if (scenes < 2 || scenes > 10000) throw cli::UsageError("--scenes expects 2..10000");
+  const std::filesystem::path assets = a.has("model") ? std::filesystem::path() : demo::find_assets();
+  const std::string model_path = a.has("model") ? a.str("model") : (assets / "demo.dpod").string();
+  const std::string objects_dir =
+      a.has("objects") ? a.str("objects") : (a.has("model") ? std::string() : (assets / "objects").string());
+  const render::DetectorModel model = render::load_model_file(model_path);
+  const uint64_t seed = a.has("seed")
+                            ? uint64_t(a.integer("seed", 0))
+                            : model.network.metadata["training"].value("seed", 1ull) + demo::kSeedOffset;
+
+  vk::Device dev(a.str("device"));
+  demo::SceneSource source(dev, model, objects_dir, seed);
+  render::DetectorOptions opt;
+  opt.ransac.threshold_px = 2.0;  // as the demo
+  render::Detector det(dev, model, opt);
+  std::printf(
+      "device: %s; model %s (input %dx%d), %ld scenes (first one is warm-up), RANSAC %d iterations\n\n",
+      dev.info().name.c_str(), model_path.c_str(), det.input_width(), det.input_height(), scenes,
+      opt.ransac.iterations);
+
+  Series render_ms, upload, network, decode, pnp_per_object, objects_per_image;
+  for (long s = 0; s < scenes; ++s) {
+    const demo::Scene scene = source.next();
+    const render::DetectionResult r = det.detect(scene.bgr, scene.K);
+    if (s == 0) continue;  // pipelines and caches warm up
+    render_ms.add(scene.render_ms);
+    upload.add(r.times.upload), network.add(r.times.network), decode.add(r.times.decode);
+    const size_t n = std::max<size_t>(1, r.instances.size());
+    pnp_per_object.add(r.times.pnp / double(n));
+    objects_per_image.add(double(r.instances.size()));
+  }
+
+  // The CPU baseline of the network stage: the same description with Eigen, same input size.
+  net::CpuNetwork cpu(model.network);
+  net::CpuTensor x{{1, 3, det.input_height(), det.input_width()}, {}};
+  x.data.assign(size_t(x.numel()), 0.5f);
+  const int cpu_repeats = int(a.integer("cpu-repeats", 5));
+  const double eigen_ms = bench::median_ms([&] { cpu.forward(x); }, cpu_repeats);
+
+  const double per_object = upload.median() + network.median() + decode.median() + pnp_per_object.median();
+  bench::Table t{{"stage", "median ms", "mean ms", "note"}, {}};
+  t.rows.push_back({"render (scene)", fmt(render_ms.median()), fmt(render_ms.mean()), "demo input only"});
+  t.rows.push_back({"upload", fmt(upload.median()), fmt(upload.mean()), "resize, RGB planar, copy"});
+  t.rows.push_back({"network", fmt(network.median()), fmt(network.mean()),
+                    "Eigen CPU " + fmt(eigen_ms, "%.1f") + " ms: ratio " + fmt(eigen_ms / network.median())});
+  t.rows.push_back({"decode", fmt(decode.median()), fmt(decode.mean()), "regions, table look-ups"});
+  t.rows.push_back(
+      {"PnP per object", fmt(pnp_per_object.median()), fmt(pnp_per_object.mean()), "RANSAC-PnP + LM"});
+  t.rows.push_back({"refine per object", "-", "-", "no refiner in this model"});
+  t.rows.push_back({"one object: total", fmt(per_object), "", fmt(1000.0 / per_object, "%.1f") + " FPS"});
+  t.print();
+  std::printf("\nobjects detected per image: %.2f (mean)\n", objects_per_image.mean());
+
+  if (a.has("json")) {
+    nlohmann::json j = {{"device", dev.info().name},
+                        {"model", model_path},
+                        {"scenes", scenes - 1},
+                        {"ms_median",
+                         {{"render", render_ms.median()},
+                          {"upload", upload.median()},
+                          {"network", network.median()},
+                          {"decode", decode.median()},
+                          {"pnp_per_object", pnp_per_object.median()}}},
+                        {"eigen_network_ms", eigen_ms},
+                        {"fps_one_object", 1000.0 / per_object}};
+    std::ofstream f(a.str("json"));
+    if (!(f << j.dump(2) << "\n")) throw std::runtime_error("cannot write " + a.str("json"));
+  }
+  return 0;
+}
+
+}  // namespace
+
+DPOD_COMMAND("bench", "[--scenes N] [--seed S] [--model MODEL --objects DIR] [--device D] [--json FILE]",
+             "The detector's runtime table: ms per stage and FPS per object (demo scenes by default)",
+             run_bench);
