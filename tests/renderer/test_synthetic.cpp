@@ -278,5 +278,38 @@ TEST(Synthetic, LmoModels) {
   EXPECT_LE(size_t(present), expected);
 }
 
+TEST(Synthetic, MinimumSeparationKeepsObjectsApart) {
+  // Objects small enough that three fit with room to spare: every pair of centres must then be at
+  // least min_separation x (sum of projected radii) apart; without the option, some pair is closer.
+  Fixture fx;
+  auto closest = [&](float separation) {
+    SynthConfig cfg = small_config();
+    cfg.min_objects = cfg.max_objects = 3;
+    cfg.min_distance = 500, cfg.max_distance = 600;
+    cfg.min_separation = separation;
+    SyntheticGenerator g(device(), fx.renderer, fx.objects, cfg, 5);
+    SynthBatch batch = g.next_batch(48);
+    const Eigen::Matrix3d K = batch.camera.K();
+    double worst = 1e9;  // min over pairs of distance / (r_i + r_j)
+    for (const auto& info : batch.info)
+      for (size_t i = 0; i < info.instances.size(); ++i)
+        for (size_t j = i + 1; j < info.instances.size(); ++j) {
+          auto centre_px = [&](const SynthInstance& s, double& r) {
+            const SynthObject& o = fx.objects[s.object];
+            const Eigen::Vector3d c = s.R * o.centre.cast<double>() + s.t;
+            r = std::max(K(0, 0), K(1, 1)) * o.radius / c.norm();
+            const Eigen::Vector3d q = K * c;
+            return Eigen::Vector2d(q.x() / q.z(), q.y() / q.z());
+          };
+          double ri = 0, rj = 0;
+          const Eigen::Vector2d a = centre_px(info.instances[i], ri), b = centre_px(info.instances[j], rj);
+          worst = std::min(worst, (a - b).norm() / (ri + rj));
+        }
+    return worst;
+  };
+  EXPECT_GE(closest(0.8f), 0.8 - 1e-3);
+  EXPECT_LT(closest(0.0f), 0.8);
+}
+
 }  // namespace
 }  // namespace dpod::render
