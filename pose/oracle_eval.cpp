@@ -60,16 +60,10 @@ ObjectModel make_object_model(const ModelInfo& info, std::vector<Eigen::Vector3f
 
 OracleReport run_oracle_eval(const std::vector<OracleInstance>& instances,
                              const std::map<int, ObjectModel>& models, const OracleOptions& opt) {
-  OracleReport report;
-  report.options = opt;
-  std::map<int, KdTree3> trees;  // ADD-S trees, built once per symmetric object
-  for (const auto& [id, m] : models)
-    if (m.symmetric) trees.emplace(id, KdTree3(m.points));
-
+  std::vector<InstanceResult> results;
   for (size_t k = 0; k < instances.size(); ++k) {
     const OracleInstance& in = instances[k];
-    const auto model = models.find(in.obj_id);
-    if (model == models.end())
+    if (!models.count(in.obj_id))
       throw std::invalid_argument("oracle evaluation: no model for obj_id " + std::to_string(in.obj_id));
     Correspondences c = in.correspondences;
     if (opt.noise_px > 0 || opt.outlier_fraction > 0)
@@ -83,13 +77,36 @@ OracleReport run_oracle_eval(const std::vector<OracleInstance>& instances,
     const auto t0 = std::chrono::steady_clock::now();
     const std::optional<PnpResult> pnp = ransac_pnp(c, in.K, opt.ransac);
     r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    const double nan = std::numeric_limits<double>::quiet_NaN();
-    r.add_mm = r.rotation_deg = r.translation_mm = nan;
     if (pnp) {
       r.found = true;
       r.R = pnp->R;
       r.t = pnp->t;
       r.confidence = pnp->confidence;
+    }
+    results.push_back(r);
+  }
+  return score_poses(std::move(results), instances, models, opt);
+}
+
+OracleReport score_poses(std::vector<InstanceResult> results, const std::vector<OracleInstance>& instances,
+                         const std::map<int, ObjectModel>& models, const OracleOptions& opt) {
+  if (results.size() != instances.size())
+    throw std::invalid_argument("score_poses: one result per instance");
+  OracleReport report;
+  report.options = opt;
+  std::map<int, KdTree3> trees;  // ADD-S trees, built once per symmetric object
+  for (const auto& [id, m] : models)
+    if (m.symmetric) trees.emplace(id, KdTree3(m.points));
+  for (size_t k = 0; k < results.size(); ++k) {
+    const OracleInstance& in = instances[k];
+    InstanceResult& r = results[k];
+    const auto model = models.find(in.obj_id);
+    if (model == models.end())
+      throw std::invalid_argument("oracle evaluation: no model for obj_id " + std::to_string(in.obj_id));
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    r.add_mm = r.rotation_deg = r.translation_mm = nan;
+    r.correct = false;
+    if (r.found) {
       const ObjectModel& m = model->second;
       r.add_mm = m.symmetric ? adds_error(r.R, r.t, in.R_gt, in.t_gt, m.points, trees.at(in.obj_id))
                              : add_error(r.R, r.t, in.R_gt, in.t_gt, m.points);
@@ -97,8 +114,8 @@ OracleReport run_oracle_eval(const std::vector<OracleInstance>& instances,
       r.translation_mm = translation_error_mm(r.t, in.t_gt);
       r.correct = correct_at(r.add_mm, m.diameter, opt.correct_fraction);
     }
-    report.instances.push_back(r);
   }
+  report.instances = std::move(results);
 
   std::map<int, std::vector<const InstanceResult*>> by_object;
   std::vector<const InstanceResult*> all;

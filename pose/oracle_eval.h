@@ -74,6 +74,12 @@ struct OracleReport {
 OracleReport run_oracle_eval(const std::vector<OracleInstance>& instances,
                              const std::map<int, ObjectModel>& models, const OracleOptions& options = {});
 
+// Re-scores poses (e.g. refined ones): results[i] belongs to instances[i]; found results keep their R, t,
+// confidence and time, and get their errors, correctness and the summaries recomputed as
+// run_oracle_eval computes them.
+OracleReport score_poses(std::vector<InstanceResult> results, const std::vector<OracleInstance>& instances,
+                         const std::map<int, ObjectModel>& models, const OracleOptions& options = {});
+
 // The per-object table, one line per object and an "all" line, for a command to print.
 std::string format_oracle_table(const OracleReport& report);
 nlohmann::json oracle_report_json(const OracleReport& report, bool with_instances = false);

@@ -1,0 +1,286 @@
+#include "renderer/refiner.h"
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <stdexcept>
+
+#include "pose/bop_io.h"
+#include "renderer/detector_model.h"
+#include "runtime/ops/op_common.h"
+
+namespace dpod::render {
+namespace fs = std::filesystem;
+
+namespace {
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+}  // namespace
+
+net::RefinerNetConfig RefinerModel::config() const {
+  return net::RefinerNetConfig::from_json(network.metadata.value("config", nlohmann::json::object()));
+}
+
+const RefinerObject* RefinerModel::by_obj_id(int obj_id) const {
+  const int i = index_of(obj_id);
+  return i < 0 ? nullptr : &objects[static_cast<size_t>(i)];
+}
+
+int RefinerModel::index_of(int obj_id) const {
+  for (size_t i = 0; i < objects.size(); ++i)
+    if (objects[i].obj_id == obj_id) return static_cast<int>(i);
+  return -1;
+}
+
+net::Description refiner_description(const RefinerModel& m) {
+  net::Description d = m.network;
+  d.metadata["format"] = "dpod-refiner";
+  d.metadata["crop_scale"] = m.crop_scale;
+  nlohmann::json objs = nlohmann::json::array();
+  for (const auto& o : m.objects)
+    objs.push_back({{"obj_id", o.obj_id},
+                    {"name", o.name},
+                    {"source", o.source},
+                    {"diameter", o.diameter},
+                    {"symmetric", o.symmetric},
+                    {"centre", {o.centre.x(), o.centre.y(), o.centre.z()}}});
+  d.metadata["objects"] = objs;
+  return d;
+}
+
+RefinerModel refiner_model_from(net::Description d, const std::string& what) {
+  if (d.metadata.value("format", std::string()) != "dpod-refiner")
+    throw std::runtime_error(what +
+                             ": a network file but not a dpod refiner (no \"format\": \"dpod-refiner\")");
+  RefinerModel m;
+  try {
+    m.crop_scale = d.metadata.value("crop_scale", 1.5);
+    for (const auto& j : d.metadata.at("objects")) {
+      RefinerObject o;
+      o.obj_id = j.at("obj_id").get<int>();
+      o.name = j.value("name", std::string());
+      o.source = j.value("source", std::string());
+      o.diameter = j.at("diameter").get<double>();
+      o.symmetric = j.value("symmetric", false);
+      const auto c = j.at("centre").get<std::vector<double>>();
+      if (c.size() != 3) throw std::runtime_error("object centre must have 3 values");
+      o.centre = Eigen::Vector3d(c[0], c[1], c[2]);
+      m.objects.push_back(o);
+    }
+  } catch (const nlohmann::json::exception& e) {
+    throw std::runtime_error(what + ": malformed refiner metadata: " + e.what());
+  }
+  if (m.objects.empty()) throw std::runtime_error(what + ": the refiner has no objects");
+  m.network = std::move(d);
+  return m;
+}
+
+RefinerModel load_refiner_model(const std::string& path) {
+  if (!fs::exists(path)) throw std::runtime_error("refiner model not found: " + path);
+  if (!fs::is_regular_file(path)) throw std::runtime_error(path + ": not a regular file");
+  return refiner_model_from(net::load(path), path);
+}
+
+void save_refiner_model(const RefinerModel& m, const std::string& path) {
+  net::save(refiner_description(m), path);
+}
+
+std::vector<RefinerObject> refiner_objects(const std::string& models, std::vector<Mesh>* meshes) {
+  const auto sources = list_model_sources(models);
+  std::map<int, pose::ModelInfo> info;
+  const fs::path info_path =
+      (fs::is_directory(models) ? fs::path(models) : fs::path(sources[0].path).parent_path()) /
+      "models_info.json";
+  if (fs::exists(info_path)) info = pose::read_models_info(info_path.string());
+  std::vector<RefinerObject> out;
+  for (const auto& s : sources) {
+    Mesh mesh = load_model(s.path);
+    RefinerObject o;
+    o.obj_id = s.obj_id;
+    o.name = s.name;
+    o.source = s.path;
+    o.diameter = mesh.diameter;
+    o.centre = mesh.centre.cast<double>();
+    if (auto it = info.find(o.obj_id); it != info.end()) {
+      o.diameter = it->second.diameter;
+      o.symmetric = it->second.symmetric();
+    }
+    out.push_back(o);
+    if (meshes) meshes->push_back(std::move(mesh));
+  }
+  return out;
+}
+
+std::vector<Mesh> load_refiner_meshes(const RefinerModel& m, const std::string& models,
+                                      const std::string& dataset) {
+  std::map<int, std::string> paths;
+  if (!models.empty())
+    for (const auto& s : list_model_sources(models)) paths[s.obj_id] = s.path;
+  std::vector<Mesh> out;
+  for (const auto& o : m.objects) {
+    std::string path;
+    if (!models.empty()) {
+      auto it = paths.find(o.obj_id);
+      if (it == paths.end())
+        throw std::runtime_error(models + ": no model for object " + std::to_string(o.obj_id));
+      path = it->second;
+    } else if (fs::exists(o.source)) {
+      path = o.source;
+    } else if (!dataset.empty()) {
+      char name[32];
+      std::snprintf(name, sizeof name, "obj_%06d.ply", o.obj_id);
+      path = (fs::path(dataset) / "models" / name).string();
+    }
+    if (path.empty() || !fs::exists(path))
+      throw std::runtime_error("refiner object " + std::to_string(o.obj_id) + ": CAD model " + o.source +
+                               " not found (pass --models)");
+    out.push_back(load_model(path));
+  }
+  return out;
+}
+
+void record_crops(vk::Sequence& seq, const vk::Tensor& images, const vk::Tensor& crops, vk::Tensor& out) {
+  const vk::Shape& is = images.shape();
+  const vk::Shape& os = out.shape();
+  vk::ops::check_shape(is.rank() == 4 && is.c() == 3 && os.rank() == 4 && os.c() == 3 && os.h() == os.w() &&
+                           crops.numel() == 4 * os.n(),
+                       "crop",
+                       "images " + is.str() + ", crops " + crops.shape().str() + ", output " + os.str());
+  struct {
+    int32_t N, B, H, W, S;
+  } p{static_cast<int32_t>(os.n()), static_cast<int32_t>(is.n()), static_cast<int32_t>(is.h()),
+      static_cast<int32_t>(is.w()), static_cast<int32_t>(os.w())};
+  const auto& pl = images.device().pipeline("crop_bilinear.comp", 3, sizeof(p), {8, 8, 1});
+  seq.dispatch(pl, {&images.buffer(), &crops.buffer(), &out.buffer()}, &p, sizeof(p), (p.S + 7) / 8,
+               (p.S + 7) / 8, static_cast<uint32_t>(3 * p.N));
+}
+
+void upload_bgr(const cv::Mat& bgr, vk::Tensor& out) {
+  if (bgr.type() != CV_8UC3) throw std::runtime_error("refiner: expects a CV_8UC3 image");
+  const int H = bgr.rows, W = bgr.cols;
+  std::vector<float> chw(static_cast<size_t>(3) * H * W);
+  for (int y = 0; y < H; ++y) {
+    const auto* row = bgr.ptr<cv::Vec3b>(y);
+    for (int x = 0; x < W; ++x)
+      for (int c = 0; c < 3; ++c) chw[(static_cast<size_t>(c) * H + y) * W + x] = row[x][2 - c] / 255.0f;
+  }
+  out.upload(chw);
+}
+
+Refiner::Refiner(vk::Device& device, Renderer& renderer, const RefinerModel& model,
+                 const std::vector<Mesh>& meshes, vk::ops::AdamParams adam)
+    : device_(device),
+      renderer_(renderer),
+      objects_(model.objects),
+      crop_scale_(model.crop_scale),
+      crop_(model.config().crop) {
+  if (meshes.size() != objects_.size())
+    throw std::runtime_error("refiner: " + std::to_string(meshes.size()) + " meshes for " +
+                             std::to_string(objects_.size()) + " objects");
+  for (const auto& m : meshes) {
+    if (!m.correspondence.empty()) {
+      meshes_.push_back(renderer.upload(m));
+      continue;
+    }
+    // The synthetic generator draws only meshes with correspondence coordinates (it renders the detector's
+    // (u, v) targets); the refiner never reads them, so constant ones do.
+    Mesh copy = m;
+    copy.correspondence.assign(m.positions.size(), Eigen::Vector3f::Zero());
+    meshes_.push_back(renderer.upload(copy));
+  }
+  graph_ = std::make_unique<train::PoseGraph>(device, model.network, adam);
+}
+
+Refiner::~Refiner() = default;
+
+std::vector<pose::RefineFrame> Refiner::prepare(const vk::Tensor& images,
+                                                const std::vector<RefineItem>& items, RefineTimes* times,
+                                                bool render) {
+  if (items.empty()) return {};
+  const int N = static_cast<int>(items.size()), S = crop_;
+  graph_->bind(N);
+  std::vector<pose::RefineFrame> frames;
+  std::vector<float> crop_params, q0, p0;
+  for (const auto& it : items) {
+    if (it.object < 0 || it.object >= static_cast<int>(objects_.size()))
+      throw std::runtime_error("refiner: object index " + std::to_string(it.object) + " out of range");
+    const RefinerObject& o = objects_[static_cast<size_t>(it.object)];
+    frames.push_back(pose::refine_frame(it.R, it.t, o.centre, o.diameter, it.K, crop_scale_, S));
+    const pose::RefineFrame& f = frames.back();
+    crop_params.insert(crop_params.end(), {static_cast<float>(it.image), static_cast<float>(f.x0),
+                                           static_cast<float>(f.y0), static_cast<float>(f.step)});
+    for (int k = 0; k < 4; ++k) q0.push_back(static_cast<float>(f.q0[k]));
+    p0.push_back(static_cast<float>(f.X0.x() / f.X0.z()));
+    p0.push_back(static_cast<float>(f.X0.y() / f.X0.z()));
+  }
+  auto t0 = std::chrono::steady_clock::now();
+  if (!crops_ || crops_->numel() != 4 * N) crops_ = std::make_unique<vk::Tensor>(device_, vk::Shape{N, 4});
+  crops_->upload(crop_params);
+  graph_->input("q0").upload(q0);
+  graph_->input("p0").upload(p0);
+  {
+    vk::Sequence seq(device_);
+    record_crops(seq, images, *crops_, graph_->input("image"));
+    seq.submit();
+  }
+  if (times) times->crop += ms_since(t0);
+  if (!render) return frames;
+  t0 = std::chrono::steady_clock::now();
+  RenderOptions opt;
+  opt.rgb = opt.depth = opt.ids = opt.uv = false;
+  opt.tensors = true;
+  std::vector<DeviceFrame> rendered;
+  for (size_t i = 0; i < items.size(); ++i) {
+    Object obj;
+    obj.mesh = meshes_[static_cast<size_t>(items[i].object)];
+    obj.R = items[i].R;
+    obj.t = items[i].t;
+    const Camera cam = Camera::from_K(pose::crop_K(frames[i]), S, S);
+    rendered.push_back(std::move(*renderer_.render(cam, {obj}, opt).device));
+  }
+  vk::Sequence copy(device_);
+  const uint64_t bytes = static_cast<uint64_t>(3) * S * S * 4;
+  for (size_t i = 0; i < rendered.size(); ++i)
+    copy.copy(rendered[i].rgb.buffer(), graph_->input("render").buffer(), bytes, 0, i * bytes);
+  copy.submit();
+  if (times) times->render += ms_since(t0);
+  return frames;
+}
+
+std::vector<pose::RefineOutputs> Refiner::run(bool training, RefineTimes* times) {
+  const auto t0 = std::chrono::steady_clock::now();
+  graph_->forward(training);
+  std::vector<std::vector<float>> o;
+  for (size_t k = 0; k < 3; ++k) o.push_back(graph_->output(k).download());
+  std::vector<pose::RefineOutputs> out(static_cast<size_t>(graph_->batch()));
+  for (size_t n = 0; n < out.size(); ++n) {
+    for (int k = 0; k < 4; ++k) out[n][k] = o[0][4 * n + k];
+    out[n][4] = o[1][n];
+    out[n][5] = o[2][2 * n];
+    out[n][6] = o[2][2 * n + 1];
+  }
+  if (times) times->network += ms_since(t0);
+  return out;
+}
+
+void Refiner::refine(const vk::Tensor& image, std::vector<RefineItem>& items, int iterations,
+                     RefineTimes* times) {
+  for (int it = 0; it < iterations && !items.empty(); ++it) {
+    const auto frames = prepare(image, items, times);
+    const auto out = run(false, times);
+    for (size_t i = 0; i < items.size(); ++i)
+      pose::apply_refinement(frames[i], out[i], items[i].R, items[i].t);
+  }
+}
+
+void Refiner::refine(const cv::Mat& bgr, std::vector<RefineItem>& items, int iterations, RefineTimes* times) {
+  if (!image_ || image_->shape() != vk::Shape{1, 3, bgr.rows, bgr.cols})
+    image_ = std::make_unique<vk::Tensor>(device_, vk::Shape{1, 3, bgr.rows, bgr.cols});
+  upload_bgr(bgr, *image_);
+  for (auto& it : items) it.image = 0;
+  refine(*image_, items, iterations, times);
+}
+
+}  // namespace dpod::render

@@ -1,0 +1,108 @@
+// Training and evaluating the refiner on synthetic data: images from the detector's generator
+// (renderer/synthetic.h: random viewpoints, lights, backgrounds, jitter and noise), the first object of
+// each image the target, its initial pose drawn from the prior around the true pose
+// (pose::perturb_pose), the inputs prepared exactly as in use (renderer/refiner.h). The loss (L1 ADD over
+// up to `points` model points drawn anew every step, ADD-S for symmetric objects) and its gradient w.r.t.
+// the network's seven outputs per sample are computed on the host in double precision; the device
+// back-propagates them and takes the Adam step. Step k's data depends only on (seed, k), so a resumed run
+// sees exactly what the uninterrupted one would.
+#pragma once
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "pose/kdtree.h"
+#include "pose/oracle_eval.h"
+#include "renderer/bop_eval.h"
+#include "renderer/refiner.h"
+#include "renderer/synthetic.h"
+
+namespace dpod::render {
+
+struct RefinerTrainConfig {
+  int batch = 8;
+  double rot_deg = 15, trans_frac = 0.1;  // the prior
+  int points = 10000;                     // model points per loss evaluation
+  SynthConfig synth;                      // image size, objects per image, backgrounds, jitter
+  nlohmann::json to_json() const;
+  static RefinerTrainConfig from_json(const nlohmann::json& j);
+};
+
+// The seed of step k's data (a splitmix64 of seed and k, as dpod train's).
+uint64_t refiner_step_seed(uint64_t seed, int64_t step);
+
+struct RefinerBatchLoss {
+  double loss = 0;          // mean L1 ADD / diameter of the network's refined poses (before the update)
+  double initial_loss = 0;  // the same for the initial poses
+};
+
+class RefinerTrainer {
+ public:
+  RefinerTrainer(vk::Device& device, Renderer& renderer, const RefinerModel& model,
+                 const std::vector<Mesh>& meshes, RefinerTrainConfig config, uint64_t seed,
+                 vk::ops::AdamParams adam = {});
+  ~RefinerTrainer();
+
+  // One optimizer step on step k's data.
+  RefinerBatchLoss step(int64_t k);
+  // The loss on step k's data, no update (training-mode forward: batch statistics).
+  RefinerBatchLoss evaluate(int64_t k);
+
+  Refiner& refiner() { return *refiner_; }
+  const RefinerTrainConfig& config() const { return config_; }
+  double last_data_ms() const { return data_ms_; }
+
+ private:
+  RefinerBatchLoss run(int64_t k, bool update);
+  vk::Device& device_;
+  Renderer& renderer_;
+  RefinerTrainConfig config_;
+  uint64_t seed_;
+  std::unique_ptr<Refiner> refiner_;
+  std::vector<SynthObject> synth_;
+  std::vector<std::vector<Eigen::Vector3f>> points_;   // all vertices per object (model frame)
+  std::vector<std::unique_ptr<pose::KdTree3>> trees_;  // symmetric objects only
+  std::vector<double> diameters_;
+  double data_ms_ = 0;
+};
+
+// ADD(-S)-0.1d of the refiner on held-out synthetic images: per object and overall, the share of
+// instances whose pose is correct before refinement and after each iteration.
+struct RefinerEvalRow {
+  int obj_id = 0;  // 0: all objects
+  int instances = 0;
+  std::vector<int> correct;           // index = iterations done (0 = the initial pose)
+  std::vector<double> median_add_mm;  // the same, median ADD(-S)
+};
+struct RefinerEvalReport {
+  std::vector<RefinerEvalRow> objects;
+  RefinerEvalRow all;
+  RefineTimes times;  // summed over all iterations
+};
+RefinerEvalReport evaluate_refiner(Refiner& refiner, const std::vector<Mesh>& meshes,
+                                   const RefinerModel& model, const RefinerTrainConfig& config, int count,
+                                   uint64_t seed, int iterations);
+std::string format_refiner_eval(const RefinerEvalReport& r, const RefinerModel& model);
+
+// The refiner in `dpod eval` (and `dpod detect`): the poses an evaluation found are refined in their images,
+// one iteration at a time, and re-scored after each (pose::score_poses), so one run compares no refinement
+// with 1, 2, ... iterations on the same instances.
+
+// instance_image[i]: the index into `images` of instances[i]. Returns the reports after 1..iterations
+// iterations; poses of objects the refiner does not know stay as they are.
+std::vector<pose::OracleReport> refine_eval_poses(Refiner& refiner, const RefinerModel& model,
+                                                  const std::vector<EvalImage>& images,
+                                                  const std::vector<size_t>& instance_image,
+                                                  const std::vector<pose::OracleInstance>& instances,
+                                                  const pose::OracleReport& base,
+                                                  const std::map<int, pose::ObjectModel>& models,
+                                                  int iterations, RefineTimes* times = nullptr);
+
+// ADD(-S)-0.1d per object and overall (and the mean over objects) without refinement and after each
+// iteration, one column each.
+std::string format_refine_comparison(const pose::OracleReport& base,
+                                     const std::vector<pose::OracleReport>& refined);
+
+}  // namespace dpod::render

@@ -1,0 +1,169 @@
+// The refiner's input preparation and use: the crop shader against a double-precision reference of the
+// same area-filtered bilinear sampling, the rendering at the estimate lining up with the crop, and the
+// untrained refiner returning its input poses through the whole pipeline (crop, render, network, pose).
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <random>
+
+#include "renderer/refiner.h"
+#include "renderer/refiner_train.h"
+#include "test_meshes.h"
+
+using namespace dpod;
+using namespace dpod::render;
+
+namespace {
+
+double ref_texel(const std::vector<float>& img, int b, int c, int H, int W, int x, int y) {
+  if (x < 0 || y < 0 || x >= W || y >= H) return 0;
+  return img[((static_cast<size_t>(b) * 3 + c) * H + y) * W + x];
+}
+
+double ref_bilinear(const std::vector<float>& img, int b, int c, int H, int W, double fx, double fy) {
+  const double x0 = std::floor(fx), y0 = std::floor(fy), ax = fx - x0, ay = fy - y0;
+  const int xi = int(x0), yi = int(y0);
+  const double top =
+      (1 - ax) * ref_texel(img, b, c, H, W, xi, yi) + ax * ref_texel(img, b, c, H, W, xi + 1, yi);
+  const double bot =
+      (1 - ax) * ref_texel(img, b, c, H, W, xi, yi + 1) + ax * ref_texel(img, b, c, H, W, xi + 1, yi + 1);
+  return (1 - ay) * top + ay * bot;
+}
+
+RefinerModel tiny_model(const Mesh& mesh) {
+  net::RefinerNetConfig c;
+  c.crop = 32, c.width_base = 4, c.hidden = 8;
+  RefinerModel m;
+  m.network = net::refiner_network(c, 9);
+  RefinerObject o;
+  o.obj_id = 1;
+  o.name = mesh.name;
+  o.diameter = mesh.diameter;
+  o.centre = mesh.centre.cast<double>();
+  m.objects = {o};
+  return m;
+}
+
+}  // namespace
+
+TEST(Refiner, CropMatchesReference) {
+  auto& dev = test::device();
+  const int B = 2, H = 37, W = 53, S = 16;
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<float> u(0, 1);
+  std::vector<float> img(static_cast<size_t>(B) * 3 * H * W);
+  for (auto& v : img) v = u(rng);
+  vk::Tensor images(dev, {B, 3, H, W});
+  images.upload(img);
+  // Upscaling, one-to-one, downscaling with 3 and 8 taps, partly outside the image.
+  const std::vector<float> crops = {0, 10.3f, 5.7f,  0.7f, 1, -4.2f, 20.1f, 1.0f,
+                                    1, 3.5f,  2.25f, 2.5f, 0, -30.f, -10.f, 7.6f};
+  const int N = 4;
+  vk::Tensor cp(dev, {N, 4}), out(dev, {N, 3, S, S});
+  cp.upload(crops);
+  vk::Sequence seq(dev);
+  record_crops(seq, images, cp, out);
+  seq.submit();
+  const auto got = out.download();
+  double worst = 0;
+  for (int n = 0; n < N; ++n) {
+    const int b = int(crops[4 * n]);
+    const double x0 = crops[4 * n + 1], y0 = crops[4 * n + 2], step = crops[4 * n + 3];
+    const int taps = std::clamp(int(std::ceil(step - 1e-3)), 1, 8);
+    for (int c = 0; c < 3; ++c)
+      for (int y = 0; y < S; ++y)
+        for (int x = 0; x < S; ++x) {
+          double v = 0;
+          for (int j = 0; j < taps; ++j)
+            for (int i = 0; i < taps; ++i)
+              v += ref_bilinear(img, b, c, H, W, x0 + x * step + ((i + 0.5) / taps - 0.5) * step,
+                                y0 + y * step + ((j + 0.5) / taps - 0.5) * step);
+          v /= taps * taps;
+          worst = std::max(worst, std::abs(v - got[((static_cast<size_t>(n) * 3 + c) * S + y) * S + x]));
+        }
+  }
+  EXPECT_LT(worst, 1e-5);
+}
+
+TEST(Refiner, RenderingAtTheEstimateAlignsWithTheCrop) {
+  // The object rendered into the full image and cropped must match the object rendered with the crop's
+  // intrinsics: same silhouette up to resampling at the edges.
+  auto& dev = test::device();
+  Renderer renderer(dev);
+  const Mesh mesh = test::sphere(40.f);
+  const RefinerModel model = tiny_model(mesh);
+  Refiner refiner(dev, renderer, model, {mesh});
+  Camera cam;
+  Object obj;
+  obj.mesh = renderer.upload(mesh);
+  obj.t = Eigen::Vector3d(-60, 35, 600);
+  RenderOptions opt;
+  opt.tensors = true;
+  Frame f = renderer.render(cam, {obj}, opt);
+  RefineItem item;
+  item.K = cam.K();
+  item.t = obj.t;
+  refiner.prepare(f.device->rgb, {item});
+  const auto a = refiner.graph().input("image").download(), b = refiner.graph().input("render").download();
+  ASSERT_EQ(a.size(), b.size());
+  int differ = 0, lit = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    lit += b[i] > 0.05f;
+    differ += std::abs(a[i] - b[i]) > 0.25f;
+  }
+  EXPECT_GT(lit, int(a.size() / 6));      // the sphere fills a good part of the crop
+  EXPECT_LT(differ, int(a.size() / 20));  // and both inputs agree but on the silhouette's edge
+}
+
+TEST(Refiner, UntrainedReturnsItsInputPoses) {
+  auto& dev = test::device();
+  Renderer renderer(dev);
+  const Mesh mesh = test::plane(80.f, 6);
+  const RefinerModel model = tiny_model(mesh);
+  Refiner refiner(dev, renderer, model, {mesh});
+  Camera cam;
+  Object obj;
+  obj.mesh = renderer.upload(mesh);
+  obj.R = Eigen::AngleAxisd(0.4, Eigen::Vector3d(1, 0, 0)).toRotationMatrix();
+  obj.t = Eigen::Vector3d(20, -10, 700);
+  RenderOptions opt;
+  opt.tensors = true;
+  Frame f = renderer.render(cam, {obj}, opt);
+  std::mt19937_64 rng(4);
+  std::vector<RefineItem> items(3);
+  for (auto& it : items) {
+    it.K = cam.K();
+    pose::perturb_pose(obj.R, obj.t, model.objects[0].centre, 15, 0.1, rng, it.R, it.t);
+  }
+  const auto before = items;
+  refiner.refine(f.device->rgb, items, 2);
+  for (size_t i = 0; i < items.size(); ++i) {
+    EXPECT_LT((items[i].R - before[i].R).cwiseAbs().maxCoeff(), 1e-9);
+    EXPECT_LT((items[i].t - before[i].t).cwiseAbs().maxCoeff(), 1e-6);
+  }
+}
+
+TEST(Refiner, TrainingStepsLowerTheLoss) {
+  // Fifteen Adam steps on one batch of one object: the loss on that batch must fall clearly below both its
+  // start and the initial poses' loss (the untrained network returns the initial poses, so both start equal).
+  auto& dev = test::device();
+  Renderer renderer(dev);
+  const Mesh mesh = test::plane(80.f, 6);
+  const RefinerModel model = tiny_model(mesh);
+  RefinerTrainConfig cfg;
+  cfg.batch = 4;
+  cfg.points = 500;
+  cfg.synth.width = 160, cfg.synth.height = 120;
+  cfg.synth.max_objects = 1;
+  vk::ops::AdamParams adam;
+  adam.lr = 1e-3f;
+  RefinerTrainer trainer(dev, renderer, model, {mesh}, cfg, 5, adam);
+  const RefinerBatchLoss start = trainer.evaluate(0);
+  EXPECT_NEAR(start.loss, start.initial_loss, 1e-6);
+  EXPECT_GT(start.loss, 0.05);  // the prior moves the plane by a good part of its size
+  RefinerBatchLoss last;
+  for (int i = 0; i < 15; ++i) last = trainer.step(0);
+  const RefinerBatchLoss end = trainer.evaluate(0);
+  EXPECT_LT(end.loss, 0.7 * start.loss) << "start " << start.loss << ", last step " << last.loss;
+}
