@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -14,6 +15,7 @@
 #include "cli.h"
 #include "pose/bop_io.h"
 #include "renderer/detector.h"
+#include "renderer/refiner.h"
 
 using namespace dpod;
 namespace fs = std::filesystem;
@@ -132,7 +134,11 @@ cv::Mat overlay(const cv::Mat& bgr, const render::DetectionResult& r, const rend
 
 int run_detect(const cli::Args& a) {
   a.allow_only(
-      {"model", "image", "camera", "out", "json", "ransac-iters", "threshold", "min-region", "device"});
+      {"model", "image", "camera", "out", "json", "ransac-iters", "threshold", "min-region", "device", "refine",
+       "refiner", "models"});
+  const int refine = int(a.integer("refine", 0));
+  if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
+  if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
   const std::string model_path = a.required("model"), image_arg = a.required("image");
   const std::string camera_path = a.required("camera");
   const std::string out_dir = a.str("out"), json_path = a.str("json");
@@ -154,6 +160,16 @@ int run_detect(const cli::Args& a) {
 
   vk::Device dev(a.str("device"));
   render::Detector det(dev, model, opt);
+  // The refiner (render and compare) on every detection of an object it knows, --refine iterations.
+  std::unique_ptr<render::Renderer> renderer;
+  std::unique_ptr<render::RefinerModel> refiner_model;
+  std::unique_ptr<render::Refiner> refiner;
+  if (refine > 0) {
+    refiner_model = std::make_unique<render::RefinerModel>(render::load_refiner_model(a.str("refiner")));
+    renderer = std::make_unique<render::Renderer>(dev);
+    refiner = std::make_unique<render::Refiner>(dev, *renderer, *refiner_model,
+                                                render::load_refiner_meshes(*refiner_model, a.str("models")));
+  }
   std::printf("model %s: %zu objects, input %dx%d, heads %dx%d; RANSAC %d iterations, %.2f px\n",
               model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(),
               det.input_width() / det.stride(), det.input_height() / det.stride(), opt.ransac.iterations,
@@ -168,17 +184,34 @@ int run_detect(const cli::Args& a) {
                                std::to_string(bgr.rows) + " but " + camera_path + " describes " +
                                std::to_string(camera.width) + "x" + std::to_string(camera.height) +
                                " images");
-    const render::DetectionResult r = det.detect(bgr, camera.K);
+    render::DetectionResult r = det.detect(bgr, camera.K);
+    double refine_ms = 0;
+    if (refiner) {
+      std::vector<render::RefineItem> items;
+      std::vector<render::DetectedInstance*> which;
+      for (auto& d : r.instances)
+        if (const int o = refiner_model->index_of(d.pose.obj_id); o >= 0) {
+          items.push_back({o, 0, camera.K, d.pose.R, d.pose.t});
+          which.push_back(&d);
+        }
+      render::RefineTimes rt;
+      refiner->refine(bgr, items, refine, &rt);
+      for (size_t k = 0; k < items.size(); ++k) which[k]->pose.R = items[k].R, which[k]->pose.t = items[k].t;
+      refine_ms = rt.total();
+    }
     const auto& t = r.times;
     sum.upload += t.upload, sum.network += t.network, sum.decode += t.decode, sum.pnp += t.pnp;
     detections += r.instances.size();
     std::printf(
-        "%s: %zu detections (%d regions); upload %.1f ms, network %.1f ms, decode %.1f ms, PnP %.1f ms\n",
+        "%s: %zu detections (%d regions); upload %.1f ms, network %.1f ms, decode %.1f ms, PnP %.1f ms",
         path.string().c_str(), r.instances.size(), r.regions, t.upload, t.network, t.decode, t.pnp);
+    if (refiner) std::printf(", refine (%d it.) %.1f ms", refine, refine_ms);
+    std::printf("\n");
     nlohmann::json ij = {
         {"image", path.string()},
         {"im_id", image_id(path)},
-        {"times_ms", {{"upload", t.upload}, {"network", t.network}, {"decode", t.decode}, {"pnp", t.pnp}}},
+        {"times_ms",
+         {{"upload", t.upload}, {"network", t.network}, {"decode", t.decode}, {"pnp", t.pnp}, {"refine", refine_ms}}},
         {"detections", nlohmann::json::array()}};
     for (const auto& d : r.instances) {
       const pose::Detection& p = d.pose;
@@ -224,8 +257,9 @@ int run_detect(const cli::Args& a) {
 DPOD_COMMAND(
     "detect",
     "--model MODEL --image FILE|DIR --camera camera.json [--out DIR] [--json FILE] [--ransac-iters N] "
-    "[--threshold PX] [--min-region PX] [--device D]",
+    "[--threshold PX] [--min-region PX] [--refine N --refiner MODEL [--models DIR]] [--device D]",
     "Poses of the objects in images with a trained DPOD model (BOP convention, confidence = RANSAC "
     "inlier ratio); --out writes overlays with the projected 3D boxes (blue; green: ground truth from "
-    "a scene_gt.json beside the image folder) next to the ID mask and the (u, v) maps",
+    "a scene_gt.json beside the image folder) next to the ID mask and the (u, v) maps; --refine N refines "
+    "each pose with a trained refiner (N iterations)",
     run_detect);

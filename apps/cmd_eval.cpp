@@ -22,6 +22,7 @@
 #include "pose/oracle_eval.h"
 #include "renderer/bop_eval.h"
 #include "renderer/detector.h"
+#include "renderer/refiner_train.h"
 
 using namespace dpod;
 
@@ -140,18 +141,23 @@ DPOD_COMMAND(
     "[--ransac-iters N] [--threshold PX] "
     "[--min-visib 0.1] [--targets bop19|all] [--points decoded|exact] "
     "[--projection auto|spherical|cylindrical] [--centre auto|bbox|mean|centroid] [--layer area|outermost] "
-    "[--images N] [--seed S] [--json FILE] [--csv FILE] [--device D]",
+    "[--images N] [--seed S] [--json FILE] [--csv FILE] [--refine N --refiner MODEL] [--device D]",
     "Pose accuracy per object (ADD(-S)-0.1d, median errors) on a BOP dataset, from ground-truth "
     "correspondences (--oracle) or the trained detector (--model; "
     "--ransac-sweep: ADD and PnP time for 5 .. 500 iterations). --threshold (RANSAC inlier reprojection "
     "error) defaults to max(1 px, --noise); "
     "--projection/--centre/--layer choose the correspondence model (default auto: per object the variant "
-    "whose table leaves the least surface area on other layers; layered cells keep the largest layer)",
+    "whose table leaves the least surface area on other layers; layered cells keep the largest layer); "
+    "--refine N refines the found poses with a trained refiner and compares 0..N iterations",
     [](const cli::Args& a) {
       a.allow_only({"dataset", "oracle",   "model",        "ransac-sweep", "scene",
                     "noise",   "outliers", "ransac-iters", "threshold",    "min-visib",
                     "targets", "points",   "projection",   "centre",       "layer",
-                    "images",  "seed",     "json",         "csv",          "device"});
+                    "images",  "seed",     "json",         "csv",          "device",
+                    "refine",  "refiner"});
+      const int refine = int(a.integer("refine", 0));
+      if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
+      if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
       const std::string dataset = a.required("dataset");
       const pose::OracleOptions options = eval_options(a);
       render::EvalSelection sel;
@@ -188,11 +194,13 @@ DPOD_COMMAND(
       vk::Device dev(a.str("device"));
       Source source = make_source(a, dev, dataset, options.ransac);
       std::vector<pose::OracleInstance> instances;
+      std::vector<size_t> instance_image;  // for the refiner: the image of each instance
       const auto t0 = std::chrono::steady_clock::now();
       for (size_t k = 0; k < images.size(); ++k) {
         auto more = render::eval_instances(images[k], source.correspondences(images[k]));
         instances.insert(instances.end(), std::make_move_iterator(more.begin()),
                          std::make_move_iterator(more.end()));
+        instance_image.resize(instances.size(), k);
         const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         std::fprintf(stderr, "\reval: scene %d image %d, %zu/%zu images, %zu instances, %.1f s",
                      images[k].scene_id, images[k].im_id, k + 1, images.size(), instances.size(), s);
@@ -213,6 +221,23 @@ DPOD_COMMAND(
           if (const render::CorrespondenceModel* cm = source.models->correspondence(id))
             std::printf("obj %2d: %s\n", id, cm->describe().c_str());
       std::fputs(pose::format_oracle_table(report).c_str(), stdout);
+      std::vector<pose::OracleReport> refined;
+      if (refine > 0) {
+        const render::RefinerModel rm = render::load_refiner_model(a.str("refiner"));
+        const auto meshes = render::load_refiner_meshes(rm, "", dataset);
+        render::Renderer renderer(dev);
+        render::Refiner refiner(dev, renderer, rm, meshes);
+        render::RefineTimes rt;
+        refined = render::refine_eval_poses(refiner, rm, images, instance_image, instances, report, eval_models,
+                                            refine, &rt);
+        size_t n = 0;
+        for (const auto& r : report.instances) n += r.found && rm.index_of(r.obj_id) >= 0;
+        std::printf("refiner %s: %zu found poses, %d iteration%s; per pose and iteration: render %.1f ms, crop "
+                    "%.1f ms, network %.1f ms\n",
+                    a.str("refiner").c_str(), n, refine, refine > 1 ? "s" : "", rt.render / std::max<size_t>(n * refine, 1),
+                    rt.crop / std::max<size_t>(n * refine, 1), rt.network / std::max<size_t>(n * refine, 1));
+        std::fputs(render::format_refine_comparison(report, refined).c_str(), stdout);
+      }
       nlohmann::json sweep = nlohmann::json::array();
       if (source.detector) {
         const render::StageTimes& t = *source.times;
@@ -245,6 +270,7 @@ DPOD_COMMAND(
         j["min_visib"] = sel.min_visib;
         j["source"] = source.description;
         if (a.has("ransac-sweep")) j["ransac_sweep"] = sweep;
+        for (size_t k = 0; k < refined.size(); ++k) j["refined"].push_back(pose::oracle_report_json(refined[k], false));
         if (source.detector) {
           const render::StageTimes& t = *source.times;
           const double n = double(images.size());
@@ -257,7 +283,7 @@ DPOD_COMMAND(
         std::printf("wrote %s\n", json_path.c_str());
       }
       if (!csv_path.empty()) {
-        pose::write_bop_results(csv_path, pose::oracle_bop_results(report));
+        pose::write_bop_results(csv_path, pose::oracle_bop_results(refined.empty() ? report : refined.back()));
         std::printf("wrote %s (BOP results)\n", csv_path.c_str());
       }
       return 0;

@@ -312,7 +312,7 @@ std::string format_refine_comparison(const pose::OracleReport& base,
     std::snprintf(line, sizeof line, " %12s", ("refine " + std::to_string(k + 1)).c_str());
     out += line;
   }
-  out += "   (ADD(-S)-0.1d %; median ADD mm in brackets)\n";
+  out += "   (ADD(-S)-0.1d %; median ADD mm in brackets; mean: over the objects)\n";
   auto row = [&](const std::string& name, int instances, auto get) {
     std::snprintf(line, sizeof line, "%8s %9d", name.c_str(), instances);
     out += line;
@@ -327,7 +327,7 @@ std::string format_refine_comparison(const pose::OracleReport& base,
     row(std::to_string(base.objects[o].obj_id), base.objects[o].instances, [&](const pose::OracleReport& r) {
       return std::pair<double, double>(r.objects[o].correct_percent, r.objects[o].median_add_mm);
     });
-  row("mean", 0, [&](const pose::OracleReport& r) {
+  row("mean", static_cast<int>(base.objects.size()), [&](const pose::OracleReport& r) {
     double s = 0;
     for (const auto& ob : r.objects) s += ob.correct_percent;
     return std::pair<double, double>(r.objects.empty() ? 0 : s / r.objects.size(), std::nan(""));

@@ -1,0 +1,228 @@
+// The refiner's commands: dpod refine (poses from any source: a BOP results CSV in, the refined CSV out),
+// dpod eval-refiner (ADD(-S)-0.1d before refinement and after each iteration on held-out synthetic images,
+// initial poses drawn from the training prior) and dpod bench refine (ms per object per iteration, with and
+// without the rendering at the estimate).
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <opencv2/imgcodecs.hpp>
+
+#include "bench_util.h"
+#include "cli.h"
+#include "pose/bop_io.h"
+#include "renderer/refiner_train.h"
+
+using namespace dpod;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string image_path(const std::string& dataset, int scene, int im) {
+  char s[64];
+  for (const char* dir : {"rgb", "gray"})
+    for (const char* ext : {".png", ".jpg", ".tif"}) {
+      std::snprintf(s, sizeof s, "%06d/%s/%06d%s", scene, dir, im, ext);
+      const fs::path p = fs::path(dataset) / "test" / s;
+      if (fs::exists(p)) return p.string();
+    }
+  std::snprintf(s, sizeof s, "%06d/rgb/%06d.png", scene, im);
+  throw std::runtime_error("no image " + (fs::path(dataset) / "test" / s).string());
+}
+
+int run_refine(const cli::Args& a) {
+  a.allow_only({"refiner", "dataset", "in", "out", "iterations", "models", "device"});
+  const std::string dataset = a.required("dataset"), in = a.required("in"), out = a.required("out");
+  const int iterations = static_cast<int>(a.integer("iterations", 1));
+  if (iterations < 1 || iterations > 10) throw cli::UsageError("--iterations in 1..10");
+  const render::RefinerModel model = render::load_refiner_model(a.required("refiner"));
+  std::vector<pose::BopResult> results = pose::read_bop_results(in);
+  const auto meshes = render::load_refiner_meshes(model, a.str("models"), dataset);
+  vk::Device dev(a.str("device"));
+  render::Renderer renderer(dev);
+  render::Refiner refiner(dev, renderer, model, meshes);
+  std::map<std::pair<int, int>, std::vector<size_t>> by_image;
+  for (size_t i = 0; i < results.size(); ++i) by_image[{results[i].scene_id, results[i].im_id}].push_back(i);
+  std::map<int, std::map<int, pose::SceneCamera>> cameras;
+  size_t refined = 0, skipped = 0;
+  render::RefineTimes times;
+  const auto t0 = std::chrono::steady_clock::now();
+  size_t done = 0;
+  for (const auto& [key, idx] : by_image) {
+    const auto [scene, im] = key;
+    if (!cameras.count(scene)) {
+      char s[32];
+      std::snprintf(s, sizeof s, "%06d", scene);
+      cameras[scene] =
+          pose::read_scene_camera((fs::path(dataset) / "test" / s / "scene_camera.json").string());
+    }
+    const auto cam = cameras[scene].find(im);
+    if (cam == cameras[scene].end())
+      throw std::runtime_error("scene " + std::to_string(scene) + " has no camera for image " +
+                               std::to_string(im));
+    std::vector<render::RefineItem> items;
+    std::vector<size_t> which;
+    for (size_t i : idx) {
+      const int o = model.index_of(results[i].obj_id);
+      if (o < 0) {
+        ++skipped;
+        continue;
+      }
+      items.push_back({o, 0, cam->second.K, results[i].R, results[i].t});
+      which.push_back(i);
+    }
+    if (!items.empty()) {
+      const cv::Mat bgr = cv::imread(image_path(dataset, scene, im), cv::IMREAD_COLOR);
+      render::RefineTimes t;
+      refiner.refine(bgr, items, iterations, &t);
+      times.render += t.render, times.crop += t.crop, times.network += t.network;
+      for (size_t k = 0; k < items.size(); ++k) {
+        pose::BopResult& r = results[which[k]];
+        r.R = items[k].R;
+        r.t = items[k].t;
+        if (r.time_s >= 0) r.time_s += t.total() / 1000;  // BOP's time is per image: the same for all of them
+      }
+      for (size_t i : idx)
+        if (results[i].time_s >= 0 && std::find(which.begin(), which.end(), i) == which.end())
+          results[i].time_s += t.total() / 1000;
+      refined += items.size();
+    }
+    ++done;
+    std::fprintf(stderr, "\rrefine: %zu/%zu images, %zu poses, %.1f s", done, by_image.size(), refined,
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  }
+  std::fprintf(stderr, "\n");
+  pose::write_bop_results(out, results);
+  std::printf(
+      "refined %zu poses (%d iteration%s; %zu of objects the refiner does not know left as they were) "
+      "in %zu images: render %.1f ms, crop %.1f ms, network %.1f ms per pose and iteration\nwrote %s\n",
+      refined, iterations, iterations > 1 ? "s" : "", skipped, by_image.size(),
+      times.render / std::max<size_t>(refined * iterations, 1),
+      times.crop / std::max<size_t>(refined * iterations, 1),
+      times.network / std::max<size_t>(refined * iterations, 1), out.c_str());
+  return 0;
+}
+
+int run_eval_refiner(const cli::Args& a) {
+  a.allow_only({"refiner", "synthetic", "seed", "iterations", "rot-noise", "trans-noise", "models", "batch",
+                "device"});
+  const std::string path = a.required("refiner");
+  const render::RefinerModel model = render::load_refiner_model(path);
+  const nlohmann::json training = model.network.metadata.value("training", nlohmann::json::object());
+  render::RefinerTrainConfig tc = render::RefinerTrainConfig::from_json(training);
+  const uint64_t train_seed = training.value("seed", 1ull);
+  const uint64_t seed = static_cast<uint64_t>(a.integer("seed", static_cast<long>(train_seed + 1000003)));
+  if (seed == train_seed) throw cli::UsageError("--seed is the training seed; give a held-out one");
+  const int count = static_cast<int>(a.integer("synthetic", 200));
+  const int iterations = static_cast<int>(a.integer("iterations", 2));
+  tc.rot_deg = a.number("rot-noise", tc.rot_deg);
+  tc.trans_frac = a.number("trans-noise", tc.trans_frac);
+  tc.batch = static_cast<int>(a.integer("batch", tc.batch));
+  if (count < 1 || iterations < 1 || iterations > 10 || tc.batch < 1)
+    throw cli::UsageError("--synthetic >= 1, --iterations in 1..10, --batch >= 1");
+  const auto meshes = render::load_refiner_meshes(model, a.str("models"));
+  vk::Device dev(a.str("device"));
+  render::Renderer renderer(dev);
+  render::Refiner refiner(dev, renderer, model, meshes);
+  const auto r = render::evaluate_refiner(refiner, meshes, model, tc, count, seed, iterations);
+  std::printf(
+      "refiner %s (step %lld), %d held-out synthetic crops (seed %llu, %dx%d), initial poses: up to %.1f deg "
+      "and %.0f%% of the distance\n",
+      path.c_str(), static_cast<long long>(training.value("step", 0)), count,
+      static_cast<unsigned long long>(seed), tc.synth.width, tc.synth.height, tc.rot_deg,
+      100 * tc.trans_frac);
+  std::fputs(render::format_refiner_eval(r, model).c_str(), stdout);
+  double mean0 = 0, meanN = 0;
+  for (const auto& o : r.objects) {
+    mean0 += 100.0 * o.correct.front() / std::max(o.instances, 1);
+    meanN += 100.0 * o.correct.back() / std::max(o.instances, 1);
+  }
+  const double n = static_cast<double>(std::max<size_t>(r.objects.size(), 1));
+  std::printf(
+      "mean over objects: %.1f%% initial -> %.1f%% after %d iteration%s; %.1f ms per crop and iteration "
+      "(render %.1f, crop %.1f, network %.1f)\n",
+      mean0 / n, meanN / n, iterations, iterations > 1 ? "s" : "", r.times.total() / (count * iterations),
+      r.times.render / (count * iterations), r.times.crop / (count * iterations),
+      r.times.network / (count * iterations));
+  return 0;
+}
+
+int run_bench_refine(const cli::Args& a) {
+  a.allow_only({"refiner", "models", "repeats", "device"});
+  render::RefinerModel model;
+  std::vector<render::Mesh> meshes;
+  if (a.has("refiner")) {
+    model = render::load_refiner_model(a.str("refiner"));
+    meshes = render::load_refiner_meshes(model, a.str("models"));
+  } else {
+    // An untrained refiner of the default size: the speed does not depend on the weights.
+    model.network = net::refiner_network(net::RefinerNetConfig{});
+    model.objects = render::refiner_objects(a.required("models"), &meshes);
+  }
+  const int repeats = static_cast<int>(a.integer("repeats", 5));
+  vk::Device dev(a.str("device"));
+  render::Renderer renderer(dev);
+  render::Refiner refiner(dev, renderer, model, meshes);
+  render::Camera cam;
+  vk::Tensor image(dev, {1, 3, cam.height, cam.width});
+  image.upload(std::vector<float>(static_cast<size_t>(3) * cam.height * cam.width, 0.5f));
+  const auto nc = model.config();
+  std::printf("refiner: crop %d, width %d, %zu parameters, %zu objects; device %s; median of %d\n", nc.crop,
+              nc.width_base, refiner.graph().parameter_count(), meshes.size(), dev.info().name.c_str(),
+              repeats);
+  bench::Table t{{"objects", "with render ms/obj", "without render ms/obj", "render", "crop", "network"}, {}};
+  for (int n : {1, 4, 16}) {
+    std::vector<render::RefineItem> items;
+    for (int i = 0; i < n; ++i) {
+      render::RefineItem it;
+      it.object = i % static_cast<int>(meshes.size());
+      it.K = cam.K();
+      it.t = Eigen::Vector3d(-150 + 20.0 * (i % 16), -80 + 10.0 * (i % 8), 700);
+      items.push_back(it);
+    }
+    render::RefineTimes parts;
+    const double with = bench::median_ms(
+        [&] {
+          render::RefineTimes tm;
+          refiner.prepare(image, items, &tm, true);
+          refiner.run(false, &tm);
+          parts = tm;
+        },
+        repeats);
+    const double without = bench::median_ms(
+        [&] {
+          refiner.prepare(image, items, nullptr, false);
+          refiner.run(false);
+        },
+        repeats);
+    t.rows.push_back({std::to_string(n), bench::fmt(with / n), bench::fmt(without / n),
+                      bench::fmt(parts.render / n), bench::fmt(parts.crop / n),
+                      bench::fmt(parts.network / n)});
+  }
+  t.print();
+  std::printf(
+      "(per object and iteration; 'render', 'crop', 'network' split the last timed run with render)\n");
+  return 0;
+}
+
+}  // namespace
+
+DPOD_COMMAND(
+    "refine",
+    "--refiner MODEL --dataset DIR --in results.csv --out refined.csv [--iterations N] [--models DIR] "
+    "[--device D]",
+    "Refine the poses of a BOP results CSV with a trained refiner (images and cameras from the "
+    "dataset's test/ folder); poses of objects the refiner does not know pass unchanged",
+    run_refine);
+DPOD_COMMAND(
+    "eval-refiner",
+    "--refiner MODEL [--synthetic N] [--seed S] [--iterations N] [--rot-noise DEG] [--trans-noise FRAC] "
+    "[--models DIR] [--batch B] [--device D]",
+    "ADD(-S)-0.1d before refinement and after each iteration, per object and mean, on held-out "
+    "synthetic crops (default seed: training seed + 1000003; the training seed is refused) with "
+    "initial poses from the training prior",
+    run_eval_refiner);
+DPOD_COMMAND("bench refine", "--refiner MODEL | --models DIR|FILES [--repeats N] [--device D]",
+             "Refiner speed: ms per object per iteration for 1, 4 and 16 objects, with and without the "
+             "rendering at the estimate",
+             run_bench_refine);

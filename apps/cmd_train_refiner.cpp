@@ -1,0 +1,179 @@
+// dpod train-refiner: trains the DPOD refiner (renderer/refiner_train.h) on synthetic images of the CAD
+// models: the initial pose of each crop drawn around the true one (--rot-noise degrees, --trans-noise x the
+// distance), loss L1 ADD(-S) over up to --points model points. As dpod train: a progress line, checkpoints
+// (MODEL.ckpt: weights, running statistics, Adam state, step) written atomically every few minutes, at
+// the end and at Ctrl-C, and --resume continues exactly (step k's data comes from (seed, k)).
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+
+#include "cli.h"
+#include "renderer/refiner_train.h"
+
+using namespace dpod;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+void on_signal(int) {
+  g_stop = true;
+}
+
+std::string hms(double seconds) {
+  int s = static_cast<int>(seconds + 0.5);
+  char b[32];
+  std::snprintf(b, sizeof b, "%d:%02d:%02d", s / 3600, s / 60 % 60, s % 60);
+  return b;
+}
+
+// The meshes of a model's objects, from their source files (or, with --models, that folder or list).
+std::vector<render::Mesh> load_meshes(const render::RefinerModel& m) {
+  std::vector<render::Mesh> meshes;
+  for (const auto& o : m.objects) {
+    if (!fs::exists(o.source))
+      throw std::runtime_error("object " + std::to_string(o.obj_id) + ": CAD model " + o.source +
+                               " not found");
+    meshes.push_back(render::load_model(o.source));
+  }
+  return meshes;
+}
+
+int run_train_refiner(const cli::Args& a) {
+  a.allow_only({"models", "out", "steps", "batch", "seed", "resume", "rot-noise", "trans-noise", "crop",
+                "width", "hidden", "lr", "size", "backgrounds", "objects-per-image", "points", "crop-scale",
+                "checkpoint-minutes", "device"});
+  const std::string out = a.required("out");
+  const int64_t steps = a.integer("steps", 20000);
+  uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));
+  const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
+  if (steps < 1) throw cli::UsageError("--steps must be >= 1");
+  const std::string ckpt_path = out + ".ckpt";
+  const bool resume = a.has("resume");
+  if (resume && !fs::exists(ckpt_path)) throw std::runtime_error("--resume: no checkpoint " + ckpt_path);
+
+  render::RefinerModel model;
+  std::vector<render::Mesh> meshes;
+  nlohmann::json training;
+  int64_t start = 0;
+  if (resume) {
+    model = render::load_refiner_model(ckpt_path);
+    training = model.network.metadata.at("training");
+    start = training.value("step", 0);
+    if (a.has("seed") && training.value("seed", 0ull) != seed)
+      throw std::runtime_error("--seed differs from the checkpoint's (" + training["seed"].dump() + ")");
+    seed = training.value("seed", 1ull);
+    meshes = load_meshes(model);
+    std::printf("resuming %s at step %lld\n", ckpt_path.c_str(), static_cast<long long>(start));
+  } else {
+    render::RefinerTrainConfig tc;
+    tc.batch = static_cast<int>(a.integer("batch", 8));
+    tc.rot_deg = a.number("rot-noise", 15);
+    tc.trans_frac = a.number("trans-noise", 0.1);
+    tc.points = static_cast<int>(a.integer("points", 10000));
+    const std::string size = a.str("size", "320x240");
+    if (std::sscanf(size.c_str(), "%dx%d", &tc.synth.width, &tc.synth.height) != 2 || tc.synth.width < 32 ||
+        tc.synth.height < 32)
+      throw cli::UsageError("--size expects WxH (e.g. 320x240), got '" + size + "'");
+    tc.synth.max_objects = static_cast<int>(a.integer("objects-per-image", 1));
+    tc.synth.backgrounds = a.str("backgrounds");
+    if (tc.batch < 1 || tc.batch > 64) throw cli::UsageError("--batch in 1..64");
+    if (tc.rot_deg < 0 || tc.trans_frac < 0)
+      throw cli::UsageError("--rot-noise and --trans-noise must be >= 0");
+    if (tc.points < 1) throw cli::UsageError("--points must be >= 1");
+    net::RefinerNetConfig nc;
+    nc.crop = static_cast<int>(a.integer("crop", nc.crop));
+    nc.width_base = static_cast<int>(a.integer("width", nc.width_base));
+    nc.hidden = static_cast<int>(a.integer("hidden", nc.hidden));
+    model.crop_scale = a.number("crop-scale", model.crop_scale);
+    if (!(model.crop_scale > 0.5 && model.crop_scale < 5)) throw cli::UsageError("--crop-scale in (0.5, 5)");
+    model.network = net::refiner_network(nc, static_cast<uint32_t>(seed));  // checks the config
+    model.objects = render::refiner_objects(a.required("models"), &meshes);
+    training = tc.to_json();
+    training["seed"] = seed;
+    training["lr"] = a.number("lr", 3e-4);
+    training["step"] = 0;
+  }
+  training["steps"] = steps;
+  const render::RefinerTrainConfig tc = render::RefinerTrainConfig::from_json(training);
+
+  vk::Device dev(a.str("device"));
+  render::Renderer renderer(dev);
+  vk::ops::AdamParams adam;
+  adam.lr = training.value("lr", 3e-4f);
+  render::RefinerTrainer trainer(dev, renderer, model, meshes, tc, seed, adam);
+  if (resume) trainer.refiner().graph().restore_optimizer(model.network);
+  const auto nc = model.config();
+  std::printf(
+      "%s: %zu objects, crop %d (x%.2f diameter), width %d, batch %d, prior %.1f deg / %.0f%%, %zu "
+      "parameters, device %s\n",
+      out.c_str(), model.objects.size(), nc.crop, model.crop_scale, nc.width_base, tc.batch, tc.rot_deg,
+      100 * tc.trans_frac, trainer.refiner().graph().parameter_count(), dev.info().name.c_str());
+
+  auto save = [&](int64_t step, bool final_model) {
+    training["step"] = step;
+    render::RefinerModel m = model;
+    m.network = trainer.refiner().graph().export_description(true);
+    m.network.metadata["training"] = training;
+    render::save_refiner_model(m, ckpt_path);
+    if (final_model) {
+      m.network = trainer.refiner().graph().export_description(false);
+      m.network.metadata["training"] = training;
+      render::save_refiner_model(m, out);
+    }
+  };
+
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  using clock = std::chrono::steady_clock;
+  const auto t0 = clock::now();
+  auto last_ckpt = t0;
+  double ema = 0, ema_initial = 0, data_ms = 0;
+  int64_t step = start;
+  for (; step < steps && !g_stop; ++step) {
+    const render::RefinerBatchLoss l = trainer.step(step);
+    if (!std::isfinite(l.loss))
+      throw std::runtime_error("the loss became " + std::to_string(l.loss) + " at step " +
+                               std::to_string(step));
+    const double k = step == start ? 1.0 : 0.05;
+    ema += k * (l.loss - ema);
+    ema_initial += k * (l.initial_loss - ema_initial);
+    data_ms += trainer.last_data_ms();
+    const auto tc2 = clock::now();
+    const double elapsed = std::chrono::duration<double>(tc2 - t0).count();
+    const double per_step = elapsed / static_cast<double>(step + 1 - start);
+    std::printf(
+        "\rstep %lld/%lld  loss %.4f (initial poses %.4f; L1 ADD / diameter)  %.1f crops/s (data %.0f%%)  "
+        "left %s   ",
+        static_cast<long long>(step + 1), static_cast<long long>(steps), ema, ema_initial,
+        tc.batch / per_step, 100.0 * data_ms / 1000.0 / elapsed,
+        hms(per_step * static_cast<double>(steps - step - 1)).c_str());
+    std::fflush(stdout);
+    if (std::chrono::duration<double>(tc2 - last_ckpt).count() > ckpt_minutes * 60) {
+      save(step + 1, false);
+      last_ckpt = clock::now();
+    }
+  }
+  std::printf("\n");
+  save(step, step >= steps);
+  if (g_stop) {
+    std::printf("interrupted at step %lld: checkpoint %s (continue with --resume)\n",
+                static_cast<long long>(step), ckpt_path.c_str());
+    return 130;
+  }
+  std::printf("done: %s (checkpoint %s)\n", out.c_str(), ckpt_path.c_str());
+  return 0;
+}
+
+}  // namespace
+
+DPOD_COMMAND(
+    "train-refiner",
+    "--models DIR|FILES --out MODEL [--steps N] [--batch B] [--seed S] [--resume] [--rot-noise DEG] "
+    "[--trans-noise FRAC] [--crop PX] [--width C] [--hidden H] [--crop-scale K] [--lr LR] [--size WxH] "
+    "[--backgrounds DIR] [--objects-per-image N] [--points N] [--checkpoint-minutes M] [--device D]",
+    "Train the DPOD refiner on synthetic crops with initial poses perturbed around the truth "
+    "(defaults 15 degrees, 10% of the distance); loss L1 ADD(-S)",
+    run_train_refiner);
