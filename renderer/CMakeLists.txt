@@ -14,3 +14,7 @@ target_include_directories(dpod_renderer SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 find_path(DPOD_TINYGLTF_INCLUDE tiny_gltf.h REQUIRED)
 find_path(DPOD_STB_INCLUDE stb_image.h PATH_SUFFIXES stb REQUIRED)
 target_include_directories(dpod_renderer SYSTEM PRIVATE ${DPOD_TINYGLTF_INCLUDE} ${DPOD_STB_INCLUDE})
+# The procedural demo objects are committed (assets/objects) and must be rebuilt bit for bit on any machine:
+# no fused multiply-add contraction there, which -march=native would otherwise turn on where the CPU has FMA.
+set_source_files_properties(procedural_objects.cpp procedural_surface.cpp
+  PROPERTIES COMPILE_OPTIONS -ffp-contract=off)

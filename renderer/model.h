@@ -68,6 +68,11 @@ Mesh load_ply(const std::string& path);
 // glTF 2.0: every mesh primitive of the default scene (or of all root nodes) with its node transform,
 // converted from metres to mm; base-colour textures, factors and vertex colours.
 Mesh load_gltf(const std::string& path);
+// Writes `mesh` as one self-contained glTF 2.0 file (.gltf: JSON with base64 data URIs; .glb: binary) in
+// metres: positions, normals, vertex colours (left out when all white), TEXCOORD_0, textures as PNG, one
+// primitive per part. Atomic (FILE.tmp, then rename). load_gltf() reads a single-part mesh back unchanged
+// up to float rounding of the mm <-> m conversion. Throws std::runtime_error naming the file.
+void save_gltf(const Mesh& mesh, const std::string& path);
 
 // Maximum pairwise distance between points, exact; prunes with distances to the centroid so LM-O models
 // (tens of thousands of vertices) take milliseconds.
