@@ -42,9 +42,26 @@ std::vector<render::Mesh> load_meshes(const render::RefinerModel& m) {
 }
 
 int run_train_refiner(const cli::Args& a) {
-  a.allow_only({"models", "out", "steps", "batch", "seed", "resume", "rot-noise", "trans-noise", "crop",
-                "width", "hidden", "lr", "size", "backgrounds", "objects-per-image", "points", "crop-scale",
-                "checkpoint-minutes", "device"});
+  a.allow_only({"models",
+                "out",
+                "steps",
+                "batch",
+                "seed",
+                "resume",
+                "rot-noise",
+                "trans-noise",
+                "crop",
+                "width",
+                "hidden",
+                "lr",
+                "size",
+                "backgrounds",
+                "objects-per-image",
+                "points",
+                "crop-scale",
+                "crops-per-image",
+                "checkpoint-minutes",
+                "device"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));
@@ -73,6 +90,9 @@ int run_train_refiner(const cli::Args& a) {
     tc.rot_deg = a.number("rot-noise", 15);
     tc.trans_frac = a.number("trans-noise", 0.1);
     tc.points = static_cast<int>(a.integer("points", 10000));
+    tc.crops_per_image = static_cast<int>(a.integer("crops-per-image", 1));
+    if (tc.crops_per_image < 1 || tc.crops_per_image > tc.batch)
+      throw cli::UsageError("--crops-per-image in 1..batch");
     const std::string size = a.str("size", "320x240");
     if (std::sscanf(size.c_str(), "%dx%d", &tc.synth.width, &tc.synth.height) != 2 || tc.synth.width < 32 ||
         tc.synth.height < 32)
@@ -173,7 +193,8 @@ DPOD_COMMAND(
     "train-refiner",
     "--models DIR|FILES --out MODEL [--steps N] [--batch B] [--seed S] [--resume] [--rot-noise DEG] "
     "[--trans-noise FRAC] [--crop PX] [--width C] [--hidden H] [--crop-scale K] [--lr LR] [--size WxH] "
-    "[--backgrounds DIR] [--objects-per-image N] [--points N] [--checkpoint-minutes M] [--device D]",
+    "[--backgrounds DIR] [--objects-per-image N] [--crops-per-image N] [--points N] [--checkpoint-minutes M] "
+    "[--device D]",
     "Train the DPOD refiner on synthetic crops with initial poses perturbed around the truth "
     "(defaults 15 degrees, 10% of the distance); loss L1 ADD(-S)",
     run_train_refiner);

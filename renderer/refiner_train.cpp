@@ -17,6 +17,7 @@ nlohmann::json RefinerTrainConfig::to_json() const {
           {"rot_noise_deg", rot_deg},
           {"trans_noise_frac", trans_frac},
           {"points", points},
+          {"crops_per_image", crops_per_image},
           {"size", {synth.width, synth.height}},
           {"objects_per_image", synth.max_objects},
           {"backgrounds", synth.backgrounds}};
@@ -25,6 +26,7 @@ nlohmann::json RefinerTrainConfig::to_json() const {
 RefinerTrainConfig RefinerTrainConfig::from_json(const nlohmann::json& j) {
   RefinerTrainConfig c;
   c.batch = j.value("batch", c.batch);
+  c.crops_per_image = j.value("crops_per_image", 1);
   c.rot_deg = j.value("rot_noise_deg", c.rot_deg);
   c.trans_frac = j.value("trans_noise_frac", c.trans_frac);
   c.points = j.value("points", c.points);
@@ -57,14 +59,16 @@ std::vector<SynthObject> synth_objects(const Refiner& refiner, const std::vector
   return out;
 }
 
-// The targets of a batch: the first object of each image, its initial pose drawn from the prior.
+// The targets of a batch: the first object of each image, `per_image` initial poses drawn from the prior
+// (image i gives items per_image * i ...), `count` in all.
 std::vector<RefineItem> targets(const SynthBatch& b, const std::vector<RefinerObject>& objects,
                                 double rot_deg, double trans_frac, std::mt19937_64& rng,
-                                std::vector<SynthInstance>& truth) {
+                                std::vector<SynthInstance>& truth, int per_image, int count) {
   std::vector<RefineItem> items;
   truth.clear();
-  for (size_t i = 0; i < b.info.size(); ++i) {
-    const SynthInstance& s = b.info[i].instances.at(0);
+  for (int k = 0; k < count; ++k) {
+    const size_t i = static_cast<size_t>(k / per_image);
+    const SynthInstance& s = b.info.at(i).instances.at(0);
     RefineItem it;
     it.object = s.object;
     it.image = static_cast<int>(i);
@@ -109,10 +113,12 @@ RefinerBatchLoss RefinerTrainer::run(int64_t k, bool update) {
   const auto t0 = std::chrono::steady_clock::now();
   const uint64_t s = refiner_step_seed(seed_, k);
   SyntheticGenerator gen(device_, renderer_, synth_, config_.synth, s);
-  const SynthBatch b = gen.next_batch(config_.batch);
+  const int P = std::max(config_.crops_per_image, 1);
+  const SynthBatch b = gen.next_batch((config_.batch + P - 1) / P);
   std::mt19937_64 rng(s ^ 0x5DEECE66Dull);
   std::vector<SynthInstance> truth;
-  const auto items = targets(b, refiner_->objects(), config_.rot_deg, config_.trans_frac, rng, truth);
+  const auto items =
+      targets(b, refiner_->objects(), config_.rot_deg, config_.trans_frac, rng, truth, P, config_.batch);
   const auto frames = refiner_->prepare(b.image, items);
   data_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   const auto out = refiner_->run(true);
@@ -180,7 +186,7 @@ RefinerEvalReport evaluate_refiner(Refiner& refiner, const std::vector<Mesh>& me
     const int B = std::min(c.batch, count - done);
     const SynthBatch b = gen.next_batch(B);
     std::vector<SynthInstance> truth;
-    auto items = targets(b, refiner.objects(), c.rot_deg, c.trans_frac, rng, truth);
+    auto items = targets(b, refiner.objects(), c.rot_deg, c.trans_frac, rng, truth, 1, B);
     std::vector<std::vector<double>> e(items.size());
     for (size_t n = 0; n < items.size(); ++n) e[n].push_back(error(items[n], truth[n]));
     for (int k = 0; k < iterations; ++k) {

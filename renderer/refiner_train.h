@@ -22,7 +22,8 @@
 namespace dpod::render {
 
 struct RefinerTrainConfig {
-  int batch = 8;
+  int batch = 8;            // crops per step
+  int crops_per_image = 1;  // initial poses drawn per synthetic image (rendering the images dominates)
   double rot_deg = 15, trans_frac = 0.1;  // the prior
   int points = 10000;                     // model points per loss evaluation
   SynthConfig synth;                      // image size, objects per image, backgrounds, jitter
