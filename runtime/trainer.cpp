@@ -23,10 +23,10 @@ namespace ops = vk::ops;
 namespace {
 constexpr int32_t kIgnore = -1;
 
-
 bool matches(const std::string& name, const std::vector<std::string>& patterns) {
   for (const auto& p : patterns) {
-    if (!p.empty() && p.back() == '*' ? name.rfind(p.substr(0, p.size() - 1), 0) == 0 : name == p) return true;
+    if (!p.empty() && p.back() == '*' ? name.rfind(p.substr(0, p.size() - 1), 0) == 0 : name == p)
+      return true;
   }
   return false;
 }
@@ -171,7 +171,8 @@ struct GraphTrainer::Impl {
         into_input(s, n, 0, [&](Tensor& dx, bool acc) {
           // dgamma and dbeta must be overwritten even when dx is added: go through scratch then.
           Tensor& target = acc ? *n.scratch : dx;
-          n.bn->record_backward(s, x, dy, *n.param("scale"), target, *n.params[0].grad, *n.params[1].grad, false);
+          n.bn->record_backward(s, x, dy, *n.param("scale"), target, *n.params[0].grad, *n.params[1].grad,
+                                false);
           if (acc) ops::record_accumulate(s, target, dx, true);
         });
       } else if (t == "relu") {
@@ -222,7 +223,8 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
     : impl_(std::make_unique<Impl>(dev, d, lw, ap)) {
   Impl& m = *impl_;
   const auto& layers = m.desc.layers;
-  if (layers.empty() || layers[0].type != "input") throw std::runtime_error("trainer: the first layer must be the input");
+  if (layers.empty() || layers[0].type != "input")
+    throw std::runtime_error("trainer: the first layer must be the input");
   if (m.desc.outputs.size() != 3)
     throw std::runtime_error("trainer: the network must have three outputs (mask, u, v logits)");
   std::map<std::string, int> index{{layers[0].name, -1}};
@@ -241,8 +243,8 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
         auto it = l.weights.find(name);
         if (it == l.weights.end()) throw std::runtime_error("no '" + name + "' weights");
         if (static_cast<int64_t>(it->second.size()) != shape.numel())
-          throw std::runtime_error("'" + name + "' has " + std::to_string(it->second.size()) + " values, expected " +
-                                   shape.str());
+          throw std::runtime_error("'" + name + "' has " + std::to_string(it->second.size()) +
+                                   " values, expected " + shape.str());
         Node::Param prm{name, std::make_unique<Tensor>(dev, shape), std::make_unique<Tensor>(dev, shape)};
         prm.value->upload(it->second);
         n.params.push_back(std::move(prm));
@@ -255,7 +257,8 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
         if (l.weights.count("bias")) add_param("bias", Shape{cp.out_channels});
       } else if (l.type == "batchnorm") {
         const int C = static_cast<int>(l.weights.at("scale").size());
-        n.bn = std::make_unique<ops::BatchNormTrain>(dev, C, p.value("eps", 1e-5f), p.value("momentum", 0.1f));
+        n.bn =
+            std::make_unique<ops::BatchNormTrain>(dev, C, p.value("eps", 1e-5f), p.value("momentum", 0.1f));
         add_param("scale", Shape{C});
         add_param("bias", Shape{C});
         n.running_mean = std::make_unique<Tensor>(dev, Shape{C});
@@ -284,7 +287,8 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
   }
   for (const auto& o : m.desc.outputs) {
     auto it = index.find(o);
-    if (it == index.end() || it->second < 0) throw std::runtime_error("trainer: output '" + o + "' is not a layer");
+    if (it == index.end() || it->second < 0)
+      throw std::runtime_error("trainer: output '" + o + "' is not a layer");
     m.heads.push_back(it->second);
   }
   for (auto& n : m.nodes) {
@@ -325,7 +329,8 @@ void GraphTrainer::bind(const Tensor& image, const Tensor& mask, const Tensor& u
         s = in(0);
       }
     } catch (const std::exception& e) {
-      throw std::runtime_error("trainer: layer '" + n.layer->name + "' with input " + in(0).str() + ": " + e.what());
+      throw std::runtime_error("trainer: layer '" + n.layer->name + "' with input " + in(0).str() + ": " +
+                               e.what());
     }
     shapes.push_back(s);
     if (!n.out || n.out->shape() != s) {
@@ -341,7 +346,8 @@ void GraphTrainer::bind(const Tensor& image, const Tensor& mask, const Tensor& u
     throw std::runtime_error("trainer: targets must be N x 1 x H x W like the image " + image.shape().str() +
                              ", got mask " + ts.str() + ", u " + u.shape().str() + ", v " + v.shape().str());
   if (ts.h() % hs.h() != 0 || ts.w() % hs.w() != 0 || ts.h() / hs.h() != ts.w() / hs.w())
-    throw std::runtime_error("trainer: head resolution " + hs.str() + " does not divide the target's " + ts.str());
+    throw std::runtime_error("trainer: head resolution " + hs.str() + " does not divide the target's " +
+                             ts.str());
   const int classes[3] = {static_cast<int>(shapes[m.heads[0]].c()), static_cast<int>(shapes[m.heads[1]].c()),
                           static_cast<int>(shapes[m.heads[2]].c())};
   for (int k = 0; k < 3; ++k) {
@@ -350,6 +356,8 @@ void GraphTrainer::bind(const Tensor& image, const Tensor& mask, const Tensor& u
       cp.class_weights = ops::mask_class_weights(classes[0], m.lw.background);
     } else {
       cp.ignore_index = kIgnore;
+      cp.label_sigma = m.lw.uv_sigma;
+      cp.circular = k == 1;  // u is an azimuth (spherical and cylindrical projections)
     }
     m.loss[k] = std::make_unique<ops::SoftmaxCrossEntropy>(m.dev, classes[k], cp);
     m.labels[k] = std::make_unique<Tensor>(m.dev, Shape{hs.n(), hs.h(), hs.w()});
@@ -393,7 +401,9 @@ std::vector<std::pair<std::string, double>> GraphTrainer::profile() const {
   return out;
 }
 
-int GraphTrainer::steps_done() const { return impl_->adam.step(); }
+int GraphTrainer::steps_done() const {
+  return impl_->adam.step();
+}
 
 size_t GraphTrainer::parameter_count() const {
   size_t n = 0;
@@ -406,7 +416,8 @@ net::Description GraphTrainer::export_description(bool optimizer) const {
   const Impl& m = *impl_;
   net::Description d = m.desc;
   // Optimizer state the description was restored from is replaced (or dropped) below.
-  for (auto it = d.blobs.begin(); it != d.blobs.end();) it = it->first.rfind("adam/", 0) == 0 ? d.blobs.erase(it) : std::next(it);
+  for (auto it = d.blobs.begin(); it != d.blobs.end();)
+    it = it->first.rfind("adam/", 0) == 0 ? d.blobs.erase(it) : std::next(it);
   d.metadata.erase("adam_step");
   int slot = 0;
   for (size_t i = 0; i < m.nodes.size(); ++i) {

@@ -16,6 +16,10 @@ namespace dpod::train {
 struct LossWeights {
   float mask = 1.0f, u = 1.0f, v = 1.0f;  // total = a L_mask + b L_u + c L_v
   float background = 0.1f;                // class weight of the background in L_mask
+  // Smoothed U and V targets (ops::CrossEntropyParams::label_sigma, in classes; u wraps around): 0 = the
+  // one-hot labels of the paper. The reported U and V losses are then the cross-entropy to the smoothed
+  // targets, which is not 0 even for a perfect network.
+  float uv_sigma = 0.0f;
 };
 
 struct LossTerms {

@@ -1,14 +1,17 @@
 #version 450
 // Gradient of the reduced softmax cross-entropy w.r.t. the logits:
 //   dz[c] (+)= grad_scale * factor * w[y] * (softmax(z)[c] - [c == y]),  0 on pixels that do not count,
-// factor from sce_reduce.comp (1 / sum(w) for "mean", else 1). Dispatched (p, n).
+// factor from sce_reduce.comp (1 / sum(w) for "mean", else 1); with sigma > 0, [c == y] becomes the smoothed
+// target q(c) of soft_target.glsl. Dispatched (p, n).
+#extension GL_GOOGLE_include_directive : require
 layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
 layout(std430, binding = 0) readonly buffer Logits { float z[]; };
 layout(std430, binding = 1) readonly buffer Labels { int label[]; };
 layout(std430, binding = 2) readonly buffer Weights { float cw[]; };
 layout(std430, binding = 3) readonly buffer Stats { float stats[]; };
 layout(std430, binding = 4) buffer Dz { float dz[]; };
-layout(push_constant) uniform Params { int N, C, P, ignore_index, has_weights, accumulate; float grad_scale; } p;
+layout(push_constant) uniform Params { int N, C, P, ignore_index, has_weights, accumulate; float grad_scale; int circular; float sigma; } p;
+#include "soft_target.glsl"
 
 void main() {
   int px = int(gl_GlobalInvocationID.x), n = int(gl_GlobalInvocationID.y);
@@ -24,7 +27,14 @@ void main() {
   float inv = 1.0 / s;
   for (int c = 0; c < p.C; ++c) {
     int k = base + c * p.P;
-    float g = f * (exp(z[k] - m) * inv - (c == y ? 1.0 : 0.0));
+    float g = f * exp(z[k] - m) * inv;
     dz[k] = p.accumulate != 0 ? dz[k] + g : g;
+  }
+  if (!counted) return;
+  int R = min(soft_radius(p.sigma), (p.C - 1) / 2);
+  float inv_norm = 1.0 / soft_norm(y, p.C, p.sigma, p.circular);
+  for (int d = -R; d <= R; ++d) {
+    int c = soft_class(y, d, p.C, p.circular);
+    if (c >= 0) dz[base + c * p.P] -= f * soft_weight(d, p.sigma) * inv_norm;
   }
 }

@@ -9,11 +9,14 @@ namespace {
 constexpr uint32_t kReduceLocal = 256;  // one workgroup sums every pixel; at most the shader's kMaxLocal
 
 struct PixelPush {
-  int32_t N, C, P, ignore_index, has_weights, flag;
+  int32_t N, C, P, ignore_index, has_weights, flag, circular;
+  float sigma;
 };
 struct GradPush {
   int32_t N, C, P, ignore_index, has_weights, accumulate;
   float grad_scale;
+  int32_t circular;
+  float sigma;
 };
 // No label is INT_MIN by accident: the "no ignore_index" sentinel (labels outside [0, C) never count anyway).
 int32_t ignore_value(const CrossEntropyParams& p) {
@@ -65,6 +68,8 @@ SoftmaxCrossEntropy::SoftmaxCrossEntropy(Device& device, int num_classes, CrossE
               "SoftmaxCrossEntropy",
               std::to_string(p_.class_weights.size()) + " class weights for " + std::to_string(num_classes) +
                   " classes");
+  check_shape(p_.label_sigma >= 0 && p_.label_sigma <= 64, "SoftmaxCrossEntropy",
+              "label_sigma must be in [0, 64], got " + std::to_string(p_.label_sigma));
   if (!p_.class_weights.empty()) weights_.write(p_.class_weights.data(), p_.class_weights.size() * 4);
 }
 
@@ -109,7 +114,14 @@ void SoftmaxCrossEntropy::record_forward(Sequence& seq, const Tensor& logits, co
   // For kNone the per-pixel losses go straight to the output; the reduction still runs for the gradient
   // factor.
   const Buffer& per_pixel = none ? loss.buffer() : *pixel_loss_;
-  PixelPush pp{d.N, d.C, d.P, ignore_value(p_), p_.class_weights.empty() ? 0 : 1, log_prob ? 1 : 0};
+  PixelPush pp{d.N,
+               d.C,
+               d.P,
+               ignore_value(p_),
+               p_.class_weights.empty() ? 0 : 1,
+               log_prob ? 1 : 0,
+               p_.circular ? 1 : 0,
+               p_.label_sigma};
   seq.dispatch(*pixel_,
                {&logits.buffer(), &labels.buffer(), &weights_, &per_pixel, pixel_weight_.get(),
                 log_prob ? &log_prob->buffer() : dummy_.get()},
@@ -125,8 +137,15 @@ void SoftmaxCrossEntropy::record_backward(Sequence& seq, const Tensor& logits, c
   check_shape(forward_recorded_, "SoftmaxCrossEntropy", "backward recorded before any forward");
   Dims d = dims(logits, labels);
   check_output(dlogits, logits.shape(), "SoftmaxCrossEntropy (dlogits)");
-  GradPush gp{d.N,       d.C, d.P, ignore_value(p_), p_.class_weights.empty() ? 0 : 1, accumulate ? 1 : 0,
-              grad_scale};
+  GradPush gp{d.N,
+              d.C,
+              d.P,
+              ignore_value(p_),
+              p_.class_weights.empty() ? 0 : 1,
+              accumulate ? 1 : 0,
+              grad_scale,
+              p_.circular ? 1 : 0,
+              p_.label_sigma};
   seq.dispatch(*grad_, {&logits.buffer(), &labels.buffer(), &weights_, &stats_, &dlogits.buffer()}, &gp,
                sizeof(gp), groups_for(d.P, 8), groups_for(d.N, 8), 1);
 }

@@ -23,6 +23,10 @@ struct CrossEntropyParams {
   Reduction reduction = Reduction::kMean;
   std::optional<int32_t> ignore_index;  // pixels with this label do not count
   std::vector<float> class_weights;     // empty: every class weighs 1
+  // Smoothed targets (shaders/soft_target.glsl): a discrete Gaussian of this sigma (in classes) around the
+  // label instead of the one-hot label; `circular` wraps it around (class C-1 next to class 0). 0 = ONNX.
+  float label_sigma = 0;
+  bool circular = false;
 };
 
 // {background_weight, 1, 1, ...}: DPOD's mask loss down-weights the (dominant) background class.

@@ -4,6 +4,7 @@
 // skipped). One line per case, then "N passed, N failed, N skipped" as the operator conformance test.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <string>
@@ -83,6 +84,79 @@ TEST(LossSoftmaxCrossEntropy, GradientMatchesFiniteDifferences) {
     std::printf("[grad] softmax cross-entropy 2x5x7x9 %-34s dlogits %.2e\n", c.name, e);
     EXPECT_LT(e, 1e-4) << c.name;
   }
+}
+
+// Smoothed targets (the U/V heads' option): a double reference that builds q over all classes from the
+// (circular or plain) distance to the label, truncated at ceil(3 sigma) and normalised; loss and gradient
+// against it and its finite differences, labels near both ends so that wrapping and renormalising matter.
+double smoothed_cross_entropy(int N, int C, int P, const Vec& z, const std::vector<int>& labels, int ignore,
+                              double sigma, bool circular) {
+  const int R = static_cast<int>(std::ceil(3 * sigma));
+  double sl = 0, count = 0;
+  for (int n = 0; n < N; ++n)
+    for (int p = 0; p < P; ++p) {
+      const int y = labels[static_cast<size_t>(n) * P + p];
+      if (y == ignore) continue;
+      double m = -INFINITY, s = 0;
+      for (int c = 0; c < C; ++c) m = std::max(m, z[(static_cast<size_t>(n) * C + c) * P + p]);
+      for (int c = 0; c < C; ++c) s += std::exp(z[(static_cast<size_t>(n) * C + c) * P + p] - m);
+      std::vector<double> q(C, 0.0);
+      double norm = 0;
+      for (int c = 0; c < C; ++c) {
+        int d = std::abs(c - y);
+        if (circular) d = std::min(d, C - d);
+        if (d <= R) norm += q[c] = std::exp(-d * d / (2 * sigma * sigma));
+      }
+      for (int c = 0; c < C; ++c)
+        sl += q[c] / norm * (m + std::log(s) - z[(static_cast<size_t>(n) * C + c) * P + p]);
+      count += 1;
+    }
+  return count > 0 ? sl / count : 0.0;
+}
+
+TEST(LossSoftmaxCrossEntropy, SmoothedTargetsMatchReference) {
+  const int N = 2, C = 37, H = 3, W = 5, P = H * W, kIgnore = -100;
+  for (bool circular : {true, false}) {
+    const Shape zs{N, C, H, W};
+    auto z = ref::random_floats(zs.numel(), circular ? 7 : 8, -2.0f, 2.0f);
+    auto labels = random_labels(static_cast<size_t>(N) * P, C, 9, kIgnore, 0.2);
+    labels[0] = 0, labels[1] = C - 1, labels[2] = 1, labels[3] = C - 2;  // the ends: wrap or renormalise
+    ops::CrossEntropyParams p;
+    p.ignore_index = kIgnore;
+    p.label_sigma = 2.5f;
+    p.circular = circular;
+    ops::SoftmaxCrossEntropy ce(test_device(), C, p);
+    Tensor zt = make(zs, z), lt(test_device(), Shape{N, H, W}), dz(test_device(), zs),
+           loss(test_device(), Shape{1});
+    ops::upload_labels(lt, std::vector<int32_t>(labels.begin(), labels.end()));
+    Sequence seq(test_device());
+    ce.record_forward(seq, zt, lt, loss);
+    ce.record_backward(seq, zt, lt, dz, 1.0f);
+    seq.submit();
+    const Vec Z = ref::to_double(z);
+    const double want = smoothed_cross_entropy(N, C, P, Z, labels, kIgnore, 2.5, circular);
+    EXPECT_NEAR(loss.download()[0], want, 1e-5 * std::abs(want)) << (circular ? "circular" : "plain");
+    Vec g = grad::numeric(
+        [&](const Vec& v) { return smoothed_cross_entropy(N, C, P, v, labels, kIgnore, 2.5, circular); }, Z);
+    const double e = grad::rel_error(dz.download(), g);
+    std::printf("[grad] smoothed cross-entropy 2x37x3x5 %s dlogits %.2e\n",
+                circular ? "circular" : "plain   ", e);
+    EXPECT_LT(e, 1e-4);
+  }
+  // sigma = 0 is the one-hot loss exactly.
+  const Shape zs{N, C, H, W};
+  auto z = ref::random_floats(zs.numel(), 21, -2.0f, 2.0f);
+  auto labels = random_labels(static_cast<size_t>(N) * P, C, 22, kIgnore, 0.2);
+  ops::CrossEntropyParams p;
+  p.ignore_index = kIgnore;
+  ops::SoftmaxCrossEntropy ce(test_device(), C, p);
+  Tensor zt = make(zs, z), lt(test_device(), Shape{N, H, W}), loss(test_device(), Shape{1});
+  ops::upload_labels(lt, std::vector<int32_t>(labels.begin(), labels.end()));
+  Sequence seq(test_device());
+  ce.record_forward(seq, zt, lt, loss);
+  seq.submit();
+  const double want = grad::cross_entropy(N, C, P, ref::to_double(z), labels, {}, kIgnore, 2);
+  EXPECT_NEAR(loss.download()[0], want, 1e-5 * std::abs(want));
 }
 
 TEST(LossSoftmaxCrossEntropy, MaskLabelsAndMaskWeights) {
