@@ -95,7 +95,7 @@ std::vector<render::ModelObject> build_objects(const std::string& models,
 
 int run_train(const cli::Args& a) {
   a.allow_only({"models", "out", "preset", "backgrounds", "steps", "batch", "seed", "resume", "size", "lr",
-                "checkpoint-minutes", "device", "projection", "objects-per-image", "width", "distance"});
+                "checkpoint-minutes", "device", "projection", "objects-per-image", "width", "distance", "uv-sigma"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -123,6 +123,11 @@ int run_train(const cli::Args& a) {
       training["lr_changes"].push_back(
           {{"step", start}, {"from", training.value("lr", 3e-4)}, {"to", a.number("lr", 3e-4)}});
       training["lr"] = a.number("lr", 3e-4);
+    }
+    if (a.has("uv-sigma")) {  // as --lr: a recorded change of the loss from this step on
+      training["uv_sigma_changes"].push_back(
+          {{"step", start}, {"from", training.value("uv_sigma", 0.0)}, {"to", a.number("uv-sigma", 0)}});
+      training["uv_sigma"] = a.number("uv-sigma", 0);
     }
     if (a.has("distance") || a.has("size") || a.has("preset") || a.has("batch"))
       throw cli::UsageError(
@@ -170,7 +175,10 @@ int run_train(const cli::Args& a) {
 
   vk::ops::AdamParams adam;
   adam.lr = training.value("lr", 3e-4f);
-  train::GraphTrainer trainer(dev, model.network, {}, adam);
+  train::LossWeights lw;
+  lw.uv_sigma = training.value("uv_sigma", 0.0f);
+  if (!(lw.uv_sigma >= 0 && lw.uv_sigma <= 64)) throw cli::UsageError("--uv-sigma expects 0..64 classes");
+  train::GraphTrainer trainer(dev, model.network, lw, adam);
   const bool profile = std::getenv("DPOD_PROFILE") != nullptr;  // per-shader device time of the first steps
   trainer.set_profiling(profile);
   if (resume) trainer.restore_optimizer(model.network);
@@ -254,6 +262,6 @@ int run_train(const cli::Args& a) {
 DPOD_COMMAND(
     "train",
     "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
-    "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--resume] [--checkpoint-minutes M] "
+    "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--uv-sigma CLASSES] [--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models", run_train);
