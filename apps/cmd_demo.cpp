@@ -17,6 +17,7 @@
 #include "pose/metrics.h"
 #include "renderer/corr_eval.h"
 #include "renderer/detector.h"
+#include "renderer/refiner.h"
 #include "renderer/synthetic.h"
 
 using namespace dpod;
@@ -32,7 +33,8 @@ struct Row {
 };
 
 int run_demo(const cli::Args& a) {
-  a.allow_only({"scenes", "seed", "out", "model", "objects", "device", "ransac-iters", "threshold", "quiet"});
+  a.allow_only({"scenes", "seed", "out", "model", "objects", "device", "ransac-iters", "threshold", "quiet",
+                "min-correct", "refine", "refiner"});
   const long scenes = a.integer("scenes", 5);
   if (scenes < 1 || scenes > 10000) throw cli::UsageError("--scenes expects 1..10000");
   const fs::path assets = a.has("model") ? fs::path() : demo::find_assets();
@@ -54,6 +56,17 @@ int run_demo(const cli::Args& a) {
   if (opt.ransac.iterations < 1 || !(opt.ransac.threshold_px > 0))
     throw cli::UsageError("--ransac-iters >= 1 and --threshold > 0");
   render::Detector det(dev, model, opt);
+  // Optional render-and-compare refinement of every detection (--refine N --refiner MODEL).
+  const int refine = int(a.integer("refine", 0));
+  if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
+  if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
+  std::unique_ptr<render::RefinerModel> refiner_model;
+  std::unique_ptr<render::Refiner> refiner;
+  if (refine > 0) {
+    refiner_model = std::make_unique<render::RefinerModel>(render::load_refiner_model(a.str("refiner")));
+    refiner = std::make_unique<render::Refiner>(dev, source.renderer(), *refiner_model,
+                                                render::load_refiner_meshes(*refiner_model, objects_dir));
+  }
   std::printf("dpod demo: model %s (%zu objects, input %dx%d), %ld scenes, seed %llu, device %s\n",
               model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(), scenes,
               static_cast<unsigned long long>(seed), dev.info().name.c_str());
@@ -64,14 +77,27 @@ int run_demo(const cli::Args& a) {
                 "conf");
   std::vector<Row> rows;
   render::StageTimes sum;
-  double render_ms = 0;
+  double render_ms = 0, refine_ms = 0;
   std::vector<cv::Mat> panels;
   for (long s = 0; s < scenes; ++s) {
     const demo::Scene scene = source.next();
     const cv::Mat& bgr = scene.bgr;
     const Eigen::Matrix3d& K = scene.K;
     render_ms += scene.render_ms;
-    const render::DetectionResult r = det.detect(bgr, K);
+    render::DetectionResult r = det.detect(bgr, K);
+    if (refiner) {
+      std::vector<render::RefineItem> items;
+      std::vector<render::DetectedInstance*> which;
+      for (auto& d : r.instances)
+        if (const int o = refiner_model->index_of(d.pose.obj_id); o >= 0) {
+          items.push_back({o, 0, K, d.pose.R, d.pose.t});
+          which.push_back(&d);
+        }
+      render::RefineTimes rt;
+      refiner->refine(bgr, items, refine, &rt);
+      for (size_t k = 0; k < items.size(); ++k) which[k]->pose.R = items[k].R, which[k]->pose.t = items[k].t;
+      refine_ms += rt.total();
+    }
     sum.upload += r.times.upload, sum.network += r.times.network, sum.decode += r.times.decode;
     sum.pnp += r.times.pnp;
     std::vector<pose::GtPose> gts;
@@ -112,13 +138,20 @@ int run_demo(const cli::Args& a) {
     if (n) std::printf("%-14s  %9ld  %9ld  %8.1f%%\n", o.name.c_str(), n, c, 100.0 * c / n);
   }
   const double k = 1.0 / double(scenes);
+  const double total = (sum.total() + refine_ms) * k;
   std::printf(
-      "\nms per scene: render %.1f  upload %.1f  network %.1f  decode %.1f  pnp %.1f  (detect %.1f ms = %.1f "
-      "FPS)\n",
-      render_ms * k, sum.upload * k, sum.network * k, sum.decode * k, sum.pnp * k, sum.total() * k,
-      1000.0 / std::max(1e-9, sum.total() * k));
+      "\nms per scene: render %.1f  upload %.1f  network %.1f  decode %.1f  pnp %.1f  refine %.1f (%d it.)"
+      "  (detect %.1f ms = %.1f FPS)\n",
+      render_ms * k, sum.upload * k, sum.network * k, sum.decode * k, sum.pnp * k, refine_ms * k, refine,
+      total, 1000.0 / std::max(1e-9, total));
   std::printf("correct at 10%% of the diameter: %ld of %zu objects (%.1f%%), %ld not detected\n", correct,
               rows.size(), rows.empty() ? 0.0 : 100.0 * double(correct) / double(rows.size()), missed);
+  const double pct = rows.empty() ? 0.0 : 100.0 * double(correct) / double(rows.size());
+  if (a.has("min-correct") && pct < a.number("min-correct", 0)) {
+    std::fprintf(stderr, "dpod demo: %.1f%% correct is below --min-correct %.1f\n", pct,
+                 a.number("min-correct", 0));
+    return 1;
+  }
   if (!out_png.empty()) {
     cv::Mat all;
     cv::vconcat(panels, all);
@@ -131,6 +164,8 @@ int run_demo(const cli::Args& a) {
 
 }  // namespace
 
-DPOD_COMMAND("demo", "[--scenes N] [--seed S] [--out demo.png] [--model MODEL --objects DIR] [--device D]",
+DPOD_COMMAND("demo",
+             "[--scenes N] [--seed S] [--out demo.png] [--model MODEL --objects DIR] [--min-correct PCT] "
+             "[--refine N --refiner MODEL] [--device D]",
              "Detect the bundled objects in rendered scenes with the bundled model; table of ADD and timings",
              run_demo);
