@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include "runtime/architectures.h"
+#include "runtime/graph_params.h"
 #include "runtime/layer_params.h"
 #include "runtime/ops/backward.h"
 #include "runtime/ops/batchnorm_train.h"
@@ -99,27 +100,8 @@ struct NormPush {  // shaders/batchnorm.comp, as BatchNorm's
 }  // namespace
 
 struct PoseGraph::Impl {
-  struct Param {
-    std::string name;
-    std::unique_ptr<Tensor> value, grad;
-  };
-  struct Node {
-    const net::Layer* layer = nullptr;
-    std::vector<int> inputs;  // node indices
-    std::unique_ptr<Tensor> out, grad, scratch;
-    std::vector<Param> params;
-    std::unique_ptr<Tensor> running_mean, running_var;
-    std::unique_ptr<ops::Conv2dTrain> conv;
-    std::unique_ptr<ops::BatchNormTrain> bn;
-    std::unique_ptr<ops::MaxPool2dTrain> pool;
-    std::unique_ptr<ops::FullyConnectedTrain> fc;
-    Shape input_shape;  // input layers: the shape without the batch
-    bool grad_written = false;
-    Tensor* param(const std::string& n) {
-      for (auto& p : params)
-        if (p.name == n) return p.value.get();
-      return nullptr;
-    }
+  struct Node : graph::Node {  // inputs: node indices, input layers included
+    Shape input_shape;         // input layers: the shape without the batch
   };
 
   vk::Device& dev;
@@ -286,44 +268,12 @@ PoseGraph::PoseGraph(vk::Device& dev, const net::Description& d, ops::AdamParams
         if (it == index.end()) throw std::runtime_error("input '" + i + "' is not an earlier layer");
         n.inputs.push_back(it->second);
       }
-      auto add_param = [&](const std::string& name, Shape shape) {
-        auto it = l.weights.find(name);
-        if (it == l.weights.end()) throw std::runtime_error("no '" + name + "' weights");
-        if (static_cast<int64_t>(it->second.size()) != shape.numel())
-          throw std::runtime_error("'" + name + "' has " + std::to_string(it->second.size()) +
-                                   " values, expected " + shape.str());
-        Impl::Param p{name, std::make_unique<Tensor>(dev, shape), std::make_unique<Tensor>(dev, shape)};
-        p.value->upload(it->second);
-        n.params.push_back(std::move(p));
-      };
       const auto& p = l.params;
       if (l.type == "input") {
         auto dims = p.at("shape").get<std::vector<int64_t>>();
         if (dims.empty() || dims[0] != -1) throw std::runtime_error("the batch dimension must be -1");
         n.input_shape = Shape(std::vector<int64_t>(dims.begin() + 1, dims.end()));
-      } else if (l.type == "conv2d") {
-        ops::Conv2dParams cp = net::conv2d_params(l);
-        if (cp.relu) throw std::runtime_error("fused ReLU is inference-only; use a relu layer");
-        n.conv = std::make_unique<ops::Conv2dTrain>(dev, cp);
-        add_param("weight", n.conv->weight_shape());
-        if (l.weights.count("bias")) add_param("bias", Shape{cp.out_channels});
-      } else if (l.type == "batchnorm") {
-        const int C = static_cast<int>(l.weights.at("scale").size());
-        n.bn =
-            std::make_unique<ops::BatchNormTrain>(dev, C, p.value("eps", 1e-5f), p.value("momentum", 0.1f));
-        add_param("scale", Shape{C});
-        add_param("bias", Shape{C});
-        n.running_mean = std::make_unique<Tensor>(dev, Shape{C});
-        n.running_var = std::make_unique<Tensor>(dev, Shape{C});
-        n.running_mean->upload(l.weights.at("mean"));
-        n.running_var->upload(l.weights.at("var"));
-      } else if (l.type == "maxpool") {
-        n.pool = std::make_unique<ops::MaxPool2dTrain>(dev, net::maxpool_params(l));
-      } else if (l.type == "fc") {
-        const int fin = p.at("in").get<int>(), fout = p.at("out").get<int>();
-        n.fc = std::make_unique<ops::FullyConnectedTrain>(dev, fin, fout);
-        add_param("weight", Shape{fout, fin});
-        if (l.weights.count("bias")) add_param("bias", Shape{fout});
+      } else if (graph::init_trainable(dev, l, n)) {  // conv2d, batchnorm, maxpool, fc
       } else if (l.type == "concat") {
         if (p.value("axis", 1) != 1) throw std::runtime_error("only axis 1");
       } else if (l.type != "relu" && l.type != "add" && l.type != "sub" && l.type != "global_avgpool") {
@@ -444,57 +394,16 @@ int PoseGraph::steps_done() const {
 }
 
 size_t PoseGraph::parameter_count() const {
-  size_t n = 0;
-  for (const auto& node : impl_->nodes)
-    for (const auto& p : node.params) n += static_cast<size_t>(p.value->numel());
-  return n;
+  return graph::count_parameters(impl_->nodes);
 }
 
+// nodes[i] is layer i: input layers have nodes too.
 net::Description PoseGraph::export_description(bool optimizer) const {
-  const Impl& m = *impl_;
-  net::Description d = m.desc;
-  for (auto it = d.blobs.begin(); it != d.blobs.end();)
-    it = it->first.rfind("adam/", 0) == 0 ? d.blobs.erase(it) : std::next(it);
-  d.metadata.erase("adam_step");
-  int slot = 0;
-  for (size_t i = 0; i < m.nodes.size(); ++i) {
-    const Impl::Node& n = m.nodes[i];
-    net::Layer& l = d.layers[i];
-    for (const auto& p : n.params) {
-      l.weights[p.name] = p.value->download();
-      if (optimizer) {
-        d.blobs["adam/" + l.name + "/" + p.name + "/m"] = m.adam.first_moment(slot).download();
-        d.blobs["adam/" + l.name + "/" + p.name + "/v"] = m.adam.second_moment(slot).download();
-      }
-      ++slot;
-    }
-    if (n.running_mean) {
-      l.weights["mean"] = n.running_mean->download();
-      l.weights["var"] = n.running_var->download();
-    }
-  }
-  if (optimizer) d.metadata["adam_step"] = m.adam.step();
-  return d;
+  return graph::export_weights_and_adam(impl_->nodes, 0, impl_->desc, impl_->adam, optimizer);
 }
 
 void PoseGraph::restore_optimizer(const net::Description& d) {
-  Impl& m = *impl_;
-  int slot = 0;
-  for (size_t i = 0; i < m.nodes.size(); ++i) {
-    const std::string& name = m.desc.layers[i].name;
-    for (const auto& p : m.nodes[i].params) {
-      auto mi = d.blobs.find("adam/" + name + "/" + p.name + "/m");
-      auto vi = d.blobs.find("adam/" + name + "/" + p.name + "/v");
-      if (mi == d.blobs.end() || vi == d.blobs.end())
-        throw std::runtime_error("checkpoint has no optimizer state for " + name + "/" + p.name);
-      // Restoring is the one place that writes the optimizer's moments from outside (as GraphTrainer's).
-      const_cast<Tensor&>(m.adam.first_moment(slot)).upload(mi->second);
-      const_cast<Tensor&>(m.adam.second_moment(slot)).upload(vi->second);
-      ++slot;
-    }
-  }
-  const int step = d.metadata.value("adam_step", 0);
-  while (m.adam.step() < step) m.adam.next_step();
+  graph::restore_adam(impl_->nodes, 0, impl_->desc, d, impl_->adam);
 }
 
 }  // namespace dpod::train

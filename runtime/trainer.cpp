@@ -5,6 +5,7 @@
 #include <map>
 #include <stdexcept>
 
+#include "runtime/graph_params.h"
 #include "runtime/layer_params.h"
 #include "runtime/ops/backward.h"
 #include "runtime/ops/batchnorm_train.h"
@@ -32,30 +33,10 @@ bool matches(const std::string& name, const std::vector<std::string>& patterns) 
 }
 }  // namespace
 
-// One layer: its ops, parameters (with gradients), activation and activation gradient.
-struct GraphTrainer::Node {
-  const net::Layer* layer = nullptr;
-  std::vector<int> inputs;  // node indices; -1 is the image
-  std::unique_ptr<Tensor> out, grad;
-  struct Param {
-    std::string name;  // the weight's name in the Description
-    std::unique_ptr<Tensor> value, grad;
-  };
-  std::vector<Param> params;
-  std::unique_ptr<Tensor> running_mean, running_var;
-  std::unique_ptr<Tensor> scratch;  // a gradient that must be added to one already written
-  std::unique_ptr<ops::Conv2dTrain> conv;
-  std::unique_ptr<ops::BatchNormTrain> bn;
-  std::unique_ptr<ops::MaxPool2dTrain> pool;
-  std::unique_ptr<ops::FullyConnectedTrain> fc;
+// One layer (graph::Node; its inputs: -1 is the image) and what only this graph's layers need.
+struct GraphTrainer::Node : graph::Node {
   float scale = 2.0f;
   int axis = 1;
-  bool grad_written = false;
-  Tensor* param(const std::string& n) {
-    for (auto& p : params)
-      if (p.name == n) return p.value.get();
-    return nullptr;
-  }
 };
 
 struct GraphTrainer::Impl {
@@ -239,43 +220,11 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
         n.inputs.push_back(it->second);
       }
       const auto& p = l.params;
-      auto add_param = [&](const std::string& name, Shape shape) {
-        auto it = l.weights.find(name);
-        if (it == l.weights.end()) throw std::runtime_error("no '" + name + "' weights");
-        if (static_cast<int64_t>(it->second.size()) != shape.numel())
-          throw std::runtime_error("'" + name + "' has " + std::to_string(it->second.size()) +
-                                   " values, expected " + shape.str());
-        Node::Param prm{name, std::make_unique<Tensor>(dev, shape), std::make_unique<Tensor>(dev, shape)};
-        prm.value->upload(it->second);
-        n.params.push_back(std::move(prm));
-      };
-      if (l.type == "conv2d") {
-        ops::Conv2dParams cp = net::conv2d_params(l);
-        if (cp.relu) throw std::runtime_error("fused ReLU is inference-only; use a relu layer");
-        n.conv = std::make_unique<ops::Conv2dTrain>(dev, cp);
-        add_param("weight", n.conv->weight_shape());
-        if (l.weights.count("bias")) add_param("bias", Shape{cp.out_channels});
-      } else if (l.type == "batchnorm") {
-        const int C = static_cast<int>(l.weights.at("scale").size());
-        n.bn =
-            std::make_unique<ops::BatchNormTrain>(dev, C, p.value("eps", 1e-5f), p.value("momentum", 0.1f));
-        add_param("scale", Shape{C});
-        add_param("bias", Shape{C});
-        n.running_mean = std::make_unique<Tensor>(dev, Shape{C});
-        n.running_var = std::make_unique<Tensor>(dev, Shape{C});
-        n.running_mean->upload(l.weights.at("mean"));
-        n.running_var->upload(l.weights.at("var"));
-      } else if (l.type == "maxpool") {
-        n.pool = std::make_unique<ops::MaxPool2dTrain>(dev, net::maxpool_params(l));
+      if (graph::init_trainable(dev, l, n)) {  // conv2d, batchnorm, maxpool, fc
       } else if (l.type == "upsample") {
         n.scale = p.value("scale", 2.0f);
       } else if (l.type == "concat") {
         n.axis = p.value("axis", 1);
-      } else if (l.type == "fc") {
-        const int fin = p.at("in").get<int>(), fout = p.at("out").get<int>();
-        n.fc = std::make_unique<ops::FullyConnectedTrain>(dev, fin, fout);
-        add_param("weight", Shape{fout, fin});
-        if (l.weights.count("bias")) add_param("bias", Shape{fout});
       } else if (l.type != "relu" && l.type != "add" && l.type != "global_avgpool") {
         throw std::runtime_error("layer type '" + l.type + "' cannot be trained");
       }
@@ -406,59 +355,16 @@ int GraphTrainer::steps_done() const {
 }
 
 size_t GraphTrainer::parameter_count() const {
-  size_t n = 0;
-  for (const auto& node : impl_->nodes)
-    for (const auto& p : node.params) n += static_cast<size_t>(p.value->numel());
-  return n;
+  return graph::count_parameters(impl_->nodes);
 }
 
+// nodes[i] is layer i + 1: the input layer has no node.
 net::Description GraphTrainer::export_description(bool optimizer) const {
-  const Impl& m = *impl_;
-  net::Description d = m.desc;
-  // Optimizer state the description was restored from is replaced (or dropped) below.
-  for (auto it = d.blobs.begin(); it != d.blobs.end();)
-    it = it->first.rfind("adam/", 0) == 0 ? d.blobs.erase(it) : std::next(it);
-  d.metadata.erase("adam_step");
-  int slot = 0;
-  for (size_t i = 0; i < m.nodes.size(); ++i) {
-    const Node& n = m.nodes[i];
-    net::Layer& l = d.layers[i + 1];
-    for (const auto& p : n.params) {
-      l.weights[p.name] = p.value->download();
-      if (optimizer) {
-        d.blobs["adam/" + l.name + "/" + p.name + "/m"] = m.adam.first_moment(slot).download();
-        d.blobs["adam/" + l.name + "/" + p.name + "/v"] = m.adam.second_moment(slot).download();
-      }
-      ++slot;
-    }
-    if (n.running_mean) {
-      l.weights["mean"] = n.running_mean->download();
-      l.weights["var"] = n.running_var->download();
-    }
-  }
-  if (optimizer) d.metadata["adam_step"] = m.adam.step();
-  return d;
+  return graph::export_weights_and_adam(impl_->nodes, 1, impl_->desc, impl_->adam, optimizer);
 }
 
 void GraphTrainer::restore_optimizer(const net::Description& d) {
-  Impl& m = *impl_;
-  int slot = 0;
-  for (size_t i = 0; i < m.nodes.size(); ++i) {
-    const std::string& name = m.desc.layers[i + 1].name;
-    for (const auto& p : m.nodes[i].params) {
-      auto mi = d.blobs.find("adam/" + name + "/" + p.name + "/m");
-      auto vi = d.blobs.find("adam/" + name + "/" + p.name + "/v");
-      if (mi == d.blobs.end() || vi == d.blobs.end())
-        throw std::runtime_error("checkpoint has no optimizer state for " + name + "/" + p.name);
-      // The moments are the optimizer's own tensors; it exposes them read-only, and restoring is the one
-      // place that writes them from outside.
-      const_cast<Tensor&>(m.adam.first_moment(slot)).upload(mi->second);
-      const_cast<Tensor&>(m.adam.second_moment(slot)).upload(vi->second);
-      ++slot;
-    }
-  }
-  const int step = d.metadata.value("adam_step", 0);
-  while (m.adam.step() < step) m.adam.next_step();
+  graph::restore_adam(impl_->nodes, 1, impl_->desc, d, impl_->adam);
 }
 
 }  // namespace dpod::train
