@@ -2,9 +2,7 @@
 // models alone. Progress line with loss terms, images/s and time left; checkpoints (network, optimizer
 // state, step) written atomically every few minutes, at the end and at Ctrl-C; --resume continues exactly
 // where the checkpoint stopped: the data of step k comes from a generator seeded with (seed, k).
-#include <atomic>
 #include <chrono>
-#include <csignal>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -16,29 +14,18 @@
 #include "renderer/synthetic.h"
 #include "runtime/architectures.h"
 #include "runtime/trainer.h"
+#include "train_loop.h"
 
 using namespace dpod;
 namespace fs = std::filesystem;
 
 namespace {
 
-std::atomic<bool> g_stop{false};
-void on_signal(int) {
-  g_stop = true;
-}
-
 uint64_t step_seed(uint64_t seed, int64_t step) {
   uint64_t z = seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(step) + 0x632BE59BD9B4E019ull;
   z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
   z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
   return z ^ (z >> 31);
-}
-
-std::string hms(double seconds) {
-  int s = static_cast<int>(seconds + 0.5);
-  char b[32];
-  std::snprintf(b, sizeof b, "%d:%02d:%02d", s / 3600, s / 60 % 60, s % 60);
-  return b;
 }
 
 std::pair<int, int> parse_size(const std::string& s) {
@@ -102,9 +89,8 @@ int run_train(const cli::Args& a) {
   uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));  // on --resume: the checkpoint's
   const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
   if (steps < 1 || batch < 1 || batch > 64) throw cli::UsageError("--steps >= 1 and --batch in 1..64");
-  const std::string ckpt_path = out + ".ckpt";
+  const std::string ckpt_path = train_loop::checkpoint_path(a, out);
   const bool resume = a.has("resume");
-  if (resume && !fs::exists(ckpt_path)) throw std::runtime_error("--resume: no checkpoint " + ckpt_path);
 
   vk::Device dev(a.str("device"));
   render::Renderer renderer(dev);
@@ -115,10 +101,7 @@ int run_train(const cli::Args& a) {
   if (resume) {
     model = render::load_detector_model(ckpt_path);
     training = model.network.metadata.at("training");
-    start = training.value("step", 0);
-    if (a.has("seed") && training.value("seed", 0ull) != seed)
-      throw std::runtime_error("--seed differs from the checkpoint's (" + training["seed"].dump() + ")");
-    seed = training.value("seed", 1ull);
+    start = train_loop::resume_step(a, training, seed);
     if (a.has("lr")) {  // a deliberate change of schedule, recorded with the step it took effect
       training["lr_changes"].push_back(
           {{"step", start}, {"from", training.value("lr", 3e-4)}, {"to", a.number("lr", 3e-4)}});
@@ -201,15 +184,12 @@ int run_train(const cli::Args& a) {
     }
   };
 
-  std::signal(SIGINT, on_signal);
-  std::signal(SIGTERM, on_signal);
-  using clock = std::chrono::steady_clock;
-  const auto t0 = clock::now();
-  auto last_ckpt = t0;
+  using clock = train_loop::Loop::clock;
+  train_loop::Loop loop(start, steps, ckpt_minutes);
   double data_s = 0, step_s = 0;
   train::LossTerms ema{};
   int64_t step = start;
-  for (; step < steps && !g_stop; ++step) {
+  for (; loop.running(step); ++step) {
     auto ta = clock::now();
     render::SyntheticGenerator gen(dev, renderer, synth, sc, step_seed(seed, step));
     render::SynthBatch b = gen.next_batch(B);
@@ -234,27 +214,14 @@ int run_train(const cli::Args& a) {
     const float k = step == start ? 1.0f : 0.05f;
     ema.mask += k * (l.mask - ema.mask), ema.u += k * (l.u - ema.u), ema.v += k * (l.v - ema.v);
     ema.total += k * (l.total - ema.total);
-    const double elapsed = std::chrono::duration<double>(tc - t0).count();
-    const double per_step = elapsed / static_cast<double>(step + 1 - start);
+    const auto p = loop.tick(step, tc);
     std::printf("\rstep %lld/%lld  loss %.3f (mask %.3f u %.3f v %.3f)  %.2f img/s (data %.0f%%)  left %s   ",
                 static_cast<long long>(step + 1), static_cast<long long>(steps), ema.total, ema.mask, ema.u,
-                ema.v, B / per_step, 100.0 * data_s / (data_s + step_s),
-                hms(per_step * (steps - step - 1)).c_str());
+                ema.v, B / p.per_step, 100.0 * data_s / (data_s + step_s), p.left.c_str());
     std::fflush(stdout);
-    if (std::chrono::duration<double>(tc - last_ckpt).count() > ckpt_minutes * 60) {
-      save(step + 1, false);
-      last_ckpt = clock::now();
-    }
+    loop.checkpoint_if_due([&] { save(step + 1, false); });
   }
-  std::printf("\n");
-  save(step, step >= steps);
-  if (g_stop) {
-    std::printf("interrupted at step %lld: checkpoint %s (continue with --resume)\n",
-                static_cast<long long>(step), ckpt_path.c_str());
-    return 130;
-  }
-  std::printf("done: %s (checkpoint %s)\n", out.c_str(), ckpt_path.c_str());
-  return 0;
+  return loop.finish(step, save, out, ckpt_path);
 }
 
 }  // namespace

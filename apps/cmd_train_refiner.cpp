@@ -3,31 +3,17 @@
 // distance), loss L1 ADD(-S) over up to --points model points. As dpod train: a progress line, checkpoints
 // (MODEL.ckpt: weights, running statistics, Adam state, step) written atomically every few minutes, at
 // the end and at Ctrl-C, and --resume continues exactly (step k's data comes from (seed, k)).
-#include <atomic>
-#include <chrono>
-#include <csignal>
 #include <cstdio>
 #include <filesystem>
 
 #include "cli.h"
 #include "renderer/refiner_train.h"
+#include "train_loop.h"
 
 using namespace dpod;
 namespace fs = std::filesystem;
 
 namespace {
-
-std::atomic<bool> g_stop{false};
-void on_signal(int) {
-  g_stop = true;
-}
-
-std::string hms(double seconds) {
-  int s = static_cast<int>(seconds + 0.5);
-  char b[32];
-  std::snprintf(b, sizeof b, "%d:%02d:%02d", s / 3600, s / 60 % 60, s % 60);
-  return b;
-}
 
 // The meshes of a model's objects, from their source files (or, with --models, that folder or list).
 std::vector<render::Mesh> load_meshes(const render::RefinerModel& m) {
@@ -67,9 +53,8 @@ int run_train_refiner(const cli::Args& a) {
   uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));
   const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
   if (steps < 1) throw cli::UsageError("--steps must be >= 1");
-  const std::string ckpt_path = out + ".ckpt";
+  const std::string ckpt_path = train_loop::checkpoint_path(a, out);
   const bool resume = a.has("resume");
-  if (resume && !fs::exists(ckpt_path)) throw std::runtime_error("--resume: no checkpoint " + ckpt_path);
 
   render::RefinerModel model;
   std::vector<render::Mesh> meshes;
@@ -78,10 +63,7 @@ int run_train_refiner(const cli::Args& a) {
   if (resume) {
     model = render::load_refiner_model(ckpt_path);
     training = model.network.metadata.at("training");
-    start = training.value("step", 0);
-    if (a.has("seed") && training.value("seed", 0ull) != seed)
-      throw std::runtime_error("--seed differs from the checkpoint's (" + training["seed"].dump() + ")");
-    seed = training.value("seed", 1ull);
+    start = train_loop::resume_step(a, training, seed);
     meshes = load_meshes(model);
     std::printf("resuming %s at step %lld\n", ckpt_path.c_str(), static_cast<long long>(start));
   } else {
@@ -145,14 +127,10 @@ int run_train_refiner(const cli::Args& a) {
     }
   };
 
-  std::signal(SIGINT, on_signal);
-  std::signal(SIGTERM, on_signal);
-  using clock = std::chrono::steady_clock;
-  const auto t0 = clock::now();
-  auto last_ckpt = t0;
+  train_loop::Loop loop(start, steps, ckpt_minutes);
   double ema = 0, ema_initial = 0, data_ms = 0;
   int64_t step = start;
-  for (; step < steps && !g_stop; ++step) {
+  for (; loop.running(step); ++step) {
     const render::RefinerBatchLoss l = trainer.step(step);
     if (!std::isfinite(l.loss))
       throw std::runtime_error("the loss became " + std::to_string(l.loss) + " at step " +
@@ -161,30 +139,16 @@ int run_train_refiner(const cli::Args& a) {
     ema += k * (l.loss - ema);
     ema_initial += k * (l.initial_loss - ema_initial);
     data_ms += trainer.last_data_ms();
-    const auto tc2 = clock::now();
-    const double elapsed = std::chrono::duration<double>(tc2 - t0).count();
-    const double per_step = elapsed / static_cast<double>(step + 1 - start);
+    const auto p = loop.tick(step);
     std::printf(
         "\rstep %lld/%lld  loss %.4f (initial poses %.4f; L1 ADD / diameter)  %.1f crops/s (data %.0f%%)  "
         "left %s   ",
         static_cast<long long>(step + 1), static_cast<long long>(steps), ema, ema_initial,
-        tc.batch / per_step, 100.0 * data_ms / 1000.0 / elapsed,
-        hms(per_step * static_cast<double>(steps - step - 1)).c_str());
+        tc.batch / p.per_step, 100.0 * data_ms / 1000.0 / p.elapsed, p.left.c_str());
     std::fflush(stdout);
-    if (std::chrono::duration<double>(tc2 - last_ckpt).count() > ckpt_minutes * 60) {
-      save(step + 1, false);
-      last_ckpt = clock::now();
-    }
+    loop.checkpoint_if_due([&] { save(step + 1, false); });
   }
-  std::printf("\n");
-  save(step, step >= steps);
-  if (g_stop) {
-    std::printf("interrupted at step %lld: checkpoint %s (continue with --resume)\n",
-                static_cast<long long>(step), ckpt_path.c_str());
-    return 130;
-  }
-  std::printf("done: %s (checkpoint %s)\n", out.c_str(), ckpt_path.c_str());
-  return 0;
+  return loop.finish(step, save, out, ckpt_path);
 }
 
 }  // namespace

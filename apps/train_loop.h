@@ -1,0 +1,122 @@
+// What dpod train and dpod train-refiner share around their training steps: the checkpoint beside the model
+// (MODEL.ckpt) and where --resume continues, Ctrl-C (SIGINT) and SIGTERM ending the loop after the current
+// step, the time left for the progress line, a checkpoint every few minutes, and the end (the last save and
+// its message).
+#pragma once
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+#include <string>
+
+#include "cli.h"
+
+namespace dpod::train_loop {
+
+inline std::atomic<bool> g_stop{false};
+inline void on_stop_signal(int) {
+  g_stop = true;
+}
+
+// "h:mm:ss", rounded to the second.
+inline std::string hms(double seconds) {
+  int s = static_cast<int>(seconds + 0.5);
+  char b[32];
+  std::snprintf(b, sizeof b, "%d:%02d:%02d", s / 3600, s / 60 % 60, s % 60);
+  return b;
+}
+
+// The checkpoint of model `out`: out + ".ckpt", which must exist with --resume.
+inline std::string checkpoint_path(const cli::Args& a, const std::string& out) {
+  std::string path = out + ".ckpt";
+  if (a.has("resume") && !std::filesystem::exists(path))
+    throw std::runtime_error("--resume: no checkpoint " + path);
+  return path;
+}
+
+// On --resume, from the checkpoint's "training" metadata: the step to continue at; `seed` becomes the
+// checkpoint's (a --seed given must be the same).
+inline int64_t resume_step(const cli::Args& a, const nlohmann::json& training, uint64_t& seed) {
+  const int64_t start = training.value("step", 0);
+  if (a.has("seed") && training.value("seed", 0ull) != seed)
+    throw std::runtime_error("--seed differs from the checkpoint's (" + training["seed"].dump() + ")");
+  seed = training.value("seed", 1ull);
+  return start;
+}
+
+// The loop over steps start..steps-1:
+//   train_loop::Loop loop(start, steps, checkpoint_minutes);
+//   int64_t step = start;
+//   for (; loop.running(step); ++step) {
+//     ... one step ...
+//     const auto p = loop.tick(step);  // progress line from p.elapsed, p.per_step, p.left
+//     loop.checkpoint_if_due([&] { save(step + 1, false); });
+//   }
+//   return loop.finish(step, save, out, checkpoint);
+class Loop {
+ public:
+  using clock = std::chrono::steady_clock;
+  struct Progress {
+    double elapsed = 0;   // seconds since the loop started
+    double per_step = 0;  // seconds per step in this run
+    std::string left;     // the time the remaining steps take at that rate, h:mm:ss
+  };
+
+  // Installs the SIGINT and SIGTERM handlers; the clock and the checkpoint timer start now.
+  Loop(int64_t start, int64_t steps, double checkpoint_minutes)
+      : start_(start), steps_(steps), checkpoint_s_(checkpoint_minutes * 60) {
+    std::signal(SIGINT, on_stop_signal);
+    std::signal(SIGTERM, on_stop_signal);
+    t0_ = last_checkpoint_ = now_ = clock::now();
+  }
+
+  // Whether step `step` runs: one before `steps`, and no signal came.
+  bool running(int64_t step) const { return step < steps_ && !g_stop; }
+
+  // After step `step`, at time `now`.
+  Progress tick(int64_t step, clock::time_point now = clock::now()) {
+    now_ = now;
+    Progress p;
+    p.elapsed = std::chrono::duration<double>(now - t0_).count();
+    p.per_step = p.elapsed / static_cast<double>(step + 1 - start_);
+    p.left = hms(p.per_step * static_cast<double>(steps_ - step - 1));
+    return p;
+  }
+
+  // Calls save() when the last checkpoint (or the start) is more than the interval before the last tick();
+  // the interval then counts from the end of the save.
+  template <typename F>
+  void checkpoint_if_due(F&& save) {
+    if (std::chrono::duration<double>(now_ - last_checkpoint_).count() > checkpoint_s_) {
+      save();
+      last_checkpoint_ = clock::now();
+    }
+  }
+
+  // After the loop, stopped at `step`: ends the progress line, saves (save(step, true) writes the model too,
+  // when every step ran; save(step, false) only the checkpoint) and says so. Returns the exit status: 0, or
+  // 130 when a signal stopped the loop.
+  template <typename Save>
+  int finish(int64_t step, Save&& save, const std::string& out, const std::string& checkpoint) const {
+    std::printf("\n");
+    save(step, step >= steps_);
+    if (g_stop) {
+      std::printf("interrupted at step %lld: checkpoint %s (continue with --resume)\n",
+                  static_cast<long long>(step), checkpoint.c_str());
+      return 130;
+    }
+    std::printf("done: %s (checkpoint %s)\n", out.c_str(), checkpoint.c_str());
+    return 0;
+  }
+
+ private:
+  int64_t start_, steps_;
+  double checkpoint_s_;
+  clock::time_point t0_, last_checkpoint_, now_;
+};
+
+}  // namespace dpod::train_loop
