@@ -42,6 +42,17 @@ int add_accessor(tinygltf::Model& m, int view, int component, int type, size_t c
   return int(m.accessors.size()) - 1;
 }
 
+// Makes `gm` the model's one mesh, in the one node (named as the mesh) of its default scene.
+void add_single_mesh_scene(tinygltf::Model& m, const tinygltf::Mesh& gm) {
+  m.meshes.push_back(gm);
+  tinygltf::Node node;
+  node.mesh = 0;
+  node.name = gm.name;
+  m.nodes.push_back(node);
+  m.scenes.emplace_back().nodes = {0};
+  m.defaultScene = 0;
+}
+
 }  // namespace
 
 void write_correspondence_gltf(const CorrespondenceModel& cm, const std::string& path) {
@@ -117,15 +128,7 @@ void write_correspondence_gltf(const CorrespondenceModel& cm, const std::string&
   tinygltf::Mesh gm;
   gm.name = mesh.name;
   gm.primitives.push_back(prim);
-  m.meshes.push_back(gm);
-  tinygltf::Node node;
-  node.mesh = 0;
-  node.name = mesh.name;
-  m.nodes.push_back(node);
-  tinygltf::Scene scene;
-  scene.nodes = {0};
-  m.scenes.push_back(scene);
-  m.defaultScene = 0;
+  add_single_mesh_scene(m, gm);
 
   tinygltf::TinyGLTF writer;
   const bool binary = path.size() > 4 && path.substr(path.size() - 4) == ".glb";
@@ -215,13 +218,7 @@ void save_gltf(const Mesh& mesh, const std::string& path) {
     prim.material = part.texture >= 0 ? part.texture : plain;
     gm.primitives.push_back(prim);
   }
-  m.meshes.push_back(gm);
-  tinygltf::Node node;
-  node.mesh = 0;
-  node.name = mesh.name;
-  m.nodes.push_back(node);
-  m.scenes.emplace_back().nodes = {0};
-  m.defaultScene = 0;
+  add_single_mesh_scene(m, gm);
 
   const bool binary =
       path.size() > 4 && (path.substr(path.size() - 4) == ".glb" || path.substr(path.size() - 4) == ".GLB");
