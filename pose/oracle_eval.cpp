@@ -21,7 +21,7 @@ ObjectSummary summarise(int obj_id, bool symmetric, const std::vector<const Inst
   std::vector<double> rot, trans, add;
   double ms = 0;
   for (const InstanceResult* r : rs) {
-    ms += r->ms;
+    if (r->correspondences >= 4) ms += r->ms, ++s.pnp_runs;
     if (!r->found) continue;
     ++s.found;
     s.correct += r->correct;
@@ -34,7 +34,7 @@ ObjectSummary summarise(int obj_id, bool symmetric, const std::vector<const Inst
   s.median_rotation_deg = rot.empty() ? nan : error_stats(rot).median;
   s.median_translation_mm = trans.empty() ? nan : error_stats(trans).median;
   s.median_add_mm = add.empty() ? nan : error_stats(add).median;
-  s.mean_ms = s.instances ? ms / s.instances : 0;
+  s.mean_ms = s.pnp_runs ? ms / s.pnp_runs : 0;
   return s;
 }
 
@@ -49,6 +49,7 @@ nlohmann::json summary_json(const ObjectSummary& s) {
           {"median_rotation_deg", num(s.median_rotation_deg)},
           {"median_translation_mm", num(s.median_translation_mm)},
           {"median_add_mm", num(s.median_add_mm)},
+          {"pnp_runs", s.pnp_runs},
           {"mean_pnp_ms", s.mean_ms}};
 }
 
@@ -125,13 +126,12 @@ OracleReport score_poses(std::vector<InstanceResult> results, const std::vector<
   return report;
 }
 
-std::string format_oracle_table(const OracleReport& report) {
+std::string format_oracle_table(const OracleReport& report, const std::string& source) {
   std::string out;
-  char line[256];
+  char line[512];
   std::snprintf(line, sizeof line,
-                "oracle correspondences: %.2f px noise, %.0f%% outliers, %d RANSAC iterations, "
-                "%.2f px threshold\n",
-                report.options.noise_px, 100 * report.options.outlier_fraction,
+                "%s: %.2f px noise, %.0f%% outliers, %d RANSAC iterations, %.2f px threshold\n",
+                source.c_str(), report.options.noise_px, 100 * report.options.outlier_fraction,
                 report.options.ransac.iterations, report.options.ransac.threshold_px);
   out += line;
   std::snprintf(line, sizeof line, "%8s %4s %9s %6s %12s %11s %10s %10s %8s\n", "object", "sym", "instances",
@@ -145,7 +145,9 @@ std::string format_oracle_table(const OracleReport& report) {
   };
   for (const auto& s : report.objects) row(s, std::to_string(s.obj_id));
   row(report.all, "all");
-  out += "(rot, t and ADD: medians over the instances with a pose; ADD-S for symmetric objects)\n";
+  out +=
+      "(rot, t and ADD: medians over the instances with a pose; ADD-S for symmetric objects; PnP ms: mean "
+      "over the instances with >= 4 correspondences)\n";
   return out;
 }
 

@@ -60,6 +60,9 @@ struct ObjectSummary {
   int instances = 0, found = 0, correct = 0;
   double correct_percent = 0;  // of all instances; an instance without a pose counts as wrong
   double median_rotation_deg = 0, median_translation_mm = 0, median_add_mm = 0;  // over found instances
+  // RANSAC-PnP time over the instances that ran it (>= 4 correspondences; with fewer it returns at once, and
+  // averaging those in would make a detector that finds little look fast).
+  int pnp_runs = 0;
   double mean_ms = 0;
 };
 
@@ -80,8 +83,10 @@ OracleReport run_oracle_eval(const std::vector<OracleInstance>& instances,
 OracleReport score_poses(std::vector<InstanceResult> results, const std::vector<OracleInstance>& instances,
                          const std::map<int, ObjectModel>& models, const OracleOptions& options = {});
 
-// The per-object table, one line per object and an "all" line, for a command to print.
-std::string format_oracle_table(const OracleReport& report);
+// The per-object table, one line per object and an "all" line, for a command to print; the header line
+// names the correspondences' `source` (the oracle's, a detector's) with the noise and RANSAC settings.
+std::string format_oracle_table(const OracleReport& report,
+                                const std::string& source = "oracle correspondences");
 nlohmann::json oracle_report_json(const OracleReport& report, bool with_instances = false);
 // The found poses as BOP challenge results (score = confidence, time = the image's total PnP time).
 std::vector<BopResult> oracle_bop_results(const OracleReport& report);

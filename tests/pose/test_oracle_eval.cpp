@@ -84,3 +84,27 @@ TEST(OracleEval, ClearlyWrongPosesAreNotCorrect) {
   EXPECT_FALSE(rep.instances[0].correct);
   EXPECT_THROW(run_oracle_eval({instance(7, 0, 1)}, models, {}), std::invalid_argument);
 }
+
+TEST(OracleEval, PnpTimeAveragesOnlyInstancesThatRanPnp) {
+  // Two instances timed at 4 and 2 ms, two without correspondences (a detector that found nothing, 0 ms):
+  // the mean is 3 ms, not 1.5 ms.
+  const SyntheticScene shape = make_synthetic_scene({500, 0, 0, 100, 800, 99});
+  std::map<int, ObjectModel> models{{1, {100, false, shape.model}}};
+  std::vector<OracleInstance> in;
+  std::vector<InstanceResult> res;
+  for (int k = 0; k < 4; ++k) {
+    in.push_back(instance(1, k, 40 + k));
+    InstanceResult r;
+    r.obj_id = 1, r.im_id = k;
+    r.correspondences = k < 2 ? 500 : 0;
+    r.ms = k == 0 ? 4 : k == 1 ? 2 : 0;
+    res.push_back(r);
+  }
+  const OracleReport rep = score_poses(res, in, models);
+  EXPECT_EQ(rep.all.pnp_runs, 2);
+  EXPECT_DOUBLE_EQ(rep.all.mean_ms, 3.0);
+  EXPECT_EQ(oracle_report_json(rep)["all"]["pnp_runs"], 2);
+  // The header names the source it is given.
+  EXPECT_EQ(format_oracle_table(rep, "detector correspondences").rfind("detector correspondences:", 0), 0u);
+  EXPECT_EQ(format_oracle_table(rep).rfind("oracle correspondences:", 0), 0u);
+}
