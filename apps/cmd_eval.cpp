@@ -8,10 +8,17 @@
 // correspondences of the most confident region of its object in that image (none: not found); the pose
 // block then scores them as it does the oracle's (its RANSAC-PnP on those correspondences gives the
 // reported pose and confidence). --ransac-sweep repeats the scoring for 5 .. 500 RANSAC iterations.
+// --model also gives the paper's detection and correspondence figures: detection AP (pose/detection_ap.h)
+// of every detection (score = inlier ratio, the region's box) against the GT instances' bbox_visib from
+// scene_gt_info.json, and the 3D error of the correspondences each GT instance was given against the exact
+// surface points of a render of the GT poses at the network's input size (renderer/corr_eval.h, the
+// render eval-corr makes), looked up at the correspondences' own head pixels.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
+#include <limits>
+#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -19,6 +26,8 @@
 
 #include "cli.h"
 #include "pose/bop_io.h"
+#include "pose/detection_ap.h"
+#include "pose/metrics.h"
 #include "pose/oracle_eval.h"
 #include "renderer/bop_eval.h"
 #include "renderer/detector.h"
@@ -28,8 +37,17 @@ using namespace dpod;
 
 namespace {
 
+// What --model gathers per image besides the correspondences: boxes for the AP and, per object, the
+// correspondence errors of the GT instances.
+struct DetectorFigures {
+  std::vector<pose::GtBox> gt_boxes;
+  std::vector<pose::ScoredBox> detections;
+  std::map<int, render::CorrespondenceCheck> corr;  // by obj_id
+};
+
 struct Source {
   std::string description;  // for the output
+  std::string table_header;  // names the correspondences above the ADD table
   std::unique_ptr<render::Renderer> renderer;
   std::unique_ptr<render::ModelCache> models;
   render::CorrespondenceSource correspondences;
@@ -37,6 +55,7 @@ struct Source {
   std::unique_ptr<render::DetectorModel> model;
   std::unique_ptr<render::Detector> detector;
   std::shared_ptr<render::StageTimes> times = std::make_shared<render::StageTimes>();
+  std::shared_ptr<DetectorFigures> figures = std::make_shared<DetectorFigures>();
 };
 
 render::CorrespondenceOptions correspondence_options(const cli::Args& a) {
@@ -69,7 +88,9 @@ void check_source_options(const cli::Args& a) {
 }
 
 // The detector as a source: per GT instance the correspondences of its object's most confident region.
-Source detector_source(const cli::Args& a, vk::Device& dev, const pose::RansacPnpOptions& ransac) {
+// Every image is also rendered at the GT poses (meshes from DATASET/models) for the correspondence errors.
+Source detector_source(const cli::Args& a, vk::Device& dev, const std::string& dataset,
+                       const pose::RansacPnpOptions& ransac) {
   Source s;
   const std::string path = a.str("model");
   s.model = std::make_unique<render::DetectorModel>(render::load_model_file(path));
@@ -78,30 +99,112 @@ Source detector_source(const cli::Args& a, vk::Device& dev, const pose::RansacPn
   s.detector = std::make_unique<render::Detector>(dev, *s.model, opt);
   s.description = "detector " + path + " (input " + std::to_string(s.detector->input_width()) + "x" +
                   std::to_string(s.detector->input_height()) + ")";
+  s.table_header = "detector correspondences (most confident region per object and image)";
+  s.renderer = std::make_unique<render::Renderer>(dev);
+  s.models = std::make_unique<render::ModelCache>(*s.renderer, dataset + "/models");
+  std::map<int, int> class_of;  // obj_id -> class id; other objects only occlude in the GT render
+  for (const auto& o : s.model->objects) class_of[o.obj_id] = o.class_id;
   render::Detector* det = s.detector.get();
+  render::Renderer* renderer = s.renderer.get();
+  render::ModelCache* models = s.models.get();
   std::shared_ptr<render::StageTimes> times = s.times;
-  s.correspondences = [det, times](const render::EvalImage& im) {
+  std::shared_ptr<DetectorFigures> fig = s.figures;
+  s.correspondences = [=](const render::EvalImage& im) {
     const cv::Mat bgr = cv::imread(im.rgb_path, cv::IMREAD_COLOR);
     if (bgr.empty()) throw std::runtime_error("cannot read image " + im.rgb_path);
     const render::DetectionResult r = det->detect(bgr, im.K);
     times->upload += r.times.upload, times->network += r.times.network;
     times->decode += r.times.decode, times->pnp += r.times.pnp;
+    const int image = im.scene_id * 1000000 + im.im_id;
+    for (const auto& d : r.instances)
+      fig->detections.push_back({image, d.pose.obj_id, d.pose.bbox, d.pose.confidence});
+    // GT boxes of the objects the model knows; instances not evaluated (too little visible, not a target)
+    // are ignored boxes, so finding them is no false positive.
+    for (size_t i = 0; i < im.gts.size(); ++i)
+      if (class_of.count(im.gts[i].obj_id))
+        fig->gt_boxes.push_back({image, im.gts[i].obj_id, im.bbox_visib[i], !im.evaluated[i]});
     std::vector<pose::Correspondences> out(im.gts.size());
+    std::vector<const render::DetectedInstance*> given(im.gts.size(), nullptr);
     for (size_t i = 0; i < im.gts.size(); ++i)
       if (im.evaluated[i])
-        if (const render::DetectedInstance* d = r.best(im.gts[i].obj_id)) out[i] = d->correspondences;
+        if ((given[i] = r.best(im.gts[i].obj_id))) out[i] = given[i]->correspondences;
+    if (std::none_of(given.begin(), given.end(), [](auto* g) { return g != nullptr; })) return out;
+    const int W = det->input_width(), H = det->input_height();
+    const Eigen::Matrix3d K = render::scale_intrinsics(im.K, r.scale_x, r.scale_y);
+    std::vector<render::Object> objs;
+    for (size_t k = 0; k < im.gts.size(); ++k) {
+      const auto c = class_of.find(im.gts[k].obj_id);
+      objs.push_back({models->gpu(im.gts[k].obj_id), im.gts[k].R, im.gts[k].t,
+                      uint16_t(c == class_of.end() ? 0 : c->second), uint16_t(k + 1)});
+    }
+    const render::GtMaps gt =
+        render::render_gt_maps(*renderer, render::Camera::from_K(K, W, H), objs, det->stride());
+    for (size_t i = 0; i < im.gts.size(); ++i)
+      if (given[i])
+        render::check_correspondences(gt, int(i + 1), given[i]->correspondences, r.scale_x, r.scale_y,
+                                      det->stride(), fig->corr[im.gts[i].obj_id]);
     return out;
   };
   return s;
 }
 
+// The paper's detector table: detection AP and the correspondence error per object, and a mean line (AP:
+// mean over the objects; errors: pooled over all correspondences). The errors go into `json`, which is
+// pose::detection_ap_json(ap) (objects in the same order).
+std::string detector_table(const pose::DetectionApReport& ap,
+                           const std::map<int, render::CorrespondenceCheck>& corr, nlohmann::json& json) {
+  std::string out =
+      "detector: AP at box IoU >= 0.5 against scene_gt_info's bbox_visib (score = inlier ratio, greedy by\n"
+      "score, VOC all-point); correspondence error (mm) of each GT instance's correspondences against the\n"
+      "GT render's exact surface points at their pixels; off: correspondences on another instance or none\n";
+  char line[256];
+  std::snprintf(line, sizeof line, "%8s %8s %6s %5s %5s %7s %9s %9s %9s %9s %8s\n", "object", "GT boxes",
+                "dets", "TP", "FP", "AP", "corrs", "err mean", "median", "std", "off");
+  out += line;
+  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+  auto row = [&](const std::string& name, const pose::ObjectAp& o, const std::vector<double>& errors,
+                 int64_t off) {
+    const pose::ErrorStats e = pose::error_stats(errors);
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    const double mean = e.count ? e.mean : nan, median = e.count ? e.median : nan, sd = e.count ? e.std : nan;
+    std::snprintf(line, sizeof line, "%8s %8d %6d %5d %5d %6.1f%% %9zu %9.2f %9.2f %9.2f %8lld\n",
+                  name.c_str(), o.gts, o.detections, o.true_positives, o.false_positives, 100 * o.ap, e.count,
+                  mean, median, sd, static_cast<long long>(off));
+    out += line;
+    return nlohmann::json{{"count", e.count},
+                          {"mean", num(mean)},
+                          {"median", num(median)},
+                          {"std", num(sd)},
+                          {"off_instance", off}};
+  };
+  static const render::CorrespondenceCheck none;
+  std::vector<double> all_errors;
+  int64_t all_off = 0;
+  pose::ObjectAp total;
+  total.ap = ap.mean_ap;
+  for (size_t i = 0; i < ap.objects.size(); ++i) {
+    const pose::ObjectAp& o = ap.objects[i];
+    const auto c = corr.find(o.obj_id);
+    const render::CorrespondenceCheck& k = c == corr.end() ? none : c->second;
+    all_errors.insert(all_errors.end(), k.errors.begin(), k.errors.end());
+    all_off += k.off_instance;
+    total.gts += o.gts, total.detections += o.detections;
+    total.true_positives += o.true_positives, total.false_positives += o.false_positives;
+    json["objects"][i]["correspondence_error_mm"] =
+        row(std::to_string(o.obj_id), o, k.errors, k.off_instance);
+  }
+  json["correspondence_error_mm"] = row("mean", total, all_errors, all_off);
+  return out;
+}
+
 Source make_source(const cli::Args& a, vk::Device& dev, const std::string& dataset,
                    const pose::RansacPnpOptions& ransac) {
   check_source_options(a);
-  if (a.has("model")) return detector_source(a, dev, ransac);
+  if (a.has("model")) return detector_source(a, dev, dataset, ransac);
   const std::string points = a.str("points", "decoded");
   Source s;
   s.description = "oracle (GT renders, " + points + " points)";
+  s.table_header = "oracle correspondences";
   s.renderer = std::make_unique<render::Renderer>(dev);
   s.models =
       std::make_unique<render::ModelCache>(*s.renderer, dataset + "/models", correspondence_options(a));
@@ -220,7 +323,15 @@ DPOD_COMMAND(
         for (int id : obj_ids)
           if (const render::CorrespondenceModel* cm = source.models->correspondence(id))
             std::printf("obj %2d: %s\n", id, cm->describe().c_str());
-      std::fputs(pose::format_oracle_table(report).c_str(), stdout);
+      std::fputs(pose::format_oracle_table(report, source.table_header).c_str(), stdout);
+      nlohmann::json detector_json;
+      if (source.detector) {
+        const DetectorFigures& f = *source.figures;
+        const pose::DetectionApReport ap = pose::detection_ap(f.gt_boxes, f.detections);
+        detector_json = pose::detection_ap_json(ap);
+        detector_json["gt_box"] = "bbox_visib";
+        std::fputs(detector_table(ap, f.corr, detector_json).c_str(), stdout);
+      }
       std::vector<pose::OracleReport> refined;
       if (refine > 0) {
         const render::RefinerModel rm = render::load_refiner_model(a.str("refiner"));
@@ -249,7 +360,7 @@ DPOD_COMMAND(
       }
       if (a.has("ransac-sweep")) {
         std::printf("RANSAC sweep (same correspondences):\n%10s %9s %9s %12s\n", "iterations", "ADD(-S)",
-                    "found", "PnP ms/inst");
+                    "found", "PnP ms/run");
         for (int iters : {5, 25, 50, 100, 150, 250, 500}) {
           pose::OracleOptions o = options;
           o.ransac.iterations = iters;
@@ -272,6 +383,7 @@ DPOD_COMMAND(
         if (a.has("ransac-sweep")) j["ransac_sweep"] = sweep;
         for (size_t k = 0; k < refined.size(); ++k) j["refined"].push_back(pose::oracle_report_json(refined[k], false));
         if (source.detector) {
+          j["detector"] = detector_json;
           const render::StageTimes& t = *source.times;
           const double n = double(images.size());
           j["detector_ms_per_image"] = {{"upload", t.upload / n},

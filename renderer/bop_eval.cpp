@@ -75,6 +75,8 @@ std::vector<EvalImage> load_eval_images(const std::string& dataset, int scene_id
       bool use = v >= sel.min_visib;
       if (sel.targets == EvalTargets::Bop19) use = use && targets.count({im_id, list[i].obj_id});
       im.visib_fract.push_back(v);
+      const int* b = info->second[i].bbox_visib;  // -1s when nothing is visible: an empty rect
+      im.bbox_visib.push_back(b[2] > 0 && b[3] > 0 ? cv::Rect(b[0], b[1], b[2], b[3]) : cv::Rect());
       im.evaluated.push_back(use);
     }
     if (im.evaluated_count() > 0) out.push_back(std::move(im));

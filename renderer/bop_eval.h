@@ -6,6 +6,7 @@
 #include <Eigen/Core>
 #include <functional>
 #include <map>
+#include <opencv2/core/types.hpp>
 #include <set>
 #include <string>
 #include <vector>
@@ -35,6 +36,7 @@ struct EvalImage {
   std::string rgb_path;             // test/SCENE/rgb/IM.png (not read here; for detectors)
   std::vector<pose::GtPose> gts;    // all GT instances, in scene_gt order (also the occluders)
   std::vector<double> visib_fract;  // per gts entry, from scene_gt_info.json
+  std::vector<cv::Rect> bbox_visib;  // per gts entry, scene_gt_info's bbox of the visible part (empty: none)
   std::vector<uint8_t> evaluated;   // per gts entry: selected for the evaluation
   int evaluated_count() const;
 };

@@ -336,6 +336,25 @@ CorrReport eval_corr_bop(vk::Device& device, Renderer& renderer, const DetectorM
   return acc.report();
 }
 
+void check_correspondences(const GtMaps& gt, int instance_id, const pose::Correspondences& c, double sx,
+                           double sy, int stride, CorrespondenceCheck& out) {
+  if (gt.instance.type() != CV_32S || gt.xyz.type() != CV_32FC3 || gt.xyz.size() != gt.instance.size())
+    throw std::invalid_argument(
+        "check_correspondences: GT instance (CV_32S) and xyz (CV_32FC3) maps expected");
+  for (size_t k = 0; k < c.size(); ++k) {
+    // Original pixel -> input pixel (cv::resize's x' = (x + 0.5) s - 0.5) -> head pixel.
+    const int x = int(std::lround(((c.pixels[k].x() + 0.5) * sx - 0.5) / stride));
+    const int y = int(std::lround(((c.pixels[k].y() + 0.5) * sy - 0.5) / stride));
+    if (x < 0 || y < 0 || x >= gt.instance.cols || y >= gt.instance.rows ||
+        gt.instance.at<int>(y, x) != instance_id) {
+      ++out.off_instance;
+      continue;
+    }
+    const cv::Vec3f p = gt.xyz.at<cv::Vec3f>(y, x);
+    out.errors.push_back((c.points[k] - Eigen::Vector3f(p[0], p[1], p[2])).norm());
+  }
+}
+
 std::string format_corr_table(const CorrReport& r) {
   std::string out;
   char line[256];

@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "pose/metrics.h"
+#include "pose/ransac_pnp.h"
 #include "renderer/bop_eval.h"
 #include "renderer/detector_model.h"
 #include "renderer/renderer.h"
@@ -85,6 +86,19 @@ class CorrAccumulator {
 // input size and samples every `stride`-th pixel into head-resolution maps.
 GtMaps render_gt_maps(Renderer& renderer, const Camera& camera, const std::vector<Object>& objects,
                       int stride);
+
+// The 3D error of a detector's correspondences for one GT instance (`dpod eval --model`): each
+// correspondence's model point against the exact surface point rendered at its pixel. `gt` is
+// render_gt_maps of the GT poses at the detector's input size and stride, so the lookup hits the very
+// pixel the correspondence came from: the detector maps input pixel x' to original x = (x' + 0.5) / sx -
+// 0.5 (DetectionResult::scale_x, scale_y), inverted here. Pixels where the GT shows another instance or
+// nothing are counted apart (a region spilling over its object, or a wrong object's region).
+struct CorrespondenceCheck {
+  std::vector<double> errors;  // mm, one per correspondence on the instance
+  int64_t off_instance = 0;
+};
+void check_correspondences(const GtMaps& gt, int instance_id, const pose::Correspondences& c, double sx,
+                           double sy, int stride, CorrespondenceCheck& out);
 
 // The network with argmax over its three heads: class, u and v per head pixel.
 class HeadPredictor {

@@ -43,6 +43,11 @@ TEST(BopEval, SelectionFollowsVisibilityAndTargets) {
   EvalSelection sel;
   sel.targets = EvalTargets::Bop19;
   for (const auto& im : load_eval_images(lmo().string(), 2, sel)) bop19 += im.evaluated_count();
+  // Image 3's first GT box, as scene_gt_info.json lists it (bbox_visib [401, 164, 20, 33]).
+  const auto first = load_eval_images(lmo().string(), 2).front();
+  ASSERT_EQ(first.bbox_visib.size(), first.gts.size());
+  EXPECT_EQ(first.im_id, 3);
+  EXPECT_EQ(first.bbox_visib[0], cv::Rect(401, 164, 20, 33));
   EXPECT_EQ(all, 761u);    // dataset_info: 761 GT instances with visib_fract > 0.1 in these 100 images
   EXPECT_EQ(bop19, 734u);  // of the 737 BOP19 targets, 3 have visib_fract < 0.1 in scene_gt_info.json
   const auto models = load_eval_models(lmo().string(), {1, 10, 11});

@@ -157,5 +157,30 @@ TEST(CorrEval, LmoPathCountsTheModelledInstances) {
   EXPECT_EQ(r.all.invalid_cells, r.all.intersection);
 }
 
+TEST(CorrEval, DetectorCorrespondencesAreLookedUpAtTheirHeadPixel) {
+  // Input 8x6 at stride 2 (head 4x3) of a 16x12 original (s = 0.5): head pixel (hx, hy) is input pixel
+  // (2 hx, 2 hy) and original pixel ((2 hx + 0.5) / 0.5 - 0.5) = 4 hx + 0.5, as the detector maps it.
+  GtMaps gt;
+  gt.instance = cv::Mat::zeros(3, 4, CV_32S);
+  gt.xyz = cv::Mat::zeros(3, 4, CV_32FC3);
+  gt.instance.at<int>(2, 1) = 1;
+  gt.xyz.at<cv::Vec3f>(2, 1) = {10, 20, 30};
+  gt.instance.at<int>(0, 3) = 2;  // another instance
+  pose::Correspondences c;
+  c.add({4.5f, 8.5f}, {13, 24, 30});  // head (1, 2): 5 mm off
+  c.add({12.5f, 0.5f}, {0, 0, 0});    // head (3, 0): instance 2
+  c.add({0.5f, 0.5f}, {0, 0, 0});     // head (0, 0): background
+  c.add({40.5f, 0.5f}, {0, 0, 0});    // outside the maps
+  CorrespondenceCheck out;
+  check_correspondences(gt, 1, c, 0.5, 0.5, 2, out);
+  ASSERT_EQ(out.errors.size(), 1u);
+  EXPECT_NEAR(out.errors[0], 5.0, 1e-6);
+  EXPECT_EQ(out.off_instance, 3);
+  // With the mapping of another scale, the same pixels land elsewhere: nothing is on instance 1.
+  CorrespondenceCheck wrong;
+  check_correspondences(gt, 1, c, 1.0, 1.0, 2, wrong);
+  EXPECT_TRUE(wrong.errors.empty());
+}
+
 }  // namespace
 }  // namespace dpod::render

@@ -118,6 +118,20 @@ TEST(Detector, PerfectMapsGiveCorrectPoses) {
         EXPECT_LT(best, 0.1 * o.diameter) << o.name;
         ++checked;
       }
+      // eval --model's correspondence check: a region's correspondences, looked up at their head pixels in
+      // the GT maps, lie on one instance and next to its surface (the table's cell size). A wrong pixel
+      // mapping (e.g. at scale 2) would put them on other pixels.
+      for (const auto& d : r.instances) {
+        CorrespondenceCheck best;
+        for (size_t k = 0; k < b.info[0].instances.size(); ++k) {
+          CorrespondenceCheck c;
+          check_correspondences(gt, int(k + 1), d.correspondences, r.scale_x, r.scale_y, det.stride(), c);
+          if (c.errors.size() > best.errors.size()) best = c;
+        }
+        ASSERT_GT(d.correspondences.size(), 0u);
+        EXPECT_GT(best.errors.size(), 0.9 * double(d.correspondences.size()));
+        EXPECT_LT(pose::error_stats(best.errors).median, 5.0);
+      }
     }
   }
   EXPECT_GT(checked, 2);
