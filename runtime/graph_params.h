@@ -6,6 +6,7 @@
 // restore Adam from one.
 #pragma once
 #include <iterator>
+#include <map>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -45,6 +46,31 @@ struct Node {
     return nullptr;
   }
 };
+
+// Appends a node to `nodes` for each of layers[first], layers[first + 1], ...: its inputs looked up in
+// `index` (node indices by layer name; the new nodes are added to it), then init(layer, node) sets up the
+// rest. Errors name the layer, after `what` ("trainer", "pose graph").
+template <typename N, typename Init>
+void add_nodes(const std::vector<net::Layer>& layers, size_t first, std::map<std::string, int>& index,
+               std::vector<N>& nodes, const std::string& what, Init&& init) {
+  for (size_t i = first; i < layers.size(); ++i) {
+    const net::Layer& l = layers[i];
+    try {
+      N n;
+      n.layer = &l;
+      for (const auto& in : l.inputs) {
+        auto it = index.find(in);
+        if (it == index.end()) throw std::runtime_error("input '" + in + "' is not an earlier layer");
+        n.inputs.push_back(it->second);
+      }
+      init(l, n);
+      index[l.name] = static_cast<int>(nodes.size());
+      nodes.push_back(std::move(n));
+    } catch (const std::exception& e) {
+      throw std::runtime_error(what + ": layer '" + l.name + "' (" + l.type + "): " + e.what());
+    }
+  }
+}
 
 // Sets up node `n` for layer `l` when it is a conv2d (no fused ReLU), batchnorm, maxpool or fc layer: its op,
 // its parameters uploaded from the layer's weights (checked against the op's shapes), the running statistics.

@@ -258,33 +258,20 @@ struct PoseGraph::Impl {
 PoseGraph::PoseGraph(vk::Device& dev, const net::Description& d, ops::AdamParams ap)
     : impl_(std::make_unique<Impl>(dev, d, ap)) {
   Impl& m = *impl_;
-  std::map<std::string, int> index;
-  for (const net::Layer& l : m.desc.layers) {
-    try {
-      Impl::Node n;
-      n.layer = &l;
-      for (const auto& i : l.inputs) {
-        auto it = index.find(i);
-        if (it == index.end()) throw std::runtime_error("input '" + i + "' is not an earlier layer");
-        n.inputs.push_back(it->second);
-      }
-      const auto& p = l.params;
-      if (l.type == "input") {
-        auto dims = p.at("shape").get<std::vector<int64_t>>();
-        if (dims.empty() || dims[0] != -1) throw std::runtime_error("the batch dimension must be -1");
-        n.input_shape = Shape(std::vector<int64_t>(dims.begin() + 1, dims.end()));
-      } else if (graph::init_trainable(dev, l, n)) {  // conv2d, batchnorm, maxpool, fc
-      } else if (l.type == "concat") {
-        if (p.value("axis", 1) != 1) throw std::runtime_error("only axis 1");
-      } else if (l.type != "relu" && l.type != "add" && l.type != "sub" && l.type != "global_avgpool") {
-        throw std::runtime_error("layer type '" + l.type + "' is not supported");
-      }
-      index[l.name] = static_cast<int>(m.nodes.size());
-      m.nodes.push_back(std::move(n));
-    } catch (const std::exception& e) {
-      throw std::runtime_error("pose graph: layer '" + l.name + "' (" + l.type + "): " + e.what());
+  std::map<std::string, int> index;  // every layer has a node, input layers too
+  graph::add_nodes(m.desc.layers, 0, index, m.nodes, "pose graph", [&](const net::Layer& l, Impl::Node& n) {
+    const auto& p = l.params;
+    if (l.type == "input") {
+      auto dims = p.at("shape").get<std::vector<int64_t>>();
+      if (dims.empty() || dims[0] != -1) throw std::runtime_error("the batch dimension must be -1");
+      n.input_shape = Shape(std::vector<int64_t>(dims.begin() + 1, dims.end()));
+    } else if (graph::init_trainable(dev, l, n)) {  // conv2d, batchnorm, maxpool, fc
+    } else if (l.type == "concat") {
+      if (p.value("axis", 1) != 1) throw std::runtime_error("only axis 1");
+    } else if (l.type != "relu" && l.type != "add" && l.type != "sub" && l.type != "global_avgpool") {
+      throw std::runtime_error("layer type '" + l.type + "' is not supported");
     }
-  }
+  });
   for (const auto& o : m.desc.outputs) {
     auto it = index.find(o);
     if (it == index.end()) throw std::runtime_error("pose graph: output '" + o + "' is not a layer");

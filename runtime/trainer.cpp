@@ -208,32 +208,18 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
     throw std::runtime_error("trainer: the first layer must be the input");
   if (m.desc.outputs.size() != 3)
     throw std::runtime_error("trainer: the network must have three outputs (mask, u, v logits)");
-  std::map<std::string, int> index{{layers[0].name, -1}};
-  for (size_t i = 1; i < layers.size(); ++i) {
-    const net::Layer& l = layers[i];
-    try {
-      Node n;
-      n.layer = &l;
-      for (const auto& in : l.inputs) {
-        auto it = index.find(in);
-        if (it == index.end()) throw std::runtime_error("input '" + in + "' is not an earlier layer");
-        n.inputs.push_back(it->second);
-      }
-      const auto& p = l.params;
-      if (graph::init_trainable(dev, l, n)) {  // conv2d, batchnorm, maxpool, fc
-      } else if (l.type == "upsample") {
-        n.scale = p.value("scale", 2.0f);
-      } else if (l.type == "concat") {
-        n.axis = p.value("axis", 1);
-      } else if (l.type != "relu" && l.type != "add" && l.type != "global_avgpool") {
-        throw std::runtime_error("layer type '" + l.type + "' cannot be trained");
-      }
-      index[l.name] = static_cast<int>(m.nodes.size());
-      m.nodes.push_back(std::move(n));
-    } catch (const std::exception& e) {
-      throw std::runtime_error("trainer: layer '" + l.name + "' (" + l.type + "): " + e.what());
+  std::map<std::string, int> index{{layers[0].name, -1}};  // the input layer has no node
+  graph::add_nodes(layers, 1, index, m.nodes, "trainer", [&](const net::Layer& l, Node& n) {
+    const auto& p = l.params;
+    if (graph::init_trainable(dev, l, n)) {  // conv2d, batchnorm, maxpool, fc
+    } else if (l.type == "upsample") {
+      n.scale = p.value("scale", 2.0f);
+    } else if (l.type == "concat") {
+      n.axis = p.value("axis", 1);
+    } else if (l.type != "relu" && l.type != "add" && l.type != "global_avgpool") {
+      throw std::runtime_error("layer type '" + l.type + "' cannot be trained");
     }
-  }
+  });
   for (const auto& o : m.desc.outputs) {
     auto it = index.find(o);
     if (it == index.end() || it->second < 0)
