@@ -34,7 +34,7 @@ struct Row {
 
 int run_demo(const cli::Args& a) {
   a.allow_only({"scenes", "seed", "out", "model", "objects", "device", "ransac-iters", "threshold", "quiet",
-                "min-correct", "refine", "refiner"});
+                "min-correct", "refine", "refiner", "oracle"});
   const long scenes = a.integer("scenes", 5);
   if (scenes < 1 || scenes > 10000) throw cli::UsageError("--scenes expects 1..10000");
   const fs::path assets = a.has("model") ? fs::path() : demo::find_assets();
@@ -71,7 +71,8 @@ int run_demo(const cli::Args& a) {
               model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(), scenes,
               static_cast<unsigned long long>(seed), dev.info().name.c_str());
 
-  const bool quiet = a.has("quiet");
+  const bool quiet = a.has("quiet"), oracle = a.has("oracle");
+  if (oracle) std::printf("--oracle: ground-truth maps instead of the network (decoding and PnP only)\n");
   if (!quiet)
     std::printf("%-5s  %-14s  %9s  %9s  %-7s  %5s\n", "scene", "object", "ADD mm", "0.1d mm", "correct",
                 "conf");
@@ -84,7 +85,13 @@ int run_demo(const cli::Args& a) {
     const cv::Mat& bgr = scene.bgr;
     const Eigen::Matrix3d& K = scene.K;
     render_ms += scene.render_ms;
-    render::DetectionResult r = det.detect(bgr, K);
+    // --oracle: the maps a perfect network would output (renders of the true poses), through the same
+    // decoding and PnP: the ceiling the network is measured against.
+    render::DetectionResult r =
+        oracle ? det.detect_from_maps(render::render_gt_maps(source.renderer(), scene.camera,
+                                                             source.render_objects(scene), det.stride()),
+                                      K, bgr.size())
+               : det.detect(bgr, K);
     if (refiner) {
       std::vector<render::RefineItem> items;
       std::vector<render::DetectedInstance*> which;
@@ -166,6 +173,6 @@ int run_demo(const cli::Args& a) {
 
 DPOD_COMMAND("demo",
              "[--scenes N] [--seed S] [--out demo.png] [--model MODEL --objects DIR] [--min-correct PCT] "
-             "[--refine N --refiner MODEL] [--device D]",
+             "[--refine N --refiner MODEL] [--oracle] [--device D]",
              "Detect the bundled objects in rendered scenes with the bundled model; table of ADD and timings",
              run_demo);

@@ -55,6 +55,7 @@ inline cv::Mat batch_image_bgr(const std::vector<float>& chw, int n, int W, int 
 struct Scene {
   cv::Mat bgr;
   Eigen::Matrix3d K;
+  render::Camera camera;                         // the render's camera (K and size)
   std::vector<render::SynthInstance> instances;  // object index into the model's objects, GT pose
   double render_ms = 0;                          // render, composite and download
 };
@@ -76,6 +77,7 @@ class SceneSource {
     Scene s;
     s.bgr = batch_image_bgr(b.image.download(), 0, gen_->config().width, gen_->config().height);
     s.K = b.camera.K();
+    s.camera = b.camera;
     s.instances = b.info[0].instances;
     s.render_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     return s;
@@ -83,6 +85,15 @@ class SceneSource {
   // The correspondence model (mesh with the model's points, mm) of object index i.
   const render::CorrespondenceModel& object_model(int i) const { return models_[size_t(i)]; }
   render::Renderer& renderer() { return renderer_; }
+  // The scene's objects for the renderer (class id as object id, instance id = index + 1).
+  std::vector<render::Object> render_objects(const Scene& s) const {
+    std::vector<render::Object> out;
+    for (size_t k = 0; k < s.instances.size(); ++k) {
+      const auto& in = s.instances[k];
+      out.push_back({synth_[size_t(in.object)].mesh, in.R, in.t, in.class_id, uint16_t(k + 1)});
+    }
+    return out;
+  }
 
  private:
   render::Renderer renderer_;
