@@ -28,3 +28,14 @@ foreach(DIR ${DPOD_TEST_DIRS})
     endif()
   endif()
 endforeach()
+
+# The main job end to end on the bundled model and objects (assets/demo.dpod, assets/objects).
+# With --oracle (the maps a perfect network would give, rendered from the true poses) the rest of the
+# pipeline (scene render, decoding through the model's tables, RANSAC-PnP, ADD) must get >= 80% of the
+# objects of 5 fixed scenes right; the network run and the benchmark must complete and print their tables.
+add_test(NAME demo.OracleMapsGiveCorrectPoses
+         COMMAND dpod demo --oracle --scenes 5 --seed 11 --min-correct 80 --out ${CMAKE_BINARY_DIR}/demo_oracle.png)
+add_test(NAME demo.BundledModelRuns COMMAND dpod demo --scenes 2 --seed 11 --out ${CMAKE_BINARY_DIR}/demo_test.png)
+add_test(NAME bench.RuntimeTable COMMAND dpod bench --scenes 3 --cpu-repeats 1)
+set_tests_properties(demo.OracleMapsGiveCorrectPoses demo.BundledModelRuns bench.RuntimeTable PROPERTIES
+                     WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} TIMEOUT 300)
