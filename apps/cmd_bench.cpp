@@ -57,7 +57,7 @@ int run_bench(const cli::Args& a) {
   vk::Device dev(a.str("device"));
   demo::SceneSource source(dev, model, objects_dir, seed);
   render::DetectorOptions opt;
-  opt.ransac.threshold_px = 2.0;  // as the demo
+  opt.ransac.threshold_px = demo::kRansacThresholdPx;
   render::Detector det(dev, model, opt);
   std::printf(
       "device: %s; model %s (input %dx%d), %ld scenes (first one is warm-up), RANSAC %d iterations\n\n",

@@ -52,7 +52,7 @@ int run_demo(const cli::Args& a) {
   demo::SceneSource source(dev, model, objects_dir, seed);
   render::DetectorOptions opt;
   opt.ransac.iterations = int(a.integer("ransac-iters", opt.ransac.iterations));
-  opt.ransac.threshold_px = a.number("threshold", 2.0);  // input pixels; a head pixel is 2
+  opt.ransac.threshold_px = a.number("threshold", demo::kRansacThresholdPx);
   if (opt.ransac.iterations < 1 || !(opt.ransac.threshold_px > 0))
     throw cli::UsageError("--ransac-iters >= 1 and --threshold > 0");
   render::Detector det(dev, model, opt);

@@ -18,6 +18,9 @@
 namespace dpod::demo {
 
 constexpr uint64_t kSeedOffset = 7000003;  // default scenes: training seed + this (never trained on)
+// RANSAC inlier threshold of the demo and the bench, in input pixels: one head pixel (the heads run at half
+// resolution), looser than the pose block's 1 px default because the network's correspondences are coarser.
+constexpr double kRansacThresholdPx = 2.0;
 
 // The assets folder holding demo.dpod: $DPOD_ASSETS, ./assets, beside the executable's folder
 // (build/../assets), or the source tree the executable was built from.
