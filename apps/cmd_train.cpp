@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <map>
 
 #include "cli.h"
 #include "pose/bop_io.h"
@@ -80,9 +81,19 @@ std::vector<render::ModelObject> build_objects(const std::string& models,
   return objs;
 }
 
+// Settings that may change on --resume (each change is recorded with its step), with their defaults.
+struct Changeable {
+  const char* flag;
+  const char* key;
+  double fallback;
+};
+constexpr Changeable kChangeable[] = {
+    {"lr", "lr", 3e-4}, {"uv-sigma", "uv_sigma", 0.0}, {"head-lr-scale", "head_lr_scale", 1.0}};
+
 int run_train(const cli::Args& a) {
   a.allow_only({"models", "out", "preset", "backgrounds", "steps", "batch", "seed", "resume", "size", "lr",
-                "checkpoint-minutes", "device", "projection", "objects-per-image", "width", "distance", "uv-sigma"});
+                "checkpoint-minutes", "device", "projection", "objects-per-image", "width", "distance",
+                "uv-sigma", "head-lr-scale"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -102,16 +113,14 @@ int run_train(const cli::Args& a) {
     model = render::load_detector_model(ckpt_path);
     training = model.network.metadata.at("training");
     start = train_loop::resume_step(a, training, seed);
-    if (a.has("lr")) {  // a deliberate change of schedule, recorded with the step it took effect
-      training["lr_changes"].push_back(
-          {{"step", start}, {"from", training.value("lr", 3e-4)}, {"to", a.number("lr", 3e-4)}});
-      training["lr"] = a.number("lr", 3e-4);
-    }
-    if (a.has("uv-sigma")) {  // as --lr: a recorded change of the loss from this step on
-      training["uv_sigma_changes"].push_back(
-          {{"step", start}, {"from", training.value("uv_sigma", 0.0)}, {"to", a.number("uv-sigma", 0)}});
-      training["uv_sigma"] = a.number("uv-sigma", 0);
-    }
+    // A deliberate change of schedule or loss, recorded with the step it took effect ("lr_changes": ...).
+    for (const auto& s : kChangeable)
+      if (a.has(s.flag)) {
+        training[std::string(s.key) + "_changes"].push_back({{"step", start},
+                                                             {"from", training.value(s.key, s.fallback)},
+                                                             {"to", a.number(s.flag, s.fallback)}});
+        training[s.key] = a.number(s.flag, s.fallback);
+      }
     if (a.has("distance") || a.has("size") || a.has("preset") || a.has("batch"))
       throw cli::UsageError(
           "--distance, --size, --preset and --batch are fixed by the checkpoint on --resume");
@@ -138,12 +147,12 @@ int run_train(const cli::Args& a) {
                 {"batch", batch},
                 {"preset", cfg.preset},
                 {"size", {w, h}},
-                {"lr", a.number("lr", 3e-4)},
                 {"backgrounds", a.str("backgrounds")},
                 {"objects_per_image", a.integer("objects-per-image", 4)},
                 {"projection", a.str("projection", "auto")},
                 {"distance", {dmin, dmax}},
                 {"step", 0}};
+    for (const auto& s : kChangeable) training[s.key] = a.number(s.flag, s.fallback);
   }
   training["steps"] = steps;
   const int W = training["size"][0].get<int>(), H = training["size"][1].get<int>();
@@ -161,7 +170,12 @@ int run_train(const cli::Args& a) {
   train::LossWeights lw;
   lw.uv_sigma = training.value("uv_sigma", 0.0f);
   if (!(lw.uv_sigma >= 0 && lw.uv_sigma <= 64)) throw cli::UsageError("--uv-sigma expects 0..64 classes");
-  train::GraphTrainer trainer(dev, model.network, lw, adam);
+  // The classifier heads (the network's outputs) may learn faster than the rest (--head-lr-scale).
+  const float head_scale = training.value("head_lr_scale", 1.0f);
+  if (!(head_scale > 0 && head_scale <= 1000)) throw cli::UsageError("--head-lr-scale expects (0, 1000]");
+  std::map<std::string, float> lr_scales;
+  for (const auto& o : model.network.outputs) lr_scales[o] = head_scale;
+  train::GraphTrainer trainer(dev, model.network, lw, adam, {}, lr_scales);
   const bool profile = std::getenv("DPOD_PROFILE") != nullptr;  // per-shader device time of the first steps
   trainer.set_profiling(profile);
   if (resume) trainer.restore_optimizer(model.network);
@@ -229,6 +243,7 @@ int run_train(const cli::Args& a) {
 DPOD_COMMAND(
     "train",
     "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
-    "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--uv-sigma CLASSES] [--resume] [--checkpoint-minutes M] "
+    "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--uv-sigma CLASSES] [--head-lr-scale S] "
+    "[--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models", run_train);

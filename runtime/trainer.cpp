@@ -200,7 +200,7 @@ struct GraphTrainer::Impl {
 };
 
 GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeights lw, ops::AdamParams ap,
-                           std::vector<std::string> frozen)
+                           std::vector<std::string> frozen, std::map<std::string, float> lr_scales)
     : impl_(std::make_unique<Impl>(dev, d, lw, ap)) {
   Impl& m = *impl_;
   const auto& layers = m.desc.layers;
@@ -228,7 +228,10 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
   }
   for (auto& n : m.nodes) {
     bool is_frozen = matches(n.layer->name, frozen);
-    for (auto& prm : n.params) m.adam.add(*prm.value, *prm.grad, is_frozen);
+    float scale = 1.0f;
+    for (const auto& [pattern, s] : lr_scales)
+      if (matches(n.layer->name, {pattern})) scale = s;
+    for (auto& prm : n.params) m.adam.add(*prm.value, *prm.grad, is_frozen, scale);
   }
 }
 

@@ -3,6 +3,7 @@
 // Adam. The whole step (forward, losses, backward, update) is recorded once per batch shape and resubmitted;
 // a step costs one submit plus three scalar readbacks.
 #pragma once
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -29,9 +30,11 @@ struct LossTerms {
 class GraphTrainer {
  public:
   // The description's outputs must be the three heads (mask, u, v logits, as net::dpod_network makes).
-  // Layers named in `frozen` (exact names or prefixes ending in '*') are not updated.
+  // Layers named in `frozen` (exact names or prefixes ending in '*') are not updated; layers named in
+  // `lr_scales` (the same patterns) learn at that multiple of the learning rate.
   GraphTrainer(vk::Device& device, const net::Description& description, LossWeights weights = {},
-               vk::ops::AdamParams adam = {}, std::vector<std::string> frozen = {});
+               vk::ops::AdamParams adam = {}, std::vector<std::string> frozen = {},
+               std::map<std::string, float> lr_scales = {});
   ~GraphTrainer();
 
   // Binds the batch tensors (image N x 3 x H x W in [0, 1]; mask, u, v N x 1 x H x W class values as floats,

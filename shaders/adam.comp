@@ -12,7 +12,8 @@ layout(std430, binding = 1) readonly buffer Grad { float grad[]; };
 layout(std430, binding = 2) buffer M1 { float m1[]; };
 layout(std430, binding = 3) buffer M2 { float m2[]; };
 layout(std430, binding = 4) readonly buffer Step { float step[]; };  // [0] lr / (1 - b1^t), [1] 1 / sqrt(1 - b2^t)
-layout(push_constant) uniform Params { int total; float beta1, beta2, eps, weight_decay; } p;
+// lr_scale: this tensor's learning rate as a multiple of the optimizer's (1 for all but a few layers).
+layout(push_constant) uniform Params { int total; float beta1, beta2, eps, weight_decay, lr_scale; } p;
 
 void main() {
   int i = linear_index();
@@ -22,5 +23,5 @@ void main() {
   float v = p.beta2 * m2[i] + (1.0 - p.beta2) * g * g;
   m1[i] = m;
   m2[i] = v;
-  w[i] -= step[0] * m / (sqrt(v) * step[1] + p.eps);
+  w[i] -= p.lr_scale * step[0] * m / (sqrt(v) * step[1] + p.eps);
 }

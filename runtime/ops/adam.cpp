@@ -7,7 +7,7 @@ namespace dpod::vk::ops {
 namespace {
 struct AdamPush {
   int32_t total;
-  float beta1, beta2, eps, weight_decay;
+  float beta1, beta2, eps, weight_decay, lr_scale;
 };
 }  // namespace
 
@@ -23,11 +23,12 @@ Adam::Adam(Device& device, AdamParams params)
   factors_.write(zero, sizeof(zero));
 }
 
-int Adam::add(Tensor& param, const Tensor& grad, bool frozen) {
+int Adam::add(Tensor& param, const Tensor& grad, bool frozen, float lr_scale) {
+  check_shape(lr_scale >= 0 && std::isfinite(lr_scale), "Adam", "lr_scale must be finite and >= 0");
   check_shape(param.numel() == grad.numel(), "Adam",
               "parameter " + param.shape().str() + " and gradient " + grad.shape().str() + " differ in size");
   to_i32(param.numel(), "Adam parameter size");
-  Slot s{&param, &grad, Tensor(device_, param.shape()), Tensor(device_, param.shape()), frozen};
+  Slot s{&param, &grad, Tensor(device_, param.shape()), Tensor(device_, param.shape()), frozen, lr_scale};
   s.m.buffer().fill_zero();
   s.v.buffer().fill_zero();
   slots_.push_back(std::move(s));
@@ -43,9 +44,10 @@ void Adam::set_frozen(int index, bool frozen) {
 void Adam::record(Sequence& seq) const {
   for (const Slot& s : slots_) {
     if (s.frozen) continue;
-    AdamPush p{to_i32(s.param->numel(), "size"), p_.beta1, p_.beta2, p_.eps, p_.weight_decay};
-    seq.dispatch_linear(*pipeline_, {&s.param->buffer(), &s.grad->buffer(), &s.m.buffer(), &s.v.buffer(), &factors_},
-                        &p, sizeof(p), p.total);
+    AdamPush p{to_i32(s.param->numel(), "size"), p_.beta1, p_.beta2, p_.eps, p_.weight_decay, s.lr_scale};
+    seq.dispatch_linear(*pipeline_,
+                        {&s.param->buffer(), &s.grad->buffer(), &s.m.buffer(), &s.v.buffer(), &factors_}, &p,
+                        sizeof(p), p.total);
   }
 }
 

@@ -25,8 +25,10 @@ class Adam {
  public:
   Adam(Device& device, AdamParams params = {});
   // Registers a parameter and its gradient (same element count); both must outlive the optimizer's use.
-  // Returns its index. Moments start at zero.
-  int add(Tensor& param, const Tensor& grad, bool frozen = false);
+  // Returns its index. Moments start at zero. lr_scale multiplies the learning rate for this parameter alone
+  // (e.g. the classifier heads: Adam moves each weight by about lr per step at most, so weights that must
+  // grow large, as the logit weights of a 256-class head, take many steps at a small global lr).
+  int add(Tensor& param, const Tensor& grad, bool frozen = false, float lr_scale = 1.0f);
   void set_frozen(int index, bool frozen);
   bool frozen(int index) const { return slots_.at(static_cast<size_t>(index)).frozen; }
   size_t size() const { return slots_.size(); }
@@ -49,6 +51,7 @@ class Adam {
     const Tensor* grad;
     Tensor m, v;
     bool frozen;
+    float lr_scale;
   };
   Device& device_;
   AdamParams p_;

@@ -76,3 +76,44 @@ TEST(AdamOptimizer, MatchesDoublePrecisionAdamOverSteps) {
   for (int i = 0; i < n; ++i) moved = std::max(moved, std::abs(wr[i] - w0[i]));
   EXPECT_GT(moved, 2 * hp.lr);
 }
+
+// A parameter with lr_scale s follows double-precision Adam at lr * s, in the same optimizer as one at the
+// plain lr (the heads' faster learning rate); a negative scale is refused.
+TEST(AdamOptimizer, PerParameterLearningRateScale) {
+  const ops::AdamParams hp;
+  const int n = 333, steps = 4;
+  const float scale = 7.5f;
+  auto w0 = ref::random_floats(n, 4, -2.0f, 2.0f);
+  Tensor w(test_device(), Shape{n}), ws(test_device(), Shape{n}), g(test_device(), Shape{n});
+  w.upload(w0);
+  ws.upload(w0);
+  ops::Adam adam(test_device(), hp);
+  adam.add(w, g);
+  adam.add(ws, g, false, scale);
+  EXPECT_THROW(adam.add(ws, g, false, -1.0f), Error);
+  Sequence seq(test_device());
+  adam.record(seq);
+  CpuAdam plain{hp.lr, hp.beta1, hp.beta2, hp.eps, hp.weight_decay};
+  CpuAdam scaled{hp.lr * scale, hp.beta1, hp.beta2, hp.eps, hp.weight_decay};
+  std::vector<double> wr(w0.begin(), w0.end()), wsr = wr;
+  for (int s = 0; s < steps; ++s) {
+    auto gs = ref::random_floats(n, 40 + s, -1.0f, 1.0f);
+    g.upload(gs);
+    adam.next_step();
+    seq.submit();
+    const std::vector<double> gd(gs.begin(), gs.end());
+    plain.step(wr, gd);
+    scaled.step(wsr, gd);
+  }
+  const auto got = w.download(), got_s = ws.download();
+  double worst = 0, worst_s = 0, moved = 0, moved_s = 0;
+  for (int i = 0; i < n; ++i) {
+    worst = std::max(worst, std::abs(got[i] - wr[i]) / hp.lr);
+    worst_s = std::max(worst_s, std::abs(got_s[i] - wsr[i]) / (hp.lr * scale));
+    moved = std::max(moved, std::abs(wr[i] - w0[i]));
+    moved_s = std::max(moved_s, std::abs(wsr[i] - w0[i]));
+  }
+  EXPECT_LT(worst, 1e-2);
+  EXPECT_LT(worst_s, 1e-2);
+  EXPECT_GT(moved_s, 0.9 * scale * moved) << "the scaled parameter must move about scale times as far";
+}
