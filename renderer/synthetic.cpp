@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <limits>
 #include <numeric>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -155,13 +156,20 @@ SynthImageInfo SyntheticGenerator::sample_image() {
     const double r_px = f * o.radius / distance;
     const double mx = std::min(r_px, W / 2), my = std::min(r_px, H / 2);
     Eigen::Vector2d pixel(uniform(mx, W - mx), uniform(my, H - my));
-    auto crowded = [&] {
-      for (size_t j = 0; j < placed.size(); ++j)
-        if ((pixel - placed[j].first).norm() < c.min_separation * (r_px + placed[j].second)) return true;
-      return false;
+    // The closest placed object, as distance / (sum of the two radii): min_separation asks for at least it.
+    auto separation = [&](const Eigen::Vector2d& at) {
+      double s = std::numeric_limits<double>::infinity();
+      for (const auto& [centre, radius] : placed) s = std::min(s, (at - centre).norm() / (r_px + radius));
+      return s;
     };
-    for (int attempt = 1; c.min_separation > 0 && attempt < 64 && crowded(); ++attempt)
-      pixel = Eigen::Vector2d(uniform(mx, W - mx), uniform(my, H - my));
+    // Rejection sampling; when no try is far enough (large objects in a small frame), the try farthest
+    // from the others stands rather than the last one, so the scene is as little buried as it can be.
+    double best = separation(pixel);
+    for (int attempt = 1; c.min_separation > 0 && attempt < 64 && best < c.min_separation; ++attempt) {
+      const Eigen::Vector2d candidate(uniform(mx, W - mx), uniform(my, H - my));
+      const double s = separation(candidate);
+      if (s > best) best = s, pixel = candidate;
+    }
     placed.emplace_back(pixel, r_px);
     const Pose p = viewpoint_pose(o.centre.cast<double>(), dir, distance, inplane, pixel, K);
     info.instances.push_back({order[i], o.class_id, p.R, p.t});

@@ -45,7 +45,8 @@ struct SynthConfig {
   float min_inplane_deg = -30, max_inplane_deg = 30;  // rotation about the optical axis
   float min_elevation_deg = 0;                        // 0 = whole upper hemisphere, 90 = top only
   // Clutter without burying objects (the demo's scenes): object centres at least this fraction of the sum
-  // of their projected bounding radii apart, by rejection (up to 64 tries each, then the last try stands).
+  // of their projected bounding radii apart, by rejection (up to 64 tries each, then the try farthest from
+  // the others stands).
   // 0 = independent positions, any occlusion (training).
   float min_separation = 0;
   std::string backgrounds;     // folder of images; empty = procedural
