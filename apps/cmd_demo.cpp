@@ -71,8 +71,18 @@ int run_demo(const cli::Args& a) {
               model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(), scenes,
               static_cast<unsigned long long>(seed), dev.info().name.c_str());
 
+  // --oracle [all|mask|uv]: ground truth for all three maps (the ceiling), or for the ID mask only / the (u,
+  // v) maps only with the network's other maps, which tells which of the network's outputs limits the poses.
   const bool quiet = a.has("quiet"), oracle = a.has("oracle");
-  if (oracle) std::printf("--oracle: ground-truth maps instead of the network (decoding and PnP only)\n");
+  const std::string oracle_kind = a.str("oracle").empty() ? "all" : a.str("oracle");
+  if (oracle && oracle_kind != "all" && oracle_kind != "mask" && oracle_kind != "uv")
+    throw cli::UsageError("--oracle takes all, mask or uv");
+  if (oracle && oracle_kind == "all")
+    std::printf("--oracle: ground-truth maps instead of the network (decoding and PnP only)\n");
+  else if (oracle)
+    std::printf("--oracle %s: the ground-truth %s with the network's %s\n", oracle_kind.c_str(),
+                oracle_kind == "mask" ? "ID mask" : "(u, v) maps",
+                oracle_kind == "mask" ? "(u, v) maps" : "ID mask");
   if (!quiet)
     std::printf("%-5s  %-14s  %9s  %9s  %-7s  %5s\n", "scene", "object", "ADD mm", "0.1d mm", "correct",
                 "conf");
@@ -87,11 +97,19 @@ int run_demo(const cli::Args& a) {
     render_ms += scene.render_ms;
     // --oracle: the maps a perfect network would output (renders of the true poses), through the same
     // decoding and PnP: the ceiling the network is measured against.
-    render::DetectionResult r =
-        oracle ? det.detect_from_maps(render::render_gt_maps(source.renderer(), scene.camera,
-                                                             source.render_objects(scene), det.stride()),
-                                      K, bgr.size())
-               : det.detect(bgr, K);
+    render::DetectionResult r;
+    if (!oracle) {
+      r = det.detect(bgr, K);
+    } else {
+      render::HeadMaps maps =
+          render::render_gt_maps(source.renderer(), scene.camera, source.render_objects(scene), det.stride());
+      if (oracle_kind != "all") {
+        const render::DetectionResult net = det.detect(bgr, K);
+        if (oracle_kind == "mask") maps.u = net.maps.u, maps.v = net.maps.v;
+        if (oracle_kind == "uv") maps.cls = net.maps.cls;
+      }
+      r = det.detect_from_maps(std::move(maps), K, bgr.size());
+    }
     if (refiner) {
       std::vector<render::RefineItem> items;
       std::vector<render::DetectedInstance*> which;
@@ -173,6 +191,6 @@ int run_demo(const cli::Args& a) {
 
 DPOD_COMMAND("demo",
              "[--scenes N] [--seed S] [--out demo.png] [--model MODEL --objects DIR] [--min-correct PCT] "
-             "[--refine N --refiner MODEL] [--oracle] [--device D]",
+             "[--refine N --refiner MODEL] [--oracle [all|mask|uv]] [--device D]",
              "Detect the bundled objects in rendered scenes with the bundled model; table of ADD and timings",
              run_demo);

@@ -35,7 +35,10 @@ endforeach()
 # objects of 5 fixed scenes right; the network run and the benchmark must complete and print their tables.
 add_test(NAME demo.OracleMapsGiveCorrectPoses
          COMMAND dpod demo --oracle --scenes 5 --seed 11 --min-correct 80 --out ${CMAKE_BINARY_DIR}/demo_oracle.png)
+# The network's ID mask with ground-truth (u, v) maps: the mask alone must not be what limits the poses.
+add_test(NAME demo.NetworkMaskWithTrueUv
+         COMMAND dpod demo --oracle uv --scenes 5 --seed 11 --min-correct 80 --out ${CMAKE_BINARY_DIR}/demo_oracle_uv.png)
 add_test(NAME demo.BundledModelRuns COMMAND dpod demo --scenes 2 --seed 11 --out ${CMAKE_BINARY_DIR}/demo_test.png)
 add_test(NAME bench.RuntimeTable COMMAND dpod bench --scenes 3 --cpu-repeats 1)
-set_tests_properties(demo.OracleMapsGiveCorrectPoses demo.BundledModelRuns bench.RuntimeTable PROPERTIES
+set_tests_properties(demo.OracleMapsGiveCorrectPoses demo.NetworkMaskWithTrueUv demo.BundledModelRuns bench.RuntimeTable PROPERTIES
                      WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} TIMEOUT 300)
