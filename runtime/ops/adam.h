@@ -26,8 +26,9 @@ class Adam {
   Adam(Device& device, AdamParams params = {});
   // Registers a parameter and its gradient (same element count); both must outlive the optimizer's use.
   // Returns its index. Moments start at zero. lr_scale multiplies the learning rate for this parameter alone
-  // (e.g. the classifier heads: Adam moves each weight by about lr per step at most, so weights that must
-  // grow large, as the logit weights of a 256-class head, take many steps at a small global lr).
+  // (dpod train --head-lr-scale: Adam moves each weight by about lr per step at most, which may hold back
+  // weights that must grow far from a small initialisation; on the demo model it did not help, see
+  // docs/ARCHITECTURE.md).
   int add(Tensor& param, const Tensor& grad, bool frozen = false, float lr_scale = 1.0f);
   void set_frozen(int index, bool frozen);
   bool frozen(int index) const { return slots_.at(static_cast<size_t>(index)).frozen; }
