@@ -103,12 +103,15 @@ int run_demo(const cli::Args& a) {
     } else {
       render::HeadMaps maps =
           render::render_gt_maps(source.renderer(), scene.camera, source.render_objects(scene), det.stride());
+      render::StageTimes net_times;  // the network still runs for the maps it supplies: its time counts
       if (oracle_kind != "all") {
         const render::DetectionResult net = det.detect(bgr, K);
         if (oracle_kind == "mask") maps.u = net.maps.u, maps.v = net.maps.v;
         if (oracle_kind == "uv") maps.cls = net.maps.cls;
+        net_times = net.times;
       }
       r = det.detect_from_maps(std::move(maps), K, bgr.size());
+      r.times.upload = net_times.upload, r.times.network = net_times.network;
     }
     if (refiner) {
       std::vector<render::RefineItem> items;
