@@ -1,6 +1,7 @@
 #include "runtime/sequence.h"
 
 #include <algorithm>
+#include <chrono>
 
 namespace dpod::vk {
 namespace {
@@ -17,6 +18,8 @@ Sequence::Sequence(Device& device) : device_(device) {
 }
 
 Sequence::~Sequence() {
+  if (!segments_.empty())
+    vkFreeCommandBuffers(device_.handle(), device_.command_pool(), uint32_t(segments_.size()), segments_.data());
   if (queries_) vkDestroyQueryPool(device_.handle(), queries_, nullptr);
   for (auto p : pools_) vkDestroyDescriptorPool(device_.handle(), p, nullptr);
   vkFreeCommandBuffers(device_.handle(), device_.command_pool(), 1, &cmd_);
@@ -33,6 +36,11 @@ void Sequence::begin_if_needed() {
 
 void Sequence::enable_timestamps(uint32_t max_dispatches) {
   if (recording_ || ended_) throw Error("Sequence::enable_timestamps must come before recording");
+  if (device_.info().type == "CPU") {
+    host_timing_ = true;
+    max_queries_ = 2 * max_dispatches;
+    return;
+  }
   if (!device_.limits().timestampComputeAndGraphics) throw Error("this Vulkan device has no timestamps");
   if (queries_) vkDestroyQueryPool(device_.handle(), queries_, nullptr);
   VkQueryPoolCreateInfo ci{VK_STRUCTURE_TYPE_QUERY_POOL_CREATE_INFO};
@@ -44,6 +52,10 @@ void Sequence::enable_timestamps(uint32_t max_dispatches) {
 
 std::vector<std::pair<std::string, double>> Sequence::timings() const {
   std::vector<std::pair<std::string, double>> out;
+  if (host_timing_) {
+    for (size_t i = 0; i < labels_.size() && i < host_ms_.size(); ++i) out.emplace_back(labels_[i], host_ms_[i]);
+    return out;
+  }
   if (!queries_ || labels_.empty()) return out;
   std::vector<uint64_t> t(2 * labels_.size());
   VK_CHECK(vkGetQueryPoolResults(device_.handle(), queries_, 0, static_cast<uint32_t>(t.size()), t.size() * 8,
@@ -51,6 +63,19 @@ std::vector<std::pair<std::string, double>> Sequence::timings() const {
   const double period_ms = device_.limits().timestampPeriod * 1e-6;
   for (size_t i = 0; i < labels_.size(); ++i) out.emplace_back(labels_[i], (t[2 * i + 1] - t[2 * i]) * period_ms);
   return out;
+}
+
+void Sequence::end_segment(const std::string& label) {
+  if (!recording_) return;
+  VK_CHECK(vkEndCommandBuffer(cmd_));
+  segments_.push_back(cmd_);
+  labels_.push_back(label);
+  recording_ = false;
+  VkCommandBufferAllocateInfo ai{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
+  ai.commandPool = device_.command_pool();
+  ai.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
+  ai.commandBufferCount = 1;
+  VK_CHECK(vkAllocateCommandBuffers(device_.handle(), &ai, &cmd_));
 }
 
 VkCommandBuffer Sequence::command_buffer() {
@@ -102,6 +127,8 @@ void Sequence::dispatch(const ComputePipeline& p, const std::vector<const Buffer
       gz > lim.maxComputeWorkGroupCount[2])
     throw Error(p.name + ": dispatch of " + std::to_string(gx) + "x" + std::to_string(gy) + "x" +
                 std::to_string(gz) + " workgroups exceeds the device limit");
+  const bool host_timed = host_timing_ && labels_.size() < max_queries_ / 2;
+  if (host_timed) end_segment("transfer");  // whatever was recorded since the last dispatch
   begin_if_needed();
   const bool timed = queries_ && labels_.size() < max_queries_ / 2;
   if (timed) vkCmdWriteTimestamp(cmd_, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, queries_, 2 * labels_.size());
@@ -125,10 +152,11 @@ void Sequence::dispatch(const ComputePipeline& p, const std::vector<const Buffer
   vkCmdDispatch(cmd_, gx, gy, gz);
   if (timed) {
     vkCmdWriteTimestamp(cmd_, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT, queries_, 2 * labels_.size() + 1);
-    labels_.push_back(p.name);
+    labels_.push_back(scope_.empty() ? p.name : scope_ + ": " + p.name);
   }
   barrier();
   ++dispatches_;
+  if (host_timed) end_segment(scope_.empty() ? p.name : scope_ + ": " + p.name);
 }
 
 void Sequence::dispatch_linear(const ComputePipeline& p, std::initializer_list<const Buffer*> buffers,
@@ -166,6 +194,17 @@ void Sequence::fill_zero(const Buffer& dst) {
 }
 
 void Sequence::submit() {
+  if (host_timing_ && !ended_) end_segment("transfer");
+  if (host_timing_) {
+    ended_ = true;
+    host_ms_.assign(segments_.size(), 0.0);
+    for (size_t i = 0; i < segments_.size(); ++i) {
+      const auto t0 = std::chrono::steady_clock::now();
+      device_.submit_and_wait(segments_[i]);
+      host_ms_[i] = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    }
+    return;
+  }
   if (!recording_ && !ended_) return;  // nothing recorded
   if (!ended_) {
     VK_CHECK(vkEndCommandBuffer(cmd_));
@@ -177,6 +216,10 @@ void Sequence::submit() {
 
 void Sequence::reset() {
   VK_CHECK(vkResetCommandBuffer(cmd_, 0));
+  if (!segments_.empty())
+    vkFreeCommandBuffers(device_.handle(), device_.command_pool(), uint32_t(segments_.size()), segments_.data());
+  segments_.clear();
+  host_ms_.clear();
   for (auto p : pools_) vkDestroyDescriptorPool(device_.handle(), p, nullptr);
   pools_.clear();
   sets_in_pool_ = 0;

@@ -39,10 +39,16 @@ class Sequence {
   void reset();
   size_t dispatch_count() const { return dispatches_; }
 
-  // Profiling: with timestamps on (before recording), every dispatch is timed on the device; after a
-  // submit, timings() gives (shader name, ms) per dispatch in recording order.
+  // Profiling: with timestamps on (before recording), every dispatch is timed; after a submit, timings()
+  // gives (shader name, ms) per dispatch in recording order. On a GPU the times are device timestamps. On a
+  // CPU device (lavapipe) timestamps do not bracket a dispatch's execution (they summed to 6 ms of a 1 s
+  // training step), so there each dispatch is recorded into a command buffer of its own, submitted alone
+  // and timed on the host clock: submit overhead (~0.05 ms) included, commands between dispatches as
+  // "transfer".
   void enable_timestamps(uint32_t max_dispatches = 4096);
   std::vector<std::pair<std::string, double>> timings() const;
+  // Timed dispatches recorded from now on are labelled "scope: shader" (a layer name, say); "" for none.
+  void set_scope(std::string scope) { scope_ = std::move(scope); }
   Device& device() const { return device_; }
 
  private:
@@ -53,9 +59,15 @@ class Sequence {
   VkCommandBuffer cmd_ = VK_NULL_HANDLE;
   std::vector<VkDescriptorPool> pools_;
   uint32_t sets_in_pool_ = 0;
+  void end_segment(const std::string& label);  // host timing: closes the current command buffer
+
   VkQueryPool queries_ = VK_NULL_HANDLE;
+  bool host_timing_ = false;
+  std::vector<VkCommandBuffer> segments_;  // host timing: closed command buffers, one per labels_ entry
+  std::vector<double> host_ms_;
   uint32_t max_queries_ = 0;
   std::vector<std::string> labels_;
+  std::string scope_;
   bool recording_ = false;
   bool ended_ = false;
   size_t dispatches_ = 0;

@@ -1,6 +1,6 @@
 #version 450
 // Gradient of the reduced softmax cross-entropy w.r.t. the logits:
-//   dz[c] (+)= grad_scale * factor * w[y] * (softmax(z)[c] - [c == y]),  0 on pixels that do not count,
+//   dz[c] (+)= grad_scale * factor * w[y] * (softmax(z)[c] - [c == y]),  0 (+0) on pixels that do not count,
 // factor from sce_reduce.comp (1 / sum(w) for "mean", else 1); with sigma > 0, [c == y] becomes the smoothed
 // target q(c) of soft_target.glsl. Dispatched (p, n).
 #extension GL_GOOGLE_include_directive : require
@@ -19,7 +19,12 @@ void main() {
   int base = n * p.C * p.P + px;
   int y = label[n * p.P + px];
   bool counted = y != p.ignore_index && y >= 0 && y < p.C;
-  float f = counted ? p.grad_scale * stats[2] * (p.has_weights != 0 ? cw[y] : 1.0) : 0.0;
+  if (!counted) {  // zero gradient: no softmax needed (most U/V pixels in training)
+    if (p.accumulate == 0)
+      for (int c = 0; c < p.C; ++c) dz[base + c * p.P] = 0.0;
+    return;
+  }
+  float f = p.grad_scale * stats[2] * (p.has_weights != 0 ? cw[y] : 1.0);
   float m = z[base];
   for (int c = 1; c < p.C; ++c) m = max(m, z[base + c * p.P]);
   float s = 0.0;
@@ -30,7 +35,6 @@ void main() {
     float g = f * exp(z[k] - m) * inv;
     dz[k] = p.accumulate != 0 ? dz[k] + g : g;
   }
-  if (!counted) return;
   int R = min(soft_radius(p.sigma), (p.C - 1) / 2);
   float inv_norm = 1.0 / soft_norm(y, p.C, p.sigma, p.circular);
   for (int d = -R; d <= R; ++d) {

@@ -18,6 +18,15 @@ void main() {
   int px = int(gl_GlobalInvocationID.x), n = int(gl_GlobalInvocationID.y);
   if (px >= p.P || n >= p.N) return;
   int base = n * p.C * p.P + px;
+  int y = label[n * p.P + px];
+  bool counted = y != p.ignore_index && y >= 0 && y < p.C;
+  // Pixels that do not count need no softmax (in training most U/V pixels are background): skipping it
+  // halved this shader's time in a 160x128 training step.
+  if (!counted && p.write_log_prob == 0) {
+    loss[n * p.P + px] = 0.0;
+    wpix[n * p.P + px] = 0.0;
+    return;
+  }
   float m = z[base];
   for (int c = 1; c < p.C; ++c) m = max(m, z[base + c * p.P]);
   float s = 0.0;
@@ -25,8 +34,6 @@ void main() {
   float lse = m + log(s);
   if (p.write_log_prob != 0)
     for (int c = 0; c < p.C; ++c) logp[base + c * p.P] = z[base + c * p.P] - lse;
-  int y = label[n * p.P + px];
-  bool counted = y != p.ignore_index && y >= 0 && y < p.C;
   float w = counted ? (p.has_weights != 0 ? cw[y] : 1.0) : 0.0;
   float l = 0.0;
   if (counted) {
