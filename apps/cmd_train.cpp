@@ -3,6 +3,7 @@
 // state, step) written atomically every few minutes, at the end and at Ctrl-C; --resume continues exactly
 // where the checkpoint stopped: the data of step k comes from a generator seeded with (seed, k).
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -87,13 +88,16 @@ struct Changeable {
   const char* key;
   double fallback;
 };
-constexpr Changeable kChangeable[] = {
-    {"lr", "lr", 3e-4}, {"uv-sigma", "uv_sigma", 0.0}, {"head-lr-scale", "head_lr_scale", 1.0}};
+// uv_pixels: -1 (a new run's default) becomes half the batch's head pixels, recorded as that number.
+constexpr Changeable kChangeable[] = {{"lr", "lr", 3e-4},
+                                      {"uv-sigma", "uv_sigma", 0.0},
+                                      {"head-lr-scale", "head_lr_scale", 1.0},
+                                      {"uv-pixels", "uv_pixels", -1.0}};
 
 int run_train(const cli::Args& a) {
   a.allow_only({"models", "out", "preset", "backgrounds", "steps", "batch", "seed", "resume", "size", "lr",
                 "checkpoint-minutes", "device", "projection", "objects-per-image", "width", "distance",
-                "uv-sigma", "head-lr-scale"});
+                "uv-sigma", "head-lr-scale", "uv-pixels"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -113,6 +117,7 @@ int run_train(const cli::Args& a) {
     model = render::load_detector_model(ckpt_path);
     training = model.network.metadata.at("training");
     start = train_loop::resume_step(a, training, seed);
+    if (!training.contains("uv_pixels")) training["uv_pixels"] = 0;  // before the option: dense U/V heads
     // A deliberate change of schedule or loss, recorded with the step it took effect ("lr_changes": ...).
     for (const auto& s : kChangeable)
       if (a.has(s.flag)) {
@@ -157,6 +162,14 @@ int run_train(const cli::Args& a) {
   training["steps"] = steps;
   const int W = training["size"][0].get<int>(), H = training["size"][1].get<int>();
   const int B = training["batch"].get<int>();
+  // The U/V heads on at most this many object pixels per batch (train::LossWeights::uv_pixels); the
+  // default, half the batch's head pixels (the heads run at half resolution), drops none in the demo's
+  // scenes and halves the heads' cost; sparse scenes (LM-O) can take far fewer.
+  if (training["uv_pixels"].get<double>() < 0) training["uv_pixels"] = int64_t(B) * (H / 2) * (W / 2) / 2;
+  const double uv_pixels = training["uv_pixels"].get<double>();
+  if (!(uv_pixels >= 0 && uv_pixels <= 1e8 && uv_pixels == std::floor(uv_pixels)))
+    throw cli::UsageError("--uv-pixels expects a whole number >= 0 (0: every head pixel)");
+  training["uv_pixels"] = int64_t(uv_pixels);
 
   std::vector<render::SynthObject> synth;
   for (size_t i = 0; i < cms.size(); ++i)
@@ -169,6 +182,7 @@ int run_train(const cli::Args& a) {
   adam.lr = training.value("lr", 3e-4f);
   train::LossWeights lw;
   lw.uv_sigma = training.value("uv_sigma", 0.0f);
+  lw.uv_pixels = static_cast<int>(uv_pixels);
   if (!(lw.uv_sigma >= 0 && lw.uv_sigma <= 64)) throw cli::UsageError("--uv-sigma expects 0..64 classes");
   // The classifier heads (the network's outputs) may learn faster than the rest (--head-lr-scale).
   const float head_scale = training.value("head_lr_scale", 1.0f);
@@ -218,7 +232,7 @@ int run_train(const cli::Args& a) {
     auto tc = clock::now();
     if (profile && step < start + 2) {
       std::printf("\n");
-      for (const auto& [name, ms] : trainer.profile()) std::printf("  %-28s %9.2f ms\n", name.c_str(), ms);
+      for (const auto& [name, ms] : trainer.profile()) std::printf("  %-48s %9.2f ms\n", name.c_str(), ms);
     }
     if (!std::isfinite(l.total))
       throw std::runtime_error("the loss became " + std::to_string(l.total) + " at step " +
@@ -244,6 +258,7 @@ DPOD_COMMAND(
     "train",
     "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
     "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--uv-sigma CLASSES] [--head-lr-scale S] "
+    "[--uv-pixels M] "
     "[--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models", run_train);

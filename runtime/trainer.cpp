@@ -12,6 +12,7 @@
 #include "runtime/ops/conv2d_backward.h"
 #include "runtime/ops/elementwise.h"
 #include "runtime/ops/loss.h"
+#include "runtime/ops/pixel_select.h"
 #include "runtime/ops/pooling.h"
 #include "runtime/ops/tensor_ops.h"
 
@@ -37,6 +38,9 @@ bool matches(const std::string& name, const std::vector<std::string>& patterns) 
 struct GraphTrainer::Node : graph::Node {
   float scale = 2.0f;
   int axis = 1;
+  // A U/V head on selected object pixels (LossWeights::uv_pixels): its input gathered there, and the
+  // gradient with respect to that gathered input.
+  std::unique_ptr<Tensor> gathered, gathered_grad;
 };
 
 struct GraphTrainer::Impl {
@@ -54,6 +58,7 @@ struct GraphTrainer::Impl {
   ops::GlobalAvgPoolBackward gap_back;
   std::unique_ptr<ops::SoftmaxCrossEntropy> loss[3];
   std::unique_ptr<Tensor> labels[3], loss_value[3];
+  std::unique_ptr<Tensor> selected, selected_labels[3];  // uv_pixels > 0: pixel indices, u and v labels
   const vk::ComputePipeline* head_labels;
   std::unique_ptr<Sequence> train_seq, eval_seq;
   const Tensor *image = nullptr, *mask = nullptr, *u = nullptr, *v = nullptr;
@@ -72,15 +77,18 @@ struct GraphTrainer::Impl {
         head_labels(&d.pipeline("head_labels.comp", 6, 7 * 4, {8, 8, 1})) {}
 
   const Tensor& input_of(const Node& n, size_t k) const {
+    if (n.gathered && k == 0) return *n.gathered;
     return n.inputs[k] < 0 ? *image : *nodes[n.inputs[k]].out;
   }
 
   void record_forward(Sequence& s, bool update_running) {
     for (auto& n : nodes) {
       const std::string& t = n.layer->type;
+      s.set_scope(n.layer->name);  // profile labels per layer
       Tensor& y = *n.out;
       const Tensor& x = input_of(n, 0);
       if (t == "conv2d") {
+        if (n.gathered) ops::record_gather_pixels(s, *nodes[n.inputs[0]].out, *selected, *n.gathered);
         n.conv->record_forward(s, x, *n.param("weight"), n.param("bias"), y);
       } else if (t == "batchnorm") {
         n.bn->record_forward(s, x, *n.param("scale"), *n.param("bias"), *n.running_mean, *n.running_var, y,
@@ -103,24 +111,38 @@ struct GraphTrainer::Impl {
         n.fc->record_forward(s, x, *n.param("weight"), n.param("bias"), y);
       }
     }
+    s.set_scope("");
   }
 
-  void record_losses(Sequence& s, bool backward) {
+  // The targets at the heads' resolution (and the selected object pixels): before the forward pass, which
+  // gathers the U/V heads' inputs at those pixels.
+  void record_labels(Sequence& s) {
     const Shape& hs = nodes[heads[0]].out->shape();
     const int N = static_cast<int>(hs.n()), h = static_cast<int>(hs.h()), w = static_cast<int>(hs.w());
     const Shape& ts = mask->shape();
     const int H = static_cast<int>(ts.h()), W = static_cast<int>(ts.w());
     int32_t push[7] = {N, H, W, h, w, H / h, kIgnore};
+    s.set_scope("labels");
     s.dispatch(*head_labels,
                {&mask->buffer(), &u->buffer(), &v->buffer(), &labels[0]->buffer(), &labels[1]->buffer(),
                 &labels[2]->buffer()},
                push, sizeof(push), (w + 7) / 8, (h + 7) / 8, N);
+    if (selected)
+      ops::record_select_pixels(s, *labels[1], *labels[2], static_cast<int>(nodes[heads[1]].out->shape().c()),
+                                kIgnore, *selected, *selected_labels[1], *selected_labels[2]);
+    s.set_scope("");
+  }
+
+  void record_losses(Sequence& s, bool backward) {
     const float scale[3] = {lw.mask, lw.u, lw.v};
     for (int k = 0; k < 3; ++k) {
       Node& head = nodes[heads[k]];
-      loss[k]->record_forward(s, *head.out, *labels[k], *loss_value[k]);
-      if (backward) loss[k]->record_backward(s, *head.out, *labels[k], *head.grad, scale[k], false);
+      const Tensor& lab = head.gathered ? *selected_labels[k] : *labels[k];
+      s.set_scope("loss " + head.layer->name);
+      loss[k]->record_forward(s, *head.out, lab, *loss_value[k]);
+      if (backward) loss[k]->record_backward(s, *head.out, lab, *head.grad, scale[k], false);
     }
+    s.set_scope("");
   }
 
   // Writes gradient `g` into node k's gradient (first writer) or adds it (later writers), via a callback
@@ -141,13 +163,21 @@ struct GraphTrainer::Impl {
       Node& n = nodes[i];
       if (!n.grad_written) continue;  // feeds nothing that has a loss
       const std::string& t = n.layer->type;
+      s.set_scope(n.layer->name + " backward");
       const Tensor& dy = *n.grad;
       const Tensor& x = input_of(n, 0);
       if (t == "conv2d") {
         Tensor* w = n.param("weight");
         n.conv->record_weight_grad(s, x, dy, *n.params[0].grad);
         if (n.params.size() > 1) n.conv->record_bias_grad(s, dy, *n.params[1].grad);
-        into_input(s, n, 0, [&](Tensor& dx, bool acc) { n.conv->record_input_grad(s, dy, *w, dx, acc); });
+        if (n.gathered) {  // through the gathered columns, then scattered back to the selected pixels
+          n.conv->record_input_grad(s, dy, *w, *n.gathered_grad, false);
+          into_input(s, n, 0, [&](Tensor& dx, bool acc) {
+            ops::record_scatter_pixels(s, *n.gathered_grad, *selected, dx, acc);
+          });
+        } else {
+          into_input(s, n, 0, [&](Tensor& dx, bool acc) { n.conv->record_input_grad(s, dy, *w, dx, acc); });
+        }
       } else if (t == "batchnorm") {
         into_input(s, n, 0, [&](Tensor& dx, bool acc) {
           // dgamma and dbeta must be overwritten even when dx is added: go through scratch then.
@@ -242,12 +272,27 @@ void GraphTrainer::bind(const Tensor& image, const Tensor& mask, const Tensor& u
   m.image = &image, m.mask = &mask, m.u = &u, m.v = &v;
   // Shapes, then every activation and gradient tensor, allocated once per batch shape.
   std::vector<Shape> shapes;
-  for (auto& n : m.nodes) {
+  const int64_t M = m.lw.uv_pixels;
+  if (M < 0) throw std::runtime_error("trainer: uv_pixels must be >= 0");
+  for (size_t i = 0; i < m.nodes.size(); ++i) {
+    Node& n = m.nodes[i];
     auto in = [&](size_t k) { return n.inputs[k] < 0 ? image.shape() : shapes[n.inputs[k]]; };
     const std::string& t = n.layer->type;
+    const bool uv_head = M > 0 && (int(i) == m.heads[1] || int(i) == m.heads[2]);
     Shape s;
     try {
-      if (t == "conv2d") {
+      if (uv_head) {
+        const auto& cp = n.conv ? n.conv->params() : vk::ops::Conv2dParams{};
+        if (t != "conv2d" || cp.kernel_h != 1 || cp.kernel_w != 1 || cp.stride_h != 1 || cp.stride_w != 1 ||
+            n.inputs[0] < 0)
+          throw std::runtime_error("uv_pixels needs 1x1 convolutions as the U and V heads");
+        const Shape gs{1, in(0).c(), 1, M};
+        if (!n.gathered || n.gathered->shape() != gs) {
+          n.gathered = std::make_unique<Tensor>(m.dev, gs);
+          n.gathered_grad = std::make_unique<Tensor>(m.dev, gs);
+        }
+        s = n.conv->output_shape(gs);
+      } else if (t == "conv2d") {
         s = n.conv->output_shape(in(0));
       } else if (t == "maxpool") {
         s = n.pool->output_shape(in(0));
@@ -301,12 +346,20 @@ void GraphTrainer::bind(const Tensor& image, const Tensor& mask, const Tensor& u
     m.labels[k] = std::make_unique<Tensor>(m.dev, Shape{hs.n(), hs.h(), hs.w()});
     m.loss_value[k] = std::make_unique<Tensor>(m.dev, Shape{1});
   }
+  m.selected.reset();
+  if (M > 0) {
+    m.selected = std::make_unique<Tensor>(m.dev, Shape{M});
+    for (int k = 1; k < 3; ++k) m.selected_labels[k] = std::make_unique<Tensor>(m.dev, Shape{1, 1, M});
+  }
   m.train_seq = std::make_unique<Sequence>(m.dev);
   if (profiling_) m.train_seq->enable_timestamps(16384);
+  m.record_labels(*m.train_seq);
   m.record_forward(*m.train_seq, true);
   m.record_losses(*m.train_seq, true);
   m.record_backward(*m.train_seq);
+  m.train_seq->set_scope("adam");
   m.adam.record(*m.train_seq);
+  m.train_seq->set_scope("");
   m.eval_seq.reset();
 }
 
@@ -323,6 +376,7 @@ LossTerms GraphTrainer::evaluate() {
   if (!m.train_seq) throw std::runtime_error("trainer: bind() the batch tensors before evaluate()");
   if (!m.eval_seq) {
     m.eval_seq = std::make_unique<Sequence>(m.dev);
+    m.record_labels(*m.eval_seq);
     m.record_forward(*m.eval_seq, false);
     m.record_losses(*m.eval_seq, false);
   }

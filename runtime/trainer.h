@@ -21,6 +21,11 @@ struct LossWeights {
   // one-hot labels of the paper. The reported U and V losses are then the cross-entropy to the smoothed
   // targets, which is not 0 even for a perfect network.
   float uv_sigma = 0.0f;
+  // 0: the U and V heads and losses run at every head pixel. M > 0: on at most M object pixels of the
+  // batch (ops::record_select_pixels: all of them when there are at most M, else M spread evenly), which
+  // gives the same losses and gradients as dense heads when the batch has at most M object pixels, in a
+  // fraction of the time (the dense heads were 40% of a 160x128 step). The heads must be 1x1 convolutions.
+  int uv_pixels = 0;
 };
 
 struct LossTerms {

@@ -94,3 +94,50 @@ TEST(Trainer, RejectsMismatchedTargets) {
   EXPECT_THROW(t.bind(b.image, small, b.u, b.v), std::runtime_error);
   EXPECT_THROW(t.step(), std::runtime_error);  // nothing bound
 }
+
+// LossWeights::uv_pixels: U/V heads on the gathered object pixels must train exactly like dense heads when
+// every object pixel fits (the same losses and, after a few steps, the same weights up to summation order),
+// also with smoothed targets; with fewer slots than object pixels they still learn.
+TEST(Trainer, ObjectPixelHeadsMatchDenseHeads) {
+  auto& dev = test_device();
+  Batch b(dev, 2, 32, 48);
+  train::LossWeights dense;
+  dense.uv_sigma = 2.0f;
+  train::LossWeights sparse = dense;
+  sparse.uv_pixels = 2 * 16 * 24;  // every head pixel fits: nothing is dropped
+  vk::ops::AdamParams adam;
+  adam.lr = 1e-2f;
+  train::GraphTrainer a(dev, tiny_dpod(), dense, adam), c(dev, tiny_dpod(), sparse, adam);
+  a.bind(b.image, b.mask, b.u, b.v);
+  c.bind(b.image, b.mask, b.u, b.v);
+  for (int i = 0; i < 4; ++i) {
+    auto la = a.step(), lc = c.step();
+    EXPECT_NEAR(la.mask, lc.mask, 1e-4f * std::abs(la.mask)) << "step " << i;
+    EXPECT_NEAR(la.u, lc.u, 1e-4f * std::abs(la.u)) << "step " << i;
+    EXPECT_NEAR(la.v, lc.v, 1e-4f * std::abs(la.v)) << "step " << i;
+  }
+  const net::Description da = a.export_description(), dc = c.export_description();
+  ASSERT_EQ(da.layers.size(), dc.layers.size());
+  double worst = 0, scale = 0;
+  for (size_t i = 0; i < da.layers.size(); ++i)
+    for (const auto& [name, w] : da.layers[i].weights) {
+      const auto& wc = dc.layers[i].weights.at(name);
+      ASSERT_EQ(w.size(), wc.size()) << da.layers[i].name << "." << name;
+      for (size_t k = 0; k < w.size(); ++k) {
+        worst = std::max(worst, std::abs(double(w[k]) - wc[k]));
+        scale = std::max(scale, std::abs(double(w[k])));
+      }
+    }
+  EXPECT_LT(worst, 1e-4 * scale) << "largest weight difference after 4 steps";
+
+  train::LossWeights few = dense;
+  few.uv_pixels = 37;  // far fewer than the batch's object pixels: a subsample of them
+  train::GraphTrainer f(dev, tiny_dpod(), few, adam);
+  f.bind(b.image, b.mask, b.u, b.v);
+  auto first = f.step();
+  train::LossTerms last;
+  for (int i = 0; i < 30; ++i) last = f.step();
+  ASSERT_TRUE(std::isfinite(last.total));
+  EXPECT_LT(last.u, first.u);
+  EXPECT_LT(last.v, first.v);
+}
