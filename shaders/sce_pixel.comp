@@ -21,7 +21,7 @@ void main() {
   int y = label[n * p.P + px];
   bool counted = y != p.ignore_index && y >= 0 && y < p.C;
   // Pixels that do not count need no softmax (in training most U/V pixels are background): skipping it
-  // halved this shader's time in a 160x128 training step.
+  // cut this shader's time in a 160x128 training step to a third.
   if (!counted && p.write_log_prob == 0) {
     loss[n * p.P + px] = 0.0;
     wpix[n * p.P + px] = 0.0;

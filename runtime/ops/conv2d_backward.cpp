@@ -109,8 +109,13 @@ void Conv2dTrain::record_input_grad(Sequence& seq, const Tensor& dy, const Tenso
   }
   Push ps = push(dx.shape(), accumulate ? 1 : 0);
   const Shape& s = dx.shape();
-  seq.dispatch(*grad_input_, {&dy.buffer(), &w.buffer(), &dx.buffer()}, &ps, sizeof(ps), groups_for(s.w(), 8),
-               groups_for(s.h(), 8), static_cast<uint32_t>(s.n() * s.c()));
+  // shaders/conv2d_grad_input.comp: blocks of 4 channels (within a group) x 4 pixels of one stride phase.
+  constexpr int64_t kChannels = 4, kPixels = 4;
+  const int64_t sw = p_.stride_w, cg = p_.in_channels / p_.groups;
+  const int64_t gx = sw * ((s.w() + sw * kPixels - 1) / (sw * kPixels));
+  const int64_t gz = s.n() * p_.groups * ((cg + kChannels - 1) / kChannels);
+  seq.dispatch(*grad_input_, {&dy.buffer(), &w.buffer(), &dx.buffer()}, &ps, sizeof(ps), groups_for(gx, 8),
+               groups_for(s.h(), 8), static_cast<uint32_t>(gz));
 }
 
 void Conv2dTrain::record_weight_grad(Sequence& seq, const Tensor& x, const Tensor& dy, Tensor& dw,

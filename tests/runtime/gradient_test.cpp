@@ -59,6 +59,9 @@ TEST(GradConv2d, InputWeightAndBiasMatchFiniteDifferences) {
       {"1x5x11x13 k3 s2 pads 1,0,2,1 d2", {1, 5, 11, 13, 6, 3, 3, 2, 2, 1, 0, 2, 1, 2, 2}},
       {"2x4x7x9 k5x3 s2x1 pads 2,1,2,1 g2", {2, 4, 7, 9, 6, 5, 3, 2, 1, 2, 1, 2, 1, 1, 1, 2}},
       {"2x3x7x9 k1 s1", {2, 3, 7, 9, 5, 1, 1}},
+      // Full and partial blocks of the strided input gradient (4 channels x 4 pixels of one phase).
+      {"1x9x9x11 k3 s2 p1", {1, 9, 9, 11, 5, 3, 3, 2, 2, 1, 1, 1, 1}},
+      {"2x6x10x14 k3 s3 pads 1,2,0,1", {2, 6, 10, 14, 4, 3, 3, 3, 3, 1, 2, 0, 1}},
   };
   uint32_t seed = 10;
   for (const auto& c : cases) {
