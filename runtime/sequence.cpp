@@ -9,13 +9,17 @@ constexpr uint32_t kSetsPerPool = 256;
 constexpr uint32_t kDescriptorsPerPool = kSetsPerPool * 8;
 }  // namespace
 
-Sequence::Sequence(Device& device) : device_(device) {
+VkCommandBuffer Sequence::allocate_command_buffer() const {
   VkCommandBufferAllocateInfo ai{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
-  ai.commandPool = device.command_pool();
+  ai.commandPool = device_.command_pool();
   ai.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
   ai.commandBufferCount = 1;
-  VK_CHECK(vkAllocateCommandBuffers(device.handle(), &ai, &cmd_));
+  VkCommandBuffer cmd = VK_NULL_HANDLE;
+  VK_CHECK(vkAllocateCommandBuffers(device_.handle(), &ai, &cmd));
+  return cmd;
 }
+
+Sequence::Sequence(Device& device) : device_(device) { cmd_ = allocate_command_buffer(); }
 
 Sequence::~Sequence() {
   if (!segments_.empty())
@@ -71,11 +75,7 @@ void Sequence::end_segment(const std::string& label) {
   segments_.push_back(cmd_);
   labels_.push_back(label);
   recording_ = false;
-  VkCommandBufferAllocateInfo ai{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
-  ai.commandPool = device_.command_pool();
-  ai.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
-  ai.commandBufferCount = 1;
-  VK_CHECK(vkAllocateCommandBuffers(device_.handle(), &ai, &cmd_));
+  cmd_ = allocate_command_buffer();
 }
 
 VkCommandBuffer Sequence::command_buffer() {
@@ -128,6 +128,7 @@ void Sequence::dispatch(const ComputePipeline& p, const std::vector<const Buffer
     throw Error(p.name + ": dispatch of " + std::to_string(gx) + "x" + std::to_string(gy) + "x" +
                 std::to_string(gz) + " workgroups exceeds the device limit");
   const bool host_timed = host_timing_ && labels_.size() < max_queries_ / 2;
+  const std::string label = scope_.empty() ? p.name : scope_ + ": " + p.name;
   if (host_timed) end_segment("transfer");  // whatever was recorded since the last dispatch
   begin_if_needed();
   const bool timed = queries_ && labels_.size() < max_queries_ / 2;
@@ -152,11 +153,11 @@ void Sequence::dispatch(const ComputePipeline& p, const std::vector<const Buffer
   vkCmdDispatch(cmd_, gx, gy, gz);
   if (timed) {
     vkCmdWriteTimestamp(cmd_, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT, queries_, 2 * labels_.size() + 1);
-    labels_.push_back(scope_.empty() ? p.name : scope_ + ": " + p.name);
+    labels_.push_back(label);
   }
   barrier();
   ++dispatches_;
-  if (host_timed) end_segment(scope_.empty() ? p.name : scope_ + ": " + p.name);
+  if (host_timed) end_segment(label);
 }
 
 void Sequence::dispatch_linear(const ComputePipeline& p, std::initializer_list<const Buffer*> buffers,

@@ -59,6 +59,7 @@ class Sequence {
   VkCommandBuffer cmd_ = VK_NULL_HANDLE;
   std::vector<VkDescriptorPool> pools_;
   uint32_t sets_in_pool_ = 0;
+  VkCommandBuffer allocate_command_buffer() const;
   void end_segment(const std::string& label);  // host timing: closes the current command buffer
 
   VkQueryPool queries_ = VK_NULL_HANDLE;
