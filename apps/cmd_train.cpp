@@ -87,12 +87,20 @@ struct Changeable {
   const char* flag;
   const char* key;
   double fallback;
+  bool integer = false;  // a whole number, stored as one
 };
 // uv_pixels: -1 (a new run's default) becomes half the batch's head pixels, recorded as that number.
 constexpr Changeable kChangeable[] = {{"lr", "lr", 3e-4},
                                       {"uv-sigma", "uv_sigma", 0.0},
                                       {"head-lr-scale", "head_lr_scale", 1.0},
-                                      {"uv-pixels", "uv_pixels", -1.0}};
+                                      {"uv-pixels", "uv_pixels", -1.0, true},
+                                      // More objects per image on resume: e.g. all of LM-O's 8, as in its
+                                      // test images, once the first phase has learnt the masks.
+                                      {"objects-per-image", "objects_per_image", 4.0, true}};
+// Settings that fix the network, its tables or its data layout: given with --resume they would be ignored,
+// so they are refused instead.
+constexpr const char* kFixedOnResume[] = {"models", "preset", "size", "batch", "width", "distance",
+                                          "projection", "backgrounds"};
 
 int run_train(const cli::Args& a) {
   a.allow_only({"models", "out", "preset", "backgrounds", "steps", "batch", "seed", "resume", "size", "lr",
@@ -104,8 +112,14 @@ int run_train(const cli::Args& a) {
   uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));  // on --resume: the checkpoint's
   const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
   if (steps < 1 || batch < 1 || batch > 64) throw cli::UsageError("--steps >= 1 and --batch in 1..64");
-  const std::string ckpt_path = train_loop::checkpoint_path(a, out);
   const bool resume = a.has("resume");
+  if (resume)
+    for (const char* f : kFixedOnResume)
+      if (a.has(f))
+        throw cli::UsageError(std::string("--") + f +
+                              " is fixed by the checkpoint on --resume (may change: --lr, --uv-sigma, "
+                              "--head-lr-scale, --uv-pixels, --objects-per-image)");
+  const std::string ckpt_path = train_loop::checkpoint_path(a, out);
 
   vk::Device dev(a.str("device"));
   render::Renderer renderer(dev);
@@ -121,14 +135,12 @@ int run_train(const cli::Args& a) {
     // A deliberate change of schedule or loss, recorded with the step it took effect ("lr_changes": ...).
     for (const auto& s : kChangeable)
       if (a.has(s.flag)) {
-        training[std::string(s.key) + "_changes"].push_back({{"step", start},
-                                                             {"from", training.value(s.key, s.fallback)},
-                                                             {"to", a.number(s.flag, s.fallback)}});
-        training[s.key] = a.number(s.flag, s.fallback);
+        nlohmann::json from = training.value(s.key, nlohmann::json(s.fallback));
+        nlohmann::json to = a.number(s.flag, s.fallback);
+        if (s.integer) to = int64_t(to.get<double>());
+        training[std::string(s.key) + "_changes"].push_back({{"step", start}, {"from", from}, {"to", to}});
+        training[s.key] = to;
       }
-    if (a.has("distance") || a.has("size") || a.has("preset") || a.has("batch"))
-      throw cli::UsageError(
-          "--distance, --size, --preset and --batch are fixed by the checkpoint on --resume");
     // The same (deterministic) construction as the first run, so the renders match the stored tables.
     render::CorrespondenceOptions co;
     co.projection = render::parse_projection(training.value("projection", std::string("auto")));
@@ -153,13 +165,18 @@ int run_train(const cli::Args& a) {
                 {"preset", cfg.preset},
                 {"size", {w, h}},
                 {"backgrounds", a.str("backgrounds")},
-                {"objects_per_image", a.integer("objects-per-image", 4)},
                 {"projection", a.str("projection", "auto")},
                 {"distance", {dmin, dmax}},
                 {"step", 0}};
-    for (const auto& s : kChangeable) training[s.key] = a.number(s.flag, s.fallback);
+    for (const auto& s : kChangeable) {
+      const double value = a.number(s.flag, s.fallback);
+      training[s.key] = s.integer ? nlohmann::json(int64_t(value)) : nlohmann::json(value);
+    }
   }
   training["steps"] = steps;
+  const double per_image = training.value("objects_per_image", 4.0);
+  if (!(per_image >= 1 && per_image <= 255 && per_image == std::floor(per_image)))
+    throw cli::UsageError("--objects-per-image expects a whole number in 1..255");
   const int W = training["size"][0].get<int>(), H = training["size"][1].get<int>();
   const int B = training["batch"].get<int>();
   // The U/V heads on at most this many object pixels per batch (train::LossWeights::uv_pixels); the
@@ -258,7 +275,7 @@ DPOD_COMMAND(
     "train",
     "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
     "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--uv-sigma CLASSES] [--head-lr-scale S] "
-    "[--uv-pixels M] "
+    "[--uv-pixels M] [--objects-per-image N] "
     "[--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models", run_train);

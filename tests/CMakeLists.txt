@@ -42,3 +42,9 @@ add_test(NAME demo.BundledModelRuns COMMAND dpod demo --scenes 2 --seed 11 --out
 add_test(NAME bench.RuntimeTable COMMAND dpod bench --scenes 3 --cpu-repeats 1)
 set_tests_properties(demo.OracleMapsGiveCorrectPoses demo.NetworkMaskWithTrueUv demo.BundledModelRuns bench.RuntimeTable PROPERTIES
                      WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} TIMEOUT 300)
+# Settings that fix the network, its tables or its data layout are refused on --resume (they used to be
+# ignored silently), before any checkpoint is read.
+add_test(NAME train.ResumeRefusesFixedSettings
+         COMMAND dpod train --out ${CMAKE_BINARY_DIR}/no_such_model.dpod --resume --size 64x64)
+set_tests_properties(train.ResumeRefusesFixedSettings PROPERTIES
+                     PASS_REGULAR_EXPRESSION "--size is fixed by the checkpoint on --resume")
