@@ -97,10 +97,7 @@ constexpr Changeable kChangeable[] = {{"lr", "lr", 3e-4},
                                       // More objects per image on resume: e.g. all of LM-O's 8, as in its
                                       // test images, once the first phase has learnt the masks.
                                       {"objects-per-image", "objects_per_image", 4.0, true}};
-// Settings that fix the network, its tables or its data layout: given with --resume they would be ignored,
-// so they are refused instead.
-constexpr const char* kFixedOnResume[] = {"models", "preset", "size", "batch", "width", "distance",
-                                          "projection", "backgrounds"};
+
 
 int run_train(const cli::Args& a) {
   a.allow_only({"models", "out", "preset", "backgrounds", "steps", "batch", "seed", "resume", "size", "lr",
@@ -113,12 +110,10 @@ int run_train(const cli::Args& a) {
   const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
   if (steps < 1 || batch < 1 || batch > 64) throw cli::UsageError("--steps >= 1 and --batch in 1..64");
   const bool resume = a.has("resume");
-  if (resume)
-    for (const char* f : kFixedOnResume)
-      if (a.has(f))
-        throw cli::UsageError(std::string("--") + f +
-                              " is fixed by the checkpoint on --resume (may change: --lr, --uv-sigma, "
-                              "--head-lr-scale, --uv-pixels, --objects-per-image)");
+  // Settings that fix the network, its tables or its data layout.
+  train_loop::refuse_on_resume(
+      a, {"models", "preset", "size", "batch", "width", "distance", "projection", "backgrounds"},
+      "--lr, --uv-sigma, --head-lr-scale, --uv-pixels, --objects-per-image");
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
 
   vk::Device dev(a.str("device"));

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <filesystem>
+#include <initializer_list>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 #include <string>
@@ -36,6 +37,16 @@ inline std::string checkpoint_path(const cli::Args& a, const std::string& out) {
   if (a.has("resume") && !std::filesystem::exists(path))
     throw std::runtime_error("--resume: no checkpoint " + path);
   return path;
+}
+
+// With --resume, settings that the checkpoint fixes would be ignored: refuse them, naming what may change.
+inline void refuse_on_resume(const cli::Args& a, std::initializer_list<const char*> fixed,
+                             const std::string& changeable) {
+  if (!a.has("resume")) return;
+  for (const char* f : fixed)
+    if (a.has(f))
+      throw cli::UsageError(std::string("--") + f + " is fixed by the checkpoint on --resume (may change: " +
+                            changeable + ")");
 }
 
 // On --resume, from the checkpoint's "training" metadata: the step to continue at; `seed` becomes the

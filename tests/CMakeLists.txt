@@ -48,3 +48,7 @@ add_test(NAME train.ResumeRefusesFixedSettings
          COMMAND dpod train --out ${CMAKE_BINARY_DIR}/no_such_model.dpod --resume --size 64x64)
 set_tests_properties(train.ResumeRefusesFixedSettings PROPERTIES
                      PASS_REGULAR_EXPRESSION "--size is fixed by the checkpoint on --resume")
+add_test(NAME train_refiner.ResumeRefusesFixedSettings
+         COMMAND dpod train-refiner --out ${CMAKE_BINARY_DIR}/no_such_refiner.dpod --resume --rot-noise 5)
+set_tests_properties(train_refiner.ResumeRefusesFixedSettings PROPERTIES
+                     PASS_REGULAR_EXPRESSION "--rot-noise is fixed by the checkpoint on --resume")
