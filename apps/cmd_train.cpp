@@ -2,6 +2,7 @@
 // models alone. Progress line with loss terms, images/s and time left; checkpoints (network, optimizer
 // state, step) written atomically every few minutes, at the end and at Ctrl-C; --resume continues exactly
 // where the checkpoint stopped: the data of step k comes from a generator seeded with (seed, k).
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -102,7 +103,7 @@ constexpr Changeable kChangeable[] = {{"lr", "lr", 3e-4},
 int run_train(const cli::Args& a) {
   a.allow_only({"models", "out", "preset", "backgrounds", "steps", "batch", "seed", "resume", "size", "lr",
                 "checkpoint-minutes", "device", "projection", "objects-per-image", "width", "distance",
-                "uv-sigma", "head-lr-scale", "uv-pixels"});
+                "uv-sigma", "head-lr-scale", "uv-pixels", "init"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -112,7 +113,7 @@ int run_train(const cli::Args& a) {
   const bool resume = a.has("resume");
   // Settings that fix the network, its tables or its data layout.
   train_loop::refuse_on_resume(
-      a, {"models", "preset", "size", "batch", "width", "distance", "projection", "backgrounds"},
+      a, {"models", "preset", "size", "batch", "width", "distance", "projection", "backgrounds", "init"},
       "--lr, --uv-sigma, --head-lr-scale, --uv-pixels, --objects-per-image");
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
 
@@ -166,6 +167,20 @@ int run_train(const cli::Args& a) {
     for (const auto& s : kChangeable) {
       const double value = a.number(s.flag, s.fallback);
       training[s.key] = s.integer ? nlohmann::json(int64_t(value)) : nlohmann::json(value);
+    }
+    if (a.has("init")) {  // fine-tuning: start from another detector's weights (e.g. one for other objects)
+      const std::string from = a.str("init");
+      const render::DetectorModel source = render::load_detector_model(from);
+      const std::vector<std::string> kept = net::copy_matching_weights(model.network, source.network);
+      const auto with_weights = std::count_if(model.network.layers.begin(), model.network.layers.end(),
+                                              [](const net::Layer& l) { return !l.weights.empty(); });
+      if (int64_t(kept.size()) == with_weights)
+        throw cli::UsageError("--init: no layer of " + from + " fits this network (another preset or --width?)");
+      std::printf("initialised from %s: %lld of %lld layers (own weights: ", from.c_str(),
+                  static_cast<long long>(with_weights - kept.size()), static_cast<long long>(with_weights));
+      for (size_t i = 0; i < kept.size(); ++i) std::printf("%s%s", i ? ", " : "", kept[i].c_str());
+      std::printf(")\n");
+      training["init"] = {{"model", from}, {"layers_copied", with_weights - int64_t(kept.size())}, {"kept", kept}};
     }
   }
   training["steps"] = steps;
@@ -270,7 +285,7 @@ DPOD_COMMAND(
     "train",
     "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
     "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--uv-sigma CLASSES] [--head-lr-scale S] "
-    "[--uv-pixels M] [--objects-per-image N] "
+    "[--uv-pixels M] [--objects-per-image N] [--init MODEL] "
     "[--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models", run_train);

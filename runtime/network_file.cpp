@@ -35,6 +35,26 @@ const Layer* Description::find(const std::string& name) const {
   return nullptr;
 }
 
+std::vector<std::string> copy_matching_weights(Description& dst, const Description& src) {
+  std::vector<std::string> kept;
+  for (Layer& l : dst.layers) {
+    if (l.weights.empty()) continue;
+    const Layer* s = src.find(l.name);
+    bool same = s && s->type == l.type && s->params == l.params && s->weights.size() == l.weights.size();
+    for (const auto& [key, w] : l.weights) {
+      if (!same) break;
+      const auto it = s->weights.find(key);
+      same = it != s->weights.end() && it->second.size() == w.size();
+    }
+    if (!same) {
+      kept.push_back(l.name);
+      continue;
+    }
+    for (auto& [key, w] : l.weights) w = s->weights.at(key);
+  }
+  return kept;
+}
+
 uint32_t crc32(const void* data, size_t bytes, uint32_t crc) {
   static const std::array<uint32_t, 256> table = [] {
     std::array<uint32_t, 256> t{};

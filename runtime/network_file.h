@@ -35,6 +35,12 @@ struct Description {
   const Layer* find(const std::string& name) const;
 };
 
+// Fine-tuning from another model: copies the weights (and batch-norm statistics) of every layer of `dst`
+// that `src` has under the same name and type, with the same parameters and weight sizes. A detector
+// trained on other objects shares everything but the mask head's last layer (objects + 1 channels).
+// Returns the names of dst's layers with weights that kept their own.
+std::vector<std::string> copy_matching_weights(Description& dst, const Description& src);
+
 uint32_t crc32(const void* data, size_t bytes, uint32_t crc = 0);
 
 // Serialises to bytes / parses bytes (`what` names the source in errors).

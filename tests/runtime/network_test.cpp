@@ -3,6 +3,7 @@
 // the file round trip, and the rejection of corrupt files and mismatched shapes.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -189,4 +190,41 @@ TEST(Network, DpodPresetsGiveTheThreeHeads) {
   auto bad = net::DpodNetConfig::from_preset("small", 3);
   bad.height = 30;
   EXPECT_THROW(net::dpod_network(bad), std::runtime_error);
+}
+
+// Fine-tuning a detector for other objects: every layer but the mask head's last one comes from the source
+// (at another input size too), that one keeps its own weights, and another preset shares nothing.
+TEST(Network, CopyMatchingWeightsSkipsTheLayersThatDiffer) {
+  auto small = [](int objects, int w, int h, uint32_t seed) {
+    auto cfg = net::DpodNetConfig::from_preset("small", objects);
+    cfg.width = w, cfg.height = h;
+    return net::dpod_network(cfg, seed);
+  };
+  net::Description src = small(4, 160, 128, 1);
+  for (auto& l : src.layers)  // fresh batch-norm layers are alike whatever the seed: make the source differ
+    for (auto& [key, w] : l.weights)
+      for (float& x : w) x += 0.5f;
+  const net::Description before = small(8, 320, 240, 2);
+  net::Description dst = before;
+  const std::vector<std::string> kept = net::copy_matching_weights(dst, src);
+  ASSERT_EQ(kept.size(), 1u);
+  int copied = 0;
+  for (size_t i = 0; i < dst.layers.size(); ++i) {
+    const net::Layer& l = dst.layers[i];
+    if (l.weights.empty()) continue;
+    if (l.name == kept[0]) {
+      EXPECT_EQ(l.weights, before.layers[i].weights) << l.name;  // untouched
+      EXPECT_NE(l.weights.at("weight").size(), src.find(l.name)->weights.at("weight").size());
+      continue;
+    }
+    EXPECT_EQ(l.weights, src.find(l.name)->weights) << l.name;
+    EXPECT_NE(l.weights, before.layers[i].weights) << l.name;
+    ++copied;
+  }
+  EXPECT_GT(copied, 10);
+
+  net::Description paper = net::dpod_network(net::DpodNetConfig::from_preset("paper", 8), 3);
+  const size_t with_weights = std::count_if(paper.layers.begin(), paper.layers.end(),
+                                            [](const net::Layer& l) { return !l.weights.empty(); });
+  EXPECT_EQ(net::copy_matching_weights(paper, src).size(), with_weights);
 }
