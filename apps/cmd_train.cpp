@@ -98,7 +98,15 @@ constexpr Changeable kChangeable[] = {{"lr", "lr", 3e-4},
                                       // More objects per image on resume: e.g. all of LM-O's 8, as in its
                                       // test images, once the first phase has learnt the masks.
                                       {"objects-per-image", "objects_per_image", 4.0, true}};
-
+// The value of a changeable setting as given (or its default); a fraction where a whole number is expected
+// is refused rather than truncated.
+nlohmann::json changeable_value(const cli::Args& a, const Changeable& s) {
+  const double value = a.number(s.flag, s.fallback);
+  if (!s.integer) return value;
+  if (value != std::floor(value) || std::abs(value) > 1e15)
+    throw cli::UsageError(std::string("--") + s.flag + " expects a whole number");
+  return int64_t(value);
+}
 
 int run_train(const cli::Args& a) {
   a.allow_only({"models", "out", "preset", "backgrounds", "steps", "batch", "seed", "resume", "size", "lr",
@@ -132,8 +140,7 @@ int run_train(const cli::Args& a) {
     for (const auto& s : kChangeable)
       if (a.has(s.flag)) {
         nlohmann::json from = training.value(s.key, nlohmann::json(s.fallback));
-        nlohmann::json to = a.number(s.flag, s.fallback);
-        if (s.integer) to = int64_t(to.get<double>());
+        const nlohmann::json to = changeable_value(a, s);
         training[std::string(s.key) + "_changes"].push_back({{"step", start}, {"from", from}, {"to", to}});
         training[s.key] = to;
       }
@@ -164,10 +171,7 @@ int run_train(const cli::Args& a) {
                 {"projection", a.str("projection", "auto")},
                 {"distance", {dmin, dmax}},
                 {"step", 0}};
-    for (const auto& s : kChangeable) {
-      const double value = a.number(s.flag, s.fallback);
-      training[s.key] = s.integer ? nlohmann::json(int64_t(value)) : nlohmann::json(value);
-    }
+    for (const auto& s : kChangeable) training[s.key] = changeable_value(a, s);
     if (a.has("init")) {  // fine-tuning: start from another detector's weights (e.g. one for other objects)
       const std::string from = a.str("init");
       const render::DetectorModel source = render::load_detector_model(from);
