@@ -109,9 +109,10 @@ nlohmann::json changeable_value(const cli::Args& a, const Changeable& s) {
 }
 
 int run_train(const cli::Args& a) {
-  a.allow_only({"models", "out", "preset", "backgrounds", "steps", "batch", "seed", "resume", "size", "lr",
-                "checkpoint-minutes", "device", "projection", "objects-per-image", "width", "distance",
-                "uv-sigma", "head-lr-scale", "uv-pixels", "init"});
+  a.allow_only(
+      {"models", "out",      "preset",   "backgrounds",        "steps",     "batch",      "seed",
+       "resume", "size",     "lr",       "checkpoint-minutes", "device",    "projection", "objects-per-image",
+       "width",  "distance", "uv-sigma", "head-lr-scale",      "uv-pixels", "init"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -179,12 +180,14 @@ int run_train(const cli::Args& a) {
       const auto with_weights = std::count_if(model.network.layers.begin(), model.network.layers.end(),
                                               [](const net::Layer& l) { return !l.weights.empty(); });
       if (int64_t(kept.size()) == with_weights)
-        throw cli::UsageError("--init: no layer of " + from + " fits this network (another preset or --width?)");
+        throw cli::UsageError("--init: no layer of " + from +
+                              " fits this network (another preset or --width?)");
       std::printf("initialised from %s: %lld of %lld layers (own weights: ", from.c_str(),
                   static_cast<long long>(with_weights - kept.size()), static_cast<long long>(with_weights));
       for (size_t i = 0; i < kept.size(); ++i) std::printf("%s%s", i ? ", " : "", kept[i].c_str());
       std::printf(")\n");
-      training["init"] = {{"model", from}, {"layers_copied", with_weights - int64_t(kept.size())}, {"kept", kept}};
+      training["init"] = {
+          {"model", from}, {"layers_copied", with_weights - int64_t(kept.size())}, {"kept", kept}};
     }
   }
   training["steps"] = steps;

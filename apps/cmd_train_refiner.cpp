@@ -53,10 +53,11 @@ int run_train_refiner(const cli::Args& a) {
   uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));
   const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
   if (steps < 1) throw cli::UsageError("--steps must be >= 1");
-  train_loop::refuse_on_resume(a,
-                               {"models", "batch", "rot-noise", "trans-noise", "crop", "width", "hidden", "size",
-                                "backgrounds", "objects-per-image", "points", "crop-scale", "crops-per-image"},
-                               "--lr");
+  train_loop::refuse_on_resume(
+      a,
+      {"models", "batch", "rot-noise", "trans-noise", "crop", "width", "hidden", "size", "backgrounds",
+       "objects-per-image", "points", "crop-scale", "crops-per-image"},
+      "--lr");
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
   const bool resume = a.has("resume");
 
@@ -69,8 +70,8 @@ int run_train_refiner(const cli::Args& a) {
     training = model.network.metadata.at("training");
     start = train_loop::resume_step(a, training, seed);
     if (a.has("lr")) {  // a change of schedule, recorded with its step as in dpod train
-      training["lr_changes"].push_back({{"step", start}, {"from", training.value("lr", 3e-4)},
-                                        {"to", a.number("lr", 3e-4)}});
+      training["lr_changes"].push_back(
+          {{"step", start}, {"from", training.value("lr", 3e-4)}, {"to", a.number("lr", 3e-4)}});
       training["lr"] = a.number("lr", 3e-4);
     }
     meshes = load_meshes(model);

@@ -45,8 +45,8 @@ inline void refuse_on_resume(const cli::Args& a, std::initializer_list<const cha
   if (!a.has("resume")) return;
   for (const char* f : fixed)
     if (a.has(f))
-      throw cli::UsageError(std::string("--") + f + " is fixed by the checkpoint on --resume (may change: " +
-                            changeable + ")");
+      throw cli::UsageError(std::string("--") + f +
+                            " is fixed by the checkpoint on --resume (may change: " + changeable + ")");
 }
 
 // On --resume, from the checkpoint's "training" metadata: the step to continue at; `seed` becomes the
