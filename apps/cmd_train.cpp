@@ -108,6 +108,13 @@ nlohmann::json changeable_value(const cli::Args& a, const Changeable& s) {
   return int64_t(value);
 }
 
+// "--lr, --uv-sigma, ...": what may change on --resume, for the refusal of what may not.
+std::string changeable_flags() {
+  std::string flags;
+  for (const auto& s : kChangeable) flags += (flags.empty() ? "--" : ", --") + std::string(s.flag);
+  return flags;
+}
+
 int run_train(const cli::Args& a) {
   a.allow_only(
       {"models", "out",      "preset",   "backgrounds",        "steps",     "batch",      "seed",
@@ -123,7 +130,7 @@ int run_train(const cli::Args& a) {
   // Settings that fix the network, its tables or its data layout.
   train_loop::refuse_on_resume(
       a, {"models", "preset", "size", "batch", "width", "distance", "projection", "backgrounds", "init"},
-      "--lr, --uv-sigma, --head-lr-scale, --uv-pixels, --objects-per-image");
+      changeable_flags());
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
 
   vk::Device dev(a.str("device"));
