@@ -119,7 +119,7 @@ int run_train(const cli::Args& a) {
   a.allow_only(
       {"models", "out",      "preset",   "backgrounds",        "steps",     "batch",      "seed",
        "resume", "size",     "lr",       "checkpoint-minutes", "device",    "projection", "objects-per-image",
-       "width",  "distance", "uv-sigma", "head-lr-scale",      "uv-pixels", "init"});
+       "width",  "distance", "uv-sigma", "head-lr-scale",      "uv-pixels", "init",       "head-width"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -128,9 +128,10 @@ int run_train(const cli::Args& a) {
   if (steps < 1 || batch < 1 || batch > 64) throw cli::UsageError("--steps >= 1 and --batch in 1..64");
   const bool resume = a.has("resume");
   // Settings that fix the network, its tables or its data layout.
-  train_loop::refuse_on_resume(
-      a, {"models", "preset", "size", "batch", "width", "distance", "projection", "backgrounds", "init"},
-      changeable_flags());
+  train_loop::refuse_on_resume(a,
+                               {"models", "preset", "size", "batch", "width", "head-width", "distance",
+                                "projection", "backgrounds", "init"},
+                               changeable_flags());
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
 
   vk::Device dev(a.str("device"));
@@ -170,6 +171,9 @@ int run_train(const cli::Args& a) {
     auto cfg = net::DpodNetConfig::from_preset(preset, static_cast<int>(model.objects.size()));
     cfg.width = w, cfg.height = h;
     cfg.width_base = static_cast<int>(a.integer("width", 0));
+    const int64_t head_width = a.integer("head-width", 0);
+    if (head_width < 0 || head_width > 4096) throw cli::UsageError("--head-width expects 0..4096 (0: none)");
+    cfg.head_width = static_cast<int>(head_width);
     model.network = net::dpod_network(cfg, static_cast<uint32_t>(seed));
     training = {{"seed", seed},
                 {"batch", batch},
@@ -299,7 +303,7 @@ DPOD_COMMAND(
     "train",
     "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
     "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--uv-sigma CLASSES] [--head-lr-scale S] "
-    "[--uv-pixels M] [--objects-per-image N] [--init MODEL] "
+    "[--uv-pixels M] [--objects-per-image N] [--init MODEL] [--width W] [--head-width N] "
     "[--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models", run_train);

@@ -84,6 +84,9 @@ Description dpod_network(const DpodNetConfig& c, uint32_t seed) {
   Builder b("dpod-" + c.preset);
   b.description().metadata = {{"architecture", "dpod"}, {"preset", c.preset}, {"objects", c.objects},
                               {"height", c.height}, {"width", c.width}, {"width_base", w0}};
+  if (c.head_width < 0 || c.head_width > 4096)
+    throw std::runtime_error("DPOD network: head width " + std::to_string(c.head_width) + " not in 0..4096");
+  if (c.head_width > 0) b.description().metadata["head_width"] = c.head_width;
   auto x = b.input("image", {-1, 3, c.height, c.width});
   auto s2 = conv_bn(b, x, 3, w0, 7, 2, 3, true, seed, "enc_conv1");  // 1/2
   auto s4 = b.maxpool(s2, 3, 2, 1, "enc_pool");                       // 1/4
@@ -116,9 +119,22 @@ Description dpod_network(const DpodNetConfig& c, uint32_t seed) {
   } else {
     fm = fu = fv = decode("dec");
   }
+  // The U/V heads' own hidden layer (DpodNetConfig::head_width), named "<head>_hidden": the trainer runs a
+  // head's chain of "<head>_*" layers on the selected object pixels.
+  int uv_in = w0;
+  if (c.head_width > 0) {
+    auto hidden = [&](const std::string& x, const std::string& name) {
+      return b.relu(b.conv(x, w0, c.head_width, 1, 1, 0, true, he_weights(c.head_width, w0, 1, seed++),
+                           std::vector<float>(c.head_width, 0.0f), name),
+                    name + "_relu");
+    };
+    fu = hidden(fu, "u_hidden");
+    fv = hidden(fv, "v_hidden");
+    uv_in = c.head_width;
+  }
   b.output(classifier(b, fm, w0, c.objects + 1, seed, "mask"));
-  b.output(classifier(b, fu, w0, c.classes_uv, seed, "u"));
-  b.output(classifier(b, fv, w0, c.classes_uv, seed, "v"));
+  b.output(classifier(b, fu, uv_in, c.classes_uv, seed, "u"));
+  b.output(classifier(b, fv, uv_in, c.classes_uv, seed, "v"));
   return b.description();
 }
 

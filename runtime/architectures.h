@@ -22,6 +22,11 @@ struct DpodNetConfig {
   int height = 240, width = 320; // input size (multiples of 16)
   int width_base = 0;            // 0: the preset's; otherwise the first stage's channels
   int classes_uv = 256;
+  // 0: the U and V classifiers read the decoder's features directly. N > 0: each first goes through its own
+  // 1x1 convolution to N channels (bias, ReLU; no batch norm, so that training can run it on the selected
+  // object pixels only): the small preset's decoder has 16 channels, and 256 logits linear in 16 features
+  // can hardly form a single sharp peak.
+  int head_width = 0;
   static DpodNetConfig from_preset(const std::string& preset, int objects);
 };
 // Outputs, in order: "mask" (N x objects+1 x H/2 x W/2 logits), "u" and "v" (N x 256 x H/2 x W/2 logits).

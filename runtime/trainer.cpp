@@ -137,12 +137,39 @@ struct GraphTrainer::Impl {
     const float scale[3] = {lw.mask, lw.u, lw.v};
     for (int k = 0; k < 3; ++k) {
       Node& head = nodes[heads[k]];
-      const Tensor& lab = head.gathered ? *selected_labels[k] : *labels[k];
+      const Tensor& lab = k > 0 && selected ? *selected_labels[k] : *labels[k];
       s.set_scope("loss " + head.layer->name);
       loss[k]->record_forward(s, *head.out, lab, *loss_value[k]);
       if (backward) loss[k]->record_backward(s, *head.out, lab, *head.grad, scale[k], false);
     }
     s.set_scope("");
+  }
+
+  // With uv_pixels, head k (U or V) runs on the selected object pixels from the first layer of its own chain:
+  // the head and the layers "<head>_*" before it (DpodNetConfig::head_width), all per pixel (1x1 convolutions
+  // with stride 1, ReLU). Batch norm there would count the unused columns. Returns that layer's node.
+  int selected_chain_start(int k) const {
+    int g = heads[k];
+    const std::string prefix = nodes[g].layer->name + "_";
+    for (;;) {
+      const Node& n = nodes[g];
+      const std::string& t = n.layer->type;
+      const auto& cp = n.conv ? n.conv->params() : vk::ops::Conv2dParams{};
+      const bool conv1x1 =
+          t == "conv2d" && cp.kernel_h == 1 && cp.kernel_w == 1 && cp.stride_h == 1 && cp.stride_w == 1;
+      if ((!conv1x1 && t != "relu") || n.inputs.size() != 1 || n.inputs[0] < 0)
+        throw std::runtime_error(
+            "uv_pixels needs the U and V heads made of 1x1 convolutions and ReLU, got '" + n.layer->name +
+            "' (" + t + ")");
+      const int src = n.inputs[0];
+      if (nodes[src].layer->name.rfind(prefix, 0) != 0) {
+        if (!conv1x1)
+          throw std::runtime_error("uv_pixels: head chain must start with a 1x1 convolution, got '" +
+                                   n.layer->name + "'");
+        return g;
+      }
+      g = src;
+    }
   }
 
   // Writes gradient `g` into node k's gradient (first writer) or adds it (later writers), via a callback
@@ -274,18 +301,17 @@ void GraphTrainer::bind(const Tensor& image, const Tensor& mask, const Tensor& u
   std::vector<Shape> shapes;
   const int64_t M = m.lw.uv_pixels;
   if (M < 0) throw std::runtime_error("trainer: uv_pixels must be >= 0");
+  int gather_at[3] = {-1, -1, -1};
+  if (M > 0)
+    for (int k = 1; k < 3; ++k) gather_at[k] = m.selected_chain_start(k);
   for (size_t i = 0; i < m.nodes.size(); ++i) {
     Node& n = m.nodes[i];
     auto in = [&](size_t k) { return n.inputs[k] < 0 ? image.shape() : shapes[n.inputs[k]]; };
     const std::string& t = n.layer->type;
-    const bool uv_head = M > 0 && (int(i) == m.heads[1] || int(i) == m.heads[2]);
+    const bool gather_here = M > 0 && (int(i) == gather_at[1] || int(i) == gather_at[2]);
     Shape s;
     try {
-      if (uv_head) {
-        const auto& cp = n.conv ? n.conv->params() : vk::ops::Conv2dParams{};
-        if (t != "conv2d" || cp.kernel_h != 1 || cp.kernel_w != 1 || cp.stride_h != 1 || cp.stride_w != 1 ||
-            n.inputs[0] < 0)
-          throw std::runtime_error("uv_pixels needs 1x1 convolutions as the U and V heads");
+      if (gather_here) {
         const Shape gs{1, in(0).c(), 1, M};
         if (!n.gathered || n.gathered->shape() != gs) {
           n.gathered = std::make_unique<Tensor>(m.dev, gs);

@@ -173,10 +173,15 @@ TEST(Network, ShapeMismatchNamesTheLayerAndShapes) {
 
 TEST(Network, DpodPresetsGiveTheThreeHeads) {
   auto& dev = test_device();
-  for (const std::string preset : {"small", "paper"}) {
+  for (const auto& [preset, head_width] :
+       {std::pair<std::string, int>{"small", 0}, {"paper", 0}, {"small", 24}}) {
     auto cfg = net::DpodNetConfig::from_preset(preset, 3);
-    cfg.height = 32, cfg.width = 48;
-    net::Network n(dev, net::dpod_network(cfg));
+    cfg.height = 32, cfg.width = 48, cfg.head_width = head_width;
+    const net::Description d = net::dpod_network(cfg);
+    const auto hidden = std::find_if(d.layers.begin(), d.layers.end(),
+                                     [](const net::Layer& l) { return l.name == "u_hidden"; });
+    EXPECT_EQ(hidden != d.layers.end(), head_width > 0) << preset << " head width " << head_width;
+    net::Network n(dev, d);
     vk::Tensor x(dev, {2, 3, 32, 48});
     x.upload(ref::random_floats(x.numel(), 41));
     const auto& outs = n.forward(x);
@@ -189,6 +194,9 @@ TEST(Network, DpodPresetsGiveTheThreeHeads) {
   EXPECT_THROW(net::DpodNetConfig::from_preset("huge", 3), std::runtime_error);
   auto bad = net::DpodNetConfig::from_preset("small", 3);
   bad.height = 30;
+  EXPECT_THROW(net::dpod_network(bad), std::runtime_error);
+  bad.height = 32;
+  bad.head_width = -1;
   EXPECT_THROW(net::dpod_network(bad), std::runtime_error);
 }
 

@@ -42,9 +42,9 @@ struct Batch {
   }
 };
 
-net::Description tiny_dpod() {
+net::Description tiny_dpod(int head_width = 0) {
   auto cfg = net::DpodNetConfig::from_preset("small", 2);
-  cfg.height = 32, cfg.width = 48, cfg.width_base = 8;
+  cfg.height = 32, cfg.width = 48, cfg.width_base = 8, cfg.head_width = head_width;
   return net::dpod_network(cfg, 3);
 }
 
@@ -97,47 +97,87 @@ TEST(Trainer, RejectsMismatchedTargets) {
 
 // LossWeights::uv_pixels: U/V heads on the gathered object pixels must train exactly like dense heads when
 // every object pixel fits (the same losses and, after a few steps, the same weights up to summation order),
-// also with smoothed targets; with fewer slots than object pixels they still learn.
+// also with smoothed targets, with unused slots, and with a hidden layer in each head (head_width: the
+// whole "<head>_*" chain runs on the gathered pixels); with fewer slots than object pixels they still learn.
 TEST(Trainer, ObjectPixelHeadsMatchDenseHeads) {
   auto& dev = test_device();
   Batch b(dev, 2, 32, 48);
   train::LossWeights dense;
   dense.uv_sigma = 2.0f;
-  train::LossWeights sparse = dense;
-  sparse.uv_pixels = 2 * 16 * 24;  // every head pixel fits: nothing is dropped
   vk::ops::AdamParams adam;
   adam.lr = 1e-2f;
-  train::GraphTrainer a(dev, tiny_dpod(), dense, adam), c(dev, tiny_dpod(), sparse, adam);
-  a.bind(b.image, b.mask, b.u, b.v);
-  c.bind(b.image, b.mask, b.u, b.v);
-  for (int i = 0; i < 4; ++i) {
-    auto la = a.step(), lc = c.step();
-    EXPECT_NEAR(la.mask, lc.mask, 1e-4f * std::abs(la.mask)) << "step " << i;
-    EXPECT_NEAR(la.u, lc.u, 1e-4f * std::abs(la.u)) << "step " << i;
-    EXPECT_NEAR(la.v, lc.v, 1e-4f * std::abs(la.v)) << "step " << i;
-  }
-  const net::Description da = a.export_description(), dc = c.export_description();
-  ASSERT_EQ(da.layers.size(), dc.layers.size());
-  double worst = 0, scale = 0;
-  for (size_t i = 0; i < da.layers.size(); ++i)
-    for (const auto& [name, w] : da.layers[i].weights) {
-      const auto& wc = dc.layers[i].weights.at(name);
-      ASSERT_EQ(w.size(), wc.size()) << da.layers[i].name << "." << name;
-      for (size_t k = 0; k < w.size(); ++k) {
-        worst = std::max(worst, std::abs(double(w[k]) - wc[k]));
-        scale = std::max(scale, std::abs(double(w[k])));
+  for (const int head_width : {0, 13})
+    for (const int spare : {0, 29}) {  // every head pixel fits: nothing is dropped; spare slots stay unused
+      SCOPED_TRACE("head_width " + std::to_string(head_width) + ", spare slots " + std::to_string(spare));
+      train::LossWeights sparse = dense;
+      sparse.uv_pixels = 2 * 16 * 24 + spare;
+      train::GraphTrainer a(dev, tiny_dpod(head_width), dense, adam),
+          c(dev, tiny_dpod(head_width), sparse, adam);
+      a.bind(b.image, b.mask, b.u, b.v);
+      c.bind(b.image, b.mask, b.u, b.v);
+      for (int i = 0; i < 4; ++i) {
+        auto la = a.step(), lc = c.step();
+        EXPECT_NEAR(la.mask, lc.mask, 1e-4f * std::abs(la.mask)) << "step " << i;
+        EXPECT_NEAR(la.u, lc.u, 1e-4f * std::abs(la.u)) << "step " << i;
+        EXPECT_NEAR(la.v, lc.v, 1e-4f * std::abs(la.v)) << "step " << i;
       }
+      const net::Description da = a.export_description(), dc = c.export_description();
+      ASSERT_EQ(da.layers.size(), dc.layers.size());
+      EXPECT_EQ(da.layers.size(), tiny_dpod().layers.size() + (head_width ? 4u : 0u));
+      double worst = 0, scale = 0;
+      for (size_t i = 0; i < da.layers.size(); ++i)
+        for (const auto& [name, w] : da.layers[i].weights) {
+          const auto& wc = dc.layers[i].weights.at(name);
+          ASSERT_EQ(w.size(), wc.size()) << da.layers[i].name << "." << name;
+          for (size_t k = 0; k < w.size(); ++k) {
+            worst = std::max(worst, std::abs(double(w[k]) - wc[k]));
+            scale = std::max(scale, std::abs(double(w[k])));
+          }
+        }
+      EXPECT_LT(worst, 1e-4 * scale) << "largest weight difference after 4 steps";
     }
-  EXPECT_LT(worst, 1e-4 * scale) << "largest weight difference after 4 steps";
 
   train::LossWeights few = dense;
   few.uv_pixels = 37;  // far fewer than the batch's object pixels: a subsample of them
-  train::GraphTrainer f(dev, tiny_dpod(), few, adam);
-  f.bind(b.image, b.mask, b.u, b.v);
-  auto first = f.step();
-  train::LossTerms last;
-  for (int i = 0; i < 30; ++i) last = f.step();
-  ASSERT_TRUE(std::isfinite(last.total));
-  EXPECT_LT(last.u, first.u);
-  EXPECT_LT(last.v, first.v);
+  for (const int head_width : {0, 13}) {
+    train::GraphTrainer f(dev, tiny_dpod(head_width), few, adam);
+    f.bind(b.image, b.mask, b.u, b.v);
+    auto first = f.step();
+    train::LossTerms last;
+    for (int i = 0; i < 30; ++i) last = f.step();
+    ASSERT_TRUE(std::isfinite(last.total));
+    EXPECT_LT(last.u, first.u) << "head_width " << head_width;
+    EXPECT_LT(last.v, first.v) << "head_width " << head_width;
+  }
+}
+
+// The U/V chain that runs on the selected pixels must be per pixel and without batch norm (its statistics
+// would count the unused slots): such a head is refused with uv_pixels, naming the layer, and trains dense.
+TEST(Trainer, ObjectPixelHeadsRefuseBatchNorm) {
+  auto& dev = test_device();
+  Batch b(dev, 2, 32, 48);
+  net::Builder nb("bn-head");
+  uint32_t seed = 5;
+  auto x = nb.input("image", {-1, 3, 32, 48});
+  auto d = net::conv_bn(nb, x, 3, 8, 3, 2, 1, true, seed, "dec");  // the heads at half resolution
+  auto head = [&](const std::string& in, int classes, const std::string& name) {
+    return nb.conv(in, 8, classes, 1, 1, 0, true, net::he_weights(classes, 8, 1, seed++),
+                   std::vector<float>(classes, 0.0f), name);
+  };
+  nb.output(head(d, 3, "mask"));
+  const std::vector<float> ones(8, 1.0f), zeros(8, 0.0f);
+  nb.output(head(nb.batchnorm(d, ones, zeros, zeros, ones, 1e-5f, "u_norm"), 256, "u"));
+  nb.output(head(d, 256, "v"));
+  train::LossWeights sparse;
+  sparse.uv_pixels = 100;
+  train::GraphTrainer refused(dev, nb.description(), sparse);
+  try {
+    refused.bind(b.image, b.mask, b.u, b.v);
+    ADD_FAILURE() << "a batch-norm layer in the U head was accepted on selected pixels";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("u_norm"), std::string::npos) << e.what();
+  }
+  train::GraphTrainer dense(dev, nb.description());
+  dense.bind(b.image, b.mask, b.u, b.v);
+  EXPECT_TRUE(std::isfinite(dense.step().total));
 }
