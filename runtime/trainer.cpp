@@ -159,13 +159,14 @@ struct GraphTrainer::Impl {
           t == "conv2d" && cp.kernel_h == 1 && cp.kernel_w == 1 && cp.stride_h == 1 && cp.stride_w == 1;
       if ((!conv1x1 && t != "relu") || n.inputs.size() != 1 || n.inputs[0] < 0)
         throw std::runtime_error(
-            "uv_pixels needs the U and V heads made of 1x1 convolutions and ReLU, got '" + n.layer->name +
-            "' (" + t + ")");
+            "trainer: uv_pixels needs the U and V heads made of 1x1 convolutions and ReLU, got '" +
+            n.layer->name + "' (" + t + ")");
       const int src = n.inputs[0];
       if (nodes[src].layer->name.rfind(prefix, 0) != 0) {
         if (!conv1x1)
-          throw std::runtime_error("uv_pixels: head chain must start with a 1x1 convolution, got '" +
-                                   n.layer->name + "'");
+          throw std::runtime_error(
+              "trainer: with uv_pixels a head chain must start with a 1x1 convolution, got '" +
+              n.layer->name + "'");
         return g;
       }
       g = src;
