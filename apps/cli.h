@@ -2,11 +2,13 @@
 // Each subcommand lives in its own apps/cmd_*.cpp and registers itself with DPOD_COMMAND, so adding a
 // command never touches main. Commands with a space in their name ("bench ops") are sub-subcommands.
 #pragma once
+#include <cstdio>
 #include <functional>
 #include <map>
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace dpod::cli {
@@ -32,6 +34,14 @@ class Args {
 struct UsageError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
+
+// --distance "MIN:MAX" in mm, 0 < MIN < MAX (the synthetic generator's camera-to-object range).
+inline std::pair<double, double> parse_distance_range(const std::string& s) {
+  double lo = 0, hi = 0;
+  if (std::sscanf(s.c_str(), "%lf:%lf", &lo, &hi) != 2 || !(lo > 0) || !(hi > lo))
+    throw UsageError("--distance expects MIN:MAX in mm with 0 < MIN < MAX (e.g. 450:1100), got '" + s + "'");
+  return {lo, hi};
+}
 
 using CommandFn = std::function<int(const Args&)>;
 struct Command {

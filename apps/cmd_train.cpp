@@ -38,15 +38,6 @@ std::pair<int, int> parse_size(const std::string& s) {
   return {w, h};
 }
 
-// "MIN:MAX" in mm, 0 < MIN < MAX.
-std::pair<double, double> parse_range(const std::string& s) {
-  double lo = 0, hi = 0;
-  if (std::sscanf(s.c_str(), "%lf:%lf", &lo, &hi) != 2 || !(lo > 0) || !(hi > lo))
-    throw cli::UsageError("--distance expects MIN:MAX in mm with 0 < MIN < MAX (e.g. 450:1100), got '" + s +
-                          "'");
-  return {lo, hi};
-}
-
 // Builds the objects (correspondence models and tables) from the CAD models.
 std::vector<render::ModelObject> build_objects(const std::string& models,
                                                const render::CorrespondenceOptions& co,
@@ -161,7 +152,7 @@ int run_train(const cli::Args& a) {
     std::printf("resuming %s at step %lld\n", ckpt_path.c_str(), static_cast<long long>(start));
   } else {
     auto [w, h] = parse_size(a.str("size", "320x240"));  // options first: fail before the slow part
-    const auto [dmin, dmax] = parse_range(a.str("distance", "450:1100"));
+    const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance", "450:1100"));
     const std::string preset = a.str("preset", "small");
     if (preset != "small" && preset != "paper")
       throw cli::UsageError("--preset is small or paper, got '" + preset + "'");

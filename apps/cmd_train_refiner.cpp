@@ -46,6 +46,7 @@ int run_train_refiner(const cli::Args& a) {
                 "points",
                 "crop-scale",
                 "crops-per-image",
+                "distance",
                 "checkpoint-minutes",
                 "device"});
   const std::string out = a.required("out");
@@ -56,7 +57,7 @@ int run_train_refiner(const cli::Args& a) {
   train_loop::refuse_on_resume(
       a,
       {"models", "batch", "rot-noise", "trans-noise", "crop", "width", "hidden", "size", "backgrounds",
-       "objects-per-image", "points", "crop-scale", "crops-per-image"},
+       "objects-per-image", "points", "crop-scale", "crops-per-image", "distance"},
       "--lr");
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
   const bool resume = a.has("resume");
@@ -90,6 +91,8 @@ int run_train_refiner(const cli::Args& a) {
         tc.synth.height < 32)
       throw cli::UsageError("--size expects WxH (e.g. 320x240), got '" + size + "'");
     tc.synth.max_objects = static_cast<int>(a.integer("objects-per-image", 1));
+    const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance", "450:1100"));
+    tc.synth.min_distance = float(dmin), tc.synth.max_distance = float(dmax);
     tc.synth.backgrounds = a.str("backgrounds");
     if (tc.batch < 1 || tc.batch > 64) throw cli::UsageError("--batch in 1..64");
     if (tc.rot_deg < 0 || tc.trans_frac < 0)
@@ -167,6 +170,7 @@ DPOD_COMMAND(
     "train-refiner",
     "--models DIR|FILES --out MODEL [--steps N] [--batch B] [--seed S] [--resume] [--rot-noise DEG] "
     "[--trans-noise FRAC] [--crop PX] [--width C] [--hidden H] [--crop-scale K] [--lr LR] [--size WxH] "
+    "[--distance MIN:MAX] "
     "[--backgrounds DIR] [--objects-per-image N] [--crops-per-image N] [--points N] [--checkpoint-minutes M] "
     "[--device D]",
     "Train the DPOD refiner on synthetic crops with initial poses perturbed around the truth "

@@ -20,6 +20,7 @@ nlohmann::json RefinerTrainConfig::to_json() const {
           {"crops_per_image", crops_per_image},
           {"size", {synth.width, synth.height}},
           {"objects_per_image", synth.max_objects},
+          {"distance", {synth.min_distance, synth.max_distance}},
           {"backgrounds", synth.backgrounds}};
 }
 
@@ -32,6 +33,9 @@ RefinerTrainConfig RefinerTrainConfig::from_json(const nlohmann::json& j) {
   c.points = j.value("points", c.points);
   if (j.contains("size")) c.synth.width = j["size"][0].get<int>(), c.synth.height = j["size"][1].get<int>();
   c.synth.max_objects = j.value("objects_per_image", 1);
+  if (j.contains("distance"))  // older models: the generator's default range
+    c.synth.min_distance = j["distance"][0].get<float>(),
+    c.synth.max_distance = j["distance"][1].get<float>();
   c.synth.min_objects = 1;
   c.synth.backgrounds = j.value("backgrounds", std::string());
   return c;

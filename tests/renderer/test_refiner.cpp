@@ -167,3 +167,21 @@ TEST(Refiner, TrainingStepsLowerTheLoss) {
   const RefinerBatchLoss end = trainer.evaluate(0);
   EXPECT_LT(end.loss, 0.7 * start.loss) << "start " << start.loss << ", last step " << last.loss;
 }
+
+TEST(Refiner, TrainConfigKeepsTheDistanceRange) {
+  // The generator's camera-to-object range is part of the recorded training settings (train-refiner
+  // --distance), so eval-refiner and --resume draw from the same range; a model recorded before it was
+  // recorded reads the generator's default.
+  RefinerTrainConfig cfg;
+  cfg.synth.min_distance = 350, cfg.synth.max_distance = 600;
+  cfg.synth.width = 160, cfg.synth.height = 128;
+  const RefinerTrainConfig back = RefinerTrainConfig::from_json(cfg.to_json());
+  EXPECT_EQ(back.synth.min_distance, 350.f);
+  EXPECT_EQ(back.synth.max_distance, 600.f);
+  EXPECT_EQ(back.synth.width, 160);
+  nlohmann::json old = cfg.to_json();
+  old.erase("distance");
+  const RefinerTrainConfig defaults = RefinerTrainConfig::from_json(old);
+  EXPECT_EQ(defaults.synth.min_distance, SynthConfig{}.min_distance);
+  EXPECT_EQ(defaults.synth.max_distance, SynthConfig{}.max_distance);
+}
