@@ -59,16 +59,31 @@ int run_bench(const cli::Args& a) {
   render::DetectorOptions opt;
   opt.ransac.threshold_px = demo::kRansacThresholdPx;
   render::Detector det(dev, model, opt);
+  // The baseline of the sparse U/V heads: the same network with the heads on every pixel, run on the same
+  // scenes in turn with the other.
+  render::DetectorOptions dense_opt = opt;
+  dense_opt.sparse_heads = false;
+  render::Detector dense(dev, model, dense_opt);
   std::printf(
       "device: %s; model %s (input %dx%d), %ld scenes (first one is warm-up), RANSAC %d iterations\n\n",
       dev.info().name.c_str(), model_path.c_str(), det.input_width(), det.input_height(), scenes,
       opt.ransac.iterations);
 
-  Series render_ms, upload, network, decode, pnp_per_object, objects_per_image;
+  Series render_ms, upload, network, network_dense, decode, pnp_per_object, objects_per_image;
+  int64_t object_px = 0, same_px = 0;  // object pixels, and those where both give the same (u, v)
   for (long s = 0; s < scenes; ++s) {
     const demo::Scene scene = source.next();
     const render::DetectionResult r = det.detect(scene.bgr, scene.K);
+    const render::DetectionResult rd = dense.detect(scene.bgr, scene.K);
     if (s == 0) continue;  // pipelines and caches warm up
+    network_dense.add(rd.times.network);
+    for (int y = 0; y < r.maps.cls.rows; ++y)
+      for (int x = 0; x < r.maps.cls.cols; ++x)
+        if (r.maps.cls.at<int>(y, x) != 0) {
+          ++object_px;
+          same_px += r.maps.u.at<int>(y, x) == rd.maps.u.at<int>(y, x) &&
+                     r.maps.v.at<int>(y, x) == rd.maps.v.at<int>(y, x);
+        }
     render_ms.add(scene.render_ms);
     upload.add(r.times.upload), network.add(r.times.network), decode.add(r.times.decode);
     const size_t n = std::max<size_t>(1, r.instances.size());
@@ -87,8 +102,12 @@ int run_bench(const cli::Args& a) {
   bench::Table t{{"stage", "median ms", "mean ms", "note"}, {}};
   t.rows.push_back({"render (scene)", fmt(render_ms.median()), fmt(render_ms.mean()), "demo input only"});
   t.rows.push_back({"upload", fmt(upload.median()), fmt(upload.mean()), "resize, RGB planar, copy"});
-  t.rows.push_back({"network", fmt(network.median()), fmt(network.mean()),
-                    "Eigen CPU " + fmt(eigen_ms, "%.1f") + " ms: ratio " + fmt(eigen_ms / network.median())});
+  const std::string heads = det.predictor_sparse() ? "U/V heads on object pixels; " : "";
+  t.rows.push_back(
+      {"network", fmt(network.median()), fmt(network.mean()),
+       heads + "Eigen CPU " + fmt(eigen_ms, "%.1f") + " ms: ratio " + fmt(eigen_ms / network.median())});
+  t.rows.push_back({"network, dense heads", fmt(network_dense.median()), fmt(network_dense.mean()),
+                    "U/V heads on every pixel: ratio " + fmt(network_dense.median() / network.median())});
   t.rows.push_back({"decode", fmt(decode.median()), fmt(decode.mean()), "regions, table look-ups"});
   t.rows.push_back(
       {"PnP per object", fmt(pnp_per_object.median()), fmt(pnp_per_object.mean()), "RANSAC-PnP + LM"});
@@ -96,6 +115,8 @@ int run_bench(const cli::Args& a) {
   t.rows.push_back({"one object: total", fmt(per_object), "", fmt(1000.0 / per_object, "%.1f") + " FPS"});
   t.print();
   std::printf("\nobjects detected per image: %.2f (mean)\n", objects_per_image.mean());
+  std::printf("(u, v) of the sparse and the dense heads equal on %.3f%% of %lld object pixels\n",
+              object_px ? 100.0 * double(same_px) / double(object_px) : 100.0, (long long)object_px);
 
   if (a.has("json")) {
     nlohmann::json j = {{"device", dev.info().name},
@@ -105,6 +126,7 @@ int run_bench(const cli::Args& a) {
                          {{"render", render_ms.median()},
                           {"upload", upload.median()},
                           {"network", network.median()},
+                          {"network_dense_heads", network_dense.median()},
                           {"decode", decode.median()},
                           {"pnp_per_object", pnp_per_object.median()}}},
                         {"eigen_network_ms", eigen_ms},

@@ -55,6 +55,8 @@ int run_demo(const cli::Args& a) {
   opt.ransac.threshold_px = a.number("threshold", demo::kRansacThresholdPx);
   if (opt.ransac.iterations < 1 || !(opt.ransac.threshold_px > 0))
     throw cli::UsageError("--ransac-iters >= 1 and --threshold > 0");
+  // --oracle mask puts the true mask under the network's (u, v): those must exist off the network's mask.
+  opt.sparse_heads = a.str("oracle") != "mask";
   render::Detector det(dev, model, opt);
   // Optional render-and-compare refinement of every detection (--refine N --refiner MODEL).
   const int refine = int(a.integer("refine", 0));

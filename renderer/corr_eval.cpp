@@ -137,64 +137,6 @@ GtMaps render_gt_maps(Renderer& renderer, const Camera& camera, const std::vecto
   return g;
 }
 
-struct HeadPredictor::Impl {
-  net::Network network;
-  vk::ops::Argmax argmax;
-  std::vector<std::unique_ptr<vk::Tensor>> indices;  // per head, for the last batch shape
-  // The network's own input: Network::forward reuses its recorded commands while the input tensor's
-  // address is the same, so a caller's short-lived tensors (a new SynthBatch each time, likely at the same
-  // address) would be read through a stale command buffer. Copying into this one keeps the binding valid.
-  std::unique_ptr<vk::Tensor> input;
-  Impl(vk::Device& d, const net::Description& desc) : network(d, desc), argmax(d, 1, false) {}
-};
-
-HeadPredictor::HeadPredictor(vk::Device& device, const net::Description& network)
-    : impl_(std::make_unique<Impl>(device, network)) {
-  if (network.outputs.size() != 3)
-    throw std::runtime_error("eval-corr: the network has " + std::to_string(network.outputs.size()) +
-                             " outputs, a DPOD network has 3 (mask, u, v)");
-}
-HeadPredictor::~HeadPredictor() = default;
-
-int HeadPredictor::stride(int width, int height) const {
-  const auto shapes = impl_->network.output_shapes(vk::Shape{1, 3, height, width});
-  const int64_t w = shapes.at(0).dims.back();
-  if (w < 1 || width % w) throw std::runtime_error("eval-corr: unexpected head width for the input size");
-  return int(width / w);
-}
-
-std::vector<HeadMaps> HeadPredictor::predict(const vk::Tensor& images) {
-  vk::Device& dev = images.buffer().device();
-  if (!impl_->input || impl_->input->shape() != images.shape())
-    impl_->input = std::make_unique<vk::Tensor>(dev, images.shape());
-  {
-    vk::Sequence copy(dev);
-    copy.copy(images.buffer(), impl_->input->buffer(), uint64_t(images.numel()) * 4);
-    copy.submit();
-  }
-  const auto& outs = impl_->network.forward(*impl_->input);
-  vk::Sequence seq(dev);
-  auto& idx = impl_->indices;
-  if (idx.size() != outs.size() || idx[0]->shape() != impl_->argmax.output_shape(outs[0]->shape())) {
-    idx.clear();
-    for (const vk::Tensor* o : outs)
-      idx.push_back(std::make_unique<vk::Tensor>(dev, impl_->argmax.output_shape(o->shape())));
-  }
-  for (size_t k = 0; k < outs.size(); ++k) impl_->argmax.record(seq, *outs[k], *idx[k]);
-  seq.submit();
-  const auto& s = idx[0]->shape().dims;  // N x h x w
-  const int n = int(s[0]), h = int(s[1]), w = int(s[2]);
-  std::vector<HeadMaps> maps(n);
-  for (int k = 0; k < 3; ++k) {
-    const std::vector<int32_t> v = vk::ops::Argmax::download_indices(*idx[k]);
-    for (int i = 0; i < n; ++i) {
-      cv::Mat m = cv::Mat(h, w, CV_32S, const_cast<int32_t*>(v.data()) + size_t(i) * h * w).clone();
-      (k == 0 ? maps[i].cls : k == 1 ? maps[i].u : maps[i].v) = m;
-    }
-  }
-  return maps;
-}
-
 std::pair<int, int> training_input_size(const DetectorModel& model) {
   const auto& md = model.network.metadata;
   if (!md.contains("training") || !md["training"].contains("size"))

@@ -23,15 +23,12 @@
 #include "pose/ransac_pnp.h"
 #include "renderer/bop_eval.h"
 #include "renderer/detector_model.h"
+#include "renderer/head_predictor.h"
 #include "renderer/renderer.h"
 #include "renderer/synthetic.h"
 
 namespace dpod::render {
 
-// Per-pixel maps at the heads' resolution, all CV_32S: class id (0 = background), u and v classes.
-struct HeadMaps {
-  cv::Mat cls, u, v;
-};
 // Ground truth: the classes (u, v only where the meshes carry a correspondence), the instance (index + 1
 // into the image's object list, 0 = none) and the exact model-frame point (CV_32FC3, mm).
 struct GtMaps : HeadMaps {
@@ -99,19 +96,6 @@ struct CorrespondenceCheck {
 };
 void check_correspondences(const GtMaps& gt, int instance_id, const pose::Correspondences& c, double sx,
                            double sy, int stride, CorrespondenceCheck& out);
-
-// The network with argmax over its three heads: class, u and v per head pixel.
-class HeadPredictor {
- public:
-  HeadPredictor(vk::Device& device, const net::Description& network);
-  ~HeadPredictor();
-  std::vector<HeadMaps> predict(const vk::Tensor& images);  // N x 3 x H x W, RGB in [0, 1]
-  int stride(int width, int height) const;                  // input pixels per head pixel
-
- private:
-  struct Impl;
-  std::unique_ptr<Impl> impl_;
-};
 
 using CorrProgress = std::function<void(size_t done, size_t total, const std::string& what)>;
 

@@ -29,7 +29,7 @@ Detector::Detector(vk::Device& device, const DetectorModel& model, DetectorOptio
     : model_(model), options_(options) {
   if (model.objects.empty()) throw std::runtime_error("detector: the model has no objects");
   std::tie(width_, height_) = training_input_size(model);
-  predictor_ = std::make_unique<HeadPredictor>(device, model.network);
+  predictor_ = std::make_unique<HeadPredictor>(device, model.network, options_.sparse_heads);
   stride_ = predictor_->stride(width_, height_);
   input_ = std::make_unique<vk::Tensor>(device, vk::Shape{1, 3, height_, width_});
   for (const auto& o : model.objects) {
@@ -39,6 +39,10 @@ Detector::Detector(vk::Device& device, const DetectorModel& model, DetectorOptio
 }
 
 Detector::~Detector() = default;
+
+bool Detector::predictor_sparse() const {
+  return predictor_->sparse();
+}
 
 DetectionResult Detector::detect(const cv::Mat& bgr, const Eigen::Matrix3d& K) {
   if (bgr.empty() || bgr.type() != CV_8UC3) throw std::invalid_argument("detector: expects a CV_8UC3 image");

@@ -18,12 +18,16 @@
 #include "pose/estimate.h"
 #include "renderer/corr_eval.h"
 #include "renderer/detector_model.h"
+#include "renderer/head_predictor.h"
 
 namespace dpod::render {
 
 struct DetectorOptions {
   pose::RansacPnpOptions ransac;
   int min_region_px = 50;  // head pixels: smaller mask regions are noise
+  // U and V heads on the mask's object pixels only (renderer/head_predictor.h); false runs them everywhere
+  // (needed when another mask replaces the network's, as demo --oracle mask does).
+  bool sparse_heads = true;
 };
 
 // Wall time (ms) of the stages of one image.
@@ -65,6 +69,7 @@ class Detector {
   int input_width() const { return width_; }
   int input_height() const { return height_; }
   int stride() const { return stride_; }
+  bool predictor_sparse() const;  // the U and V heads run on object pixels only
   const DetectorModel& model() const { return model_; }
   DetectorOptions& options() { return options_; }
 
