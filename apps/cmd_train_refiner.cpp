@@ -84,8 +84,11 @@ int run_train_refiner(const cli::Args& a) {
     tc.trans_frac = a.number("trans-noise", 0.1);
     tc.points = static_cast<int>(a.integer("points", 10000));
     tc.crops_per_image = static_cast<int>(a.integer("crops-per-image", 1));
-    if (tc.crops_per_image < 1 || tc.crops_per_image > tc.batch)
-      throw cli::UsageError("--crops-per-image in 1..batch");
+    try {
+      tc.validate();  // --batch and --crops-per-image together
+    } catch (const std::invalid_argument& e) {
+      throw cli::UsageError(std::string("--crops-per-image: ") + e.what());
+    }
     const std::string size = a.str("size", "320x240");
     if (std::sscanf(size.c_str(), "%dx%d", &tc.synth.width, &tc.synth.height) != 2 || tc.synth.width < 32 ||
         tc.synth.height < 32)

@@ -41,6 +41,19 @@ RefinerTrainConfig RefinerTrainConfig::from_json(const nlohmann::json& j) {
   return c;
 }
 
+void RefinerTrainConfig::validate() const {
+  if (batch < 1) throw std::invalid_argument("refiner training: the batch must be >= 1");
+  if (crops_per_image < 1 || crops_per_image > batch)
+    throw std::invalid_argument("refiner training: crops per image must be in 1..batch");
+  if (crops_per_image > 1 && batch / crops_per_image < kMinImagesPerBatch)
+    throw std::invalid_argument(
+        "refiner training: " + std::to_string(crops_per_image) + " crops per image in a batch of " +
+        std::to_string(batch) + " leave " + std::to_string(batch / crops_per_image) + " images per batch; " +
+        "batch norm then learns from statistics that refinement does not have (its running statistics miss "
+        "the variance between images): take a batch of at least " +
+        std::to_string(kMinImagesPerBatch * crops_per_image) + " or 1 crop per image");
+}
+
 uint64_t refiner_step_seed(uint64_t seed, int64_t step) {
   uint64_t z = seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(step) + 0x632BE59BD9B4E019ull;
   z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
@@ -91,6 +104,7 @@ RefinerTrainer::RefinerTrainer(vk::Device& device, Renderer& renderer, const Ref
                                const std::vector<Mesh>& meshes, RefinerTrainConfig config, uint64_t seed,
                                vk::ops::AdamParams adam)
     : device_(device), renderer_(renderer), config_(std::move(config)), seed_(seed) {
+  config_.validate();
   refiner_ = std::make_unique<Refiner>(device, renderer, model, meshes, adam);
   synth_ = synth_objects(*refiner_, meshes);
   config_.synth.max_objects =

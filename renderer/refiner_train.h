@@ -23,12 +23,20 @@ namespace dpod::render {
 
 struct RefinerTrainConfig {
   int batch = 8;            // crops per step
-  int crops_per_image = 1;  // initial poses drawn per synthetic image (rendering the images dominates)
+  // Initial poses drawn per synthetic image (rendering the images dominates a step). Batch norm trains on
+  // the batch's statistics and refines with running ones, which then miss the variance between images:
+  // batch / crops_per_image must be at least kMinImagesPerBatch (measured: 8 crops of one image per batch
+  // of 8 trained to a lower loss, yet refining took eval-refiner's ADD-0.1d from 62.5% to 29.0%).
+  int crops_per_image = 1;
+  static constexpr int kMinImagesPerBatch = 8;
   double rot_deg = 15, trans_frac = 0.1;  // the prior
   int points = 10000;                     // model points per loss evaluation
   SynthConfig synth;                      // image size, objects per image, backgrounds, jitter
   nlohmann::json to_json() const;
   static RefinerTrainConfig from_json(const nlohmann::json& j);
+  // Throws std::invalid_argument naming the problem: batch < 1, crops_per_image outside 1..batch, or fewer
+  // than kMinImagesPerBatch images per batch with crops_per_image > 1.
+  void validate() const;
 };
 
 // The seed of step k's data (a splitmix64 of seed and k, as dpod train's).

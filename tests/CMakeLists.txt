@@ -52,3 +52,9 @@ add_test(NAME train_refiner.ResumeRefusesFixedSettings
          COMMAND dpod train-refiner --out ${CMAKE_BINARY_DIR}/no_such_refiner.dpod --resume --rot-noise 5)
 set_tests_properties(train_refiner.ResumeRefusesFixedSettings PROPERTIES
                      PASS_REGULAR_EXPRESSION "--rot-noise is fixed by the checkpoint on --resume")
+# Several crops of one image in a small batch train batch norm on statistics refinement never sees.
+add_test(NAME train_refiner.RefusesFewImagesPerBatch
+         COMMAND dpod train-refiner --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
+                 --batch 8 --crops-per-image 4)
+set_tests_properties(train_refiner.RefusesFewImagesPerBatch PROPERTIES
+                     PASS_REGULAR_EXPRESSION "leave 2 images per batch.*a batch of at least 32 or 1 crop per image")

@@ -185,3 +185,17 @@ TEST(Refiner, TrainConfigKeepsTheDistanceRange) {
   EXPECT_EQ(defaults.synth.min_distance, SynthConfig{}.min_distance);
   EXPECT_EQ(defaults.synth.max_distance, SynthConfig{}.max_distance);
 }
+
+TEST(Refiner, TrainConfigRefusesFewImagesPerBatch) {
+  RefinerTrainConfig c;
+  c.batch = 8, c.crops_per_image = 1;
+  EXPECT_NO_THROW(c.validate());
+  c.batch = 64, c.crops_per_image = 8;  // 8 images per batch
+  EXPECT_NO_THROW(c.validate());
+  c.batch = 8;  // 1 image per batch: batch statistics of one image's crops
+  EXPECT_THROW(c.validate(), std::invalid_argument);
+  c.batch = 32, c.crops_per_image = 5;  // 6 images per batch
+  EXPECT_THROW(c.validate(), std::invalid_argument);
+  c.crops_per_image = 40;  // more crops than the batch
+  EXPECT_THROW(c.validate(), std::invalid_argument);
+}
