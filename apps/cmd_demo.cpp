@@ -58,20 +58,25 @@ int run_demo(const cli::Args& a) {
   // --oracle mask puts the true mask under the network's (u, v): those must exist off the network's mask.
   opt.sparse_heads = a.str("oracle") != "mask";
   render::Detector det(dev, model, opt);
-  // Optional render-and-compare refinement of every detection (--refine N --refiner MODEL).
+  // Optional render-and-compare refinement of every detection (--refine N [--refiner MODEL]); with the
+  // bundled model the bundled refiner (assets/demo-refiner.dpod) is the default.
+  std::string refiner_path = a.str("refiner");
+  if (refiner_path.empty() && !a.has("model") && fs::is_regular_file(assets / "demo-refiner.dpod"))
+    refiner_path = (assets / "demo-refiner.dpod").string();
   const int refine = int(a.integer("refine", 0));
   if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
-  if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
+  if (refine > 0 && refiner_path.empty()) throw cli::UsageError("--refine needs --refiner MODEL");
   std::unique_ptr<render::RefinerModel> refiner_model;
   std::unique_ptr<render::Refiner> refiner;
   if (refine > 0) {
-    refiner_model = std::make_unique<render::RefinerModel>(render::load_refiner_model(a.str("refiner")));
+    refiner_model = std::make_unique<render::RefinerModel>(render::load_refiner_model(refiner_path));
     refiner = std::make_unique<render::Refiner>(dev, source.renderer(), *refiner_model,
                                                 render::load_refiner_meshes(*refiner_model, objects_dir));
   }
   std::printf("dpod demo: model %s (%zu objects, input %dx%d), %ld scenes, seed %llu, device %s\n",
               model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(), scenes,
               static_cast<unsigned long long>(seed), dev.info().name.c_str());
+  if (refiner) std::printf("refiner %s, %d iteration(s) per detection\n", refiner_path.c_str(), refine);
 
   // --oracle [all|mask|uv]: ground truth for all three maps (the ceiling), or for the ID mask only / the (u,
   // v) maps only with the network's other maps, which tells which of the network's outputs limits the poses.
@@ -196,6 +201,6 @@ int run_demo(const cli::Args& a) {
 
 DPOD_COMMAND("demo",
              "[--scenes N] [--seed S] [--out demo.png] [--model MODEL --objects DIR] [--min-correct PCT] "
-             "[--refine N --refiner MODEL] [--oracle [all|mask|uv]] [--device D]",
+             "[--refine N [--refiner MODEL]] [--oracle [all|mask|uv]] [--device D]",
              "Detect the bundled objects in rendered scenes with the bundled model; table of ADD and timings",
              run_demo);
