@@ -351,10 +351,16 @@ std::string format_refine_comparison(const pose::OracleReport& base,
     row(std::to_string(base.objects[o].obj_id), base.objects[o].instances, [&](const pose::OracleReport& r) {
       return std::pair<double, double>(r.objects[o].correct_percent, r.objects[o].median_add_mm);
     });
-  row("mean", static_cast<int>(base.objects.size()), [&](const pose::OracleReport& r) {
-    double s = 0;
-    for (const auto& ob : r.objects) s += ob.correct_percent;
-    return std::pair<double, double>(r.objects.empty() ? 0 : s / r.objects.size(), std::nan(""));
+  // The mean over the objects of their percentages and of their median ADDs (objects with a median).
+  row("mean", base.all.instances, [&](const pose::OracleReport& r) {
+    double s = 0, m = 0;
+    int with_median = 0;
+    for (const auto& ob : r.objects) {
+      s += ob.correct_percent;
+      if (std::isfinite(ob.median_add_mm)) m += ob.median_add_mm, ++with_median;
+    }
+    return std::pair<double, double>(r.objects.empty() ? 0 : s / r.objects.size(),
+                                     with_median ? m / with_median : std::nan(""));
   });
   row("all", base.all.instances, [&](const pose::OracleReport& r) {
     return std::pair<double, double>(r.all.correct_percent, r.all.median_add_mm);
