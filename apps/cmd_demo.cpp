@@ -32,6 +32,10 @@ struct Row {
   bool correct = false;
 };
 
+// Iterations of the bundled refiner by default (dpod demo --scenes 20: 68.3% correct without, 75.0% after
+// one, 76.7% after two; over 100 scenes of seed 7000004: 61.0 / 64.0 / 64.7%).
+constexpr int kBundledRefineIterations = 2;
+
 int run_demo(const cli::Args& a) {
   a.allow_only({"scenes", "seed", "out", "model", "objects", "device", "ransac-iters", "threshold", "quiet",
                 "min-correct", "refine", "refiner", "oracle"});
@@ -58,12 +62,15 @@ int run_demo(const cli::Args& a) {
   // --oracle mask puts the true mask under the network's (u, v): those must exist off the network's mask.
   opt.sparse_heads = a.str("oracle") != "mask";
   render::Detector det(dev, model, opt);
-  // Optional render-and-compare refinement of every detection (--refine N [--refiner MODEL]); with the
-  // bundled model the bundled refiner (assets/demo-refiner.dpod) is the default.
+  // Render-and-compare refinement of every detection (--refine N [--refiner MODEL]). With the bundled model
+  // the bundled refiner (assets/demo-refiner.dpod) refines each detection twice by default (--refine 0
+  // turns it off; --oracle measures decoding and PnP alone, so it refines only when asked).
   std::string refiner_path = a.str("refiner");
-  if (refiner_path.empty() && !a.has("model") && fs::is_regular_file(assets / "demo-refiner.dpod"))
-    refiner_path = (assets / "demo-refiner.dpod").string();
-  const int refine = int(a.integer("refine", 0));
+  const bool bundled_refiner =
+      refiner_path.empty() && !a.has("model") && fs::is_regular_file(assets / "demo-refiner.dpod");
+  if (bundled_refiner) refiner_path = (assets / "demo-refiner.dpod").string();
+  const int refine =
+      int(a.integer("refine", bundled_refiner && !a.has("oracle") ? kBundledRefineIterations : 0));
   if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
   if (refine > 0 && refiner_path.empty()) throw cli::UsageError("--refine needs --refiner MODEL");
   std::unique_ptr<render::RefinerModel> refiner_model;
