@@ -64,18 +64,32 @@ int run_bench(const cli::Args& a) {
   render::DetectorOptions dense_opt = opt;
   dense_opt.sparse_heads = false;
   render::Detector dense(dev, model, dense_opt);
+  // The bundled refiner (assets/demo-refiner.dpod, with the bundled model), one iteration per detection.
+  std::unique_ptr<render::RefinerModel> refiner_model;
+  std::unique_ptr<render::Refiner> refiner;
+  if (!a.has("model") && std::filesystem::is_regular_file(assets / "demo-refiner.dpod")) {
+    refiner_model = std::make_unique<render::RefinerModel>(
+        render::load_refiner_model((assets / "demo-refiner.dpod").string()));
+    refiner = std::make_unique<render::Refiner>(dev, source.renderer(), *refiner_model,
+                                                render::load_refiner_meshes(*refiner_model, objects_dir));
+  }
   std::printf(
       "device: %s; model %s (input %dx%d), %ld scenes (first one is warm-up), RANSAC %d iterations\n\n",
       dev.info().name.c_str(), model_path.c_str(), det.input_width(), det.input_height(), scenes,
       opt.ransac.iterations);
 
-  Series render_ms, upload, network, network_dense, decode, pnp_per_object, objects_per_image;
+  Series render_ms, upload, network, network_dense, decode, pnp_per_object, refine_per_object,
+      objects_per_image;
   int64_t object_px = 0, same_px = 0;  // object pixels, and those where both give the same (u, v)
   for (long s = 0; s < scenes; ++s) {
     const demo::Scene scene = source.next();
-    const render::DetectionResult r = det.detect(scene.bgr, scene.K);
+    render::DetectionResult r = det.detect(scene.bgr, scene.K);
     const render::DetectionResult rd = dense.detect(scene.bgr, scene.K);
+    size_t refined = 0;
+    const double refine_ms =
+        refiner ? demo::refine_detections(*refiner, *refiner_model, scene.bgr, scene.K, r, 1, &refined) : 0;
     if (s == 0) continue;  // pipelines and caches warm up
+    if (refined) refine_per_object.add(refine_ms / double(refined));
     network_dense.add(rd.times.network);
     for (int y = 0; y < r.maps.cls.rows; ++y)
       for (int x = 0; x < r.maps.cls.cols; ++x)
@@ -111,7 +125,11 @@ int run_bench(const cli::Args& a) {
   t.rows.push_back({"decode", fmt(decode.median()), fmt(decode.mean()), "regions, table look-ups"});
   t.rows.push_back(
       {"PnP per object", fmt(pnp_per_object.median()), fmt(pnp_per_object.mean()), "RANSAC-PnP + LM"});
-  t.rows.push_back({"refine per object", "-", "-", "no refiner in this model"});
+  if (refine_per_object.v.empty())
+    t.rows.push_back({"refine per object", "-", "-", "no refiner with this model"});
+  else
+    t.rows.push_back({"refine per object", fmt(refine_per_object.median()), fmt(refine_per_object.mean()),
+                      "one iteration (render, crop, network); not in the total"});
   t.rows.push_back({"one object: total", fmt(per_object), "", fmt(1000.0 / per_object, "%.1f") + " FPS"});
   t.print();
   std::printf("\nobjects detected per image: %.2f (mean)\n", objects_per_image.mean());
@@ -128,7 +146,8 @@ int run_bench(const cli::Args& a) {
                           {"network", network.median()},
                           {"network_dense_heads", network_dense.median()},
                           {"decode", decode.median()},
-                          {"pnp_per_object", pnp_per_object.median()}}},
+                          {"pnp_per_object", pnp_per_object.median()},
+                          {"refine_per_object_iteration", refine_per_object.median()}}},
                         {"eigen_network_ms", eigen_ms},
                         {"fps_one_object", 1000.0 / per_object}};
     std::ofstream f(a.str("json"));

@@ -127,19 +127,7 @@ int run_demo(const cli::Args& a) {
       r = det.detect_from_maps(std::move(maps), K, bgr.size());
       r.times.upload = net_times.upload, r.times.network = net_times.network;
     }
-    if (refiner) {
-      std::vector<render::RefineItem> items;
-      std::vector<render::DetectedInstance*> which;
-      for (auto& d : r.instances)
-        if (const int o = refiner_model->index_of(d.pose.obj_id); o >= 0) {
-          items.push_back({o, 0, K, d.pose.R, d.pose.t});
-          which.push_back(&d);
-        }
-      render::RefineTimes rt;
-      refiner->refine(bgr, items, refine, &rt);
-      for (size_t k = 0; k < items.size(); ++k) which[k]->pose.R = items[k].R, which[k]->pose.t = items[k].t;
-      refine_ms += rt.total();
-    }
+    if (refiner) refine_ms += demo::refine_detections(*refiner, *refiner_model, bgr, K, r, refine);
     sum.upload += r.times.upload, sum.network += r.times.network, sum.decode += r.times.decode;
     sum.pnp += r.times.pnp;
     std::vector<pose::GtPose> gts;
