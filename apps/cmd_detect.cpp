@@ -120,6 +120,7 @@ int run_detect(const cli::Args& a) {
   render::DetectorOptions opt;
   opt.ransac.iterations = int(a.integer("ransac-iters", opt.ransac.iterations));
   opt.ransac.threshold_px = a.number("threshold", opt.ransac.threshold_px);
+  if (!a.has("threshold")) opt.threshold_head_px = 1;  // one head pixel, in the image's pixels
   opt.min_region_px = int(a.integer("min-region", opt.min_region_px));
   if (opt.ransac.iterations < 1) throw cli::UsageError("--ransac-iters must be >= 1");
   if (!(opt.ransac.threshold_px > 0)) throw cli::UsageError("--threshold must be > 0");
@@ -143,10 +144,12 @@ int run_detect(const cli::Args& a) {
     refiner = std::make_unique<render::Refiner>(dev, *renderer, *refiner_model,
                                                 render::load_refiner_meshes(*refiner_model, a.str("models")));
   }
-  std::printf("model %s: %zu objects, input %dx%d, heads %dx%d; RANSAC %d iterations, %.2f px\n",
+  const double threshold =
+      a.has("threshold") ? opt.ransac.threshold_px : det.head_pixel_px({camera.width, camera.height});
+  std::printf("model %s: %zu objects, input %dx%d, heads %dx%d; RANSAC %d iterations, %.2f px%s\n",
               model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(),
               det.input_width() / det.stride(), det.input_height() / det.stride(), opt.ransac.iterations,
-              opt.ransac.threshold_px);
+              threshold, a.has("threshold") ? "" : " (one head pixel)");
   nlohmann::json out = {{"model", model_path}, {"camera", camera_path}, {"images", nlohmann::json::array()}};
   render::StageTimes sum;
   size_t detections = 0;
@@ -235,5 +238,6 @@ DPOD_COMMAND(
     "Poses of the objects in images with a trained DPOD model (BOP convention, confidence = RANSAC "
     "inlier ratio); --out writes overlays with the projected 3D boxes (blue; green: ground truth from "
     "a scene_gt.json beside the image folder) next to the ID mask and the (u, v) maps; --refine N refines "
-    "each pose with a trained refiner (N iterations)",
+    "each pose with a trained refiner (N iterations); --threshold (RANSAC inlier reprojection error in "
+    "the image's pixels) defaults to one pixel of the network's heads",
     run_detect);

@@ -96,6 +96,7 @@ Source detector_source(const cli::Args& a, vk::Device& dev, const std::string& d
   s.model = std::make_unique<render::DetectorModel>(render::load_model_file(path));
   render::DetectorOptions opt;
   opt.ransac = ransac;
+  if (!a.has("threshold")) opt.threshold_head_px = 1;  // as eval's own PnP below
   s.detector = std::make_unique<render::Detector>(dev, *s.model, opt);
   s.description = "detector " + path + " (input " + std::to_string(s.detector->input_width()) + "x" +
                   std::to_string(s.detector->input_height()) + ")";
@@ -248,7 +249,7 @@ DPOD_COMMAND(
     "Pose accuracy per object (ADD(-S)-0.1d, median errors) on a BOP dataset, from ground-truth "
     "correspondences (--oracle) or the trained detector (--model; "
     "--ransac-sweep: ADD and PnP time for 5 .. 500 iterations). --threshold (RANSAC inlier reprojection "
-    "error) defaults to max(1 px, --noise); "
+    "error) defaults to max(1 px, --noise), with --model to one pixel of the network's heads; "
     "--projection/--centre/--layer choose the correspondence model (default auto: per object the variant "
     "whose table leaves the least surface area on other layers; layered cells keep the largest layer); "
     "--refine N refines the found poses with a trained refiner and compares 0..N iterations",
@@ -262,7 +263,7 @@ DPOD_COMMAND(
       if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
       if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
       const std::string dataset = a.required("dataset");
-      const pose::OracleOptions options = eval_options(a);
+      pose::OracleOptions options = eval_options(a);
       render::EvalSelection sel;
       try {
         sel.targets = render::parse_eval_targets(a.str("targets", "all"));
@@ -296,6 +297,10 @@ DPOD_COMMAND(
 
       vk::Device dev(a.str("device"));
       Source source = make_source(a, dev, dataset, options.ransac);
+      // The detector's correspondences are only as fine as its heads' grid: one head pixel by default.
+      if (source.detector && !a.has("threshold"))
+        options.ransac.threshold_px = std::max(
+            options.noise_px, source.detector->head_pixel_px({images.front().width, images.front().height}));
       std::vector<pose::OracleInstance> instances;
       std::vector<size_t> instance_image;  // for the refiner: the image of each instance
       const auto t0 = std::chrono::steady_clock::now();
@@ -317,7 +322,10 @@ DPOD_COMMAND(
                   sel.min_visib);
       std::printf("source: %s\n", source.description.c_str());
       std::printf("RANSAC: threshold %.2f px%s, %d iterations; noise %.2f px, outliers %.2f\n",
-                  options.ransac.threshold_px, a.has("threshold") ? "" : " (default: max(1 px, --noise))",
+                  options.ransac.threshold_px,
+                  a.has("threshold") ? ""
+                  : source.detector  ? " (default: one head pixel)"
+                                     : " (default: max(1 px, --noise))",
                   options.ransac.iterations, options.noise_px, options.outlier_fraction);
       if (source.models)
         for (int id : obj_ids)
@@ -381,7 +389,8 @@ DPOD_COMMAND(
         j["min_visib"] = sel.min_visib;
         j["source"] = source.description;
         if (a.has("ransac-sweep")) j["ransac_sweep"] = sweep;
-        for (size_t k = 0; k < refined.size(); ++k) j["refined"].push_back(pose::oracle_report_json(refined[k], false));
+        for (size_t k = 0; k < refined.size(); ++k)
+          j["refined"].push_back(pose::oracle_report_json(refined[k], false));
         if (source.detector) {
           j["detector"] = detector_json;
           const render::StageTimes& t = *source.times;

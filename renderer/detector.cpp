@@ -58,6 +58,10 @@ DetectionResult Detector::detect(const cv::Mat& bgr, const Eigen::Matrix3d& K) {
   return r;
 }
 
+double Detector::head_pixel_px(cv::Size original_size) const {
+  return stride_ * std::max(double(original_size.width) / width_, double(original_size.height) / height_);
+}
+
 DetectionResult Detector::detect_from_maps(HeadMaps maps, const Eigen::Matrix3d& K,
                                            cv::Size original_size) const {
   const cv::Size head(width_ / stride_, height_ / stride_);
@@ -91,8 +95,11 @@ DetectionResult Detector::detect_from_maps(HeadMaps maps, const Eigen::Matrix3d&
   }
   r.times.decode = ms_since(t0);
   t0 = Clock::now();
+  pose::RansacPnpOptions ransac = options_.ransac;
+  if (options_.threshold_head_px > 0)
+    ransac.threshold_px = options_.threshold_head_px * head_pixel_px(original_size);
   for (auto& reg : regions) {
-    std::optional<pose::Detection> d = pose::estimate_pose(reg.correspondences, K, options_.ransac);
+    std::optional<pose::Detection> d = pose::estimate_pose(reg.correspondences, K, ransac);
     if (!d) continue;
     d->class_id = reg.class_id;
     const auto id = class_to_obj_.find(reg.class_id);

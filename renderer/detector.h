@@ -24,6 +24,10 @@ namespace dpod::render {
 
 struct DetectorOptions {
   pose::RansacPnpOptions ransac;
+  // > 0: the RANSAC inlier threshold in head pixels, converted per image to original pixels (overrides
+  // ransac.threshold_px). The correspondences are only as fine as the heads' grid: at 1 original px a
+  // model whose heads see 4 x 4 original pixels (LM-O: 640x480 -> 320x240 input, stride 2) finds no pose.
+  double threshold_head_px = 0;
   int min_region_px = 50;  // head pixels: smaller mask regions are noise
   // U and V heads on the mask's object pixels only (renderer/head_predictor.h); false runs them everywhere
   // (needed when another mask replaces the network's, as demo --oracle mask does).
@@ -69,6 +73,8 @@ class Detector {
   int input_width() const { return width_; }
   int input_height() const { return height_; }
   int stride() const { return stride_; }
+  // One head pixel in pixels of an image of original_size (the larger of its two sides).
+  double head_pixel_px(cv::Size original_size) const;
   bool predictor_sparse() const;  // the U and V heads run on object pixels only
   const DetectorModel& model() const { return model_; }
   DetectorOptions& options() { return options_; }

@@ -137,6 +137,56 @@ TEST(Detector, PerfectMapsGiveCorrectPoses) {
   EXPECT_GT(checked, 2);
 }
 
+// threshold_head_px: the RANSAC threshold in head pixels, converted to the image's pixels. With perfect maps
+// for an image twice the input size (a head pixel is 4 px there), 1 head pixel is exactly a 4 px threshold,
+// and a 1 px threshold keeps fewer of the correspondences when (u, v) are off by a few classes (~1 px each).
+TEST(Detector, ThresholdInHeadPixels) {
+  Fixture fx;
+  Detector plain(device(), fx.model);
+  EXPECT_DOUBLE_EQ(plain.head_pixel_px({192, 128}), 2.0);
+  EXPECT_DOUBLE_EQ(plain.head_pixel_px({384, 256}), 4.0);
+  EXPECT_DOUBLE_EQ(plain.head_pixel_px({384, 128}), 4.0);  // the larger side
+  DetectorOptions head, four, one;
+  head.threshold_head_px = 1, head.ransac.threshold_px = 1;  // overridden
+  four.ransac.threshold_px = 4, one.ransac.threshold_px = 1;
+  Detector by_head(device(), fx.model, head), by_four(device(), fx.model, four),
+      by_one(device(), fx.model, one);
+  SyntheticGenerator gen(device(), fx.renderer, fx.synth, fx.config, 23);
+  double head_conf = 0, one_conf = 0;
+  int compared = 0;
+  for (int round = 0; round < 3; ++round) {
+    const SynthBatch b = gen.next_batch(1);
+    std::vector<Object> objs;
+    for (size_t k = 0; k < b.info[0].instances.size(); ++k) {
+      const SynthInstance& si = b.info[0].instances[k];
+      objs.push_back({fx.synth[si.object].mesh, si.R, si.t, si.class_id, uint16_t(k + 1)});
+    }
+    GtMaps gt = render_gt_maps(fx.renderer, b.camera, objs, plain.stride());
+    cv::RNG rng(round + 1);
+    for (cv::Mat* m : {&gt.u, &gt.v})
+      for (int y = 0; y < m->rows; ++y)
+        for (int x = 0; x < m->cols; ++x)
+          if (gt.cls.at<int>(y, x) > 0)
+            m->at<int>(y, x) = std::clamp(m->at<int>(y, x) + rng.uniform(-4, 5), 0, 255);
+    const Eigen::Matrix3d K2 = scale_intrinsics(b.camera.K(), 2, 2);
+    const cv::Size size(2 * b.camera.width, 2 * b.camera.height);
+    const auto run = [&](const Detector& d) {
+      return d.detect_from_maps(HeadMaps{gt.cls, gt.u, gt.v}, K2, size);
+    };
+    const DetectionResult rh = run(by_head), r4 = run(by_four), r1 = run(by_one);
+    ASSERT_EQ(rh.instances.size(), r4.instances.size());
+    ASSERT_EQ(rh.instances.size(), r1.instances.size());
+    for (size_t i = 0; i < rh.instances.size(); ++i) {
+      EXPECT_EQ(rh.instances[i].pose.inliers, r4.instances[i].pose.inliers);
+      EXPECT_DOUBLE_EQ(rh.instances[i].pose.confidence, r4.instances[i].pose.confidence);
+      head_conf += rh.instances[i].pose.confidence, one_conf += r1.instances[i].pose.confidence;
+      ++compared;
+    }
+  }
+  ASSERT_GT(compared, 1);
+  EXPECT_GT(head_conf, one_conf + 0.1 * compared) << head_conf / compared << " vs " << one_conf / compared;
+}
+
 TEST(Detector, WrongMapsAreRejected) {
   Fixture fx;
   Detector det(device(), fx.model);
