@@ -29,6 +29,7 @@ struct Row {
   int scene = 0, obj_id = 0;
   std::string name;
   double add = -1, threshold = 0, confidence = 0;  // add < 0: not detected
+  double rot_deg = 0, xy_mm = 0, z_mm = 0;  // rotation error; translation error across and along the view
   bool correct = false;
 };
 
@@ -98,8 +99,8 @@ int run_demo(const cli::Args& a) {
                 oracle_kind == "mask" ? "ID mask" : "(u, v) maps",
                 oracle_kind == "mask" ? "(u, v) maps" : "ID mask");
   if (!quiet)
-    std::printf("%-5s  %-14s  %9s  %9s  %-7s  %5s\n", "scene", "object", "ADD mm", "0.1d mm", "correct",
-                "conf");
+    std::printf("%-5s  %-14s  %9s  %9s  %-7s  %5s  %7s  %6s  %6s\n", "scene", "object", "ADD mm", "0.1d mm",
+                "correct", "conf", "rot deg", "xy mm", "z mm");
   std::vector<Row> rows;
   render::StageTimes sum;
   double render_ms = 0, refine_ms = 0;
@@ -142,12 +143,18 @@ int run_demo(const cli::Args& a) {
                               : pose::add_error(d->pose.R, d->pose.t, inst.R, inst.t, pts);
         row.correct = pose::correct_at(row.add, o.diameter);
         row.confidence = d->pose.confidence;
+        row.rot_deg = pose::rotation_error_deg(d->pose.R, inst.R);
+        const Eigen::Vector3d dt = d->pose.t - inst.t;
+        row.xy_mm = dt.head<2>().norm(), row.z_mm = dt.z();
       }
       if (!quiet) {
-        char add[32] = "missed";
-        if (row.add >= 0) std::snprintf(add, sizeof add, "%.1f", row.add);
-        std::printf("%-5d  %-14s  %9s  %9.1f  %-7s  %5.2f\n", row.scene, row.name.c_str(), add, row.threshold,
-                    row.correct ? "yes" : "no", row.confidence);
+        char add[32] = "missed", errors[64] = "";
+        if (row.add >= 0) {
+          std::snprintf(add, sizeof add, "%.1f", row.add);
+          std::snprintf(errors, sizeof errors, "  %7.1f  %6.1f  %6.1f", row.rot_deg, row.xy_mm, row.z_mm);
+        }
+        std::printf("%-5d  %-14s  %9s  %9.1f  %-7s  %5.2f%s\n", row.scene, row.name.c_str(), add, row.threshold,
+                    row.correct ? "yes" : "no", row.confidence, errors);
       }
       rows.push_back(row);
     }
