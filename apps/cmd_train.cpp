@@ -177,19 +177,7 @@ int run_train(const cli::Args& a) {
     for (const auto& s : kChangeable) training[s.key] = changeable_value(a, s);
     if (a.has("init")) {  // fine-tuning: start from another detector's weights (e.g. one for other objects)
       const std::string from = a.str("init");
-      const render::DetectorModel source = render::load_detector_model(from);
-      const std::vector<std::string> kept = net::copy_matching_weights(model.network, source.network);
-      const auto with_weights = std::count_if(model.network.layers.begin(), model.network.layers.end(),
-                                              [](const net::Layer& l) { return !l.weights.empty(); });
-      if (int64_t(kept.size()) == with_weights)
-        throw cli::UsageError("--init: no layer of " + from +
-                              " fits this network (another preset or --width?)");
-      std::printf("initialised from %s: %lld of %lld layers (own weights: ", from.c_str(),
-                  static_cast<long long>(with_weights - kept.size()), static_cast<long long>(with_weights));
-      for (size_t i = 0; i < kept.size(); ++i) std::printf("%s%s", i ? ", " : "", kept[i].c_str());
-      std::printf(")\n");
-      training["init"] = {
-          {"model", from}, {"layers_copied", with_weights - int64_t(kept.size())}, {"kept", kept}};
+      training["init"] = train_loop::init_from(model.network, render::load_detector_model(from).network, from);
     }
   }
   training["steps"] = steps;

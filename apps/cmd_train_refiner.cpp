@@ -47,6 +47,7 @@ int run_train_refiner(const cli::Args& a) {
                 "crop-scale",
                 "crops-per-image",
                 "distance",
+                "init",
                 "checkpoint-minutes",
                 "device"});
   const std::string out = a.required("out");
@@ -57,7 +58,7 @@ int run_train_refiner(const cli::Args& a) {
   train_loop::refuse_on_resume(
       a,
       {"models", "batch", "rot-noise", "trans-noise", "crop", "width", "hidden", "size", "backgrounds",
-       "objects-per-image", "points", "crop-scale", "crops-per-image", "distance"},
+       "objects-per-image", "points", "crop-scale", "crops-per-image", "distance", "init"},
       "--lr");
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
   const bool resume = a.has("resume");
@@ -110,6 +111,11 @@ int run_train_refiner(const cli::Args& a) {
     model.network = net::refiner_network(nc, static_cast<uint32_t>(seed));  // checks the config
     model.objects = render::refiner_objects(a.required("models"), &meshes);
     training = tc.to_json();
+    // Fine-tuning: the refiner's weights do not depend on the crop size (global pooling before the heads),
+    // so --init can start, e.g., a --crop 96 refiner from a trained --crop 64 one.
+    if (a.has("init"))
+      training["init"] = train_loop::init_from(model.network, render::load_refiner_model(a.str("init")).network,
+                                               a.str("init"));
     training["seed"] = seed;
     training["lr"] = a.number("lr", 3e-4);
     training["step"] = 0;
@@ -173,6 +179,7 @@ DPOD_COMMAND(
     "train-refiner",
     "--models DIR|FILES --out MODEL [--steps N] [--batch B] [--seed S] [--resume] [--rot-noise DEG] "
     "[--trans-noise FRAC] [--crop PX] [--width C] [--hidden H] [--crop-scale K] [--lr LR] [--size WxH] "
+    "[--init REFINER] "
     "[--distance MIN:MAX] "
     "[--backgrounds DIR] [--objects-per-image N] [--crops-per-image N] [--points N] [--checkpoint-minutes M] "
     "[--device D]",

@@ -15,6 +15,7 @@
 #include <string>
 
 #include "cli.h"
+#include "runtime/network_file.h"
 
 namespace dpod::train_loop {
 
@@ -51,6 +52,22 @@ inline void refuse_on_resume(const cli::Args& a, std::initializer_list<const cha
 
 // On --resume, from the checkpoint's "training" metadata: the step to continue at; `seed` becomes the
 // checkpoint's (a --seed given must be the same).
+// --init FROM (fine-tuning): copies into `dst` the weights of every layer `src` has with the same name and
+// shape (net::copy_matching_weights), prints what was copied and returns the record for the training
+// metadata. Throws a UsageError when no layer fits.
+inline nlohmann::json init_from(net::Description& dst, const net::Description& src, const std::string& from) {
+  const std::vector<std::string> kept = net::copy_matching_weights(dst, src);
+  int64_t with_weights = 0;
+  for (const net::Layer& l : dst.layers) with_weights += !l.weights.empty();
+  if (int64_t(kept.size()) == with_weights)
+    throw cli::UsageError("--init: no layer of " + from + " fits this network (another preset or --width?)");
+  std::printf("initialised from %s: %lld of %lld layers (own weights: ", from.c_str(),
+              static_cast<long long>(with_weights - int64_t(kept.size())), static_cast<long long>(with_weights));
+  for (size_t i = 0; i < kept.size(); ++i) std::printf("%s%s", i ? ", " : "", kept[i].c_str());
+  std::printf(")\n");
+  return {{"model", from}, {"layers_copied", with_weights - int64_t(kept.size())}, {"kept", kept}};
+}
+
 inline int64_t resume_step(const cli::Args& a, const nlohmann::json& training, uint64_t& seed) {
   const int64_t start = training.value("step", 0);
   if (a.has("seed") && training.value("seed", 0ull) != seed)

@@ -58,3 +58,25 @@ add_test(NAME train_refiner.RefusesFewImagesPerBatch
                  --batch 8 --crops-per-image 4)
 set_tests_properties(train_refiner.RefusesFewImagesPerBatch PROPERTIES
                      PASS_REGULAR_EXPRESSION "leave 2 images per batch.*a batch of at least 32 or 1 crop per image")
+add_test(NAME train.InitRefusesAnotherWidth
+         COMMAND dpod train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/init_wide.dpod
+                 --preset small --width 8 --size 64x48 --batch 1 --steps 1 --init ${CMAKE_SOURCE_DIR}/assets/demo.dpod)
+set_tests_properties(train.InitRefusesAnotherWidth PROPERTIES
+                     PASS_REGULAR_EXPRESSION "--init: no layer of .*demo.dpod fits this network")
+# --init: a refiner's weights do not depend on the crop size (global pooling), so a refiner of another crop
+# starts from all of them; one of another width and head size shares none and is refused.
+set(TINY_REFINER --models ${CMAKE_SOURCE_DIR}/assets/objects --size 64x48 --width 4 --hidden 4 --batch 1 --steps 1
+                 --objects-per-image 1 --points 100)
+add_test(NAME train_refiner.InitSource
+         COMMAND dpod train-refiner ${TINY_REFINER} --crop 32 --out ${CMAKE_BINARY_DIR}/init_source_refiner.dpod)
+set_tests_properties(train_refiner.InitSource PROPERTIES FIXTURES_SETUP init_refiner)
+add_test(NAME train_refiner.InitAcrossCropSizes
+         COMMAND dpod train-refiner ${TINY_REFINER} --crop 48 --out ${CMAKE_BINARY_DIR}/init_crop48_refiner.dpod
+                 --init ${CMAKE_BINARY_DIR}/init_source_refiner.dpod)
+add_test(NAME train_refiner.InitRefusesAnotherNetwork
+         COMMAND dpod train-refiner ${TINY_REFINER} --crop 32 --width 8 --hidden 8
+                 --out ${CMAKE_BINARY_DIR}/init_wide_refiner.dpod --init ${CMAKE_BINARY_DIR}/init_source_refiner.dpod)
+set_tests_properties(train_refiner.InitAcrossCropSizes PROPERTIES FIXTURES_REQUIRED init_refiner
+                     PASS_REGULAR_EXPRESSION "initialised from .*init_source_refiner.dpod: 32 of 32 layers")
+set_tests_properties(train_refiner.InitRefusesAnotherNetwork PROPERTIES FIXTURES_REQUIRED init_refiner
+                     PASS_REGULAR_EXPRESSION "--init: no layer of .* fits this network")
