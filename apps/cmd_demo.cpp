@@ -153,8 +153,8 @@ int run_demo(const cli::Args& a) {
           std::snprintf(add, sizeof add, "%.1f", row.add);
           std::snprintf(errors, sizeof errors, "  %7.1f  %6.1f  %6.1f", row.rot_deg, row.xy_mm, row.z_mm);
         }
-        std::printf("%-5d  %-14s  %9s  %9.1f  %-7s  %5.2f%s\n", row.scene, row.name.c_str(), add, row.threshold,
-                    row.correct ? "yes" : "no", row.confidence, errors);
+        std::printf("%-5d  %-14s  %9s  %9.1f  %-7s  %5.2f%s\n", row.scene, row.name.c_str(), add,
+                    row.threshold, row.correct ? "yes" : "no", row.confidence, errors);
       }
       rows.push_back(row);
     }

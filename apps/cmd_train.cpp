@@ -177,7 +177,8 @@ int run_train(const cli::Args& a) {
     for (const auto& s : kChangeable) training[s.key] = changeable_value(a, s);
     if (a.has("init")) {  // fine-tuning: start from another detector's weights (e.g. one for other objects)
       const std::string from = a.str("init");
-      training["init"] = train_loop::init_from(model.network, render::load_detector_model(from).network, from);
+      training["init"] =
+          train_loop::init_from(model.network, render::load_detector_model(from).network, from);
     }
   }
   training["steps"] = steps;

@@ -28,27 +28,13 @@ std::vector<render::Mesh> load_meshes(const render::RefinerModel& m) {
 }
 
 int run_train_refiner(const cli::Args& a) {
-  a.allow_only({"models",
-                "out",
-                "steps",
-                "batch",
-                "seed",
-                "resume",
-                "rot-noise",
-                "trans-noise",
-                "crop",
-                "width",
-                "hidden",
-                "lr",
-                "size",
-                "backgrounds",
-                "objects-per-image",
-                "points",
-                "crop-scale",
-                "crops-per-image",
-                "distance",
-                "init",
-                "checkpoint-minutes",
+  a.allow_only({"models",    "out",         "steps",
+                "batch",     "seed",        "resume",
+                "rot-noise", "trans-noise", "crop",
+                "width",     "hidden",      "lr",
+                "size",      "backgrounds", "objects-per-image",
+                "points",    "crop-scale",  "crops-per-image",
+                "distance",  "init",        "checkpoint-minutes",
                 "device"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
@@ -114,8 +100,8 @@ int run_train_refiner(const cli::Args& a) {
     // Fine-tuning: the refiner's weights do not depend on the crop size (global pooling before the heads),
     // so --init can start, e.g., a --crop 96 refiner from a trained --crop 64 one.
     if (a.has("init"))
-      training["init"] = train_loop::init_from(model.network, render::load_refiner_model(a.str("init")).network,
-                                               a.str("init"));
+      training["init"] = train_loop::init_from(
+          model.network, render::load_refiner_model(a.str("init")).network, a.str("init"));
     training["seed"] = seed;
     training["lr"] = a.number("lr", 3e-4);
     training["step"] = 0;

@@ -62,7 +62,8 @@ inline nlohmann::json init_from(net::Description& dst, const net::Description& s
   if (int64_t(kept.size()) == with_weights)
     throw cli::UsageError("--init: no layer of " + from + " fits this network (another preset or --width?)");
   std::printf("initialised from %s: %lld of %lld layers (own weights: ", from.c_str(),
-              static_cast<long long>(with_weights - int64_t(kept.size())), static_cast<long long>(with_weights));
+              static_cast<long long>(with_weights - int64_t(kept.size())),
+              static_cast<long long>(with_weights));
   for (size_t i = 0; i < kept.size(); ++i) std::printf("%s%s", i ? ", " : "", kept[i].c_str());
   std::printf(")\n");
   return {{"model", from}, {"layers_copied", with_weights - int64_t(kept.size())}, {"kept", kept}};
