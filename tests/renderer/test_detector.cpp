@@ -38,6 +38,16 @@ cv::Mat to_bgr(const SynthBatch& b) {
   return m;
 }
 
+// The maps a perfect network would give for the first image of a batch (instance k + 1 is its k-th object).
+GtMaps gt_maps(Fixture& fx, const SynthBatch& b, int stride) {
+  std::vector<Object> objs;
+  for (size_t k = 0; k < b.info[0].instances.size(); ++k) {
+    const SynthInstance& si = b.info[0].instances[k];
+    objs.push_back({fx.synth[si.object].mesh, si.R, si.t, si.class_id, uint16_t(k + 1)});
+  }
+  return render_gt_maps(fx.renderer, b.camera, objs, stride);
+}
+
 void expect_well_formed(const DetectionResult& r, const Detector& det) {
   EXPECT_EQ(r.maps.cls.size(), cv::Size(det.input_width() / 2, det.input_height() / 2));
   EXPECT_EQ(r.maps.cls.type(), CV_32S);
@@ -89,12 +99,7 @@ TEST(Detector, PerfectMapsGiveCorrectPoses) {
   int checked = 0;
   for (int round = 0; round < 4; ++round) {
     const SynthBatch b = gen.next_batch(1);
-    std::vector<Object> objs;
-    for (size_t k = 0; k < b.info[0].instances.size(); ++k) {
-      const SynthInstance& si = b.info[0].instances[k];
-      objs.push_back({fx.synth[si.object].mesh, si.R, si.t, si.class_id, uint16_t(k + 1)});
-    }
-    const GtMaps gt = render_gt_maps(fx.renderer, b.camera, objs, det.stride());
+    const GtMaps gt = gt_maps(fx, b, det.stride());
     // Poses for the network-size image and for one twice as large (K scaled): the same poses.
     for (double scale : {1.0, 2.0}) {
       SCOPED_TRACE("round " + std::to_string(round) + ", scale " + std::to_string(scale));
@@ -156,12 +161,7 @@ TEST(Detector, ThresholdInHeadPixels) {
   int compared = 0;
   for (int round = 0; round < 3; ++round) {
     const SynthBatch b = gen.next_batch(1);
-    std::vector<Object> objs;
-    for (size_t k = 0; k < b.info[0].instances.size(); ++k) {
-      const SynthInstance& si = b.info[0].instances[k];
-      objs.push_back({fx.synth[si.object].mesh, si.R, si.t, si.class_id, uint16_t(k + 1)});
-    }
-    GtMaps gt = render_gt_maps(fx.renderer, b.camera, objs, plain.stride());
+    GtMaps gt = gt_maps(fx, b, plain.stride());
     cv::RNG rng(round + 1);
     for (cv::Mat* m : {&gt.u, &gt.v})
       for (int y = 0; y < m->rows; ++y)
