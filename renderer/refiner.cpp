@@ -267,11 +267,34 @@ std::vector<pose::RefineOutputs> Refiner::run(bool training, RefineTimes* times)
 
 void Refiner::refine(const vk::Tensor& image, std::vector<RefineItem>& items, int iterations,
                      RefineTimes* times) {
-  for (int it = 0; it < iterations && !items.empty(); ++it) {
-    const auto frames = prepare(image, items, times);
+  // The refiner crops around the projected centre of the object, so it needs that centre in front of the
+  // camera (a PnP pose from few or wrong correspondences may not have it); the network's z output is a
+  // depth ratio, so a refined pose keeps it there.
+  constexpr double kMinDepth = 1.0;  // mm
+  std::vector<size_t> active;
+  for (size_t i = 0; i < items.size(); ++i) {
+    RefineItem& it = items[i];
+    it.iterations_done = 0;
+    if (it.object < 0 || it.object >= static_cast<int>(objects_.size()))
+      throw std::runtime_error("refiner: object index " + std::to_string(it.object) + " out of range");
+    const Eigen::Vector3d X0 = it.R * objects_[static_cast<size_t>(it.object)].centre + it.t;
+    if (it.R.allFinite() && it.t.allFinite() && it.K.allFinite() && X0.z() > kMinDepth) active.push_back(i);
+  }
+  for (int round = 0; round < iterations && !active.empty(); ++round) {
+    std::vector<RefineItem> batch;
+    for (size_t i : active) batch.push_back(items[i]);
+    const auto frames = prepare(image, batch, times);
     const auto out = run(false, times);
-    for (size_t i = 0; i < items.size(); ++i)
-      pose::apply_refinement(frames[i], out[i], items[i].R, items[i].t);
+    std::vector<size_t> next;
+    for (size_t k = 0; k < batch.size(); ++k) {
+      pose::apply_refinement(frames[k], out[k], batch[k].R, batch[k].t);
+      if (!batch[k].R.allFinite() || !batch[k].t.allFinite()) continue;  // keeps the last pose
+      RefineItem& it = items[active[k]];
+      it.R = batch[k].R, it.t = batch[k].t;
+      ++it.iterations_done;
+      next.push_back(active[k]);
+    }
+    active = std::move(next);
   }
 }
 

@@ -59,6 +59,9 @@ struct RefineItem {
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
   Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
   Eigen::Vector3d t = Eigen::Vector3d::Zero();
+  // Set by refine(): the iterations applied. 0 when the estimate cannot be refined (not finite, or the
+  // object's centre not in front of the camera): such a pose is kept as it came.
+  int iterations_done = 0;
 };
 
 // Wall time (ms) of the parts of a refinement iteration.
@@ -83,6 +86,8 @@ class Refiner {
   std::vector<pose::RefineOutputs> run(bool training, RefineTimes* times = nullptr);
 
   // `iterations` rounds of prepare + run + apply on one image (BGR, any size); updates the items' poses.
+  // Estimates it cannot take are left as they are (RefineItem::iterations_done), never an exception: a
+  // detector's pose may be anything.
   void refine(const cv::Mat& bgr, std::vector<RefineItem>& items, int iterations,
               RefineTimes* times = nullptr);
   // The same for an image already on the device (1 x 3 x H x W).

@@ -136,11 +136,20 @@ TEST(Refiner, UntrainedReturnsItsInputPoses) {
     it.K = cam.K();
     pose::perturb_pose(obj.R, obj.t, model.objects[0].centre, 15, 0.1, rng, it.R, it.t);
   }
+  // Estimates the refiner cannot take are kept as they are, without an exception: the object behind the
+  // camera, its centre on the camera's plane, a pose that is not finite.
+  items.resize(6, items[0]);
+  items[3].t.z() = -700;
+  items[4].t.z() = -(items[4].R * model.objects[0].centre).z();
+  items[5].t.x() = std::nan("");
   const auto before = items;
-  refiner.refine(f.device->rgb, items, 2);
+  ASSERT_NO_THROW(refiner.refine(f.device->rgb, items, 2));
   for (size_t i = 0; i < items.size(); ++i) {
+    EXPECT_EQ(items[i].iterations_done, i < 3 ? 2 : 0) << i;
     EXPECT_LT((items[i].R - before[i].R).cwiseAbs().maxCoeff(), 1e-9);
-    EXPECT_LT((items[i].t - before[i].t).cwiseAbs().maxCoeff(), 1e-6);
+    if (i != 5) {
+      EXPECT_LT((items[i].t - before[i].t).cwiseAbs().maxCoeff(), 1e-6);
+    }
   }
 }
 
