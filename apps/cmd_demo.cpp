@@ -33,9 +33,10 @@ struct Row {
   bool correct = false;
 };
 
-// Iterations of the bundled refiner by default (dpod demo --scenes 20: 68.3% correct without, 75.0% after
-// one, 76.7% after two; over 100 scenes of seed 7000004: 61.0 / 64.0 / 64.7%).
-constexpr int kBundledRefineIterations = 2;
+// Iterations of the bundled refiner by default. dpod demo --scenes 20, 0 to 4 iterations: 68.3, 76.7,
+// 83.3, 86.7, 81.7% correct; 100 scenes of seed 7000004: 62.3, 67.0, 68.3, 71.0, 71.7%; of seed 7000005:
+// 64.7, 69.0, 74.0, 75.7, 73.7%.
+constexpr int kBundledRefineIterations = 3;
 
 int run_demo(const cli::Args& a) {
   a.allow_only({"scenes", "seed", "out", "model", "objects", "device", "ransac-iters", "threshold", "quiet",
@@ -64,7 +65,7 @@ int run_demo(const cli::Args& a) {
   opt.sparse_heads = a.str("oracle") != "mask";
   render::Detector det(dev, model, opt);
   // Render-and-compare refinement of every detection (--refine N [--refiner MODEL]). With the bundled model
-  // the bundled refiner (assets/demo-refiner.dpod) refines each detection twice by default (--refine 0
+  // the bundled refiner (assets/demo-refiner.dpod) refines each detection three times by default (--refine 0
   // turns it off; --oracle measures decoding and PnP alone, so it refines only when asked).
   std::string refiner_path = a.str("refiner");
   const bool bundled_refiner =
