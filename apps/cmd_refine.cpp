@@ -44,7 +44,7 @@ int run_refine(const cli::Args& a) {
   std::map<std::pair<int, int>, std::vector<size_t>> by_image;
   for (size_t i = 0; i < results.size(); ++i) by_image[{results[i].scene_id, results[i].im_id}].push_back(i);
   std::map<int, std::map<int, pose::SceneCamera>> cameras;
-  size_t refined = 0, skipped = 0;
+  size_t refined = 0, skipped = 0, unrefinable = 0, applied = 0;  // applied: pose-iterations run
   render::RefineTimes times;
   const auto t0 = std::chrono::steady_clock::now();
   size_t done = 0;
@@ -72,7 +72,9 @@ int run_refine(const cli::Args& a) {
       which.push_back(i);
     }
     if (!items.empty()) {
-      const cv::Mat bgr = cv::imread(image_path(dataset, scene, im), cv::IMREAD_COLOR);
+      const std::string path = image_path(dataset, scene, im);
+      const cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
+      if (bgr.empty()) throw std::runtime_error("cannot read image " + path + " (missing or not an image)");
       render::RefineTimes t;
       refiner.refine(bgr, items, iterations, &t);
       times.render += t.render, times.crop += t.crop, times.network += t.network;
@@ -80,6 +82,8 @@ int run_refine(const cli::Args& a) {
         pose::BopResult& r = results[which[k]];
         r.R = items[k].R;
         r.t = items[k].t;
+        applied += size_t(items[k].iterations_done);
+        if (items[k].iterations_done == 0) ++unrefinable;
         if (r.time_s >= 0) r.time_s += t.total() / 1000;  // BOP's time is per image: the same for all of them
       }
       for (size_t i : idx)
@@ -93,13 +97,17 @@ int run_refine(const cli::Args& a) {
   }
   std::fprintf(stderr, "\n");
   pose::write_bop_results(out, results);
+  const size_t per = std::max<size_t>(applied, 1);
   std::printf(
       "refined %zu poses (%d iteration%s; %zu of objects the refiner does not know left as they were) "
-      "in %zu images: render %.1f ms, crop %.1f ms, network %.1f ms per pose and iteration\nwrote %s\n",
-      refined, iterations, iterations > 1 ? "s" : "", skipped, by_image.size(),
-      times.render / std::max<size_t>(refined * iterations, 1),
-      times.crop / std::max<size_t>(refined * iterations, 1),
-      times.network / std::max<size_t>(refined * iterations, 1), out.c_str());
+      "in %zu images: render %.1f ms, crop %.1f ms, network %.1f ms per pose and iteration\n",
+      refined - unrefinable, iterations, iterations > 1 ? "s" : "", skipped, by_image.size(),
+      times.render / per, times.crop / per, times.network / per);
+  if (unrefinable)
+    std::printf(
+        "%zu poses left as they were: not finite, or the object's centre not in front of the camera\n",
+        unrefinable);
+  std::printf("wrote %s\n", out.c_str());
   return 0;
 }
 

@@ -80,3 +80,10 @@ set_tests_properties(train_refiner.InitAcrossCropSizes PROPERTIES FIXTURES_REQUI
                      PASS_REGULAR_EXPRESSION "initialised from .*init_source_refiner.dpod: 32 of 32 layers")
 set_tests_properties(train_refiner.InitRefusesAnotherNetwork PROPERTIES FIXTURES_REQUIRED init_refiner
                      PASS_REGULAR_EXPRESSION "--init: no layer of .* fits this network")
+# dpod refine end to end on a one-image BOP-layout dataset the script builds: rows kept, unknown objects
+# and poses behind the camera left as they were (and reported), missing or unreadable images named.
+add_test(NAME refine.CsvEndToEnd
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/refine_cli.sh $<TARGET_FILE:dpod>
+                 ${CMAKE_BINARY_DIR}/init_source_refiner.dpod ${CMAKE_SOURCE_DIR}/assets/objects
+                 ${CMAKE_BINARY_DIR}/refine_cli)
+set_tests_properties(refine.CsvEndToEnd PROPERTIES FIXTURES_REQUIRED init_refiner)
