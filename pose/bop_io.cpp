@@ -163,6 +163,12 @@ std::map<int, SceneCamera> read_scene_camera(const std::string& path) {
 
 CameraInfo read_camera(const std::string& path) {
   const json j = load(path);
+  const char* keys[] = {"fx", "fy", "cx", "cy", "width", "height"};
+  for (const char* k : keys)
+    if (!j.is_object() || !j.contains(k) || !j.at(k).is_number())
+      throw std::runtime_error(path +
+                               ": not a BOP camera.json (it needs the numbers fx, fy, cx, cy, width and " +
+                               "height; \"" + k + "\" is missing or not a number)");
   return in_entry(path, "camera", [&] {
     CameraInfo c;
     c.K << j.at("fx").get<double>(), 0, j.at("cx").get<double>(), 0, j.at("fy").get<double>(),
@@ -170,6 +176,8 @@ CameraInfo read_camera(const std::string& path) {
     c.width = j.at("width").get<int>();
     c.height = j.at("height").get<int>();
     c.depth_scale = j.value("depth_scale", 1.0);
+    if (!(c.K(0, 0) > 0) || !(c.K(1, 1) > 0) || c.width <= 0 || c.height <= 0)
+      throw std::runtime_error("fx, fy, width and height must be positive");
     return c;
   });
 }

@@ -119,6 +119,44 @@ TEST(BopJson, ModelsInfoSymmetriesAndSceneFiles) {
   fs::remove_all(d);
 }
 
+// --camera takes BOP's camera.json; anything else (e.g. a scene_camera.json entry) is named as such.
+TEST(BopJson, CameraFileIsCheckedAndNamesWhatIsMissing) {
+  const fs::path d = scratch_dir();
+  write_file(d / "camera.json", R"({"cx": 325.3, "cy": 242.0, "depth_scale": 0.1, "fx": 572.4, "fy": 573.6,
+    "height": 480, "width": 640})");
+  const CameraInfo c = read_camera((d / "camera.json").string());
+  EXPECT_EQ(c.K(0, 0), 572.4);
+  EXPECT_EQ(c.K(1, 1), 573.6);
+  EXPECT_EQ(c.K(0, 2), 325.3);
+  EXPECT_EQ(c.K(1, 2), 242.0);
+  EXPECT_EQ(c.K(0, 1), 0.0);
+  EXPECT_EQ(c.K(2, 2), 1.0);
+  EXPECT_EQ(c.width, 640);
+  EXPECT_EQ(c.height, 480);
+  EXPECT_EQ(c.depth_scale, 0.1);
+
+  auto message = [&](const std::string& name, const std::string& text) {
+    write_file(d / name, text);
+    try {
+      read_camera((d / name).string());
+    } catch (const std::runtime_error& e) {
+      return std::string(e.what());
+    }
+    return std::string("(no exception)");
+  };
+  const std::string cam_k = message("scene_camera.json", R"({"cam_K": [572, 0, 325, 0, 573, 242, 0, 0, 1]})");
+  EXPECT_NE(cam_k.find("scene_camera.json: not a BOP camera.json"), std::string::npos) << cam_k;
+  EXPECT_NE(cam_k.find("\"fx\" is missing"), std::string::npos) << cam_k;
+  const std::string text = message("text_fy.json", R"({"fx": 1, "fy": "2", "cx": 0, "cy": 0, "width": 4,
+    "height": 4})");
+  EXPECT_NE(text.find("\"fy\" is missing or not a number"), std::string::npos) << text;
+  const std::string neg = message("negative.json", R"({"fx": -1, "fy": 2, "cx": 0, "cy": 0, "width": 4,
+    "height": 4})");
+  EXPECT_NE(neg.find("must be positive"), std::string::npos) << neg;
+  EXPECT_NE(message("list.json", "[1, 2]").find("not a BOP camera.json"), std::string::npos);
+  fs::remove_all(d);
+}
+
 TEST(BopLmo, ReadsTheSharedDataset) {
   const fs::path lmo = lmo_dir();
   if (lmo.empty()) GTEST_SKIP() << "DPOD_SHARED unset or without datasets/lmo: no LM-O files to read";
