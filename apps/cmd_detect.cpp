@@ -153,13 +153,27 @@ int run_detect(const cli::Args& a) {
   nlohmann::json out = {{"model", model_path}, {"camera", camera_path}, {"images", nlohmann::json::array()}};
   render::StageTimes sum;
   size_t detections = 0;
+  // In a folder, an image that cannot be read or has another size than the camera's is skipped with a
+  // message (and listed in the JSON) so that one bad file does not lose the rest; the exit status is then 1.
+  // A single --image FILE fails at once.
+  nlohmann::json skipped = nlohmann::json::array();
+  size_t processed = 0;
   for (const fs::path& path : images) {
-    const cv::Mat bgr = read_bgr(path);
-    if (bgr.cols != camera.width || bgr.rows != camera.height)
-      throw std::runtime_error(path.string() + " is " + std::to_string(bgr.cols) + "x" +
-                               std::to_string(bgr.rows) + " but " + camera_path + " describes " +
-                               std::to_string(camera.width) + "x" + std::to_string(camera.height) +
-                               " images");
+    cv::Mat bgr;
+    try {
+      bgr = read_bgr(path);
+      if (bgr.cols != camera.width || bgr.rows != camera.height)
+        throw std::runtime_error(path.string() + " is " + std::to_string(bgr.cols) + "x" +
+                                 std::to_string(bgr.rows) + " but " + camera_path + " describes " +
+                                 std::to_string(camera.width) + "x" + std::to_string(camera.height) +
+                                 " images");
+    } catch (const std::runtime_error& e) {
+      if (images.size() == 1) throw;
+      std::fprintf(stderr, "dpod detect: skipped: %s\n", e.what());
+      skipped.push_back({{"image", path.string()}, {"error", e.what()}});
+      continue;
+    }
+    ++processed;
     render::DetectionResult r = det.detect(bgr, camera.K);
     double refine_ms = 0;
     if (refiner) {
@@ -210,21 +224,26 @@ int run_detect(const cli::Args& a) {
       if (!cv::imwrite(file.string(), vis)) throw std::runtime_error("cannot write " + file.string());
     }
   }
-  const double n = double(images.size());
+  const double n = double(std::max<size_t>(processed, 1));
   std::printf(
       "%zu images, %zu detections; mean per image: upload %.1f ms, network %.1f ms, decode %.1f ms, "
       "PnP %.1f ms, total %.1f ms\n",
-      images.size(), detections, sum.upload / n, sum.network / n, sum.decode / n, sum.pnp / n,
-      sum.total() / n);
-  if (!out_dir.empty()) std::printf("wrote %zu overlays to %s\n", images.size(), out_dir.c_str());
+      processed, detections, sum.upload / n, sum.network / n, sum.decode / n, sum.pnp / n, sum.total() / n);
+  if (!out_dir.empty()) std::printf("wrote %zu overlays to %s\n", processed, out_dir.c_str());
   if (!json_path.empty()) {
     out["mean_times_ms"] = {{"upload", sum.upload / n},
                             {"network", sum.network / n},
                             {"decode", sum.decode / n},
                             {"pnp", sum.pnp / n}};
+    out["skipped"] = skipped;
     std::ofstream f(json_path);
     if (!(f << out.dump(2) << "\n") || !f.flush()) throw std::runtime_error("cannot write " + json_path);
     std::printf("wrote %s\n", json_path.c_str());
+  }
+  if (!skipped.empty()) {
+    std::fprintf(stderr, "dpod detect: %zu of %zu images skipped (listed above)\n", skipped.size(),
+                 images.size());
+    return 1;
   }
   return 0;
 }

@@ -87,3 +87,9 @@ add_test(NAME refine.CsvEndToEnd
                  ${CMAKE_BINARY_DIR}/init_source_refiner.dpod ${CMAKE_SOURCE_DIR}/assets/objects
                  ${CMAKE_BINARY_DIR}/refine_cli)
 set_tests_properties(refine.CsvEndToEnd PROPERTIES FIXTURES_REQUIRED init_refiner)
+# dpod detect end to end with the bundled model on a folder of synthetic images: JSON, overlays, a corrupt
+# image skipped (exit status 1) while the others are done, wrong sizes named, --refine.
+add_test(NAME detect.FolderEndToEnd
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/detect_cli.sh $<TARGET_FILE:dpod> ${CMAKE_SOURCE_DIR}/assets/demo.dpod
+                 ${CMAKE_SOURCE_DIR}/assets/demo-refiner.dpod ${CMAKE_SOURCE_DIR}/assets/objects
+                 ${CMAKE_BINARY_DIR}/detect_cli)
