@@ -80,7 +80,9 @@ RefinerModel refiner_model_from(net::Description d, const std::string& what) {
 RefinerModel load_refiner_model(const std::string& path) {
   if (!fs::exists(path)) throw std::runtime_error("refiner model not found: " + path);
   if (!fs::is_regular_file(path)) throw std::runtime_error(path + ": not a regular file");
-  return refiner_model_from(net::load(path), path);
+  RefinerModel m = refiner_model_from(net::load(path), path);
+  m.file = path;
+  return m;
 }
 
 void save_refiner_model(const RefinerModel& m, const std::string& path) {
@@ -113,6 +115,21 @@ std::vector<RefinerObject> refiner_objects(const std::string& models, std::vecto
   return out;
 }
 
+namespace {
+
+// A CAD model's recorded path: as it is, else (when relative) from the model file's folder or its parent.
+std::string find_source(const std::string& source, const std::string& model_file) {
+  if (source.empty()) return {};
+  if (fs::exists(source)) return source;
+  if (fs::path(source).is_absolute() || model_file.empty()) return {};
+  const fs::path dir = fs::absolute(model_file).parent_path();
+  for (const fs::path& base : {dir, dir.parent_path()})
+    if (fs::exists(base / source)) return (base / source).string();
+  return {};
+}
+
+}  // namespace
+
 std::vector<Mesh> load_refiner_meshes(const RefinerModel& m, const std::string& models,
                                       const std::string& dataset) {
   std::map<int, std::string> paths;
@@ -126,16 +143,17 @@ std::vector<Mesh> load_refiner_meshes(const RefinerModel& m, const std::string& 
       if (it == paths.end())
         throw std::runtime_error(models + ": no model for object " + std::to_string(o.obj_id));
       path = it->second;
-    } else if (fs::exists(o.source)) {
-      path = o.source;
+    } else if (const std::string found = find_source(o.source, m.file); !found.empty()) {
+      path = found;
     } else if (!dataset.empty()) {
       char name[32];
       std::snprintf(name, sizeof name, "obj_%06d.ply", o.obj_id);
       path = (fs::path(dataset) / "models" / name).string();
     }
     if (path.empty() || !fs::exists(path))
-      throw std::runtime_error("refiner object " + std::to_string(o.obj_id) + ": CAD model " + o.source +
-                               " not found (pass --models)");
+      throw std::runtime_error(
+          "refiner object " + std::to_string(o.obj_id) + ": CAD model " + o.source + " not found" +
+          (m.file.empty() ? std::string() : " (nor beside " + m.file + ")") + ": pass --models DIR");
     out.push_back(load_model(path));
   }
   return out;

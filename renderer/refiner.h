@@ -32,6 +32,7 @@ struct RefinerModel {
   net::Description network;
   std::vector<RefinerObject> objects;
   double crop_scale = 1.5;  // crop side / projected diameter
+  std::string file;         // where load_refiner_model read it ("" when made in memory): finds the meshes
   net::RefinerNetConfig config() const;
   const RefinerObject* by_obj_id(int obj_id) const;
   int index_of(int obj_id) const;  // -1 when absent
@@ -47,7 +48,10 @@ void save_refiner_model(const RefinerModel& m, const std::string& path);
 std::vector<RefinerObject> refiner_objects(const std::string& models, std::vector<Mesh>* meshes = nullptr);
 
 // The meshes of a model's objects, in its order: from `models` (a folder or files as --models; matched by
-// obj_id) when given, else each object's source file, else DATASET/models/obj_ID.ply when `dataset` is given.
+// obj_id) when given, else each object's source file (a relative path as recorded at training: from the
+// working directory, else from the model file's folder or the folder above it, so that a model in the
+// repository's assets/ finds assets/objects/ from anywhere), else DATASET/models/obj_ID.ply when `dataset`
+// is given.
 std::vector<Mesh> load_refiner_meshes(const RefinerModel& m, const std::string& models = "",
                                       const std::string& dataset = "");
 

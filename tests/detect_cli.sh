@@ -4,7 +4,7 @@
 #   - a corrupt image in the folder is skipped with a message, listed under "skipped", and the exit status
 #     is 1 (the others are still done);
 #   - a single corrupt --image FILE, or an image of another size than the camera's, fails naming the file;
-#   - --refine runs the refiner on the detections.
+#   - --refine runs the refiner on the detections, finding its CAD models beside the refiner file.
 # Usage: detect_cli.sh DPOD MODEL REFINER OBJECTS_DIR WORK_DIR
 set -euo pipefail
 dpod=$1 model=$2 refiner=$3 objects=$4 work=$5
@@ -44,8 +44,20 @@ if msg=$("$dpod" detect --model "$model" --image "$work/images/000000.png" --cam
 then fail "an image of another size than the camera's was accepted"; fi
 grep -q "000000.png is 160x128 but .*camera2.json describes 320x256 images" <<< "$msg" || fail "size: $msg"
 
-out=$("$dpod" detect --model "$model" --image "$work/images/000000.png" --camera "$work/camera.json" \
-      --refine 1 --refiner "$refiner" --models "$objects")
+# --refine with the CAD models found from the refiner's recorded paths (relative to the repository root,
+# found beside the model file from this other working directory), then a copy of the refiner elsewhere,
+# whose models are not found: named, with the way out.
+out=$(cd "$work" && "$dpod" detect --model "$model" --image "$work/images/000000.png" \
+      --camera "$work/camera.json" --refine 1 --refiner "$refiner")
 echo "$out"
 grep -q "refine (1 it.)" <<< "$out" || fail "--refine did not run"
+mkdir -p "$work/elsewhere" && cp "$refiner" "$work/elsewhere/refiner.dpod"
+if msg=$(cd "$work" && "$dpod" detect --model "$model" --image "$work/images/000000.png" \
+         --camera "$work/camera.json" --refine 1 --refiner "$work/elsewhere/refiner.dpod" 2>&1)
+then fail "a refiner without its CAD models was accepted"; fi
+grep -q "CAD model .* not found (nor beside .*elsewhere/refiner.dpod): pass --models DIR" <<< "$msg" ||
+  fail "missing CAD models: $msg"
+out=$(cd "$work" && "$dpod" detect --model "$model" --image "$work/images/000000.png" \
+      --camera "$work/camera.json" --refine 1 --refiner "$work/elsewhere/refiner.dpod" --models "$objects")
+grep -q "refine (1 it.)" <<< "$out" || fail "--refine with --models did not run"
 echo "PASS"
