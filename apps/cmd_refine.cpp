@@ -74,7 +74,7 @@ int run_refine(const cli::Args& a) {
     if (!items.empty()) {
       const std::string path = image_path(dataset, scene, im);
       const cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
-      if (bgr.empty()) throw std::runtime_error("cannot read image " + path + " (missing or not an image)");
+      if (bgr.empty()) throw std::runtime_error("cannot read image " + path + " (corrupt or not an image)");
       render::RefineTimes t;
       refiner.refine(bgr, items, iterations, &t);
       times.render += t.render, times.crop += t.crop, times.network += t.network;
