@@ -87,7 +87,7 @@ int run_bench(const cli::Args& a) {
     const render::DetectionResult rd = dense.detect(scene.bgr, scene.K);
     size_t refined = 0;
     const double refine_ms =
-        refiner ? demo::refine_detections(*refiner, *refiner_model, scene.bgr, scene.K, r, 1, &refined) : 0;
+        refiner ? render::refine_detections(*refiner, *refiner_model, scene.bgr, scene.K, r, 1, &refined) : 0;
     if (s == 0) continue;  // pipelines and caches warm up
     if (refined) refine_per_object.add(refine_ms / double(refined));
     network_dense.add(rd.times.network);

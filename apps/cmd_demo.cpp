@@ -129,7 +129,7 @@ int run_demo(const cli::Args& a) {
       r = det.detect_from_maps(std::move(maps), K, bgr.size());
       r.times.upload = net_times.upload, r.times.network = net_times.network;
     }
-    if (refiner) refine_ms += demo::refine_detections(*refiner, *refiner_model, bgr, K, r, refine);
+    if (refiner) refine_ms += render::refine_detections(*refiner, *refiner_model, bgr, K, r, refine);
     sum.upload += r.times.upload, sum.network += r.times.network, sum.decode += r.times.decode;
     sum.pnp += r.times.pnp;
     std::vector<pose::GtPose> gts;

@@ -176,19 +176,7 @@ int run_detect(const cli::Args& a) {
     ++processed;
     render::DetectionResult r = det.detect(bgr, camera.K);
     double refine_ms = 0;
-    if (refiner) {
-      std::vector<render::RefineItem> items;
-      std::vector<render::DetectedInstance*> which;
-      for (auto& d : r.instances)
-        if (const int o = refiner_model->index_of(d.pose.obj_id); o >= 0) {
-          items.push_back({o, 0, camera.K, d.pose.R, d.pose.t});
-          which.push_back(&d);
-        }
-      render::RefineTimes rt;
-      refiner->refine(bgr, items, refine, &rt);
-      for (size_t k = 0; k < items.size(); ++k) which[k]->pose.R = items[k].R, which[k]->pose.t = items[k].t;
-      refine_ms = rt.total();
-    }
+    if (refiner) refine_ms = render::refine_detections(*refiner, *refiner_model, bgr, camera.K, r, refine);
     const auto& t = r.times;
     sum.upload += t.upload, sum.network += t.network, sum.decode += t.decode, sum.pnp += t.pnp;
     detections += r.instances.size();

@@ -107,23 +107,4 @@ class SceneSource {
   std::unique_ptr<render::SyntheticGenerator> gen_;
 };
 
-// Refines, in place, every detection of `r` whose object the refiner knows (`iterations` render-and-compare
-// steps on `bgr`); returns the refinement's wall time in ms and adds the refined count to *count.
-inline double refine_detections(render::Refiner& refiner, const render::RefinerModel& model,
-                                const cv::Mat& bgr, const Eigen::Matrix3d& K, render::DetectionResult& r,
-                                int iterations, size_t* count = nullptr) {
-  std::vector<render::RefineItem> items;
-  std::vector<render::DetectedInstance*> which;
-  for (auto& d : r.instances)
-    if (const int o = model.index_of(d.pose.obj_id); o >= 0) {
-      items.push_back({o, 0, K, d.pose.R, d.pose.t});
-      which.push_back(&d);
-    }
-  render::RefineTimes rt;
-  refiner.refine(bgr, items, iterations, &rt);
-  for (size_t k = 0; k < items.size(); ++k) which[k]->pose.R = items[k].R, which[k]->pose.t = items[k].t;
-  if (count) *count += items.size();
-  return rt.total();
-}
-
 }  // namespace dpod::demo

@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include "pose/bop_io.h"
+#include "renderer/detector.h"
 #include "renderer/detector_model.h"
 #include "runtime/ops/op_common.h"
 
@@ -322,6 +323,22 @@ void Refiner::refine(const cv::Mat& bgr, std::vector<RefineItem>& items, int ite
   upload_bgr(bgr, *image_);
   for (auto& it : items) it.image = 0;
   refine(*image_, items, iterations, times);
+}
+
+double refine_detections(Refiner& refiner, const RefinerModel& model, const cv::Mat& bgr,
+                         const Eigen::Matrix3d& K, DetectionResult& r, int iterations, size_t* count) {
+  std::vector<RefineItem> items;
+  std::vector<DetectedInstance*> which;
+  for (auto& d : r.instances)
+    if (const int o = model.index_of(d.pose.obj_id); o >= 0) {
+      items.push_back({o, 0, K, d.pose.R, d.pose.t});
+      which.push_back(&d);
+    }
+  RefineTimes rt;
+  refiner.refine(bgr, items, iterations, &rt);
+  for (size_t k = 0; k < items.size(); ++k) which[k]->pose.R = items[k].R, which[k]->pose.t = items[k].t;
+  if (count) *count += items.size();
+  return rt.total();
 }
 
 }  // namespace dpod::render

@@ -125,4 +125,12 @@ void record_crops(vk::Sequence& seq, const vk::Tensor& images, const vk::Tensor&
 // BGR CV_8UC3 -> 1 x 3 x H x W RGB in [0, 1] on the device.
 void upload_bgr(const cv::Mat& bgr, vk::Tensor& out);
 
+// Refines, in place, every detection of `r` whose object the refiner knows (`iterations` render-and-compare
+// steps on `bgr`, whose intrinsics are K): what dpod detect, demo and bench do after detection. Returns the
+// refinement's wall time in ms and adds the number of detections given to the refiner to *count.
+struct DetectionResult;
+double refine_detections(Refiner& refiner, const RefinerModel& model, const cv::Mat& bgr,
+                         const Eigen::Matrix3d& K, DetectionResult& r, int iterations,
+                         size_t* count = nullptr);
+
 }  // namespace dpod::render
