@@ -43,6 +43,13 @@ inline std::pair<double, double> parse_distance_range(const std::string& s) {
   return {lo, hi};
 }
 
+// --probe on|off: the refiner's bias probe (renderer/bias_probe.h), on by default.
+inline bool refiner_probe(const Args& a) {
+  const std::string v = a.str("probe", "on");
+  if (v != "on" && v != "off") throw UsageError("--probe expects on or off, got '" + v + "'");
+  return v == "on";
+}
+
 using CommandFn = std::function<int(const Args&)>;
 struct Command {
   std::string name;     // "demo", "bench ops"

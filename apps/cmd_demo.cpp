@@ -33,14 +33,15 @@ struct Row {
   bool correct = false;
 };
 
-// Iterations of the bundled refiner by default. dpod demo --scenes 20, 0 to 4 iterations: 68.3, 76.7,
-// 83.3, 86.7, 81.7% correct; 100 scenes of seed 7000004: 62.3, 67.0, 68.3, 71.0, 71.7%; of seed 7000005:
-// 64.7, 69.0, 74.0, 75.7, 73.7%.
-constexpr int kBundledRefineIterations = 3;
+// Iterations of the bundled refiner by default, with the bias probe (% correct over --scenes 20 / 100 scenes
+// of seed 7000004 / of seed 7000005): 3: 85.0 / 73.0 / 76.7; 6: 88.3 / 77.3 / 80.0; 8: 86.7 / 79.7 / 80.0;
+// 10: 85.0 / 79.7 / 80.7. Without the probe the refiner walks away from the truth after 3 or 4 (3: 86.7 /
+// 71.0 / 75.7; 8: 66.7 / 69.0 / 66.7).
+constexpr int kBundledRefineIterations = 8;
 
 int run_demo(const cli::Args& a) {
   a.allow_only({"scenes", "seed", "out", "model", "objects", "device", "ransac-iters", "threshold", "quiet",
-                "min-correct", "refine", "refiner", "oracle"});
+                "min-correct", "refine", "refiner", "oracle", "probe"});
   const long scenes = a.integer("scenes", 5);
   if (scenes < 1 || scenes > 10000) throw cli::UsageError("--scenes expects 1..10000");
   const fs::path assets = a.has("model") ? fs::path() : demo::find_assets();
@@ -65,7 +66,7 @@ int run_demo(const cli::Args& a) {
   opt.sparse_heads = a.str("oracle") != "mask";
   render::Detector det(dev, model, opt);
   // Render-and-compare refinement of every detection (--refine N [--refiner MODEL]). With the bundled model
-  // the bundled refiner (assets/demo-refiner.dpod) refines each detection three times by default (--refine 0
+  // the bundled refiner (assets/demo-refiner.dpod) refines each detection eight times by default (--refine 0
   // turns it off; --oracle measures decoding and PnP alone, so it refines only when asked).
   std::string refiner_path = a.str("refiner");
   const bool bundled_refiner =
@@ -81,11 +82,14 @@ int run_demo(const cli::Args& a) {
     refiner_model = std::make_unique<render::RefinerModel>(render::load_refiner_model(refiner_path));
     refiner = std::make_unique<render::Refiner>(dev, source.renderer(), *refiner_model,
                                                 render::load_refiner_meshes(*refiner_model, objects_dir));
+    refiner->set_bias_probe(cli::refiner_probe(a));
   }
   std::printf("dpod demo: model %s (%zu objects, input %dx%d), %ld scenes, seed %llu, device %s\n",
               model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(), scenes,
               static_cast<unsigned long long>(seed), dev.info().name.c_str());
-  if (refiner) std::printf("refiner %s, %d iteration(s) per detection\n", refiner_path.c_str(), refine);
+  if (refiner)
+    std::printf("refiner %s, %d iteration(s) per detection, bias probe %s\n", refiner_path.c_str(), refine,
+                refiner->uses_bias_probe() ? "on" : "off");
 
   // --oracle [all|mask|uv]: ground truth for all three maps (the ceiling), or for the ID mask only / the (u,
   // v) maps only with the network's other maps, which tells which of the network's outputs limits the poses.
@@ -204,6 +208,6 @@ int run_demo(const cli::Args& a) {
 
 DPOD_COMMAND("demo",
              "[--scenes N] [--seed S] [--out demo.png] [--model MODEL --objects DIR] [--min-correct PCT] "
-             "[--refine N [--refiner MODEL]] [--oracle [all|mask|uv]] [--device D]",
+             "[--refine N [--refiner MODEL] [--probe on|off]] [--oracle [all|mask|uv]] [--device D]",
              "Detect the bundled objects in rendered scenes with the bundled model; table of ADD and timings",
              run_demo);

@@ -31,7 +31,7 @@ std::string image_path(const std::string& dataset, int scene, int im) {
 }
 
 int run_refine(const cli::Args& a) {
-  a.allow_only({"refiner", "dataset", "in", "out", "iterations", "models", "device"});
+  a.allow_only({"refiner", "dataset", "in", "out", "iterations", "models", "device", "probe"});
   const std::string dataset = a.required("dataset"), in = a.required("in"), out = a.required("out");
   const int iterations = static_cast<int>(a.integer("iterations", 1));
   if (iterations < 1 || iterations > 10) throw cli::UsageError("--iterations in 1..10");
@@ -41,6 +41,7 @@ int run_refine(const cli::Args& a) {
   vk::Device dev(a.str("device"));
   render::Renderer renderer(dev);
   render::Refiner refiner(dev, renderer, model, meshes);
+  refiner.set_bias_probe(cli::refiner_probe(a));
   std::map<std::pair<int, int>, std::vector<size_t>> by_image;
   for (size_t i = 0; i < results.size(); ++i) by_image[{results[i].scene_id, results[i].im_id}].push_back(i);
   std::map<int, std::map<int, pose::SceneCamera>> cameras;
@@ -113,7 +114,7 @@ int run_refine(const cli::Args& a) {
 
 int run_eval_refiner(const cli::Args& a) {
   a.allow_only({"refiner", "synthetic", "seed", "iterations", "rot-noise", "trans-noise", "models", "batch",
-                "device"});
+                "device", "probe"});
   const std::string path = a.required("refiner");
   const render::RefinerModel model = render::load_refiner_model(path);
   const nlohmann::json training = model.network.metadata.value("training", nlohmann::json::object());
@@ -132,6 +133,7 @@ int run_eval_refiner(const cli::Args& a) {
   vk::Device dev(a.str("device"));
   render::Renderer renderer(dev);
   render::Refiner refiner(dev, renderer, model, meshes);
+  refiner.set_bias_probe(cli::refiner_probe(a));
   const auto r = render::evaluate_refiner(refiner, meshes, model, tc, count, seed, iterations);
   std::printf(
       "refiner %s (step %lld), %d held-out synthetic crops (seed %llu, %dx%d), initial poses: up to %.1f deg "
@@ -178,7 +180,9 @@ int run_bench_refine(const cli::Args& a) {
   std::printf("refiner: crop %d, width %d, %zu parameters, %zu objects; device %s; median of %d\n", nc.crop,
               nc.width_base, refiner.graph().parameter_count(), meshes.size(), dev.info().name.c_str(),
               repeats);
-  bench::Table t{{"objects", "with render ms/obj", "without render ms/obj", "render", "crop", "network"}, {}};
+  bench::Table t{{"objects", "with render ms/obj", "without render ms/obj", "render", "crop", "network",
+                  "iteration with probe ms/obj"},
+                 {}};
   for (int n : {1, 4, 16}) {
     std::vector<render::RefineItem> items;
     for (int i = 0; i < n; ++i) {
@@ -203,9 +207,18 @@ int run_bench_refine(const cli::Args& a) {
           refiner.run(false);
         },
         repeats);
+    // A whole refine() iteration with the bias probe (the default): the probes' renders and compositing on
+    // the host, then the network on twice the crops.
+    refiner.set_bias_probe(true);
+    const double probed = bench::median_ms(
+        [&] {
+          auto copy = items;
+          refiner.refine(image, copy, 1);
+        },
+        repeats);
     t.rows.push_back({std::to_string(n), bench::fmt(with / n), bench::fmt(without / n),
-                      bench::fmt(parts.render / n), bench::fmt(parts.crop / n),
-                      bench::fmt(parts.network / n)});
+                      bench::fmt(parts.render / n), bench::fmt(parts.crop / n), bench::fmt(parts.network / n),
+                      bench::fmt(probed / n)});
   }
   t.print();
   std::printf(
@@ -215,21 +228,21 @@ int run_bench_refine(const cli::Args& a) {
 
 }  // namespace
 
-DPOD_COMMAND(
-    "refine",
-    "--refiner MODEL --dataset DIR --in results.csv --out refined.csv [--iterations N] [--models DIR] "
-    "[--device D]",
-    "Refine the poses of a BOP results CSV with a trained refiner (images and cameras from the "
-    "dataset's test/ folder); poses of objects the refiner does not know pass unchanged",
-    run_refine);
-DPOD_COMMAND(
-    "eval-refiner",
-    "--refiner MODEL [--synthetic N] [--seed S] [--iterations N] [--rot-noise DEG] [--trans-noise FRAC] "
-    "[--models DIR] [--batch B] [--device D]",
-    "ADD(-S)-0.1d before refinement and after each iteration, per object and mean, on held-out "
-    "synthetic crops (default seed: training seed + 1000003; the training seed is refused) with "
-    "initial poses from the training prior",
-    run_eval_refiner);
+DPOD_COMMAND("refine",
+             "--refiner MODEL --dataset DIR --in results.csv --out refined.csv [--iterations N] [--probe "
+             "on|off] [--models DIR] "
+             "[--device D]",
+             "Refine the poses of a BOP results CSV with a trained refiner (images and cameras from the "
+             "dataset's test/ folder); poses of objects the refiner does not know pass unchanged",
+             run_refine);
+DPOD_COMMAND("eval-refiner",
+             "--refiner MODEL [--synthetic N] [--seed S] [--iterations N] [--probe on|off] [--rot-noise DEG] "
+             "[--trans-noise FRAC] "
+             "[--models DIR] [--batch B] [--device D]",
+             "ADD(-S)-0.1d before refinement and after each iteration, per object and mean, on held-out "
+             "synthetic crops (default seed: training seed + 1000003; the training seed is refused) with "
+             "initial poses from the training prior",
+             run_eval_refiner);
 DPOD_COMMAND("bench refine", "--refiner MODEL | --models DIR|FILES [--repeats N] [--device D]",
              "Refiner speed: ms per object per iteration for 1, 4 and 16 objects, with and without the "
              "rendering at the estimate",

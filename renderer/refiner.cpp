@@ -299,14 +299,30 @@ void Refiner::refine(const vk::Tensor& image, std::vector<RefineItem>& items, in
     const Eigen::Vector3d X0 = it.R * objects_[static_cast<size_t>(it.object)].centre + it.t;
     if (it.R.allFinite() && it.t.allFinite() && it.K.allFinite() && X0.z() > kMinDepth) active.push_back(i);
   }
+  std::vector<float> host;  // the images, for the probes
+  if (probe_ && !active.empty()) host = image.download();
   for (int round = 0; round < iterations && !active.empty(); ++round) {
     std::vector<RefineItem> batch;
     for (size_t i : active) batch.push_back(items[i]);
-    const auto frames = prepare(image, batch, times);
+    const size_t N = batch.size();
+    if (probe_) batch.resize(2 * N);  // batch[N + k]: item k at the same pose in its probe image
+    const auto frames = prepare(probe_ ? probe_images(image, host, batch, times) : image, batch, times);
     const auto out = run(false, times);
     std::vector<size_t> next;
-    for (size_t k = 0; k < batch.size(); ++k) {
+    for (size_t k = 0; k < N; ++k) {
+      const Eigen::Matrix3d R0 = batch[k].R;
+      const Eigen::Vector3d t0 = batch[k].t;
       pose::apply_refinement(frames[k], out[k], batch[k].R, batch[k].t);
+      if (probe_) {
+        // The probe's correction D (probe pose = D * estimate) comes off the real one: pose = D^-1 * refined.
+        Eigen::Matrix3d Rp = R0;
+        Eigen::Vector3d tp = t0;
+        pose::apply_refinement(frames[N + k], out[N + k], Rp, tp);
+        const Eigen::Matrix3d Dt = (Rp * R0.transpose()).transpose();
+        const Eigen::Vector3d dt = tp - Rp * R0.transpose() * t0;
+        batch[k].R = Dt * batch[k].R;
+        batch[k].t = Dt * (batch[k].t - dt);
+      }
       if (!batch[k].R.allFinite() || !batch[k].t.allFinite()) continue;  // keeps the last pose
       RefineItem& it = items[active[k]];
       it.R = batch[k].R, it.t = batch[k].t;
@@ -315,6 +331,40 @@ void Refiner::refine(const vk::Tensor& image, std::vector<RefineItem>& items, in
     }
     active = std::move(next);
   }
+}
+
+const vk::Tensor& Refiner::probe_images(const vk::Tensor& images, const std::vector<float>& host,
+                                        std::vector<RefineItem>& batch, RefineTimes* times) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const vk::Shape& is = images.shape();
+  const int B = static_cast<int>(is.n()), H = static_cast<int>(is.h()), W = static_cast<int>(is.w());
+  const size_t N = batch.size() / 2, image_size = static_cast<size_t>(3) * H * W;
+  std::vector<float> all(host);
+  all.reserve(host.size() + N * image_size);
+  RenderOptions opt;
+  opt.depth = opt.uv = false;
+  for (size_t k = 0; k < N; ++k) {
+    const RefineItem& it = batch[k];
+    if (it.image < 0 || it.image >= B) throw std::runtime_error("refiner: image index out of range");
+    Object obj;
+    obj.mesh = meshes_[static_cast<size_t>(it.object)];
+    obj.R = it.R;
+    obj.t = it.t;
+    const Frame f = renderer_.render(Camera::from_K(it.K, W, H), {obj}, opt);
+    const RefinerObject& o = objects_[static_cast<size_t>(it.object)];
+    const double z = (it.R * o.centre + it.t).z();
+    const double pd = 0.5 * (it.K(0, 0) + it.K(1, 1)) * o.diameter / z;
+    const auto probe = bias_probe(host.data() + static_cast<size_t>(it.image) * image_size, W, H, f.rgb,
+                                  f.object_id, it.seen, pd);
+    all.insert(all.end(), probe.begin(), probe.end());
+    batch[N + k] = it;
+    batch[N + k].image = B + static_cast<int>(k);
+  }
+  const vk::Shape shape{B + static_cast<int>(N), 3, H, W};
+  if (!probes_ || probes_->shape() != shape) probes_ = std::make_unique<vk::Tensor>(device_, shape);
+  probes_->upload(all);
+  if (times) times->probe += ms_since(t0);
+  return *probes_;
 }
 
 void Refiner::refine(const cv::Mat& bgr, std::vector<RefineItem>& items, int iterations, RefineTimes* times) {
@@ -329,9 +379,16 @@ double refine_detections(Refiner& refiner, const RefinerModel& model, const cv::
                          const Eigen::Matrix3d& K, DetectionResult& r, int iterations, size_t* count) {
   std::vector<RefineItem> items;
   std::vector<DetectedInstance*> which;
+  // Original pixels per head pixel.
+  const double head_stride =
+      r.maps.cls.empty() || r.scale_x <= 0 ? 1.0 : double(r.input_width) / r.maps.cls.cols / r.scale_x;
   for (auto& d : r.instances)
     if (const int o = model.index_of(d.pose.obj_id); o >= 0) {
       items.push_back({o, 0, K, d.pose.R, d.pose.t});
+      // The detector's pixels, each the centre of a head pixel: discs of a head pixel's side, which close
+      // the gaps between them.
+      items.back().seen.pixels = d.correspondences.pixels;
+      items.back().seen.pixel_radius = static_cast<float>(head_stride);
       which.push_back(&d);
     }
   RefineTimes rt;

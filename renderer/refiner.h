@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "pose/refine_pose.h"
+#include "renderer/bias_probe.h"
 #include "renderer/renderer.h"
 #include "runtime/refiner_net.h"
 
@@ -63,6 +64,7 @@ struct RefineItem {
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
   Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
   Eigen::Vector3d t = Eigen::Vector3d::Zero();
+  ProbeRegion seen;  // where the object was seen, if known: erased in the bias probe (renderer/bias_probe.h)
   // Set by refine(): the iterations applied. 0 when the estimate cannot be refined (not finite, or the
   // object's centre not in front of the camera): such a pose is kept as it came.
   int iterations_done = 0;
@@ -71,7 +73,8 @@ struct RefineItem {
 // Wall time (ms) of the parts of a refinement iteration.
 struct RefineTimes {
   double render = 0, crop = 0, network = 0;
-  double total() const { return render + crop + network; }
+  double probe = 0;  // the bias probes: rendering at the image's size, compositing, upload
+  double total() const { return render + crop + network + probe; }
 };
 
 class Refiner {
@@ -91,12 +94,17 @@ class Refiner {
 
   // `iterations` rounds of prepare + run + apply on one image (BGR, any size); updates the items' poses.
   // Estimates it cannot take are left as they are (RefineItem::iterations_done), never an exception: a
-  // detector's pose may be anything.
+  // detector's pose may be anything. With the bias probe (the default) each round also runs the network on
+  // each item's probe and removes the probe's correction (renderer/bias_probe.h): twice the network's work.
   void refine(const cv::Mat& bgr, std::vector<RefineItem>& items, int iterations,
               RefineTimes* times = nullptr);
   // The same for an image already on the device (1 x 3 x H x W).
   void refine(const vk::Tensor& image, std::vector<RefineItem>& items, int iterations,
               RefineTimes* times = nullptr);
+
+  // Whether refine() uses the bias probe (true by default; training does not use refine()).
+  void set_bias_probe(bool on) { probe_ = on; }
+  bool uses_bias_probe() const { return probe_; }
 
   train::PoseGraph& graph() { return *graph_; }
   vk::Device& device() const { return device_; }
@@ -112,9 +120,14 @@ class Refiner {
   std::vector<RefinerObject> objects_;
   std::vector<std::shared_ptr<GpuMesh>> meshes_;
   std::unique_ptr<train::PoseGraph> graph_;
+  // The images followed by the probes of batch[0, N) (batch[N + k] becomes item k in its probe).
+  const vk::Tensor& probe_images(const vk::Tensor& images, const std::vector<float>& host,
+                                 std::vector<RefineItem>& batch, RefineTimes* times);
   double crop_scale_;
   int crop_;
+  bool probe_ = true;
   std::unique_ptr<vk::Tensor> crops_;
+  std::unique_ptr<vk::Tensor> probes_;  // the images followed by one probe per item (refine with the probe)
   std::unique_ptr<vk::Tensor> image_;  // the last uploaded image (refine(bgr))
 };
 

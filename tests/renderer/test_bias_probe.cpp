@@ -1,0 +1,137 @@
+// The refiner's bias probe: what bias_probe paints, erases and keeps, on hand-made images; and that the
+// refiner with the probe leaves a pose alone when the image is exactly its own rendering there, while the
+// same (trained, so not exact) network without the probe moves it.
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "renderer/bias_probe.h"
+#include "renderer/refiner.h"
+#include "renderer/refiner_train.h"
+#include "test_meshes.h"
+
+using namespace dpod;
+using namespace dpod::render;
+
+namespace {
+
+constexpr int W = 41, H = 29;  // odd sizes
+
+float at(const std::vector<float>& img, int c, int x, int y) {
+  return img[(size_t(c) * H + y) * W + x];
+}
+
+// A grey image (0.2, 0.3, 0.4) with a white square [5, 12) x [6, 13): the object as it was seen.
+std::vector<float> seen_image() {
+  std::vector<float> img(size_t(3) * W * H);
+  for (int c = 0; c < 3; ++c)
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x)
+        img[(size_t(c) * H + y) * W + x] = (x >= 5 && x < 12 && y >= 6 && y < 13) ? 1.0f : 0.2f + 0.1f * c;
+  return img;
+}
+
+// The rendering at the estimate: a red 6 x 5 rectangle at [20, 26) x [10, 15).
+void rendering(cv::Mat& rgb, cv::Mat& ids) {
+  rgb = cv::Mat(H, W, CV_8UC3, cv::Scalar(0, 0, 0));
+  ids = cv::Mat::zeros(H, W, CV_16U);
+  cv::rectangle(rgb, cv::Rect(20, 10, 6, 5), cv::Scalar(200, 10, 30), -1);
+  cv::rectangle(ids, cv::Rect(20, 10, 6, 5), cv::Scalar(1), -1);
+}
+
+}  // namespace
+
+TEST(BiasProbe, PaintsTheRenderingAndFillsWhatItErases) {
+  const auto img = seen_image();
+  cv::Mat rgb, ids;
+  rendering(rgb, ids);
+  ProbeRegion seen;
+  for (int y = 6; y < 13; y += 2)  // every other pixel, as a detector's head pixels: the discs close the gaps
+    for (int x = 5; x < 12; x += 2) seen.pixels.emplace_back(float(x), float(y));
+  seen.pixel_radius = 2;
+  const auto probe = bias_probe(img.data(), W, H, rgb, ids, seen, 30);
+  for (int c = 0; c < 3; ++c) {
+    const float grey = 0.2f + 0.1f * c;
+    const float red[3] = {200 / 255.f, 10 / 255.f, 30 / 255.f};
+    EXPECT_FLOAT_EQ(at(probe, c, 22, 12), red[c]);       // the rendering
+    EXPECT_NEAR(at(probe, c, 8, 9), grey, 1e-4) << c;    // the seen object, filled from its surroundings
+    EXPECT_NEAR(at(probe, c, 11, 12), grey, 1e-4) << c;  // ... up to its edge
+    EXPECT_NEAR(at(probe, c, 19, 12), grey, 1e-4) << c;  // the margin around the rendering (1 px)
+    EXPECT_EQ(at(probe, c, 2, 2), at(img, c, 2, 2));     // the rest is the image
+    EXPECT_EQ(at(probe, c, 35, 20), at(img, c, 35, 20));
+    EXPECT_EQ(at(probe, c, 17, 12), at(img, c, 17, 12));
+  }
+  // Without pixels nothing is known of the object but the estimate: the seen square stays, and the margin
+  // around the rendering is 10% of the projected diameter (here 4 px).
+  const auto blind = bias_probe(img.data(), W, H, rgb, ids, {}, 40);
+  EXPECT_EQ(at(blind, 0, 8, 9), 1.0f);
+  EXPECT_NEAR(at(blind, 0, 29, 12), 0.2f, 1e-4);  // 4 px right of the rendering: erased
+  EXPECT_EQ(at(blind, 0, 30, 12), at(img, 0, 30, 12));
+  // A rendering of another size is refused.
+  EXPECT_THROW(bias_probe(img.data(), W + 1, H, rgb, ids, seen, 30), std::invalid_argument);
+}
+
+TEST(BiasProbe, EverythingErasedFallsBackToTheKeptMean) {
+  // An object as large as the image: the pixels far from any kept one take the kept pixels' mean.
+  auto img = seen_image();
+  cv::Mat rgb(H, W, CV_8UC3, cv::Scalar(0, 0, 0)), ids = cv::Mat::zeros(H, W, CV_16U);
+  ProbeRegion seen;
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W - 1; ++x) seen.pixels.emplace_back(float(x), float(y));  // all but the last column
+  seen.pixel_radius = 0.4f;  // rounds to 1: the discs reach into the last column as well
+  const auto probe = bias_probe(img.data(), W, H, rgb, ids, seen, 10);
+  for (float v : probe) EXPECT_TRUE(std::isfinite(v));
+  EXPECT_NEAR(at(probe, 1, 20, 14), 0.5f, 1e-6);  // nothing kept at all: mid-grey
+}
+
+TEST(Refiner, BiasProbeCancelsTheNetworksOwnCorrection) {
+  auto& dev = test::device();
+  Renderer renderer(dev);
+  const Mesh mesh = test::plane(80.f, 6);
+  net::RefinerNetConfig c;
+  c.crop = 32, c.width_base = 4, c.hidden = 8;
+  RefinerModel model;
+  model.network = net::refiner_network(c, 9);
+  RefinerObject o;
+  o.obj_id = 1, o.name = mesh.name, o.diameter = mesh.diameter, o.centre = mesh.centre.cast<double>();
+  model.objects = {o};
+  // A few training steps: the untrained network returns its input exactly, a trained one does not.
+  RefinerTrainConfig cfg;
+  cfg.batch = 4, cfg.points = 300;
+  cfg.synth.width = 160, cfg.synth.height = 120, cfg.synth.max_objects = 1;
+  vk::ops::AdamParams adam;
+  adam.lr = 3e-3f;
+  RefinerTrainer trainer(dev, renderer, model, {mesh}, cfg, 7, adam);
+  for (int i = 0; i < 6; ++i) trainer.step(i);
+  Refiner& refiner = trainer.refiner();
+
+  // The image is the refiner's own rendering of the object at the estimate (its shading, black around).
+  Camera cam = Camera::from_K(Camera{}.K(), 161, 121);
+  cam.fx = cam.fy = 150, cam.cx = 80.5, cam.cy = 60.5;
+  Object obj;
+  obj.mesh = refiner.mesh(0);
+  obj.R = Eigen::AngleAxisd(0.5, Eigen::Vector3d(1, 0.3, 0).normalized()).toRotationMatrix();
+  obj.t = Eigen::Vector3d(15, -8, 600);
+  RenderOptions opt;
+  opt.depth = opt.uv = false;
+  const Frame f = renderer.render(cam, {obj}, opt);
+  cv::Mat bgr;
+  cv::cvtColor(f.rgb, bgr, cv::COLOR_RGB2BGR);
+
+  auto moved = [&](bool probe) {
+    refiner.set_bias_probe(probe);
+    std::vector<RefineItem> items{{0, 0, cam.K(), obj.R, obj.t}};
+    refiner.refine(bgr, items, 1);
+    EXPECT_EQ(items[0].iterations_done, 1);
+    return std::make_pair(Eigen::AngleAxisd(items[0].R * obj.R.transpose()).angle() * 180 / M_PI,
+                          (items[0].t - obj.t).norm());
+  };
+  const auto [rot_off, t_off] = moved(false);
+  const auto [rot_on, t_on] = moved(true);
+  EXPECT_TRUE(rot_off > 1e-3 || t_off > 1e-2)
+      << "the trained network returned its input: " << rot_off << " deg, " << t_off << " mm";
+  EXPECT_LT(rot_on, 1e-5) << "without the probe: " << rot_off << " deg";
+  EXPECT_LT(t_on, 1e-4) << "without the probe: " << t_off << " mm";
+}
