@@ -78,7 +78,7 @@ int run_refine(const cli::Args& a) {
       if (bgr.empty()) throw std::runtime_error("cannot read image " + path + " (corrupt or not an image)");
       render::RefineTimes t;
       refiner.refine(bgr, items, iterations, &t);
-      times.render += t.render, times.crop += t.crop, times.network += t.network;
+      times.render += t.render, times.crop += t.crop, times.network += t.network, times.probe += t.probe;
       for (size_t k = 0; k < items.size(); ++k) {
         pose::BopResult& r = results[which[k]];
         r.R = items[k].R;
@@ -101,9 +101,10 @@ int run_refine(const cli::Args& a) {
   const size_t per = std::max<size_t>(applied, 1);
   std::printf(
       "refined %zu poses (%d iteration%s; %zu of objects the refiner does not know left as they were) "
-      "in %zu images: render %.1f ms, crop %.1f ms, network %.1f ms per pose and iteration\n",
+      "in %zu images: render %.1f ms, crop %.1f ms, network %.1f ms, bias probe %.1f ms per pose and "
+      "iteration\n",
       refined - unrefinable, iterations, iterations > 1 ? "s" : "", skipped, by_image.size(),
-      times.render / per, times.crop / per, times.network / per);
+      times.render / per, times.crop / per, times.network / per, times.probe / per);
   if (unrefinable)
     std::printf(
         "%zu poses left as they were: not finite, or the object's centre not in front of the camera\n",
@@ -150,10 +151,10 @@ int run_eval_refiner(const cli::Args& a) {
   const double n = static_cast<double>(std::max<size_t>(r.objects.size(), 1));
   std::printf(
       "mean over objects: %.1f%% initial -> %.1f%% after %d iteration%s; %.1f ms per crop and iteration "
-      "(render %.1f, crop %.1f, network %.1f)\n",
+      "(render %.1f, crop %.1f, network %.1f, bias probe %.1f)\n",
       mean0 / n, meanN / n, iterations, iterations > 1 ? "s" : "", r.times.total() / (count * iterations),
       r.times.render / (count * iterations), r.times.crop / (count * iterations),
-      r.times.network / (count * iterations));
+      r.times.network / (count * iterations), r.times.probe / (count * iterations));
   return 0;
 }
 

@@ -13,7 +13,11 @@ std::vector<float> bias_probe(const float* image, int width, int height, const c
   if (rgb.type() != CV_8UC3 || object_id.type() != CV_16U || rgb.size() != size || object_id.size() != size)
     throw std::invalid_argument(
         "bias_probe: the rendering must be RGB CV_8UC3 and CV_16U ids of the image's size");
-  const double pd = std::isfinite(projected_diameter) ? std::max(projected_diameter, 0.0) : 0.0;
+  // An estimate right in front of the camera projects larger than the image: the margin and the blur stop
+  // at the image's size.
+  const double pd = std::isfinite(projected_diameter)
+                        ? std::clamp(projected_diameter, 0.0, 2.0 * std::max(width, height))
+                        : 0.0;
   const cv::Mat silhouette = object_id > 0;
   // What to erase: the rendered silhouette, with a margin for where the object may really be when nothing
   // says where it was seen (10% of its projected diameter), and the seen pixels' discs.

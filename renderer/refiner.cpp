@@ -306,7 +306,8 @@ void Refiner::refine(const vk::Tensor& image, std::vector<RefineItem>& items, in
     for (size_t i : active) batch.push_back(items[i]);
     const size_t N = batch.size();
     if (probe_) batch.resize(2 * N);  // batch[N + k]: item k at the same pose in its probe image
-    const auto frames = prepare(probe_ ? probe_images(image, host, batch, times) : image, batch, times);
+    const vk::Tensor& input = probe_ ? probe_images(image, host, batch, times) : image;  // fills batch[N, 2N)
+    const auto frames = prepare(input, batch, times);
     const auto out = run(false, times);
     std::vector<size_t> next;
     for (size_t k = 0; k < N; ++k) {

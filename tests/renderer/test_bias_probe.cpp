@@ -69,6 +69,10 @@ TEST(BiasProbe, PaintsTheRenderingAndFillsWhatItErases) {
   EXPECT_EQ(at(blind, 0, 8, 9), 1.0f);
   EXPECT_NEAR(at(blind, 0, 29, 12), 0.2f, 1e-4);  // 4 px right of the rendering: erased
   EXPECT_EQ(at(blind, 0, 30, 12), at(img, 0, 30, 12));
+  // An estimate at the camera projects huge: the margin stops at the image (and does not take forever).
+  const auto close = bias_probe(img.data(), W, H, rgb, ids, {}, 1e9);
+  for (float v : close) EXPECT_TRUE(std::isfinite(v));
+  EXPECT_EQ(at(close, 0, 22, 12), 200 / 255.f);
   // A rendering of another size is refused.
   EXPECT_THROW(bias_probe(img.data(), W + 1, H, rgb, ids, seen, 30), std::invalid_argument);
 }
