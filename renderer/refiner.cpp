@@ -251,7 +251,18 @@ std::vector<pose::RefineFrame> Refiner::prepare(const vk::Tensor& images,
   opt.rgb = opt.depth = opt.ids = opt.uv = false;
   opt.tensors = true;
   std::vector<DeviceFrame> rendered;
+  // slot[i]: the rendering of item i. The bias probe repeats each item (same object, pose and intrinsics,
+  // so the same rendering): it is drawn once.
+  std::vector<size_t> slot(items.size());
   for (size_t i = 0; i < items.size(); ++i) {
+    slot[i] = rendered.size();
+    for (size_t j = 0; j < i; ++j)
+      if (items[j].object == items[i].object && items[j].R == items[i].R && items[j].t == items[i].t &&
+          items[j].K == items[i].K) {
+        slot[i] = slot[j];
+        break;
+      }
+    if (slot[i] != rendered.size()) continue;
     Object obj;
     obj.mesh = meshes_[static_cast<size_t>(items[i].object)];
     obj.R = items[i].R;
@@ -261,8 +272,8 @@ std::vector<pose::RefineFrame> Refiner::prepare(const vk::Tensor& images,
   }
   vk::Sequence copy(device_);
   const uint64_t bytes = static_cast<uint64_t>(3) * S * S * 4;
-  for (size_t i = 0; i < rendered.size(); ++i)
-    copy.copy(rendered[i].rgb.buffer(), graph_->input("render").buffer(), bytes, 0, i * bytes);
+  for (size_t i = 0; i < items.size(); ++i)
+    copy.copy(rendered[slot[i]].rgb.buffer(), graph_->input("render").buffer(), bytes, 0, i * bytes);
   copy.submit();
   if (times) times->render += ms_since(t0);
   return frames;
@@ -336,32 +347,74 @@ void Refiner::refine(const vk::Tensor& image, std::vector<RefineItem>& items, in
 
 const vk::Tensor& Refiner::probe_images(const vk::Tensor& images, const std::vector<float>& host,
                                         std::vector<RefineItem>& batch, RefineTimes* times) {
+  // The network only sees each item's crop, so each item gets the part of its image under the crop (with
+  // the sampling footprint) and its probe of that part, side by side in a small tensor, and intrinsics
+  // shifted to match: the real crops are the same as from the whole image, and the probes cost a render and
+  // a composite of that part only.
   const auto t0 = std::chrono::steady_clock::now();
   const vk::Shape& is = images.shape();
   const int B = static_cast<int>(is.n()), H = static_cast<int>(is.h()), W = static_cast<int>(is.w());
-  const size_t N = batch.size() / 2, image_size = static_cast<size_t>(3) * H * W;
-  std::vector<float> all(host);
-  all.reserve(host.size() + N * image_size);
-  RenderOptions opt;
-  opt.depth = opt.uv = false;
+  const size_t N = batch.size() / 2, plane = static_cast<size_t>(H) * W;
+  std::vector<cv::Rect> rois(N);
+  int Wm = 1, Hm = 1;
   for (size_t k = 0; k < N; ++k) {
     const RefineItem& it = batch[k];
     if (it.image < 0 || it.image >= B) throw std::runtime_error("refiner: image index out of range");
-    Object obj;
-    obj.mesh = meshes_[static_cast<size_t>(it.object)];
-    obj.R = it.R;
-    obj.t = it.t;
-    const Frame f = renderer_.render(Camera::from_K(it.K, W, H), {obj}, opt);
     const RefinerObject& o = objects_[static_cast<size_t>(it.object)];
-    const double z = (it.R * o.centre + it.t).z();
-    const double pd = 0.5 * (it.K(0, 0) + it.K(1, 1)) * o.diameter / z;
-    const auto probe = bias_probe(host.data() + static_cast<size_t>(it.image) * image_size, W, H, f.rgb,
-                                  f.object_id, it.seen, pd);
-    all.insert(all.end(), probe.begin(), probe.end());
-    batch[N + k] = it;
-    batch[N + k].image = B + static_cast<int>(k);
+    const pose::RefineFrame f =
+        pose::refine_frame(it.R, it.t, o.centre, o.diameter, it.K, crop_scale_, crop_);
+    const double pad = f.step + 2, x = f.c0.x() - 0.5 * f.side - pad, y = f.c0.y() - 0.5 * f.side - pad;
+    const double side = f.side + 2 * pad + 1;
+    // Clamped first in doubles: an estimate's crop may lie anywhere; one off the image is empty (and reads
+    // zeros, as from the whole image).
+    const double x0 = std::clamp(std::floor(x), 0.0, double(W)),
+                 y0 = std::clamp(std::floor(y), 0.0, double(H));
+    const double x1 = std::clamp(std::ceil(x + side), 0.0, double(W)),
+                 y1 = std::clamp(std::ceil(y + side), 0.0, double(H));
+    rois[k] = cv::Rect(int(x0), int(y0), int(x1 - x0), int(y1 - y0));
+    Wm = std::max(Wm, rois[k].width), Hm = std::max(Hm, rois[k].height);
   }
-  const vk::Shape shape{B + static_cast<int>(N), 3, H, W};
+  const size_t part = static_cast<size_t>(3) * Hm * Wm;
+  std::vector<float> all(2 * N * part, 0.0f);
+  RenderOptions opt;
+  opt.depth = opt.uv = false;
+  for (size_t k = 0; k < N; ++k) {
+    RefineItem& it = batch[k];
+    const cv::Rect& r = rois[k];
+    std::vector<float> real(static_cast<size_t>(3) * r.area());
+    const float* src = host.data() + static_cast<size_t>(it.image) * 3 * plane;
+    for (int c = 0; c < 3; ++c)
+      for (int y = 0; y < r.height; ++y)
+        std::copy_n(src + c * plane + static_cast<size_t>(r.y + y) * W + r.x, r.width,
+                    real.data() + (static_cast<size_t>(c) * r.height + y) * r.width);
+    std::vector<float> probe = real;
+    if (!r.empty()) {
+      Object obj;
+      obj.mesh = meshes_[static_cast<size_t>(it.object)];
+      obj.R = it.R;
+      obj.t = it.t;
+      const Frame f =
+          renderer_.render(Camera::from_K(it.K, W, H).crop(r.x, r.y, r.width, r.height), {obj}, opt);
+      const RefinerObject& o = objects_[static_cast<size_t>(it.object)];
+      const double pd = 0.5 * (it.K(0, 0) + it.K(1, 1)) * o.diameter / (it.R * o.centre + it.t).z();
+      ProbeRegion seen = it.seen;
+      for (auto& p : seen.pixels) p -= Eigen::Vector2f(float(r.x), float(r.y));
+      probe = bias_probe(real.data(), r.width, r.height, f.rgb, f.object_id, seen, pd);
+    }
+    for (int n = 0; n < 2; ++n) {
+      const std::vector<float>& from = n == 0 ? real : probe;
+      float* to = all.data() + (2 * k + static_cast<size_t>(n)) * part;
+      for (int c = 0; c < 3; ++c)
+        for (int y = 0; y < r.height; ++y)
+          std::copy_n(from.data() + (static_cast<size_t>(c) * r.height + y) * r.width, r.width,
+                      to + (static_cast<size_t>(c) * Hm + y) * Wm);
+    }
+    it.K(0, 2) -= r.x * it.K(2, 2), it.K(1, 2) -= r.y * it.K(2, 2);  // pixel x - r.x, y - r.y
+    it.image = static_cast<int>(2 * k);
+    batch[N + k] = it;
+    batch[N + k].image = static_cast<int>(2 * k + 1);
+  }
+  const vk::Shape shape{static_cast<int>(2 * N), 3, Hm, Wm};
   if (!probes_ || probes_->shape() != shape) probes_ = std::make_unique<vk::Tensor>(device_, shape);
   probes_->upload(all);
   if (times) times->probe += ms_since(t0);

@@ -120,14 +120,15 @@ class Refiner {
   std::vector<RefinerObject> objects_;
   std::vector<std::shared_ptr<GpuMesh>> meshes_;
   std::unique_ptr<train::PoseGraph> graph_;
-  // The images followed by the probes of batch[0, N) (batch[N + k] becomes item k in its probe).
+  // For batch[0, N): the parts of their images under their crops and the probes of those parts, as one
+  // tensor; batch[k] is moved to its part (image and intrinsics) and batch[N + k] becomes it in the probe.
   const vk::Tensor& probe_images(const vk::Tensor& images, const std::vector<float>& host,
                                  std::vector<RefineItem>& batch, RefineTimes* times);
   double crop_scale_;
   int crop_;
   bool probe_ = true;
   std::unique_ptr<vk::Tensor> crops_;
-  std::unique_ptr<vk::Tensor> probes_;  // the images followed by one probe per item (refine with the probe)
+  std::unique_ptr<vk::Tensor> probes_;  // per item, the part of its image under the crop and its probe
   std::unique_ptr<vk::Tensor> image_;  // the last uploaded image (refine(bgr))
 };
 
