@@ -73,7 +73,7 @@ struct RefineItem {
 // Wall time (ms) of the parts of a refinement iteration.
 struct RefineTimes {
   double render = 0, crop = 0, network = 0;
-  double probe = 0;  // the bias probes: rendering at the image's size, compositing, upload
+  double probe = 0;  // the bias probes: rendering and compositing the crops' parts of the image, upload
   double total() const { return render + crop + network + probe; }
 };
 

@@ -138,4 +138,37 @@ TEST(Refiner, BiasProbeCancelsTheNetworksOwnCorrection) {
       << "the trained network returned its input: " << rot_off << " deg, " << t_off << " mm";
   EXPECT_LT(rot_on, 1e-5) << "without the probe: " << rot_off << " deg";
   EXPECT_LT(t_on, 1e-4) << "without the probe: " << t_off << " mm";
+
+  // An estimate off the truth: refine() with the probe (each item's part of the image, intrinsics shifted)
+  // must give what the definition gives from whole images: the network without the probe on the image and
+  // on the whole-image probe, the probe's correction D taken off the real one.
+  const Eigen::Matrix3d R0 = Eigen::AngleAxisd(0.08, Eigen::Vector3d(0, 1, 0)).toRotationMatrix() * obj.R;
+  const Eigen::Vector3d t0 = obj.t + Eigen::Vector3d(6, -4, 25);
+  Object est = obj;
+  est.R = R0, est.t = t0;
+  const Frame fe = renderer.render(cam, {est}, opt);
+  const double pd = 0.5 * (cam.fx + cam.fy) * o.diameter / (R0 * o.centre + t0).z();
+  std::vector<float> both(size_t(3) * cam.width * cam.height);
+  for (int c = 0; c < 3; ++c)
+    for (int y = 0; y < cam.height; ++y)
+      for (int x = 0; x < cam.width; ++x)
+        both[(size_t(c) * cam.height + y) * cam.width + x] = f.rgb.at<cv::Vec3b>(y, x)[c] / 255.0f;
+  const auto probe = bias_probe(both.data(), cam.width, cam.height, fe.rgb, fe.object_id, {}, pd);
+  both.insert(both.end(), probe.begin(), probe.end());
+  vk::Tensor images(dev, vk::Shape{2, 3, cam.height, cam.width});
+  images.upload(both);
+  refiner.set_bias_probe(false);
+  std::vector<RefineItem> plain{{0, 0, cam.K(), R0, t0}, {0, 1, cam.K(), R0, t0}};
+  refiner.refine(images, plain, 1);
+  const Eigen::Matrix3d Dr = plain[1].R * R0.transpose();
+  const Eigen::Vector3d Dt = plain[1].t - Dr * t0;
+  const Eigen::Matrix3d R_want = Dr.transpose() * plain[0].R;
+  const Eigen::Vector3d t_want = Dr.transpose() * (plain[0].t - Dt);
+  refiner.set_bias_probe(true);
+  std::vector<RefineItem> probed{{0, 0, cam.K(), R0, t0}};
+  refiner.refine(bgr, probed, 1);
+  EXPECT_GT((plain[0].t - t0).norm(), 1e-2);  // the network does move this estimate
+  EXPECT_LT((probed[0].R - R_want).cwiseAbs().maxCoeff(), 1e-5);
+  EXPECT_LT((probed[0].t - t_want).norm(), 1e-3)
+      << "plain " << (plain[0].t - t0).transpose() << ", probed " << (probed[0].t - t0).transpose();
 }
