@@ -29,7 +29,8 @@ std::vector<float> bias_probe(const float* image, int width, int height, const c
   auto grown = [&](const cv::Rect& r, int by) {
     return cv::Rect(r.x - by, r.y - by, r.width + 2 * by, r.height + 2 * by) & full;
   };
-  cv::Rect region = grown(cv::boundingRect(silhouette), margin);
+  const cv::Rect drawn = cv::boundingRect(silhouette);  // empty when the object is off the image
+  cv::Rect region = drawn.empty() ? cv::Rect() : grown(drawn, margin);
   for (const auto& p : seen.pixels)
     if (p.allFinite() && std::abs(p.x()) < 1e6f && std::abs(p.y()) < 1e6f)
       region |= grown(cv::Rect(int(std::lround(p.x())), int(std::lround(p.y())), 1, 1), radius);
