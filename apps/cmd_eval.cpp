@@ -262,6 +262,7 @@ DPOD_COMMAND(
       const int refine = int(a.integer("refine", 0));
       if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
       if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
+      const bool probe = cli::refiner_probe(a);  // a bad value fails now, not after the evaluation
       const std::string dataset = a.required("dataset");
       pose::OracleOptions options = eval_options(a);
       render::EvalSelection sel;
@@ -346,7 +347,7 @@ DPOD_COMMAND(
         const auto meshes = render::load_refiner_meshes(rm, "", dataset);
         render::Renderer renderer(dev);
         render::Refiner refiner(dev, renderer, rm, meshes);
-        refiner.set_bias_probe(cli::refiner_probe(a));
+        refiner.set_bias_probe(probe);
         render::RefineTimes rt;
         refined = render::refine_eval_poses(refiner, rm, images, instance_image, instances, report, eval_models,
                                             refine, &rt);
