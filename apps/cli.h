@@ -43,11 +43,20 @@ inline std::pair<double, double> parse_distance_range(const std::string& s) {
   return {lo, hi};
 }
 
-// --probe on|off: the refiner's bias probe (renderer/bias_probe.h), on by default.
-inline bool refiner_probe(const Args& a) {
-  const std::string v = a.str("probe", "on");
-  if (v != "on" && v != "off") throw UsageError("--probe expects on or off, got '" + v + "'");
+// --NAME on|off, on by default.
+inline bool on_off(const Args& a, const std::string& name) {
+  const std::string v = a.str(name, "on");
+  if (v != "on" && v != "off") throw UsageError("--" + name + " expects on or off, got '" + v + "'");
   return v == "on";
+}
+// --probe on|off: the refiner's bias probe (renderer/bias_probe.h).
+inline bool refiner_probe(const Args& a) {
+  return on_off(a, "probe");
+}
+// --rot-refit on|off: the rotation re-fit to the detector's correspondences after each refiner iteration
+// (pose/rotation_refit.h).
+inline bool rotation_refit(const Args& a) {
+  return on_off(a, "rot-refit");
 }
 
 using CommandFn = std::function<int(const Args&)>;

@@ -41,7 +41,7 @@ constexpr int kBundledRefineIterations = 8;
 
 int run_demo(const cli::Args& a) {
   a.allow_only({"scenes", "seed", "out", "model", "objects", "device", "ransac-iters", "threshold", "quiet",
-                "min-correct", "refine", "refiner", "oracle", "probe"});
+                "min-correct", "refine", "refiner", "oracle", "probe", "rot-refit"});
   const long scenes = a.integer("scenes", 5);
   if (scenes < 1 || scenes > 10000) throw cli::UsageError("--scenes expects 1..10000");
   const fs::path assets = a.has("model") ? fs::path() : demo::find_assets();
@@ -83,13 +83,15 @@ int run_demo(const cli::Args& a) {
     refiner = std::make_unique<render::Refiner>(dev, source.renderer(), *refiner_model,
                                                 render::load_refiner_meshes(*refiner_model, objects_dir));
     refiner->set_bias_probe(cli::refiner_probe(a));
+    refiner->set_rotation_refit(cli::rotation_refit(a));
   }
   std::printf("dpod demo: model %s (%zu objects, input %dx%d), %ld scenes, seed %llu, device %s\n",
               model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(), scenes,
               static_cast<unsigned long long>(seed), dev.info().name.c_str());
   if (refiner)
-    std::printf("refiner %s, %d iteration(s) per detection, bias probe %s\n", refiner_path.c_str(), refine,
-                refiner->uses_bias_probe() ? "on" : "off");
+    std::printf("refiner %s, %d iteration(s) per detection, bias probe %s, rotation re-fit %s\n",
+                refiner_path.c_str(), refine, refiner->uses_bias_probe() ? "on" : "off",
+                refiner->uses_rotation_refit() ? "on" : "off");
 
   // --oracle [all|mask|uv]: ground truth for all three maps (the ceiling), or for the ID mask only / the (u,
   // v) maps only with the network's other maps, which tells which of the network's outputs limits the poses.
@@ -208,6 +210,7 @@ int run_demo(const cli::Args& a) {
 
 DPOD_COMMAND("demo",
              "[--scenes N] [--seed S] [--out demo.png] [--model MODEL --objects DIR] [--min-correct PCT] "
-             "[--refine N [--refiner MODEL] [--probe on|off]] [--oracle [all|mask|uv]] [--device D]",
+             "[--refine N [--refiner MODEL] [--probe on|off] [--rot-refit on|off]] [--oracle [all|mask|uv]] "
+             "[--device D]",
              "Detect the bundled objects in rendered scenes with the bundled model; table of ADD and timings",
              run_demo);

@@ -107,7 +107,7 @@ nlohmann::json pose_json(const pose::Detection& d, const render::ModelObject* o)
 
 int run_detect(const cli::Args& a) {
   a.allow_only({"model", "image", "camera", "out", "json", "ransac-iters", "threshold", "min-region",
-                "device", "refine", "refiner", "models", "probe"});
+                "device", "refine", "refiner", "models", "probe", "rot-refit"});
   const int refine = int(a.integer("refine", 0));
   if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
   if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
@@ -143,6 +143,7 @@ int run_detect(const cli::Args& a) {
     refiner = std::make_unique<render::Refiner>(dev, *renderer, *refiner_model,
                                                 render::load_refiner_meshes(*refiner_model, a.str("models")));
     refiner->set_bias_probe(cli::refiner_probe(a));
+    refiner->set_rotation_refit(cli::rotation_refit(a));
   }
   const double threshold =
       a.has("threshold") ? opt.ransac.threshold_px : det.head_pixel_px({camera.width, camera.height});
@@ -241,7 +242,8 @@ int run_detect(const cli::Args& a) {
 DPOD_COMMAND(
     "detect",
     "--model MODEL --image FILE|DIR --camera camera.json [--out DIR] [--json FILE] [--ransac-iters N] "
-    "[--threshold PX] [--min-region PX] [--refine N --refiner MODEL [--models DIR] [--probe on|off]] "
+    "[--threshold PX] [--min-region PX] [--refine N --refiner MODEL [--models DIR] [--probe on|off] "
+    "[--rot-refit on|off]] "
     "[--device D]",
     "Poses of the objects in images with a trained DPOD model (BOP convention, confidence = RANSAC "
     "inlier ratio); --out writes overlays with the projected 3D boxes (blue; green: ground truth from "

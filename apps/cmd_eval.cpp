@@ -245,7 +245,8 @@ DPOD_COMMAND(
     "[--ransac-iters N] [--threshold PX] "
     "[--min-visib 0.1] [--targets bop19|all] [--points decoded|exact] "
     "[--projection auto|spherical|cylindrical] [--centre auto|bbox|mean|centroid] [--layer area|outermost] "
-    "[--images N] [--seed S] [--json FILE] [--csv FILE] [--refine N --refiner MODEL [--probe on|off]] "
+    "[--images N] [--seed S] [--json FILE] [--csv FILE] [--refine N --refiner MODEL [--probe on|off] "
+    "[--rot-refit on|off]] "
     "[--device D]",
     "Pose accuracy per object (ADD(-S)-0.1d, median errors) on a BOP dataset, from ground-truth "
     "correspondences (--oracle) or the trained detector (--model; "
@@ -258,11 +259,12 @@ DPOD_COMMAND(
       a.allow_only({"dataset",    "oracle",       "model",     "ransac-sweep", "scene",   "noise",
                     "outliers",   "ransac-iters", "threshold", "min-visib",    "targets", "points",
                     "projection", "centre",       "layer",     "images",       "seed",    "json",
-                    "csv",        "device",       "refine",    "refiner",      "probe"});
+                    "csv",        "device",       "refine",    "refiner",      "probe",   "rot-refit"});
       const int refine = int(a.integer("refine", 0));
       if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
       if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
       const bool probe = cli::refiner_probe(a);  // a bad value fails now, not after the evaluation
+      const bool refit = cli::rotation_refit(a);
       const std::string dataset = a.required("dataset");
       pose::OracleOptions options = eval_options(a);
       render::EvalSelection sel;
@@ -348,6 +350,7 @@ DPOD_COMMAND(
         render::Renderer renderer(dev);
         render::Refiner refiner(dev, renderer, rm, meshes);
         refiner.set_bias_probe(probe);
+        refiner.set_rotation_refit(refit);
         render::RefineTimes rt;
         refined = render::refine_eval_poses(refiner, rm, images, instance_image, instances, report, eval_models,
                                             refine, &rt);
@@ -355,10 +358,11 @@ DPOD_COMMAND(
         for (const auto& r : report.instances) n += r.found && rm.index_of(r.obj_id) >= 0;
         std::printf(
             "refiner %s: %zu found poses, %d iteration%s; per pose and iteration: render %.1f ms, crop "
-            "%.1f ms, network %.1f ms, bias probe %.1f ms\n",
+            "%.1f ms, network %.1f ms, bias probe %.1f ms, rotation re-fit %.2f ms\n",
             a.str("refiner").c_str(), n, refine, refine > 1 ? "s" : "",
             rt.render / std::max<size_t>(n * refine, 1), rt.crop / std::max<size_t>(n * refine, 1),
-            rt.network / std::max<size_t>(n * refine, 1), rt.probe / std::max<size_t>(n * refine, 1));
+            rt.network / std::max<size_t>(n * refine, 1), rt.probe / std::max<size_t>(n * refine, 1),
+            rt.refit / std::max<size_t>(n * refine, 1));
         std::fputs(render::format_refine_comparison(report, refined).c_str(), stdout);
       }
       nlohmann::json sweep = nlohmann::json::array();

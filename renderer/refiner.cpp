@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include "pose/bop_io.h"
+#include "pose/rotation_refit.h"
 #include "renderer/detector.h"
 #include "renderer/detector_model.h"
 #include "runtime/ops/op_common.h"
@@ -15,6 +16,10 @@ namespace dpod::render {
 namespace fs = std::filesystem;
 
 namespace {
+// Correspondences farther than this many head pixels from the refined pose are outliers to the rotation
+// re-fit (demo: 1 and 2 head pixels as the Huber scale gave the same 88.3% over 20 scenes; 5 x 2 = 10 px).
+constexpr double kRefitOutlierFactor = 5.0;
+
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -338,6 +343,15 @@ void Refiner::refine(const vk::Tensor& image, std::vector<RefineItem>& items, in
       if (!batch[k].R.allFinite() || !batch[k].t.allFinite()) continue;  // keeps the last pose
       RefineItem& it = items[active[k]];
       it.R = batch[k].R, it.t = batch[k].t;
+      if (refit_ && it.correspondences) {
+        const auto t0 = std::chrono::steady_clock::now();
+        pose::RotationRefitOptions o;
+        o.huber_px = it.correspondence_px;
+        o.max_residual_px = kRefitOutlierFactor * it.correspondence_px;
+        pose::refit_rotation(*it.correspondences, it.K, objects_[static_cast<size_t>(it.object)].centre, it.R,
+                             it.t, o);
+        if (times) times->refit += ms_since(t0);
+      }
       ++it.iterations_done;
       next.push_back(active[k]);
     }
@@ -443,6 +457,8 @@ double refine_detections(Refiner& refiner, const RefinerModel& model, const cv::
       // the gaps between them.
       items.back().seen.pixels = d.correspondences.pixels;
       items.back().seen.pixel_radius = static_cast<float>(head_stride);
+      items.back().correspondences = &d.correspondences;
+      items.back().correspondence_px = head_stride;
       which.push_back(&d);
     }
   RefineTimes rt;

@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "pose/ransac_pnp.h"
 #include "pose/refine_pose.h"
 #include "renderer/bias_probe.h"
 #include "renderer/renderer.h"
@@ -65,6 +66,11 @@ struct RefineItem {
   Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
   Eigen::Vector3d t = Eigen::Vector3d::Zero();
   ProbeRegion seen;  // where the object was seen, if known: erased in the bias probe (renderer/bias_probe.h)
+  // The detector's 2D-3D correspondences of the object (pixels in this item's image), if known: after each
+  // iteration the rotation is re-fitted to them about the refined centre (pose/rotation_refit.h), with
+  // `correspondence_px` (their resolution in image pixels: the heads' stride) as the Huber scale. Not owned.
+  const pose::Correspondences* correspondences = nullptr;
+  double correspondence_px = 1.0;
   // Set by refine(): the iterations applied. 0 when the estimate cannot be refined (not finite, or the
   // object's centre not in front of the camera): such a pose is kept as it came.
   int iterations_done = 0;
@@ -74,7 +80,8 @@ struct RefineItem {
 struct RefineTimes {
   double render = 0, crop = 0, network = 0;
   double probe = 0;  // the bias probes: rendering and compositing the crops' parts of the image, upload
-  double total() const { return render + crop + network + probe; }
+  double refit = 0;  // the rotation re-fits to the correspondences (RefineItem::correspondences)
+  double total() const { return render + crop + network + probe + refit; }
 };
 
 class Refiner {
@@ -96,6 +103,7 @@ class Refiner {
   // Estimates it cannot take are left as they are (RefineItem::iterations_done), never an exception: a
   // detector's pose may be anything. With the bias probe (the default) each round also runs the network on
   // each item's probe and removes the probe's correction (renderer/bias_probe.h): twice the network's work.
+  // Items with correspondences then get their rotation re-fitted to them (set_rotation_refit).
   void refine(const cv::Mat& bgr, std::vector<RefineItem>& items, int iterations,
               RefineTimes* times = nullptr);
   // The same for an image already on the device (1 x 3 x H x W).
@@ -105,6 +113,9 @@ class Refiner {
   // Whether refine() uses the bias probe (true by default; training does not use refine()).
   void set_bias_probe(bool on) { probe_ = on; }
   bool uses_bias_probe() const { return probe_; }
+  // Whether refine() re-fits the rotation of items with correspondences (true by default).
+  void set_rotation_refit(bool on) { refit_ = on; }
+  bool uses_rotation_refit() const { return refit_; }
 
   train::PoseGraph& graph() { return *graph_; }
   vk::Device& device() const { return device_; }
@@ -127,6 +138,7 @@ class Refiner {
   double crop_scale_;
   int crop_;
   bool probe_ = true;
+  bool refit_ = true;
   std::unique_ptr<vk::Tensor> crops_;
   std::unique_ptr<vk::Tensor> probes_;  // per item, the part of its image under the crop and its probe
   std::unique_ptr<vk::Tensor> image_;  // the last uploaded image (refine(bgr))

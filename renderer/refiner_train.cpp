@@ -308,8 +308,12 @@ std::vector<pose::OracleReport> refine_eval_poses(Refiner& refiner, const Refine
     const cv::Mat bgr = cv::imread(images[im].rgb_path, cv::IMREAD_COLOR);
     if (bgr.empty()) throw std::runtime_error("cannot read image " + images[im].rgb_path);
     std::vector<RefineItem> items;
-    for (size_t i : idx)
+    for (size_t i : idx) {
       items.push_back({model.index_of(instances[i].obj_id), 0, instances[i].K, results[i].R, results[i].t});
+      // The correspondences the pose came from, at the scale RANSAC took as inliers.
+      items.back().correspondences = &instances[i].correspondences;
+      items.back().correspondence_px = base.options.ransac.threshold_px;
+    }
     for (int k = 0; k < iterations; ++k) {
       refiner.refine(bgr, items, 1, times);
       for (size_t j = 0; j < idx.size(); ++j)

@@ -1,12 +1,15 @@
 // The refiner's bias probe: what bias_probe paints, erases and keeps, on hand-made images; and that the
 // refiner with the probe leaves a pose alone when the image is exactly its own rendering there, while the
-// same (trained, so not exact) network without the probe moves it.
+// same (trained, so not exact) network without the probe moves it. And the rotation re-fit to correspondences
+// after each iteration (pose/rotation_refit.h).
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <memory>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "pose/rotation_refit.h"
 #include "renderer/bias_probe.h"
 #include "renderer/refiner.h"
 #include "renderer/refiner_train.h"
@@ -90,39 +93,57 @@ TEST(BiasProbe, EverythingErasedFallsBackToTheKeptMean) {
   EXPECT_NEAR(at(probe, 1, 20, 14), 0.5f, 1e-6);  // nothing kept at all: mid-grey
 }
 
-TEST(Refiner, BiasProbeCancelsTheNetworksOwnCorrection) {
-  auto& dev = test::device();
-  Renderer renderer(dev);
-  const Mesh mesh = test::plane(80.f, 6);
-  net::RefinerNetConfig c;
-  c.crop = 32, c.width_base = 4, c.hidden = 8;
+// A refiner trained for a few steps on a plane (the untrained network returns its input exactly, a trained
+// one does not) and an image that is its own rendering of the plane at a known pose (black around).
+struct TrainedPlane {
+  vk::Device& dev = test::device();
+  Renderer renderer{dev};
+  Mesh mesh = test::plane(80.f, 6);
   RefinerModel model;
-  model.network = net::refiner_network(c, 9);
   RefinerObject o;
-  o.obj_id = 1, o.name = mesh.name, o.diameter = mesh.diameter, o.centre = mesh.centre.cast<double>();
-  model.objects = {o};
-  // A few training steps: the untrained network returns its input exactly, a trained one does not.
-  RefinerTrainConfig cfg;
-  cfg.batch = 4, cfg.points = 300;
-  cfg.synth.width = 160, cfg.synth.height = 120, cfg.synth.max_objects = 1;
-  vk::ops::AdamParams adam;
-  adam.lr = 3e-3f;
-  RefinerTrainer trainer(dev, renderer, model, {mesh}, cfg, 7, adam);
-  for (int i = 0; i < 6; ++i) trainer.step(i);
-  Refiner& refiner = trainer.refiner();
-
-  // The image is the refiner's own rendering of the object at the estimate (its shading, black around).
-  Camera cam = Camera::from_K(Camera{}.K(), 161, 121);
-  cam.fx = cam.fy = 150, cam.cx = 80.5, cam.cy = 60.5;
+  std::unique_ptr<RefinerTrainer> trainer;
+  Camera cam;
   Object obj;
-  obj.mesh = refiner.mesh(0);
-  obj.R = Eigen::AngleAxisd(0.5, Eigen::Vector3d(1, 0.3, 0).normalized()).toRotationMatrix();
-  obj.t = Eigen::Vector3d(15, -8, 600);
   RenderOptions opt;
-  opt.depth = opt.uv = false;
-  const Frame f = renderer.render(cam, {obj}, opt);
+  Frame f;
   cv::Mat bgr;
-  cv::cvtColor(f.rgb, bgr, cv::COLOR_RGB2BGR);
+
+  TrainedPlane() {
+    net::RefinerNetConfig c;
+    c.crop = 32, c.width_base = 4, c.hidden = 8;
+    model.network = net::refiner_network(c, 9);
+    o.obj_id = 1, o.name = mesh.name, o.diameter = mesh.diameter, o.centre = mesh.centre.cast<double>();
+    model.objects = {o};
+    RefinerTrainConfig cfg;
+    cfg.batch = 4, cfg.points = 300;
+    cfg.synth.width = 160, cfg.synth.height = 120, cfg.synth.max_objects = 1;
+    vk::ops::AdamParams adam;
+    adam.lr = 3e-3f;
+    trainer = std::make_unique<RefinerTrainer>(dev, renderer, model, std::vector<Mesh>{mesh}, cfg, 7, adam);
+    for (int i = 0; i < 6; ++i) trainer->step(i);
+    cam = Camera::from_K(Camera{}.K(), 161, 121);
+    cam.fx = cam.fy = 150, cam.cx = 80.5, cam.cy = 60.5;
+    obj.mesh = refiner().mesh(0);
+    obj.R = Eigen::AngleAxisd(0.5, Eigen::Vector3d(1, 0.3, 0).normalized()).toRotationMatrix();
+    obj.t = Eigen::Vector3d(15, -8, 600);
+    opt.depth = opt.uv = false;
+    f = renderer.render(cam, {obj}, opt);
+    cv::cvtColor(f.rgb, bgr, cv::COLOR_RGB2BGR);
+  }
+  Refiner& refiner() { return trainer->refiner(); }
+};
+
+TEST(Refiner, BiasProbeCancelsTheNetworksOwnCorrection) {
+  TrainedPlane p;
+  auto& dev = p.dev;
+  auto& renderer = p.renderer;
+  Refiner& refiner = p.refiner();
+  const RefinerObject& o = p.o;
+  const Camera& cam = p.cam;
+  const Object& obj = p.obj;
+  const RenderOptions& opt = p.opt;
+  const Frame& f = p.f;
+  const cv::Mat& bgr = p.bgr;
 
   auto moved = [&](bool probe) {
     refiner.set_bias_probe(probe);
@@ -171,4 +192,60 @@ TEST(Refiner, BiasProbeCancelsTheNetworksOwnCorrection) {
   EXPECT_LT((probed[0].R - R_want).cwiseAbs().maxCoeff(), 1e-5);
   EXPECT_LT((probed[0].t - t_want).norm(), 1e-3)
       << "plain " << (plain[0].t - t0).transpose() << ", probed " << (probed[0].t - t0).transpose();
+}
+
+TEST(Refiner, RotationRefitFollowsEachIteration) {
+  TrainedPlane p;
+  Refiner& refiner = p.refiner();
+  // Exact correspondences of the plane at the true pose (pixels in the image, OpenCV centres).
+  pose::Correspondences corr;
+  const Eigen::Matrix3d K = p.cam.K();
+  for (size_t i = 0; i < p.mesh.positions.size(); ++i) {
+    const Eigen::Vector3d X = p.obj.R * p.mesh.positions[i].cast<double>() + p.obj.t;
+    corr.add(
+        Eigen::Vector2f(float(K(0, 0) * X.x() / X.z() + K(0, 2)), float(K(1, 1) * X.y() / X.z() + K(1, 2))),
+        p.mesh.positions[i]);
+  }
+  ASSERT_GE(corr.size(), 20u);
+  const Eigen::Matrix3d R0 =
+      Eigen::AngleAxisd(0.08, Eigen::Vector3d(0, 1, 0.2).normalized()).toRotationMatrix() * p.obj.R;
+  // Turned about the true centre: the re-fit needs the centre, which here only the network moves.
+  const Eigen::Vector3d t0 = p.obj.R * p.o.centre + p.obj.t - R0 * p.o.centre;
+  refiner.set_bias_probe(true);
+
+  // The definition: each iteration of the network, then refit_rotation about the refined centre.
+  refiner.set_rotation_refit(false);
+  std::vector<RefineItem> want{{0, 0, K, R0, t0}};
+  want[0].correspondences = &corr;  // ignored with the re-fit off
+  want[0].correspondence_px = 1.5;
+  pose::RotationRefitOptions ro;
+  ro.huber_px = 1.5, ro.max_residual_px = 5 * 1.5;
+  std::vector<RefineItem> plain = want;
+  refiner.refine(p.bgr, plain, 2);
+  for (int k = 0; k < 2; ++k) {
+    refiner.refine(p.bgr, want, 1);
+    pose::refit_rotation(corr, K, p.o.centre, want[0].R, want[0].t, ro);
+  }
+  // Off: the correspondences change nothing (the same as two plain iterations in one call).
+  std::vector<RefineItem> none{{0, 0, K, R0, t0}};
+  refiner.refine(p.bgr, none, 2);
+  EXPECT_LT((plain[0].R - none[0].R).cwiseAbs().maxCoeff(), 1e-9);
+  EXPECT_LT((plain[0].t - none[0].t).norm(), 1e-6);
+
+  refiner.set_rotation_refit(true);
+  std::vector<RefineItem> got{{0, 0, K, R0, t0}};
+  got[0].correspondences = &corr;
+  got[0].correspondence_px = 1.5;
+  RefineTimes times;
+  refiner.refine(p.bgr, got, 2, &times);
+  EXPECT_EQ(got[0].iterations_done, 2);
+  EXPECT_GT(times.refit, 0.0);
+  EXPECT_LT((got[0].R - want[0].R).cwiseAbs().maxCoeff(), 1e-6);
+  EXPECT_LT((got[0].t - want[0].t).norm(), 1e-3);
+  // Exact correspondences: the re-fit rotation is near the truth (the refined centre is not exact), far
+  // nearer than the network's.
+  const double deg_refit = Eigen::AngleAxisd(got[0].R * p.obj.R.transpose()).angle() * 180 / M_PI;
+  const double deg_plain = Eigen::AngleAxisd(plain[0].R * p.obj.R.transpose()).angle() * 180 / M_PI;
+  EXPECT_LT(deg_refit, 0.5) << "without the re-fit " << deg_plain << " deg";
+  EXPECT_LT(deg_refit, 0.25 * deg_plain);
 }
