@@ -128,8 +128,9 @@ int run_bench(const cli::Args& a) {
   if (refine_per_object.v.empty())
     t.rows.push_back({"refine per object", "-", "-", "no refiner with this model"});
   else
-    t.rows.push_back({"refine per object", fmt(refine_per_object.median()), fmt(refine_per_object.mean()),
-                      "one iteration (render, crop, network, bias probe); not in the total"});
+    t.rows.push_back(
+        {"refine per object", fmt(refine_per_object.median()), fmt(refine_per_object.mean()),
+         "one iteration (render, crop, network, bias probe, rotation re-fit); not in the total"});
   t.rows.push_back({"one object: total", fmt(per_object), "", fmt(1000.0 / per_object, "%.1f") + " FPS"});
   t.print();
   std::printf("\nobjects detected per image: %.2f (mean)\n", objects_per_image.mean());

@@ -33,11 +33,12 @@ struct Row {
   bool correct = false;
 };
 
-// Iterations of the bundled refiner by default, with the bias probe (% correct over --scenes 20 / 100 scenes
-// of seed 7000004 / of seed 7000005): 3: 85.0 / 73.0 / 76.7; 6: 88.3 / 77.3 / 80.0; 8: 86.7 / 79.7 / 80.0;
-// 10: 85.0 / 79.7 / 80.7. Without the probe the refiner walks away from the truth after 3 or 4 (3: 86.7 /
-// 71.0 / 75.7; 8: 66.7 / 69.0 / 66.7).
-constexpr int kBundledRefineIterations = 8;
+// Iterations of the bundled refiner by default, with the bias probe and the rotation re-fit (% correct over
+// --scenes 20 / 100 scenes of seed 7000004 / of seed 7000005): 4: 90.0 / 79.0 / 81.3; 6: 90.0 / 82.0 / 85.0;
+// 8: 90.0 / 85.7 / 87.7; 10: 91.7 / 86.3 / 88.7 (10 is the most --refine takes). Without the re-fit
+// (--rot-refit off) 8: 86.7 / 79.7 / 80.0 and 10: 85.0 / 79.7 / 80.7; without the probe either the refiner
+// walks away from the truth after 3 or 4 (3: 86.7 / 71.0 / 75.7; 8: 66.7 / 69.0 / 66.7).
+constexpr int kBundledRefineIterations = 10;
 
 int run_demo(const cli::Args& a) {
   a.allow_only({"scenes", "seed", "out", "model", "objects", "device", "ransac-iters", "threshold", "quiet",
@@ -66,7 +67,7 @@ int run_demo(const cli::Args& a) {
   opt.sparse_heads = a.str("oracle") != "mask";
   render::Detector det(dev, model, opt);
   // Render-and-compare refinement of every detection (--refine N [--refiner MODEL]). With the bundled model
-  // the bundled refiner (assets/demo-refiner.dpod) refines each detection eight times by default (--refine 0
+  // the bundled refiner (assets/demo-refiner.dpod) refines each detection ten times by default (--refine 0
   // turns it off; --oracle measures decoding and PnP alone, so it refines only when asked).
   std::string refiner_path = a.str("refiner");
   const bool bundled_refiner =

@@ -39,8 +39,13 @@ add_test(NAME demo.OracleMapsGiveCorrectPoses
 add_test(NAME demo.NetworkMaskWithTrueUv
          COMMAND dpod demo --oracle uv --scenes 5 --seed 11 --min-correct 80 --out ${CMAKE_BINARY_DIR}/demo_oracle_uv.png)
 add_test(NAME demo.BundledModelRuns COMMAND dpod demo --scenes 2 --seed 11 --out ${CMAKE_BINARY_DIR}/demo_test.png)
+# The demo's bar (issue 6): the bundled detector and refiner, default settings, >= 90% of the objects of
+# `dpod demo --scenes 20` correct at 0.1d (measured 55 of 60 = 91.7%; 54 of 60 still passes).
+add_test(NAME demo.BundledDetectorAndRefinerReach90 COMMAND dpod demo --scenes 20 --min-correct 90
+         --out ${CMAKE_BINARY_DIR}/demo_20.png)
 add_test(NAME bench.RuntimeTable COMMAND dpod bench --scenes 3 --cpu-repeats 1)
-set_tests_properties(demo.OracleMapsGiveCorrectPoses demo.NetworkMaskWithTrueUv demo.BundledModelRuns bench.RuntimeTable PROPERTIES
+set_tests_properties(demo.OracleMapsGiveCorrectPoses demo.NetworkMaskWithTrueUv demo.BundledModelRuns
+                     demo.BundledDetectorAndRefinerReach90 bench.RuntimeTable PROPERTIES
                      WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} TIMEOUT 300)
 # Settings that fix the network, its tables or its data layout are refused on --resume (they used to be
 # ignored silently), before any checkpoint is read.
