@@ -16,8 +16,10 @@ namespace dpod::render {
 namespace fs = std::filesystem;
 
 namespace {
-// Correspondences farther than this many head pixels from the refined pose are outliers to the rotation
-// re-fit (demo: 1 and 2 head pixels as the Huber scale gave the same 88.3% over 20 scenes; 5 x 2 = 10 px).
+// Residuals beyond this many Huber scales (RefineItem::correspondence_px) are outliers to the rotation
+// re-fit. Not tuned: one re-fit after all iterations with scales of 1, 2 and 4 px gave the same 88.3% on the
+// demo's
+// --scenes 20 with this factor.
 constexpr double kRefitOutlierFactor = 5.0;
 
 double ms_since(std::chrono::steady_clock::time_point t0) {
