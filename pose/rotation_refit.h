@@ -1,9 +1,9 @@
 // The rotation of a pose re-fitted to the detector's 2D-3D correspondences with the object's centre held
 // fixed in the camera frame. The refiner estimates where the object's centre is (x, y and depth) better
 // than PnP does, but its rotation head does not read the image (measured on the demo: the rotation after
-// 8 iterations equals PnP's to the printed 0.1 degree), while PnP's rotation shares the error of PnP's
-// depth. Holding the refined centre and fitting only the rotation uses each part where it is best:
-// `dpod demo` (8 iterations) goes from 79.7% / 80.0% to 85.7% / 87.7% correct over its 100-scene sets.
+// 8 iterations is PnP's within 0.3 degrees), while PnP's rotation shares the error of PnP's depth. Holding
+// the refined centre and fitting only the rotation uses each part where it is best: `dpod demo` (8
+// iterations) goes from 79.7% / 80.0% to 85.7% / 87.7% correct over its 100-scene sets.
 //
 // A robust Gauss-Newton on SO(3): Huber weights (scale `huber_px`, the correspondences' own resolution)
 // and residuals beyond `max_residual_px` ignored, so that the wrong correspondences RANSAC rejected do not

@@ -195,8 +195,8 @@ RefinerEvalReport evaluate_refiner(Refiner& refiner, const std::vector<Mesh>& me
     return tree ? pose::adds_error(it.R, it.t, s.R, s.t, pts, *tree)
                 : pose::add_error(it.R, it.t, s.R, s.t, pts);
   };
-  // errors[object][iteration] over the instances
-  std::map<int, std::vector<std::vector<double>>> errors;
+  // errors[object][iteration] over the instances: ADD(-S) mm, and the rotation error in degrees
+  std::map<int, std::vector<std::vector<double>>> errors, rot_errors;
   SyntheticGenerator gen(refiner.device(), refiner.renderer(), synth, c.synth, seed);
   std::mt19937_64 rng(seed ^ 0x5DEECE66Dull);
   RefinerEvalReport report;
@@ -205,42 +205,56 @@ RefinerEvalReport evaluate_refiner(Refiner& refiner, const std::vector<Mesh>& me
     const SynthBatch b = gen.next_batch(B);
     std::vector<SynthInstance> truth;
     auto items = targets(b, refiner.objects(), c.rot_deg, c.trans_frac, rng, truth, 1, B);
-    std::vector<std::vector<double>> e(items.size());
-    for (size_t n = 0; n < items.size(); ++n) e[n].push_back(error(items[n], truth[n]));
+    std::vector<std::vector<double>> e(items.size()), er(items.size());
+    auto measure = [&] {
+      for (size_t n = 0; n < items.size(); ++n) {
+        e[n].push_back(error(items[n], truth[n]));
+        er[n].push_back(pose::rotation_error_deg(items[n].R, truth[n].R));
+      }
+    };
+    measure();
     for (int k = 0; k < iterations; ++k) {
       refiner.refine(b.image, items, 1, &report.times);
-      for (size_t n = 0; n < items.size(); ++n) e[n].push_back(error(items[n], truth[n]));
+      measure();
     }
     for (size_t n = 0; n < items.size(); ++n) {
       auto& per = errors[items[n].object];
+      auto& per_rot = rot_errors[items[n].object];
       per.resize(static_cast<size_t>(iterations) + 1);
-      for (int k = 0; k <= iterations; ++k)
-        per[static_cast<size_t>(k)].push_back(e[n][static_cast<size_t>(k)]);
+      per_rot.resize(per.size());
+      for (size_t k = 0; k < per.size(); ++k) per[k].push_back(e[n][k]), per_rot[k].push_back(er[n][k]);
     }
     done += B;
   }
-  auto row = [&](int obj_id, const std::vector<std::vector<double>>& per, const std::vector<double>& diam) {
+  auto row = [&](int obj_id, const std::vector<std::vector<double>>& per,
+                 const std::vector<std::vector<double>>& per_rot, const std::vector<double>& diam) {
     RefinerEvalRow r;
     r.obj_id = obj_id;
     r.instances = per.empty() ? 0 : static_cast<int>(per[0].size());
-    for (const auto& errs : per) {
+    for (size_t k = 0; k < per.size(); ++k) {
+      const auto& errs = per[k];
       int ok = 0;
       for (size_t i = 0; i < errs.size(); ++i) ok += pose::correct_at(errs[i], diam[i]);
       r.correct.push_back(ok);
       r.median_add_mm.push_back(errs.empty() ? 0 : pose::error_stats(errs).median);
+      r.median_rot_deg.push_back(per_rot[k].empty() ? 0 : pose::error_stats(per_rot[k]).median);
     }
     return r;
   };
-  std::vector<std::vector<double>> all(static_cast<size_t>(iterations) + 1);
+  std::vector<std::vector<double>> all(static_cast<size_t>(iterations) + 1), all_rot(all.size());
   std::vector<double> all_diam;
   for (const auto& [o, per] : errors) {
+    const auto& per_rot = rot_errors[o];
     const double d = model.objects[static_cast<size_t>(o)].diameter;
-    report.objects.push_back(
-        row(model.objects[static_cast<size_t>(o)].obj_id, per, std::vector<double>(per[0].size(), d)));
-    for (size_t k = 0; k < per.size(); ++k) all[k].insert(all[k].end(), per[k].begin(), per[k].end());
+    report.objects.push_back(row(model.objects[static_cast<size_t>(o)].obj_id, per, per_rot,
+                                 std::vector<double>(per[0].size(), d)));
+    for (size_t k = 0; k < per.size(); ++k) {
+      all[k].insert(all[k].end(), per[k].begin(), per[k].end());
+      all_rot[k].insert(all_rot[k].end(), per_rot[k].begin(), per_rot[k].end());
+    }
     all_diam.insert(all_diam.end(), per[0].size(), d);
   }
-  report.all = row(0, all, all_diam);
+  report.all = row(0, all, all_rot, all_diam);
   return report;
 }
 
@@ -255,9 +269,10 @@ std::string format_refiner_eval(const RefinerEvalReport& r, const RefinerModel& 
                   k == 0 ? "initial ADD<.1d" : ("iter " + std::to_string(k) + " ADD<.1d").c_str());
     out += line;
   }
-  out += "   median ADD mm (initial";
-  for (size_t k = 1; k < iters; ++k) out += ", " + std::to_string(k);
-  out += ")\n";
+  std::string its = "(initial";
+  for (size_t k = 1; k < iters; ++k) its += ", " + std::to_string(k);
+  its += ")";
+  out += "   median ADD mm " + its + "   median rotation error deg " + its + "\n";
   auto print = [&](const RefinerEvalRow& row, const std::string& name, const char* sym) {
     std::snprintf(line, sizeof line, "%8s %4s %9d", name.c_str(), sym, row.instances);
     out += line;
@@ -269,6 +284,11 @@ std::string format_refiner_eval(const RefinerEvalReport& r, const RefinerModel& 
     out += "  ";
     for (double m : row.median_add_mm) {
       std::snprintf(line, sizeof line, " %7.2f", m);
+      out += line;
+    }
+    out += "  ";
+    for (double m : row.median_rot_deg) {
+      std::snprintf(line, sizeof line, " %6.2f", m);
       out += line;
     }
     out += "\n";

@@ -84,6 +84,7 @@ struct RefinerEvalRow {
   int instances = 0;
   std::vector<int> correct;           // index = iterations done (0 = the initial pose)
   std::vector<double> median_add_mm;  // the same, median ADD(-S)
+  std::vector<double> median_rot_deg;  // the same, median rotation error (not symmetry-aware)
 };
 struct RefinerEvalReport {
   std::vector<RefinerEvalRow> objects;

@@ -153,6 +153,34 @@ TEST(Refiner, UntrainedReturnsItsInputPoses) {
   }
 }
 
+TEST(Refiner, EvaluationOfTheUntrainedRefinerSeesNoChange) {
+  // evaluate_refiner on held-out synthetic crops: the untrained refiner returns its input, so every
+  // iteration's column equals the initial one; the initial rotation errors come from the prior (uniform
+  // angles in [0, rot_deg]), so their median lies inside it.
+  auto& dev = test::device();
+  Renderer renderer(dev);
+  const Mesh mesh = test::plane(80.f, 6);
+  const RefinerModel model = tiny_model(mesh);
+  Refiner refiner(dev, renderer, model, {mesh});
+  RefinerTrainConfig cfg;
+  cfg.batch = 4, cfg.rot_deg = 10, cfg.trans_frac = 0.05;
+  cfg.synth.width = 160, cfg.synth.height = 120, cfg.synth.max_objects = 1;
+  const RefinerEvalReport r = evaluate_refiner(refiner, {mesh}, model, cfg, 9, 77, 2);
+  ASSERT_EQ(r.all.instances, 9);
+  ASSERT_EQ(r.all.correct.size(), 3u);
+  ASSERT_EQ(r.all.median_rot_deg.size(), 3u);
+  for (size_t k = 1; k < 3; ++k) {
+    EXPECT_EQ(r.all.correct[k], r.all.correct[0]);
+    EXPECT_NEAR(r.all.median_add_mm[k], r.all.median_add_mm[0], 1e-3);
+    EXPECT_NEAR(r.all.median_rot_deg[k], r.all.median_rot_deg[0], 1e-4);
+  }
+  EXPECT_GT(r.all.median_rot_deg[0], 0.5);
+  EXPECT_LE(r.all.median_rot_deg[0], 10.0 + 1e-9);
+  EXPECT_GT(r.all.median_add_mm[0], 0.0);
+  const std::string table = format_refiner_eval(r, model);
+  EXPECT_NE(table.find("median rotation error deg (initial, 1, 2)"), std::string::npos) << table;
+}
+
 TEST(Refiner, TrainingStepsLowerTheLoss) {
   // Fifteen Adam steps on one batch of one object: the loss on that batch must fall clearly below both its
   // start and the initial poses' loss (the untrained network returns the initial poses, so both start equal).
