@@ -314,6 +314,8 @@ void Refiner::refine(const vk::Tensor& image, std::vector<RefineItem>& items, in
     it.iterations_done = 0;
     if (it.object < 0 || it.object >= static_cast<int>(objects_.size()))
       throw std::runtime_error("refiner: object index " + std::to_string(it.object) + " out of range");
+    if (it.correspondences && !(it.correspondence_px > 0))
+      throw std::invalid_argument("refiner: an item's correspondence_px must be > 0");
     const Eigen::Vector3d X0 = it.R * objects_[static_cast<size_t>(it.object)].centre + it.t;
     if (it.R.allFinite() && it.t.allFinite() && it.K.allFinite() && X0.z() > kMinDepth) active.push_back(i);
   }

@@ -8,6 +8,7 @@
 #include <memory>
 #include <opencv2/imgproc.hpp>
 #include <random>
+#include <stdexcept>
 
 #include "pose/rotation_refit.h"
 #include "renderer/bias_probe.h"
@@ -248,4 +249,10 @@ TEST(Refiner, RotationRefitFollowsEachIteration) {
   const double deg_plain = Eigen::AngleAxisd(plain[0].R * p.obj.R.transpose()).angle() * 180 / M_PI;
   EXPECT_LT(deg_refit, 0.5) << "without the re-fit " << deg_plain << " deg";
   EXPECT_LT(deg_refit, 0.25 * deg_plain);
+  // A Huber scale that is not positive is refused before any work.
+  got = {{0, 0, K, R0, t0}};
+  got[0].correspondences = &corr;
+  got[0].correspondence_px = 0;
+  EXPECT_THROW(refiner.refine(p.bgr, got, 1), std::invalid_argument);
+  EXPECT_EQ(got[0].R, R0);
 }
