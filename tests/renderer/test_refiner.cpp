@@ -45,6 +45,15 @@ RefinerModel tiny_model(const Mesh& mesh) {
   return m;
 }
 
+// The untrained refiner of a plane (it returns its input poses exactly).
+struct UntrainedPlane {
+  vk::Device& dev = test::device();
+  Renderer renderer{dev};
+  Mesh mesh = test::plane(80.f, 6);
+  RefinerModel model = tiny_model(mesh);
+  Refiner refiner{dev, renderer, model, {mesh}};
+};
+
 }  // namespace
 
 TEST(Refiner, CropMatchesReference) {
@@ -117,11 +126,11 @@ TEST(Refiner, RenderingAtTheEstimateAlignsWithTheCrop) {
 }
 
 TEST(Refiner, UntrainedReturnsItsInputPoses) {
-  auto& dev = test::device();
-  Renderer renderer(dev);
-  const Mesh mesh = test::plane(80.f, 6);
-  const RefinerModel model = tiny_model(mesh);
-  Refiner refiner(dev, renderer, model, {mesh});
+  UntrainedPlane p;
+  Renderer& renderer = p.renderer;
+  const Mesh& mesh = p.mesh;
+  const RefinerModel& model = p.model;
+  Refiner& refiner = p.refiner;
   Camera cam;
   Object obj;
   obj.mesh = renderer.upload(mesh);
@@ -157,15 +166,11 @@ TEST(Refiner, EvaluationOfTheUntrainedRefinerSeesNoChange) {
   // evaluate_refiner on held-out synthetic crops: the untrained refiner returns its input, so every
   // iteration's column equals the initial one; the initial rotation errors come from the prior (uniform
   // angles in [0, rot_deg]), so their median lies inside it.
-  auto& dev = test::device();
-  Renderer renderer(dev);
-  const Mesh mesh = test::plane(80.f, 6);
-  const RefinerModel model = tiny_model(mesh);
-  Refiner refiner(dev, renderer, model, {mesh});
+  UntrainedPlane p;
   RefinerTrainConfig cfg;
   cfg.batch = 4, cfg.rot_deg = 10, cfg.trans_frac = 0.05;
   cfg.synth.width = 160, cfg.synth.height = 120, cfg.synth.max_objects = 1;
-  const RefinerEvalReport r = evaluate_refiner(refiner, {mesh}, model, cfg, 9, 77, 2);
+  const RefinerEvalReport r = evaluate_refiner(p.refiner, {p.mesh}, p.model, cfg, 9, 77, 2);
   ASSERT_EQ(r.all.instances, 9);
   ASSERT_EQ(r.all.correct.size(), 3u);
   ASSERT_EQ(r.all.median_rot_deg.size(), 3u);
@@ -177,7 +182,7 @@ TEST(Refiner, EvaluationOfTheUntrainedRefinerSeesNoChange) {
   EXPECT_GT(r.all.median_rot_deg[0], 0.5);
   EXPECT_LE(r.all.median_rot_deg[0], 10.0 + 1e-9);
   EXPECT_GT(r.all.median_add_mm[0], 0.0);
-  const std::string table = format_refiner_eval(r, model);
+  const std::string table = format_refiner_eval(r, p.model);
   EXPECT_NE(table.find("median rotation error deg (initial, 1, 2)"), std::string::npos) << table;
 }
 
