@@ -17,9 +17,8 @@ namespace fs = std::filesystem;
 
 namespace {
 // Residuals beyond this many Huber scales (RefineItem::correspondence_px) are outliers to the rotation
-// re-fit. Not tuned: one re-fit after all iterations with scales of 1, 2 and 4 px gave the same 88.3% on the
-// demo's
-// --scenes 20 with this factor.
+// re-fit. Not tuned: with this factor, one re-fit after all iterations at scales of 1, 2 and 4 px gave the
+// same 88.3% on the demo's --scenes 20.
 constexpr double kRefitOutlierFactor = 5.0;
 
 double ms_since(std::chrono::steady_clock::time_point t0) {
@@ -348,13 +347,13 @@ void Refiner::refine(const vk::Tensor& image, std::vector<RefineItem>& items, in
       RefineItem& it = items[active[k]];
       it.R = batch[k].R, it.t = batch[k].t;
       if (refit_ && it.correspondences) {
-        const auto t0 = std::chrono::steady_clock::now();
+        const auto start = std::chrono::steady_clock::now();  // t0 above is the pose's translation
         pose::RotationRefitOptions o;
         o.huber_px = it.correspondence_px;
         o.max_residual_px = kRefitOutlierFactor * it.correspondence_px;
         pose::refit_rotation(*it.correspondences, it.K, objects_[static_cast<size_t>(it.object)].centre, it.R,
                              it.t, o);
-        if (times) times->refit += ms_since(t0);
+        if (times) times->refit += ms_since(start);
       }
       ++it.iterations_done;
       next.push_back(active[k]);
