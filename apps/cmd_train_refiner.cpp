@@ -35,17 +35,17 @@ int run_train_refiner(const cli::Args& a) {
                 "size",      "backgrounds", "objects-per-image",
                 "points",    "crop-scale",  "crops-per-image",
                 "distance",  "init",        "checkpoint-minutes",
-                "device"});
+                "device",    "rotation",    "rotation-input"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));
   const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
   if (steps < 1) throw cli::UsageError("--steps must be >= 1");
-  train_loop::refuse_on_resume(
-      a,
-      {"models", "batch", "rot-noise", "trans-noise", "crop", "width", "hidden", "size", "backgrounds",
-       "objects-per-image", "points", "crop-scale", "crops-per-image", "distance", "init"},
-      "--lr");
+  train_loop::refuse_on_resume(a,
+                               {"models", "batch", "rot-noise", "trans-noise", "crop", "width", "hidden",
+                                "size", "backgrounds", "objects-per-image", "points", "crop-scale",
+                                "crops-per-image", "distance", "init", "rotation", "rotation-input"},
+                               "--lr");
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
   const bool resume = a.has("resume");
 
@@ -92,6 +92,8 @@ int run_train_refiner(const cli::Args& a) {
     nc.crop = static_cast<int>(a.integer("crop", nc.crop));
     nc.width_base = static_cast<int>(a.integer("width", nc.width_base));
     nc.hidden = static_cast<int>(a.integer("hidden", nc.hidden));
+    nc.rotation = a.str("rotation", nc.rotation);  // refiner_network refuses other values
+    nc.rotation_input = a.str("rotation-input", nc.rotation_input);
     model.crop_scale = a.number("crop-scale", model.crop_scale);
     if (!(model.crop_scale > 0.5 && model.crop_scale < 5)) throw cli::UsageError("--crop-scale in (0.5, 5)");
     model.network = net::refiner_network(nc, static_cast<uint32_t>(seed));  // checks the config
@@ -99,9 +101,16 @@ int run_train_refiner(const cli::Args& a) {
     training = tc.to_json();
     // Fine-tuning: the refiner's weights do not depend on the crop size (global pooling before the heads),
     // so --init can start, e.g., a --crop 96 refiner from a trained --crop 64 one.
-    if (a.has("init"))
-      training["init"] = train_loop::init_from(
-          model.network, render::load_refiner_model(a.str("init")).network, a.str("init"));
+    if (a.has("init")) {
+      net::Description src = render::load_refiner_model(a.str("init")).network;
+      // A refiner whose rotation outputs mean something else, or come from other features (an older,
+      // "absolute" or "pooled" one), gives no rotation output layer: it starts at zero here, so the new
+      // refiner still returns its input pose.
+      const net::RefinerNetConfig from = render::RefinerModel{src}.config();
+      if (from.rotation != nc.rotation || from.rotation_input != nc.rotation_input)
+        std::erase_if(src.layers, [](const net::Layer& l) { return l.name == "rot"; });
+      training["init"] = train_loop::init_from(model.network, src, a.str("init"));
+    }
     training["seed"] = seed;
     training["lr"] = a.number("lr", 3e-4);
     training["step"] = 0;
@@ -165,7 +174,7 @@ DPOD_COMMAND(
     "train-refiner",
     "--models DIR|FILES --out MODEL [--steps N] [--batch B] [--seed S] [--resume] [--rot-noise DEG] "
     "[--trans-noise FRAC] [--crop PX] [--width C] [--hidden H] [--crop-scale K] [--lr LR] [--size WxH] "
-    "[--init REFINER] "
+    "[--init REFINER] [--rotation delta|absolute] [--rotation-input spatial|pooled] "
     "[--distance MIN:MAX] "
     "[--backgrounds DIR] [--objects-per-image N] [--crops-per-image N] [--points N] [--checkpoint-minutes M] "
     "[--device D]",

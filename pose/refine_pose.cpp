@@ -34,7 +34,7 @@ std::array<Eigen::Matrix3d, 4> rotation_derivatives(const Eigen::Vector4d& q) {
 }
 
 struct Refined {
-  Eigen::Vector4d q, qn;  // q0 + dq and its normalisation
+  Eigen::Vector4d q, qn;  // the quaternion before and after normalisation: q0 + dq, or (1, 0, 0, 0) + dq
   Eigen::Matrix3d R;
   Eigen::Vector3d X, t;
   double Z = 0;
@@ -42,10 +42,12 @@ struct Refined {
 
 Refined refine(const RefineFrame& f, const RefineOutputs& o) {
   Refined r;
-  r.q = f.q0 + Eigen::Vector4d(o[0], o[1], o[2], o[3]);
+  const bool delta = f.rotation == RotationCorrection::kCentreDelta;
+  r.q = (delta ? Eigen::Vector4d(1, 0, 0, 0) : f.q0) + Eigen::Vector4d(o[0], o[1], o[2], o[3]);
   if (!(r.q.norm() > 1e-12)) throw std::runtime_error("refiner: degenerate quaternion");
   r.qn = r.q.normalized();
-  r.R = rotation_of(r.qn);
+  // The zero outputs must give R0 exactly, not R(q(R0)) within rounding.
+  r.R = delta ? Eigen::Matrix3d(rotation_of(r.qn) * f.R0) : rotation_of(r.qn);
   r.Z = f.X0.z() * std::exp(o[4]);
   const Eigen::Vector2d c = f.c0 + f.side * Eigen::Vector2d(o[5], o[6]);
   const Eigen::Vector3d ray = f.K.inverse() * Eigen::Vector3d(c.x(), c.y(), 1.0);
@@ -55,6 +57,16 @@ Refined refine(const RefineFrame& f, const RefineOutputs& o) {
 }
 
 }  // namespace
+
+RotationCorrection rotation_correction_from(const std::string& name) {
+  if (name == "delta") return RotationCorrection::kCentreDelta;
+  if (name == "absolute") return RotationCorrection::kAbsolute;
+  throw std::runtime_error("refiner: unknown rotation correction '" + name + "' (delta or absolute)");
+}
+
+const char* rotation_correction_name(RotationCorrection r) {
+  return r == RotationCorrection::kCentreDelta ? "delta" : "absolute";
+}
 
 Eigen::Vector4d quaternion_of(const Eigen::Matrix3d& R) {
   Eigen::Quaterniond q(R);
@@ -141,6 +153,8 @@ double refine_loss(const RefineFrame& f, const RefineOutputs& out, const Eigen::
     gX *= scale;
     // X depends on the outputs directly; t = X - R centre is the output, but the loss was written with
     // P = R (p - centre) + X, so R's gradient already includes the centre term.
+    // With the delta correction R = R(q) R0, so d loss / d R(q) = gR R0^T.
+    if (f.rotation == RotationCorrection::kCentreDelta) gR = (gR * f.R0.transpose()).eval();
     const auto dR = rotation_derivatives(r.qn);
     Eigen::Vector4d gqn;
     for (int k = 0; k < 4; ++k) gqn[k] = (gR.array() * dR[k].array()).sum();

@@ -4,8 +4,15 @@
 // a true pose into an initial estimate. The network itself runs on the device (runtime/refiner_net.h).
 //
 // Parametrisation (all outputs 0 = the input pose, exactly):
-//   rotation: q = normalize(q0 + dq), q0 the estimate's unit quaternion (w, x, y, z) with w >= 0, i.e. the
-//             absolute object orientation in the camera frame, corrected in quaternion space;
+//   rotation, RotationCorrection::kCentreDelta (refiners trained since this was added):
+//             R = R(normalize((1, 0, 0, 0) + dq)) R0, a turn about the object's centre with axes parallel
+//             to the camera's (DeepIM's untangled object frame). The same misalignment in the image asks
+//             for the same outputs whatever the object's orientation, so the network can read it off the
+//             feature difference;
+//   rotation, RotationCorrection::kAbsolute (older refiner files): q = normalize(q0 + dq), q0 the
+//             estimate's unit quaternion (w, x, y, z) with w >= 0, i.e. the absolute orientation corrected
+//             in quaternion space. The outputs a misalignment asks for depend on q0 bilinearly, which the
+//             heads did not learn: such refiners leave the rotation where it was;
 //   depth:    Z = Z0 exp(dz), Z0 the depth of the object's centre (model-frame point `centre`);
 //   x-y:      the centre's projection moves by (dx, dy) crop sides, c = c0 + side (dx, dy);
 //   the refined centre X = Z K^-1 (c, 1) and t = X - R centre (the object turns about its centre).
@@ -14,6 +21,7 @@
 #include <array>
 #include <cstdint>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "pose/kdtree.h"
@@ -22,7 +30,13 @@ namespace dpod::pose {
 
 using RefineOutputs = std::array<double, 7>;  // dq (4), dz, dx, dy: the graph's outputs rot, z, xy in order
 
+enum class RotationCorrection { kCentreDelta, kAbsolute };
+// "delta" and "absolute", as the refiner's network config records them; throws on anything else.
+RotationCorrection rotation_correction_from(const std::string& name);
+const char* rotation_correction_name(RotationCorrection r);
+
 struct RefineFrame {
+  RotationCorrection rotation = RotationCorrection::kCentreDelta;
   Eigen::Matrix3d R0 = Eigen::Matrix3d::Identity();
   Eigen::Vector3d t0 = Eigen::Vector3d::Zero();
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();  // model frame, mm

@@ -200,7 +200,8 @@ Refiner::Refiner(vk::Device& device, Renderer& renderer, const RefinerModel& mod
       renderer_(renderer),
       objects_(model.objects),
       crop_scale_(model.crop_scale),
-      crop_(model.config().crop) {
+      crop_(model.config().crop),
+      rotation_(pose::rotation_correction_from(model.config().rotation)) {
   if (meshes.size() != objects_.size())
     throw std::runtime_error("refiner: " + std::to_string(meshes.size()) + " meshes for " +
                              std::to_string(objects_.size()) + " objects");
@@ -233,6 +234,7 @@ std::vector<pose::RefineFrame> Refiner::prepare(const vk::Tensor& images,
       throw std::runtime_error("refiner: object index " + std::to_string(it.object) + " out of range");
     const RefinerObject& o = objects_[static_cast<size_t>(it.object)];
     frames.push_back(pose::refine_frame(it.R, it.t, o.centre, o.diameter, it.K, crop_scale_, S));
+    frames.back().rotation = rotation_;
     const pose::RefineFrame& f = frames.back();
     crop_params.insert(crop_params.end(), {static_cast<float>(it.image), static_cast<float>(f.x0),
                                            static_cast<float>(f.y0), static_cast<float>(f.step)});

@@ -124,6 +124,7 @@ class Refiner {
   const std::vector<RefinerObject>& objects() const { return objects_; }
   double crop_scale() const { return crop_scale_; }
   int crop() const { return crop_; }
+  pose::RotationCorrection rotation_correction() const { return rotation_; }
 
  private:
   vk::Device& device_;
@@ -137,6 +138,7 @@ class Refiner {
                                  std::vector<RefineItem>& batch, RefineTimes* times);
   double crop_scale_;
   int crop_;
+  pose::RotationCorrection rotation_;
   bool probe_ = true;
   bool refit_ = true;
   std::unique_ptr<vk::Tensor> crops_;

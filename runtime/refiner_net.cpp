@@ -18,7 +18,11 @@
 namespace dpod::net {
 
 nlohmann::json RefinerNetConfig::to_json() const {
-  return {{"crop", crop}, {"width_base", width_base}, {"hidden", hidden}};
+  return {{"crop", crop},
+          {"width_base", width_base},
+          {"hidden", hidden},
+          {"rotation", rotation},
+          {"rotation_input", rotation_input}};
 }
 
 RefinerNetConfig RefinerNetConfig::from_json(const nlohmann::json& j) {
@@ -26,6 +30,9 @@ RefinerNetConfig RefinerNetConfig::from_json(const nlohmann::json& j) {
   c.crop = j.value("crop", c.crop);
   c.width_base = j.value("width_base", c.width_base);
   c.hidden = j.value("hidden", c.hidden);
+  // Files from before these keys existed had the absolute correction from pooled features.
+  c.rotation = j.value("rotation", std::string("absolute"));
+  c.rotation_input = j.value("rotation_input", std::string("pooled"));
   return c;
 }
 
@@ -33,6 +40,16 @@ Description refiner_network(const RefinerNetConfig& c, uint32_t seed) {
   if (c.crop < 32 || c.crop % 16 || c.width_base < 4 || c.hidden < 4)
     throw std::runtime_error(
         "refiner network: crop must be a multiple of 16 and >= 32, width >= 4, hidden >= 4");
+  if (c.rotation != "delta" && c.rotation != "absolute")
+    throw std::runtime_error("refiner network: rotation must be delta or absolute, not '" + c.rotation + "'");
+  const bool spatial = c.rotation_input == "spatial";
+  if (!spatial && c.rotation_input != "pooled")
+    throw std::runtime_error("refiner network: rotation_input must be spatial or pooled, not '" +
+                             c.rotation_input + "'");
+  if (spatial && c.crop % 32)
+    throw std::runtime_error(
+        "refiner network: the spatial rotation input needs a crop that is a multiple of 32 (or the pooled "
+        "input)");
   const int w = c.width_base, H = c.hidden, F = 2 * w;
   Builder b("dpod-refiner");
   b.description().metadata = {{"architecture", "dpod-refiner"}, {"config", c.to_json()}};
@@ -51,10 +68,20 @@ Description refiner_network(const RefinerNetConfig& c, uint32_t seed) {
   auto fi = branch(image, "img"), fr = branch(render, "ren");
   Layer sub{"diff", "sub", {fi, fr}, nlohmann::json::object(), {}};
   b.description().layers.push_back(sub);
-  auto f = basic_block(b, "diff", w, F, 2, seed, "trunk_l2_0");
-  f = b.global_avgpool(f, "gap");
+  const auto map = basic_block(b, "diff", w, F, 2, seed, "trunk_l2_0");  // F x crop/8 x crop/8
+  const auto f = b.global_avgpool(map, "gap");
 
   std::mt19937 rng(seed);
+  // The spatial rotation input: the map max-pooled to 4 x 4 (kernel and stride crop / 32) and a 1x1
+  // convolution to F/2 channels, the layout of the misalignment kept. No weight depends on the crop size,
+  // so --init still moves a refiner between crop sizes. Made after rng, so that the pooled variant's
+  // weights stay as they were.
+  const int k = c.crop / 32, spatial_n = F / 2 * 16;
+  std::string rot_map;
+  if (spatial) {
+    rot_map = k > 1 ? b.maxpool(map, k, k, 0, "rot_pool") : map;
+    rot_map = conv_bn(b, rot_map, F, F / 2, 1, 1, 0, true, seed, "rot_map");
+  }
   auto he = [&](int in, int out) {
     std::normal_distribution<float> d(0.0f, std::sqrt(2.0f / static_cast<float>(in)));
     std::vector<float> v(static_cast<size_t>(in) * out);
@@ -63,21 +90,22 @@ Description refiner_network(const RefinerNetConfig& c, uint32_t seed) {
   };
   // Two fully connected layers; the pass-through inputs are concatenated to both. The last layer starts
   // at zero, so every correction is exactly 0 before training.
-  auto head = [&](const std::string& name, const std::vector<std::string>& extra, int extra_n, int out) {
-    std::vector<std::string> in1{f};
+  auto head = [&](const std::string& name, const std::string& features, int features_n,
+                  const std::vector<std::string>& extra, int extra_n, int out) {
+    std::vector<std::string> in1{features};
     in1.insert(in1.end(), extra.begin(), extra.end());
-    auto x = extra.empty() ? f : b.concat(in1, name + "_in1");
-    x = b.relu(b.fc(x, F + extra_n, H, he(F + extra_n, H), std::vector<float>(H, 0.0f), name + "_fc1"),
-               name + "_relu");
+    auto x = extra.empty() ? features : b.concat(in1, name + "_in1");
+    const int n1 = features_n + extra_n;
+    x = b.relu(b.fc(x, n1, H, he(n1, H), std::vector<float>(H, 0.0f), name + "_fc1"), name + "_relu");
     std::vector<std::string> in2{x};
     in2.insert(in2.end(), extra.begin(), extra.end());
     if (!extra.empty()) x = b.concat(in2, name + "_in2");
     return b.fc(x, H + extra_n, out, std::vector<float>(static_cast<size_t>(H + extra_n) * out, 0.0f),
                 std::vector<float>(out, 0.0f), name);
   };
-  auto rot = head("rot", {q0}, 4, 4);
-  auto z = head("z", {}, 0, 1);
-  auto xy = head("xy", {p0, z}, 3, 2);
+  auto rot = spatial ? head("rot", rot_map, spatial_n, {q0}, 4, 4) : head("rot", f, F, {q0}, 4, 4);
+  auto z = head("z", f, F, {}, 0, 1);
+  auto xy = head("xy", f, F, {p0, z}, 3, 2);
   b.output(rot);
   b.output(z);
   b.output(xy);

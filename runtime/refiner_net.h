@@ -4,8 +4,9 @@
 // runtime/architectures: two parallel branches (stem conv 7x7/2 + max pool + the first residual stage), one
 // for the image crop around the current estimate and one for the rendering at that estimate; their feature
 // difference goes through the next residual block and global pooling into three heads of two fully
-// connected layers each. The heads output corrections, and the last layer of each starts at zero, so the
-// untrained network returns its input pose exactly (renderer/refiner.h turns the outputs into a pose).
+// connected layers each (the rotation head, by default, reads the block's map before pooling instead). The
+// heads output corrections, and the last layer of each starts at zero, so the untrained network returns its
+// input pose exactly (renderer/refiner.h turns the outputs into a pose).
 //
 // PoseGraph runs such a Description on the device. Unlike train::GraphTrainer (one image input, the
 // correspondence losses fixed in it) it has several inputs, the caller supplies the gradients of the
@@ -26,15 +27,24 @@ struct RefinerNetConfig {
   int crop = 64;        // input side (pixels) of the image crop and the rendering
   int width_base = 32;  // channels of the first stage (the next residual block has twice as many)
   int hidden = 256;     // units of each head's first fully connected layer
+  // How the "rot" outputs correct the rotation (pose/refine_pose.h): "delta" (a turn about the object's
+  // centre, camera axes; new refiners) or "absolute" (added to q0; files written before "delta" existed
+  // have no such key and load as this).
+  std::string rotation = "delta";
+  // What the rotation head reads: "spatial" (the trunk's map reduced to 4 x 4 by a strided convolution and
+  // flattened; new refiners) or "pooled" (the globally pooled features, as the other heads; older files).
+  // Global pooling keeps a shift of the whole object (the x-y and z heads) but sums away a turn, whose
+  // local shifts change direction around the centre.
+  std::string rotation_input = "spatial";
   nlohmann::json to_json() const;
   static RefinerNetConfig from_json(const nlohmann::json& j);
 };
 
 // Inputs: "image" and "render" N x 3 x crop x crop in [0, 1]; "q0" N x 4, the initial rotation as a unit
 // quaternion (w, x, y, z); "p0" N x 2, the initial object centre's ray (X/Z, Y/Z).
-// Outputs, in order: "rot" N x 4 (added to q0), "z" N x 1 (log of the depth ratio), "xy" N x 2 (shift of
-// the projected centre in crop sides). The rotation head sees q0 in both layers, the x-y head p0 and the
-// refined z in both layers.
+// Outputs, in order: "rot" N x 4 (a quaternion correction, as config.rotation says), "z" N x 1 (log of the
+// depth ratio), "xy" N x 2 (shift of the projected centre in crop sides). The rotation head sees q0 in both
+// layers, the x-y head p0 and the refined z in both layers.
 Description refiner_network(const RefinerNetConfig& config, uint32_t seed = 1);
 
 }  // namespace dpod::net

@@ -76,13 +76,13 @@ add_test(NAME train_refiner.InitSource
          COMMAND dpod train-refiner ${TINY_REFINER} --crop 32 --out ${CMAKE_BINARY_DIR}/init_source_refiner.dpod)
 set_tests_properties(train_refiner.InitSource PROPERTIES FIXTURES_SETUP init_refiner)
 add_test(NAME train_refiner.InitAcrossCropSizes
-         COMMAND dpod train-refiner ${TINY_REFINER} --crop 48 --out ${CMAKE_BINARY_DIR}/init_crop48_refiner.dpod
+         COMMAND dpod train-refiner ${TINY_REFINER} --crop 64 --out ${CMAKE_BINARY_DIR}/init_crop64_refiner.dpod
                  --init ${CMAKE_BINARY_DIR}/init_source_refiner.dpod)
 add_test(NAME train_refiner.InitRefusesAnotherNetwork
          COMMAND dpod train-refiner ${TINY_REFINER} --crop 32 --width 8 --hidden 8
                  --out ${CMAKE_BINARY_DIR}/init_wide_refiner.dpod --init ${CMAKE_BINARY_DIR}/init_source_refiner.dpod)
 set_tests_properties(train_refiner.InitAcrossCropSizes PROPERTIES FIXTURES_REQUIRED init_refiner
-                     PASS_REGULAR_EXPRESSION "initialised from .*init_source_refiner.dpod: 32 of 32 layers")
+                     PASS_REGULAR_EXPRESSION "initialised from .*init_source_refiner.dpod: 34 of 34 layers")
 set_tests_properties(train_refiner.InitRefusesAnotherNetwork PROPERTIES FIXTURES_REQUIRED init_refiner
                      PASS_REGULAR_EXPRESSION "--init: no layer of .* fits this network")
 # dpod refine end to end on a one-image BOP-layout dataset the script builds: rows kept, unknown objects

@@ -39,12 +39,41 @@ RefineFrame test_frame(uint64_t seed) {
 }  // namespace
 
 TEST(RefinePose, ZeroOutputsReturnTheEstimate) {
-  const RefineFrame f = test_frame(1);
-  Eigen::Matrix3d R;
-  Eigen::Vector3d t;
-  apply_refinement(f, RefineOutputs{}, R, t);
-  EXPECT_LT((R - f.R0).cwiseAbs().maxCoeff(), 1e-12);
-  EXPECT_LT((t - f.t0).cwiseAbs().maxCoeff(), 1e-9);
+  for (auto rotation : {RotationCorrection::kCentreDelta, RotationCorrection::kAbsolute}) {
+    RefineFrame f = test_frame(1);
+    f.rotation = rotation;
+    Eigen::Matrix3d R;
+    Eigen::Vector3d t;
+    apply_refinement(f, RefineOutputs{}, R, t);
+    EXPECT_LT((R - f.R0).cwiseAbs().maxCoeff(), 1e-12) << rotation_correction_name(rotation);
+    EXPECT_LT((t - f.t0).cwiseAbs().maxCoeff(), 1e-9) << rotation_correction_name(rotation);
+  }
+}
+
+TEST(RefinePose, DeltaCorrectionTurnsAboutTheCentreInCameraAxes) {
+  // The same outputs turn two differently oriented estimates by the same camera-frame rotation about
+  // their centres: what the image shows of a misalignment does not depend on the orientation.
+  const double angle = 0.2;
+  const Eigen::Vector3d axis = Eigen::Vector3d(0.3, -0.5, 0.8).normalized();
+  const double s = std::sin(angle / 2);
+  const RefineOutputs out{std::cos(angle / 2) - 1, s * axis.x(), s * axis.y(), s * axis.z(), 0, 0, 0};
+  const Eigen::Matrix3d turn = Eigen::AngleAxisd(angle, axis).toRotationMatrix();
+  for (uint64_t seed : {11u, 12u}) {
+    RefineFrame f = test_frame(seed);
+    ASSERT_EQ(f.rotation, RotationCorrection::kCentreDelta);  // the default of new frames
+    Eigen::Matrix3d R;
+    Eigen::Vector3d t;
+    apply_refinement(f, out, R, t);
+    EXPECT_LT((R - turn * f.R0).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_LT(((R * f.centre + t) - f.X0).norm(), 1e-9);  // the centre stays
+    // The absolute correction with the same outputs is a different rotation.
+    f.rotation = RotationCorrection::kAbsolute;
+    apply_refinement(f, out, R, t);
+    EXPECT_GT((R - turn * f.R0).cwiseAbs().maxCoeff(), 1e-2);
+  }
+  EXPECT_EQ(rotation_correction_from("delta"), RotationCorrection::kCentreDelta);
+  EXPECT_EQ(rotation_correction_from("absolute"), RotationCorrection::kAbsolute);
+  EXPECT_THROW(rotation_correction_from("euler"), std::runtime_error);
 }
 
 TEST(RefinePose, QuaternionRoundTrip) {
@@ -75,8 +104,10 @@ TEST(RefinePose, CropIntrinsicsMatchTheSampling) {
 
 TEST(RefinePose, LossIsTheL1AddAndItsGradientMatchesFiniteDifferences) {
   const auto points = cloud(300, 3);
-  for (bool symmetric : {false, true}) {
-    const RefineFrame f = test_frame(4);
+  for (int c = 0; c < 4; ++c) {
+    const bool symmetric = c % 2;
+    RefineFrame f = test_frame(4);
+    f.rotation = c < 2 ? RotationCorrection::kCentreDelta : RotationCorrection::kAbsolute;
     const Eigen::Matrix3d R_gt =
         Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, -1).normalized()).toRotationMatrix();
     const Eigen::Vector3d t_gt(30, -20, 700);
@@ -104,7 +135,7 @@ TEST(RefinePose, LossIsTheL1AddAndItsGradientMatchesFiniteDifferences) {
                           refine_loss(f, b, R_gt, t_gt, points, 100, nullptr, tp, &points)) /
                          (2 * h);
       EXPECT_NEAR(g[k], num, 1e-3 * std::max(1.0, std::abs(num)))
-          << "output " << k << " symmetric " << symmetric;
+          << "output " << k << " symmetric " << symmetric << " " << rotation_correction_name(f.rotation);
     }
   }
 }

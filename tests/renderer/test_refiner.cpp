@@ -31,9 +31,10 @@ double ref_bilinear(const std::vector<float>& img, int b, int c, int H, int W, d
   return (1 - ay) * top + ay * bot;
 }
 
-RefinerModel tiny_model(const Mesh& mesh) {
+RefinerModel tiny_model(const Mesh& mesh, const std::string& rotation_input = "spatial") {
   net::RefinerNetConfig c;
   c.crop = 32, c.width_base = 4, c.hidden = 8;
+  c.rotation_input = rotation_input;
   RefinerModel m;
   m.network = net::refiner_network(c, 9);
   RefinerObject o;
@@ -162,6 +163,23 @@ TEST(Refiner, UntrainedReturnsItsInputPoses) {
   }
 }
 
+TEST(Refiner, FilesKeepTheirRotationCorrection) {
+  // New refiners turn the rotation about the centre in camera axes; a file from before that key existed
+  // (no "rotation" in its config) corrects the absolute quaternion as it was trained to; others are refused.
+  UntrainedPlane p;
+  EXPECT_EQ(p.model.config().rotation, "delta");
+  EXPECT_EQ(p.refiner.rotation_correction(), pose::RotationCorrection::kCentreDelta);
+  RefinerModel old = p.model;
+  old.network.metadata["config"].erase("rotation");
+  const RefinerModel loaded = refiner_model_from(refiner_description(old), "old refiner");
+  EXPECT_EQ(loaded.config().rotation, "absolute");
+  Refiner r(p.dev, p.renderer, loaded, {p.mesh});
+  EXPECT_EQ(r.rotation_correction(), pose::RotationCorrection::kAbsolute);
+  RefinerModel bad = p.model;
+  bad.network.metadata["config"]["rotation"] = "euler";
+  EXPECT_THROW(Refiner(p.dev, p.renderer, bad, {p.mesh}), std::runtime_error);
+}
+
 TEST(Refiner, EvaluationOfTheUntrainedRefinerSeesNoChange) {
   // evaluate_refiner on held-out synthetic crops: the untrained refiner returns its input, so every
   // iteration's column equals the initial one; the initial rotation errors come from the prior (uniform
@@ -187,27 +205,32 @@ TEST(Refiner, EvaluationOfTheUntrainedRefinerSeesNoChange) {
 }
 
 TEST(Refiner, TrainingStepsLowerTheLoss) {
-  // Fifteen Adam steps on one batch of one object: the loss on that batch must fall clearly below both its
-  // start and the initial poses' loss (the untrained network returns the initial poses, so both start equal).
+  // 25 Adam steps on one batch of one object: the loss on that batch must fall clearly below both its
+  // start and the initial poses' loss (the untrained network returns the initial poses, so both start
+  // equal), with the rotation head on the spatial map and on the pooled features. Measured: 0.62 -> 0.33
+  // and 0.31; the spatial head (more weights, and its own batch norm) needs more than the 15 steps the pooled
+  // one did (0.73 of the start after 15).
   auto& dev = test::device();
   Renderer renderer(dev);
   const Mesh mesh = test::plane(80.f, 6);
-  const RefinerModel model = tiny_model(mesh);
-  RefinerTrainConfig cfg;
-  cfg.batch = 4;
-  cfg.points = 500;
-  cfg.synth.width = 160, cfg.synth.height = 120;
-  cfg.synth.max_objects = 1;
-  vk::ops::AdamParams adam;
-  adam.lr = 1e-3f;
-  RefinerTrainer trainer(dev, renderer, model, {mesh}, cfg, 5, adam);
-  const RefinerBatchLoss start = trainer.evaluate(0);
-  EXPECT_NEAR(start.loss, start.initial_loss, 1e-6);
-  EXPECT_GT(start.loss, 0.05);  // the prior moves the plane by a good part of its size
-  RefinerBatchLoss last;
-  for (int i = 0; i < 15; ++i) last = trainer.step(0);
-  const RefinerBatchLoss end = trainer.evaluate(0);
-  EXPECT_LT(end.loss, 0.7 * start.loss) << "start " << start.loss << ", last step " << last.loss;
+  for (const char* input : {"spatial", "pooled"}) {
+    const RefinerModel model = tiny_model(mesh, input);
+    RefinerTrainConfig cfg;
+    cfg.batch = 4;
+    cfg.points = 500;
+    cfg.synth.width = 160, cfg.synth.height = 120;
+    cfg.synth.max_objects = 1;
+    vk::ops::AdamParams adam;
+    adam.lr = 1e-3f;
+    RefinerTrainer trainer(dev, renderer, model, {mesh}, cfg, 5, adam);
+    const RefinerBatchLoss start = trainer.evaluate(0);
+    EXPECT_NEAR(start.loss, start.initial_loss, 1e-6) << input;
+    EXPECT_GT(start.loss, 0.05) << input;  // the prior moves the plane by a good part of its size
+    RefinerBatchLoss last;
+    for (int i = 0; i < 25; ++i) last = trainer.step(0);
+    const RefinerBatchLoss end = trainer.evaluate(0);
+    EXPECT_LT(end.loss, 0.7 * start.loss) << input << ": start " << start.loss << ", last step " << last.loss;
+  }
 }
 
 TEST(Refiner, TrainConfigKeepsTheDistanceRange) {

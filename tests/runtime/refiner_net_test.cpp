@@ -1,7 +1,8 @@
 // The refiner network's device graph: the untrained network returns zero corrections exactly (the input
 // pose), and the back-propagated gradients of parameters in every part of the graph (both branches and
 // their difference, the trunk, the three heads and the x-y head's use of the refined z) agree with central
-// finite differences of the device forward.
+// finite differences of the device forward, with the rotation head on the spatial map and on the pooled
+// features.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -62,8 +63,11 @@ TEST(RefinerNet, UntrainedReturnsZeroCorrections) {
   }
 }
 
-TEST(RefinerNet, GradientsMatchFiniteDifferences) {
-  const auto c = tiny();
+class RefinerNetGradients : public ::testing::TestWithParam<const char*> {};
+
+TEST_P(RefinerNetGradients, MatchFiniteDifferences) {
+  auto c = tiny();
+  c.rotation_input = GetParam();
   net::Description d = net::refiner_network(c, 3);
   // Non-zero last layers, so that gradients reach everything.
   for (auto& l : d.layers)
@@ -97,18 +101,20 @@ TEST(RefinerNet, GradientsMatchFiniteDifferences) {
                                                         {"trunk_l2_0_conv1", "weight"},
                                                         {"trunk_l2_0_down", "weight"},
                                                         {"rot_fc1", "weight"},
+                                                        {"rot_map", "weight"},
                                                         {"z_fc1", "weight"},
                                                         {"z", "bias"},
                                                         {"xy_fc1", "bias"},
                                                         {"xy", "weight"}};
   for (const auto& [layer, name] : params) {
     vk::Tensor* p = g.parameter(layer, name);
+    if (!p && std::string(layer) == "rot_map" && c.rotation_input == "pooled") continue;
     ASSERT_NE(p, nullptr) << layer << "/" << name;
     const auto analytic = g.gradient(layer, name)->download();
     std::vector<float> w = p->download();
     double worst = 0, scale = 0;
     for (size_t j = 0; j < w.size(); j += std::max<size_t>(1, w.size() / 5)) {
-      const float w0 = w[j], h = 2e-3f * std::max(1.0f, std::abs(w0));
+      const float w0 = w[j], h = 5e-4f * std::max(1.0f, std::abs(w0));
       w[j] = w0 + h;
       p->upload(w);
       const double lp = loss();
@@ -122,8 +128,11 @@ TEST(RefinerNet, GradientsMatchFiniteDifferences) {
       scale = std::max(scale, std::abs(numeric));
     }
     EXPECT_GT(scale, 1e-6) << layer << "/" << name << ": no gradient reaches it";
-    // Central differences in fp32 through ReLU and max-pool kinks, batch statistics and 30 layers: about 5%
-    // of the largest entry at worst (measured); a wrong or missing path is off by 100%.
-    EXPECT_LT(worst, 0.1 * scale + 1e-4) << layer << "/" << name;
+    // Central differences in fp32 through ReLU and max-pool kinks, batch statistics and 30 layers. A step
+    // of 5e-4 crosses few kinks: at most 0.4% of the largest entry (measured); with 2e-3 the first
+    // convolutions were 8-16% off in the spatial variant. A wrong or missing path is off by 100%.
+    EXPECT_LT(worst, 0.02 * scale + 1e-4) << layer << "/" << name;
   }
 }
+
+INSTANTIATE_TEST_SUITE_P(RotationInput, RefinerNetGradients, ::testing::Values("spatial", "pooled"));
