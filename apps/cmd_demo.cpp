@@ -67,14 +67,15 @@ int run_demo(const cli::Args& a) {
   opt.sparse_heads = a.str("oracle") != "mask";
   render::Detector det(dev, model, opt);
   // Render-and-compare refinement of every detection (--refine N [--refiner MODEL]). With the bundled model
-  // the bundled refiner (assets/demo-refiner.dpod) refines each detection ten times by default (--refine 0
-  // turns it off; --oracle measures decoding and PnP alone, so it refines only when asked).
+  // the bundled refiner (assets/demo-refiner.dpod) refines each detection ten times by default, and so
+  // does a --refiner given (--refine 0 turns it off; --oracle measures decoding and PnP alone, so it refines
+  // only when asked).
   std::string refiner_path = a.str("refiner");
   const bool bundled_refiner =
       refiner_path.empty() && !a.has("model") && fs::is_regular_file(assets / "demo-refiner.dpod");
   if (bundled_refiner) refiner_path = (assets / "demo-refiner.dpod").string();
   const int refine =
-      int(a.integer("refine", bundled_refiner && !a.has("oracle") ? kBundledRefineIterations : 0));
+      int(a.integer("refine", !refiner_path.empty() && !a.has("oracle") ? kBundledRefineIterations : 0));
   if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
   if (refine > 0 && refiner_path.empty()) throw cli::UsageError("--refine needs --refiner MODEL");
   std::unique_ptr<render::RefinerModel> refiner_model;
