@@ -5,6 +5,7 @@
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <filesystem>
 #include <random>
 
 #include "renderer/refiner.h"
@@ -263,4 +264,31 @@ TEST(Refiner, TrainConfigRefusesFewImagesPerBatch) {
   EXPECT_THROW(c.validate(), std::invalid_argument);
   c.crops_per_image = 40;  // more crops than the batch
   EXPECT_THROW(c.validate(), std::invalid_argument);
+}
+
+TEST(Refiner, ShippedSpatialRefinerTurnsTheRotation) {
+  // The shipped refiners on held-out synthetic crops of their own training prior, with the bias probe
+  // (which removes whatever the network says regardless of the image): the bundled one, with the rotation
+  // head of older files (absolute correction from pooled features), leaves the median rotation error where
+  // it was; the spatial delta head lowers it. Measured on these 40 crops: 6.510 -> 6.508 and 6.510 -> 5.881
+  // degrees (one iteration).
+  namespace fs = std::filesystem;
+  const fs::path assets = fs::path(__FILE__).parent_path() / ".." / ".." / "assets";
+  if (!fs::exists(assets / "demo-refiner-spatial.dpod.ckpt"))
+    GTEST_SKIP() << "no " << assets << " (source tree not beside the test)";
+  auto& dev = test::device();
+  Renderer renderer(dev);
+  std::vector<double> change;
+  for (const char* file : {"demo-refiner.dpod", "demo-refiner-spatial.dpod.ckpt"}) {
+    const RefinerModel model = load_refiner_model((assets / file).string());
+    const auto meshes = load_refiner_meshes(model);
+    Refiner refiner(dev, renderer, model, meshes);
+    const RefinerTrainConfig cfg = RefinerTrainConfig::from_json(model.network.metadata.at("training"));
+    const RefinerEvalReport r = evaluate_refiner(refiner, meshes, model, cfg, 40, 1000006, 1);
+    ASSERT_EQ(r.all.median_rot_deg.size(), 2u);
+    change.push_back(r.all.median_rot_deg[1] - r.all.median_rot_deg[0]);
+    EXPECT_GT(r.all.correct[1], r.all.correct[0]) << file;  // both refine the position
+  }
+  EXPECT_LT(std::abs(change[0]), 0.05) << "the bundled refiner's rotation head";
+  EXPECT_LT(change[1], -0.3) << "the spatial refiner's rotation head";
 }
