@@ -99,8 +99,9 @@ int run_train_refiner(const cli::Args& a) {
     model.network = net::refiner_network(nc, static_cast<uint32_t>(seed));  // checks the config
     model.objects = render::refiner_objects(a.required("models"), &meshes);
     training = tc.to_json();
-    // Fine-tuning: the refiner's weights do not depend on the crop size (global pooling before the heads),
-    // so --init can start, e.g., a --crop 96 refiner from a trained --crop 64 one.
+    // Fine-tuning: the refiner's weights do not depend on the crop size (global pooling before the heads;
+    // the spatial rotation input max-pools to 4 x 4 whatever the crop), so --init can start, e.g., a
+    // --crop 96 refiner from a trained --crop 64 one.
     if (a.has("init")) {
       net::Description src = render::load_refiner_model(a.str("init")).network;
       // A refiner whose rotation outputs mean something else, or come from other features (an older,

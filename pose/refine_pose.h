@@ -11,8 +11,9 @@
 //             feature difference;
 //   rotation, RotationCorrection::kAbsolute (older refiner files): q = normalize(q0 + dq), q0 the
 //             estimate's unit quaternion (w, x, y, z) with w >= 0, i.e. the absolute orientation corrected
-//             in quaternion space. The outputs a misalignment asks for depend on q0 bilinearly, which the
-//             heads did not learn: such refiners leave the rotation where it was;
+//             in quaternion space. The outputs a misalignment asks for depend on q0 bilinearly; the bundled
+//             demo refiner, which has it, leaves the rotation where it was (so did a delta head on pooled
+//             features: the head needs the spatial input too, runtime/refiner_net.h);
 //   depth:    Z = Z0 exp(dz), Z0 the depth of the object's centre (model-frame point `centre`);
 //   x-y:      the centre's projection moves by (dx, dy) crop sides, c = c0 + side (dx, dy);
 //   the refined centre X = Z K^-1 (c, 1) and t = X - R centre (the object turns about its centre).

@@ -31,8 +31,9 @@ struct RefinerNetConfig {
   // centre, camera axes; new refiners) or "absolute" (added to q0; files written before "delta" existed
   // have no such key and load as this).
   std::string rotation = "delta";
-  // What the rotation head reads: "spatial" (the trunk's map reduced to 4 x 4 by a strided convolution and
-  // flattened; new refiners) or "pooled" (the globally pooled features, as the other heads; older files).
+  // What the rotation head reads: "spatial" (the trunk's map max-pooled to 4 x 4, a 1x1 convolution, and
+  // flattened; new refiners, crop a multiple of 32) or "pooled" (the globally pooled features, as the other
+  // heads; older files).
   // Global pooling keeps a shift of the whole object (the x-y and z heads) but sums away a turn, whose
   // local shifts change direction around the centre.
   std::string rotation_input = "spatial";
