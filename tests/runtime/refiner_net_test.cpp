@@ -63,11 +63,13 @@ TEST(RefinerNet, UntrainedReturnsZeroCorrections) {
   }
 }
 
-class RefinerNetGradients : public ::testing::TestWithParam<const char*> {};
+// (rotation input, crop): at crop 32 the trunk's map is already 4 x 4; at 64 the spatial input max-pools it.
+class RefinerNetGradients : public ::testing::TestWithParam<std::pair<const char*, int>> {};
 
 TEST_P(RefinerNetGradients, MatchFiniteDifferences) {
   auto c = tiny();
-  c.rotation_input = GetParam();
+  c.rotation_input = GetParam().first;
+  c.crop = GetParam().second;
   net::Description d = net::refiner_network(c, 3);
   // Non-zero last layers, so that gradients reach everything.
   for (auto& l : d.layers)
@@ -114,25 +116,35 @@ TEST_P(RefinerNetGradients, MatchFiniteDifferences) {
     std::vector<float> w = p->download();
     double worst = 0, scale = 0;
     for (size_t j = 0; j < w.size(); j += std::max<size_t>(1, w.size() / 5)) {
-      const float w0 = w[j], h = 5e-4f * std::max(1.0f, std::abs(w0));
-      w[j] = w0 + h;
-      p->upload(w);
-      const double lp = loss();
-      w[j] = w0 - h;
-      p->upload(w);
-      const double lm = loss();
-      w[j] = w0;
-      p->upload(w);
-      const double numeric = (lp - lm) / (2.0 * h);
-      worst = std::max(worst, std::abs(numeric - analytic[j]));
-      scale = std::max(scale, std::abs(numeric));
+      // The step that crosses no kink agrees; one that crosses a ReLU or max-pool kink does not. So each
+      // entry counts with the best of three steps (a wrong path is off at every step).
+      const float w0 = w[j];
+      double best = 1e30;
+      for (float rel : {5e-4f, 2.5e-4f, 1e-4f}) {
+        const float h = rel * std::max(1.0f, std::abs(w0));
+        w[j] = w0 + h;
+        p->upload(w);
+        const double lp = loss();
+        w[j] = w0 - h;
+        p->upload(w);
+        const double lm = loss();
+        w[j] = w0;
+        p->upload(w);
+        const double numeric = (lp - lm) / (2.0 * h);
+        best = std::min(best, std::abs(numeric - analytic[j]));
+        scale = std::max(scale, std::abs(numeric));
+      }
+      worst = std::max(worst, best);
     }
     EXPECT_GT(scale, 1e-6) << layer << "/" << name << ": no gradient reaches it";
-    // Central differences in fp32 through ReLU and max-pool kinks, batch statistics and 30 layers. A step
-    // of 5e-4 crosses few kinks: at most 0.4% of the largest entry (measured); with 2e-3 the first
-    // convolutions were 8-16% off in the spatial variant. A wrong or missing path is off by 100%.
+    // Central differences in fp32 through ReLU and max-pool kinks, batch statistics and 30 layers. At crop
+    // 64 a single step of 5e-4 was still 10% off at the trunk (the error shrank with the step: kinks, not a
+    // wrong gradient); the best of three steps is within 1.1% everywhere (measured). A wrong or missing path
+    // is off by 100%.
     EXPECT_LT(worst, 0.02 * scale + 1e-4) << layer << "/" << name;
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(RotationInput, RefinerNetGradients, ::testing::Values("spatial", "pooled"));
+INSTANTIATE_TEST_SUITE_P(RotationInput, RefinerNetGradients,
+                         ::testing::Values(std::make_pair("spatial", 32), std::make_pair("spatial", 64),
+                                           std::make_pair("pooled", 32)));
