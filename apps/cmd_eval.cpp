@@ -245,7 +245,8 @@ DPOD_COMMAND(
     "[--ransac-iters N] [--threshold PX] "
     "[--min-visib 0.1] [--targets bop19|all] [--points decoded|exact] "
     "[--projection auto|spherical|cylindrical] [--centre auto|bbox|mean|centroid] [--layer area|outermost] "
-    "[--images N] [--seed S] [--json FILE] [--csv FILE] [--refine N --refiner MODEL [--probe on|off] "
+    "[--images N] [--skip-images N] [--seed S] [--json FILE] [--csv FILE] [--refine N --refiner MODEL "
+    "[--probe on|off] "
     "[--rot-refit on|off]] "
     "[--device D]",
     "Pose accuracy per object (ADD(-S)-0.1d, median errors) on a BOP dataset, from ground-truth "
@@ -256,10 +257,11 @@ DPOD_COMMAND(
     "whose table leaves the least surface area on other layers; layered cells keep the largest layer); "
     "--refine N refines the found poses with a trained refiner and compares 0..N iterations",
     [](const cli::Args& a) {
-      a.allow_only({"dataset",    "oracle",       "model",     "ransac-sweep", "scene",   "noise",
-                    "outliers",   "ransac-iters", "threshold", "min-visib",    "targets", "points",
-                    "projection", "centre",       "layer",     "images",       "seed",    "json",
-                    "csv",        "device",       "refine",    "refiner",      "probe",   "rot-refit"});
+      a.allow_only({"dataset", "oracle",      "model",        "ransac-sweep", "scene",
+                    "noise",   "outliers",    "ransac-iters", "threshold",    "min-visib",
+                    "targets", "points",      "projection",   "centre",       "layer",
+                    "images",  "skip-images", "seed",         "json",         "csv",
+                    "device",  "refine",      "refiner",      "probe",        "rot-refit"});
       const int refine = int(a.integer("refine", 0));
       if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
       if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
@@ -275,6 +277,9 @@ DPOD_COMMAND(
       }
       sel.min_visib = a.number("min-visib", sel.min_visib);
       sel.max_images = int(a.integer("images", 0));
+      sel.skip_images = int(a.integer("skip-images", 0));
+      if (sel.max_images < 0 || sel.skip_images < 0)
+        throw cli::UsageError("--images and --skip-images must be >= 0");
       const std::string json_path = a.str("json"), csv_path = a.str("csv");
       if (a.has("json") && json_path.empty()) throw cli::UsageError("--json expects a file name");
       if (a.has("csv") && csv_path.empty()) throw cli::UsageError("--csv expects a file name");

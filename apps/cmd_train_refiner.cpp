@@ -1,8 +1,9 @@
 // dpod train-refiner: trains the DPOD refiner (renderer/refiner_train.h) on synthetic images of the CAD
-// models: the initial pose of each crop drawn around the true one (--rot-noise degrees, --trans-noise x the
-// distance), loss L1 ADD(-S) over up to --points model points. As dpod train: a progress line, checkpoints
-// (MODEL.ckpt: weights, running statistics, Adam state, step) written atomically every few minutes, at
-// the end and at Ctrl-C, and --resume continues exactly (step k's data comes from (seed, k)).
+// models, or on the real images of a BOP dataset (--dataset): the initial pose of each crop drawn around the
+// true one (--rot-noise degrees, --trans-noise x the distance), loss L1 ADD(-S) over up to --points model
+// points. As dpod train: a progress line, checkpoints (MODEL.ckpt: weights, running statistics, Adam state,
+// step) written atomically every few minutes, at the end and at Ctrl-C, and --resume continues exactly (step
+// k's data comes from (seed, k)).
 #include <cstdio>
 #include <filesystem>
 
@@ -35,16 +36,36 @@ int run_train_refiner(const cli::Args& a) {
                 "size",      "backgrounds", "objects-per-image",
                 "points",    "crop-scale",  "crops-per-image",
                 "distance",  "init",        "checkpoint-minutes",
-                "device",    "rotation",    "rotation-input"});
+                "device",    "rotation",    "rotation-input",
+                "dataset",   "images",      "skip-images",
+                "min-visib", "jitter"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));
   const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
   if (steps < 1) throw cli::UsageError("--steps must be >= 1");
-  train_loop::refuse_on_resume(a,
-                               {"models", "batch", "rot-noise", "trans-noise", "crop", "width", "hidden",
-                                "size", "backgrounds", "objects-per-image", "points", "crop-scale",
-                                "crops-per-image", "distance", "init", "rotation", "rotation-input"},
+  train_loop::refuse_on_resume(a, {"models",
+                                   "batch",
+                                   "rot-noise",
+                                   "trans-noise",
+                                   "crop",
+                                   "width",
+                                   "hidden",
+                                   "size",
+                                   "backgrounds",
+                                   "objects-per-image",
+                                   "points",
+                                   "crop-scale",
+                                   "crops-per-image",
+                                   "distance",
+                                   "init",
+                                   "rotation",
+                                   "rotation-input",
+                                   "dataset",
+                                   "images",
+                                   "skip-images",
+                                   "min-visib",
+                                   "jitter"},
                                "--lr");
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
   const bool resume = a.has("resume");
@@ -84,6 +105,22 @@ int run_train_refiner(const cli::Args& a) {
     const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance", "450:1100"));
     tc.synth.min_distance = float(dmin), tc.synth.max_distance = float(dmax);
     tc.synth.backgrounds = a.str("backgrounds");
+    if (a.has("dataset")) {  // real images: the synthetic generator's settings do not apply
+      for (const char* k : {"size", "objects-per-image", "distance", "backgrounds", "crops-per-image"})
+        if (a.has(k)) throw cli::UsageError(std::string("--") + k + " is for synthetic data, not --dataset");
+      tc.bop.dataset = a.str("dataset");
+      if (tc.bop.dataset.empty()) throw cli::UsageError("--dataset expects a BOP dataset folder");
+      tc.bop.max_images = static_cast<int>(a.integer("images", 0));
+      tc.bop.skip_images = static_cast<int>(a.integer("skip-images", 0));
+      tc.bop.min_visib = a.number("min-visib", tc.bop.min_visib);
+      tc.bop.jitter = cli::on_off(a, "jitter");
+      if (tc.bop.max_images < 0 || tc.bop.skip_images < 0)
+        throw cli::UsageError("--images and --skip-images must be >= 0");
+      if (!(tc.bop.min_visib >= 0 && tc.bop.min_visib <= 1)) throw cli::UsageError("--min-visib in [0, 1]");
+    } else {
+      for (const char* k : {"images", "skip-images", "min-visib", "jitter"})
+        if (a.has(k)) throw cli::UsageError(std::string("--") + k + " needs --dataset");
+    }
     if (tc.batch < 1 || tc.batch > 64) throw cli::UsageError("--batch in 1..64");
     if (tc.rot_deg < 0 || tc.trans_frac < 0)
       throw cli::UsageError("--rot-noise and --trans-noise must be >= 0");
@@ -97,7 +134,11 @@ int run_train_refiner(const cli::Args& a) {
     model.crop_scale = a.number("crop-scale", model.crop_scale);
     if (!(model.crop_scale > 0.5 && model.crop_scale < 5)) throw cli::UsageError("--crop-scale in (0.5, 5)");
     model.network = net::refiner_network(nc, static_cast<uint32_t>(seed));  // checks the config
-    model.objects = render::refiner_objects(a.required("models"), &meshes);
+    // With --dataset the objects default to the dataset's models.
+    const std::string models = a.has("dataset") && !a.has("models")
+                                   ? (fs::path(tc.bop.dataset) / "models").string()
+                                   : a.required("models");
+    model.objects = render::refiner_objects(models, &meshes);
     training = tc.to_json();
     // Fine-tuning: the refiner's weights do not depend on the crop size (global pooling before the heads;
     // the spatial rotation input max-pools to 4 x 4 whatever the crop), so --init can start, e.g., a
@@ -131,6 +172,10 @@ int run_train_refiner(const cli::Args& a) {
       "parameters, device %s\n",
       out.c_str(), model.objects.size(), nc.crop, model.crop_scale, nc.width_base, tc.batch, tc.rot_deg,
       100 * tc.trans_frac, trainer.refiner().graph().parameter_count(), dev.info().name.c_str());
+  if (const render::BopRefinerData* d = trainer.bop_data())
+    std::printf("real images: %s, %zu images, %zu instances with visib_fract >= %.2f%s\n",
+                tc.bop.dataset.c_str(), d->image_count(), d->instance_count(), tc.bop.min_visib,
+                tc.bop.jitter ? ", jittered" : "");
 
   auto save = [&](int64_t step, bool final_model) {
     training["step"] = step;
@@ -178,7 +223,10 @@ DPOD_COMMAND(
     "[--init REFINER] [--rotation delta|absolute] [--rotation-input spatial|pooled] "
     "[--distance MIN:MAX] "
     "[--backgrounds DIR] [--objects-per-image N] [--crops-per-image N] [--points N] [--checkpoint-minutes M] "
-    "[--device D]",
-    "Train the DPOD refiner on synthetic crops with initial poses perturbed around the truth "
-    "(defaults 15 degrees, 10% of the distance); loss L1 ADD(-S)",
+    "[--dataset DIR [--images N] [--skip-images N] [--min-visib V] [--jitter on|off]] [--device D]",
+    "Train the DPOD refiner on synthetic crops, or with --dataset on the GT instances of a BOP dataset's "
+    "real "
+    "images (--models then defaults to DIR/models; --images / --skip-images choose the images per scene as "
+    "dpod eval does, so eval --skip-images N holds out what --images N trained on), with initial poses "
+    "perturbed around the truth (defaults 15 degrees, 10% of the distance); loss L1 ADD(-S)",
     run_train_refiner);

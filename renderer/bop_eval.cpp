@@ -50,6 +50,7 @@ std::vector<EvalImage> load_eval_images(const std::string& dataset, int scene_id
       if (t.scene_id == scene_id) targets.insert({t.im_id, t.obj_id});
 
   std::vector<EvalImage> out;
+  int skipped = 0;
   for (const auto& [im_id, list] : gts) {
     if (sel.max_images > 0 && int(out.size()) >= sel.max_images) break;
     const auto info = infos.find(im_id);
@@ -79,7 +80,11 @@ std::vector<EvalImage> load_eval_images(const std::string& dataset, int scene_id
       im.bbox_visib.push_back(b[2] > 0 && b[3] > 0 ? cv::Rect(b[0], b[1], b[2], b[3]) : cv::Rect());
       im.evaluated.push_back(use);
     }
-    if (im.evaluated_count() > 0) out.push_back(std::move(im));
+    if (im.evaluated_count() == 0) continue;
+    if (skipped < sel.skip_images)
+      ++skipped;
+    else
+      out.push_back(std::move(im));
   }
   return out;
 }

@@ -26,7 +26,8 @@ EvalTargets parse_eval_targets(const std::string& name);  // "all", "bop19"; thr
 struct EvalSelection {
   EvalTargets targets = EvalTargets::All;
   double min_visib = 0.1;  // BOP's visib_gt_min: from the dataset's scene_gt_info.json
-  int max_images = 0;      // per scene, the first ones in im_id order; 0: all
+  int max_images = 0;      // per scene, the first ones in im_id order (after the skipped ones); 0: all
+  int skip_images = 0;     // per scene, the first ones in im_id order left out (a held-out split)
 };
 
 struct EvalImage {
@@ -44,7 +45,8 @@ struct EvalImage {
 // The scene ids under DATASET/test/ (ascending); throws when there is none.
 std::vector<int> dataset_scenes(const std::string& dataset);
 // The images of one scene with their GT and the selection applied; images without a selected instance are
-// left out. Throws std::runtime_error naming the file on missing or malformed dataset files.
+// left out (and not counted by max_images and skip_images). Throws std::runtime_error naming the file on
+// missing or malformed dataset files.
 std::vector<EvalImage> load_eval_images(const std::string& dataset, int scene_id,
                                         const EvalSelection& selection = {});
 

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <map>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 #include <tuple>
 
 #include "pose/metrics.h"
@@ -21,7 +22,8 @@ nlohmann::json RefinerTrainConfig::to_json() const {
           {"size", {synth.width, synth.height}},
           {"objects_per_image", synth.max_objects},
           {"distance", {synth.min_distance, synth.max_distance}},
-          {"backgrounds", synth.backgrounds}};
+          {"backgrounds", synth.backgrounds},
+          {"dataset", bop.to_json()}};
 }
 
 RefinerTrainConfig RefinerTrainConfig::from_json(const nlohmann::json& j) {
@@ -38,6 +40,7 @@ RefinerTrainConfig RefinerTrainConfig::from_json(const nlohmann::json& j) {
     c.synth.max_distance = j["distance"][1].get<float>();
   c.synth.min_objects = 1;
   c.synth.backgrounds = j.value("backgrounds", std::string());
+  if (j.contains("dataset")) c.bop = BopRefinerSource::from_json(j["dataset"]);
   return c;
 }
 
@@ -106,6 +109,7 @@ RefinerTrainer::RefinerTrainer(vk::Device& device, Renderer& renderer, const Ref
     : device_(device), renderer_(renderer), config_(std::move(config)), seed_(seed) {
   config_.validate();
   refiner_ = std::make_unique<Refiner>(device, renderer, model, meshes, adam);
+  if (config_.bop.enabled()) bop_ = std::make_unique<BopRefinerData>(device, config_.bop, model.objects);
   synth_ = synth_objects(*refiner_, meshes);
   config_.synth.max_objects =
       std::min<int>(std::max(config_.synth.max_objects, 1), static_cast<int>(meshes.size()));
@@ -130,14 +134,25 @@ RefinerBatchLoss RefinerTrainer::evaluate(int64_t k) {
 RefinerBatchLoss RefinerTrainer::run(int64_t k, bool update) {
   const auto t0 = std::chrono::steady_clock::now();
   const uint64_t s = refiner_step_seed(seed_, k);
-  SyntheticGenerator gen(device_, renderer_, synth_, config_.synth, s);
-  const int P = std::max(config_.crops_per_image, 1);
-  const SynthBatch b = gen.next_batch((config_.batch + P - 1) / P);
   std::mt19937_64 rng(s ^ 0x5DEECE66Dull);
-  std::vector<SynthInstance> truth;
-  const auto items =
-      targets(b, refiner_->objects(), config_.rot_deg, config_.trans_frac, rng, truth, P, config_.batch);
-  const auto frames = refiner_->prepare(b.image, items);
+  RefinerSample sample;
+  std::optional<SynthBatch> b;
+  const vk::Tensor* images = nullptr;
+  if (bop_) {
+    sample = bop_->sample(config_.batch, config_.rot_deg, config_.trans_frac, rng);
+    images = &bop_->images();
+  } else {
+    SyntheticGenerator gen(device_, renderer_, synth_, config_.synth, s);
+    const int P = std::max(config_.crops_per_image, 1);
+    b = gen.next_batch((config_.batch + P - 1) / P);
+    std::vector<SynthInstance> truth;
+    sample.items =
+        targets(*b, refiner_->objects(), config_.rot_deg, config_.trans_frac, rng, truth, P, config_.batch);
+    for (const SynthInstance& t : truth) sample.R.push_back(t.R), sample.t.push_back(t.t);
+    images = &b->image;
+  }
+  const auto& items = sample.items;
+  const auto frames = refiner_->prepare(*images, items);
   data_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   const auto out = refiner_->run(true);
 
@@ -157,10 +172,11 @@ RefinerBatchLoss RefinerTrainer::run(int64_t k, bool update) {
     const pose::KdTree3* tree = trees_[static_cast<size_t>(o)].get();
     const auto* tree_points = tree ? &points_[static_cast<size_t>(o)] : nullptr;
     pose::RefineOutputs g{};
-    r.loss += pose::refine_loss(frames[n], out[n], truth[n].R, truth[n].t, it->second,
+    r.loss += pose::refine_loss(frames[n], out[n], sample.R[n], sample.t[n], it->second,
                                 diameters_[static_cast<size_t>(o)], &g, tree, tree_points);
-    r.initial_loss += pose::refine_loss(frames[n], pose::RefineOutputs{}, truth[n].R, truth[n].t, it->second,
-                                        diameters_[static_cast<size_t>(o)], nullptr, tree, tree_points);
+    r.initial_loss +=
+        pose::refine_loss(frames[n], pose::RefineOutputs{}, sample.R[n], sample.t[n], it->second,
+                          diameters_[static_cast<size_t>(o)], nullptr, tree, tree_points);
     for (int c = 0; c < 4; ++c) g_rot[4 * n + c] = static_cast<float>(g[c] / N);
     g_z[n] = static_cast<float>(g[4] / N);
     g_xy[2 * n] = static_cast<float>(g[5] / N);

@@ -1,11 +1,12 @@
 // Training and evaluating the refiner on synthetic data: images from the detector's generator
 // (renderer/synthetic.h: random viewpoints, lights, backgrounds, jitter and noise), the first object of
 // each image the target, its initial pose drawn from the prior around the true pose
-// (pose::perturb_pose), the inputs prepared exactly as in use (renderer/refiner.h). The loss (L1 ADD over
-// up to `points` model points drawn anew every step, ADD-S for symmetric objects) and its gradient w.r.t.
-// the network's seven outputs per sample are computed on the host in double precision; the device
-// back-propagates them and takes the Adam step. Step k's data depends only on (seed, k), so a resumed run
-// sees exactly what the uninterrupted one would.
+// (pose::perturb_pose); or on the GT instances of a BOP dataset's real images (renderer/refiner_bop_data.h);
+// the inputs prepared exactly as in use (renderer/refiner.h). The loss (L1 ADD over up to `points` model
+// points drawn anew every step, ADD-S for symmetric objects) and its gradient w.r.t. the network's seven
+// outputs per sample are computed on the host in double precision; the device back-propagates them and takes
+// the Adam step. Step k's data depends only on (seed, k), so a resumed run sees exactly what the
+// uninterrupted one would.
 #pragma once
 #include <cstdint>
 #include <map>
@@ -17,6 +18,7 @@
 #include "pose/oracle_eval.h"
 #include "renderer/bop_eval.h"
 #include "renderer/refiner.h"
+#include "renderer/refiner_bop_data.h"
 #include "renderer/synthetic.h"
 
 namespace dpod::render {
@@ -32,6 +34,7 @@ struct RefinerTrainConfig {
   double rot_deg = 15, trans_frac = 0.1;  // the prior
   int points = 10000;                     // model points per loss evaluation
   SynthConfig synth;                      // image size, objects per image, backgrounds, jitter
+  BopRefinerSource bop;                   // when enabled: real images of a BOP dataset instead of synth
   nlohmann::json to_json() const;
   static RefinerTrainConfig from_json(const nlohmann::json& j);
   // Throws std::invalid_argument naming the problem: batch < 1, crops_per_image outside 1..batch, or fewer
@@ -61,6 +64,7 @@ class RefinerTrainer {
 
   Refiner& refiner() { return *refiner_; }
   const RefinerTrainConfig& config() const { return config_; }
+  const BopRefinerData* bop_data() const { return bop_.get(); }  // nullptr on synthetic data
   double last_data_ms() const { return data_ms_; }
 
  private:
@@ -70,6 +74,7 @@ class RefinerTrainer {
   RefinerTrainConfig config_;
   uint64_t seed_;
   std::unique_ptr<Refiner> refiner_;
+  std::unique_ptr<BopRefinerData> bop_;  // the real images, when config_.bop is enabled
   std::vector<SynthObject> synth_;
   std::vector<std::vector<Eigen::Vector3f>> points_;   // all vertices per object (model frame)
   std::vector<std::unique_ptr<pose::KdTree3>> trees_;  // symmetric objects only

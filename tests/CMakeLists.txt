@@ -63,6 +63,22 @@ add_test(NAME train_refiner.RefusesFewImagesPerBatch
                  --batch 8 --crops-per-image 4)
 set_tests_properties(train_refiner.RefusesFewImagesPerBatch PROPERTIES
                      PASS_REGULAR_EXPRESSION "leave 2 images per batch.*a batch of at least 32 or 1 crop per image")
+# Real images (--dataset) take the synthetic generator's settings as a mistake, and the split options need
+# --dataset; both are refused before any file is read.
+add_test(NAME train_refiner.DatasetRefusesSyntheticSettings
+         COMMAND dpod train-refiner --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
+                 --size 320x240)
+set_tests_properties(train_refiner.DatasetRefusesSyntheticSettings PROPERTIES
+                     PASS_REGULAR_EXPRESSION "--size is for synthetic data, not --dataset")
+add_test(NAME train_refiner.SplitNeedsDataset
+         COMMAND dpod train-refiner --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
+                 --images 50)
+set_tests_properties(train_refiner.SplitNeedsDataset PROPERTIES PASS_REGULAR_EXPRESSION "--images needs --dataset")
+add_test(NAME train_refiner.MissingDatasetIsNamed
+         COMMAND dpod train-refiner --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
+                 --models ${CMAKE_SOURCE_DIR}/assets/objects --steps 1)
+set_tests_properties(train_refiner.MissingDatasetIsNamed PROPERTIES
+                     PASS_REGULAR_EXPRESSION "no_such_dataset: no test/ folder")
 add_test(NAME train.InitRefusesAnotherWidth
          COMMAND dpod train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/init_wide.dpod
                  --preset small --width 8 --size 64x48 --batch 1 --steps 1 --init ${CMAKE_SOURCE_DIR}/assets/demo.dpod)

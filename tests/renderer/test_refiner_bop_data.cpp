@@ -1,0 +1,277 @@
+// The refiner's real-image training data (renderer/refiner_bop_data.h) on a small BOP dataset written here
+// from renders with known poses: which instances and images it draws (visibility, --images and
+// --skip-images as dpod eval splits them), that the batch holds the images as read (or jittered,
+// reproducibly), that the crop at a GT pose lines up with the rendering there (the dataset's K reaches the
+// refiner), and that a few training steps on it lower the loss.
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "renderer/refiner_bop_data.h"
+#include "renderer/refiner_train.h"
+#include "test_meshes.h"
+
+using namespace dpod;
+using namespace dpod::render;
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr int kW = 160, kH = 120;
+
+Camera small_camera() {
+  Camera c;
+  c.fx = 280, c.fy = 282, c.cx = 81.5, c.cy = 58.25, c.width = kW, c.height = kH;
+  return c;
+}
+
+nlohmann::json row_major(const Eigen::Matrix3d& M) {
+  nlohmann::json j = nlohmann::json::array();
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) j.push_back(M(r, c));
+  return j;
+}
+
+RefinerModel plane_model(const Mesh& mesh, int crop = 32) {
+  net::RefinerNetConfig c;
+  c.crop = crop, c.width_base = 4, c.hidden = 8;
+  RefinerModel m;
+  m.network = net::refiner_network(c, 9);
+  RefinerObject o;
+  o.obj_id = 3;  // the dataset's object; obj 4 below is unknown to the refiner
+  o.name = mesh.name;
+  o.diameter = mesh.diameter;
+  o.centre = mesh.centre.cast<double>();
+  m.objects = {o};
+  return m;
+}
+
+// A BOP dataset of five images of the plane (obj 3) at known poses over a grey background, in scene 1;
+// each image also lists an obj 4 (not rendered) and image 4's plane is marked barely visible.
+struct PlaneDataset {
+  vk::Device& dev = test::device();
+  Renderer renderer{dev};
+  Mesh mesh = test::plane(80.f, 6);
+  fs::path dir = fs::temp_directory_path() / ("dpod_bop_refiner_" + std::to_string(::getpid()));
+  std::vector<Pose> poses;
+  std::vector<cv::Mat> bgr;
+
+  PlaneDataset() {
+    fs::remove_all(dir);
+    const fs::path scene = dir / "test" / "000001";
+    fs::create_directories(scene / "rgb");
+    const Camera cam = small_camera();
+    nlohmann::json gt, info, cams;
+    auto gpu = renderer.upload(mesh);
+    for (int i = 0; i < 5; ++i) {
+      Pose p;
+      p.R = (Eigen::AngleAxisd(0.3 * i - 0.5, Eigen::Vector3d::UnitY()) *
+             Eigen::AngleAxisd(0.2 * i + 0.3, Eigen::Vector3d::UnitX()))
+                .toRotationMatrix();
+      p.t = Eigen::Vector3d(-20 + 10 * i, 8 - 4 * i, 420 + 15 * i);
+      poses.push_back(p);
+      Object o;
+      o.mesh = gpu;
+      o.R = p.R, o.t = p.t;
+      RenderOptions opt;
+      opt.shading.background = Eigen::Vector3f(0.45f, 0.5f, 0.55f);
+      const Frame f = renderer.render(cam, {o}, opt);
+      cv::Mat b;
+      cv::cvtColor(f.rgb, b, cv::COLOR_RGB2BGR);
+      bgr.push_back(b);
+      const int im_id = 10 + 7 * i;  // not consecutive, as LM-O's
+      char name[16];
+      std::snprintf(name, sizeof name, "%06d.png", im_id);
+      cv::imwrite((scene / "rgb" / name).string(), b);
+      const std::string key = std::to_string(im_id);
+      gt[key] = {{{"obj_id", 3}, {"cam_R_m2c", row_major(p.R)}, {"cam_t_m2c", {p.t.x(), p.t.y(), p.t.z()}}},
+                 {{"obj_id", 4}, {"cam_R_m2c", row_major(p.R)}, {"cam_t_m2c", {0, 0, 800}}}};
+      const nlohmann::json box = {10, 10, 40, 40};
+      info[key] = {{{"bbox_obj", box}, {"bbox_visib", box}, {"visib_fract", i == 4 ? 0.2 : 0.9}},
+                   {{"bbox_obj", box}, {"bbox_visib", box}, {"visib_fract", 1.0}}};
+      cams[key] = {{"cam_K", row_major(cam.K())}, {"depth_scale", 1.0}};
+    }
+    std::ofstream(scene / "scene_gt.json") << gt.dump();
+    std::ofstream(scene / "scene_gt_info.json") << info.dump();
+    std::ofstream(scene / "scene_camera.json") << cams.dump();
+    std::ofstream(dir / "camera.json")
+        << nlohmann::json{{"fx", cam.fx}, {"fy", cam.fy}, {"cx", cam.cx},      {"cy", cam.cy},
+                          {"width", kW},  {"height", kH}, {"depth_scale", 1.0}}
+               .dump();
+  }
+  ~PlaneDataset() { fs::remove_all(dir); }
+
+  BopRefinerSource source() const {
+    BopRefinerSource s;
+    s.dataset = dir.string();
+    s.jitter = false;
+    return s;
+  }
+  // Which of the five images (by pose) an item's GT pose is.
+  int image_of(const Eigen::Matrix3d& R, const Eigen::Vector3d& t) const {
+    for (size_t i = 0; i < poses.size(); ++i)
+      if ((poses[i].R - R).norm() < 1e-9 && (poses[i].t - t).norm() < 1e-9) return int(i);
+    return -1;
+  }
+};
+
+}  // namespace
+
+TEST(RefinerBopData, DrawsTheVisibleInstancesOfKnownObjectsWithTheirImages) {
+  PlaneDataset d;
+  const RefinerModel model = plane_model(d.mesh);
+  BopRefinerData data(d.dev, d.source(), model.objects);
+  EXPECT_EQ(data.image_count(), 5u);
+  EXPECT_EQ(data.instance_count(), 4u);  // obj 4 is unknown; image 4's plane has visib_fract 0.2 < 0.3
+  std::mt19937_64 rng(3);
+  const RefinerSample s = data.sample(12, 0, 0, rng);  // no prior: the initial poses are the GT poses
+  ASSERT_EQ(s.items.size(), 12u);
+  const auto host = data.images().download();
+  const auto& shape = data.images().shape();
+  ASSERT_EQ(shape[1], 3);
+  ASSERT_EQ(shape[2], kH);
+  ASSERT_EQ(shape[3], kW);
+  std::set<int> seen;
+  for (size_t n = 0; n < s.items.size(); ++n) {
+    const RefineItem& it = s.items[n];
+    EXPECT_EQ(it.object, 0);
+    EXPECT_LT((it.R - s.R[n]).norm(), 1e-9);
+    EXPECT_LT((it.t - s.t[n]).norm(), 1e-9);
+    EXPECT_LT((it.K - small_camera().K()).norm(), 1e-9);
+    const int im = d.image_of(s.R[n], s.t[n]);
+    ASSERT_GE(im, 0);
+    ASSERT_LT(im, 4);  // never the barely visible one
+    seen.insert(im);
+    // The item's slice of the batch is its image as read, RGB in [0, 1].
+    ASSERT_LT(it.image, shape[0]);
+    double err = 0;
+    for (int y = 0; y < kH; y += 7)
+      for (int x = 0; x < kW; x += 5)
+        for (int c = 0; c < 3; ++c) {
+          const double want = d.bgr[size_t(im)].at<cv::Vec3b>(y, x)[2 - c] / 255.0;
+          err = std::max(err, std::abs(host[((size_t(it.image) * 3 + c) * kH + y) * kW + x] - want));
+        }
+    EXPECT_LT(err, 1e-6) << "item " << n;
+  }
+  EXPECT_EQ(seen.size(), 4u);  // 12 draws from 4 instances: all of them (probability > 0.9)
+}
+
+TEST(RefinerBopData, SplitsTheImagesAsEvalDoes) {
+  PlaneDataset d;
+  const RefinerModel model = plane_model(d.mesh);
+  BopRefinerSource train = d.source(), held_out = d.source();
+  train.max_images = 2;
+  held_out.skip_images = 2;
+  BopRefinerData a(d.dev, train, model.objects), b(d.dev, held_out, model.objects);
+  ASSERT_EQ(a.image_count(), 2u);
+  ASSERT_EQ(b.image_count(), 3u);
+  EXPECT_EQ(a.eval_images()[0].im_id, 10);
+  EXPECT_EQ(a.eval_images()[1].im_id, 17);
+  EXPECT_EQ(b.eval_images()[0].im_id, 24);
+  // dpod eval --skip-images reads the same selection
+  EvalSelection sel;
+  sel.skip_images = 2;
+  const auto eval = load_eval_images(d.dir.string(), 1, sel);
+  ASSERT_EQ(eval.size(), 3u);
+  EXPECT_EQ(eval.front().im_id, 24);
+  // Nothing to draw: a clear error, not an empty batch.
+  BopRefinerSource none = d.source();
+  none.skip_images = 5;
+  EXPECT_THROW(BopRefinerData(d.dev, none, model.objects), std::runtime_error);
+  none = d.source();
+  none.min_visib = 0.95;
+  EXPECT_THROW(BopRefinerData(d.dev, none, model.objects), std::runtime_error);
+}
+
+TEST(RefinerBopData, JitterIsReproducibleAndStaysNearTheImage) {
+  PlaneDataset d;
+  std::vector<float> plain, j1, j2, j3;
+  append_rgb(d.bgr[0], plain, nullptr);
+  std::mt19937_64 r1(5), r2(5), r3(6);
+  append_rgb(d.bgr[0], j1, &r1);
+  append_rgb(d.bgr[0], j2, &r2);
+  append_rgb(d.bgr[0], j3, &r3);
+  ASSERT_EQ(j1.size(), plain.size());
+  EXPECT_EQ(j1, j2);  // the same draw for the same state: resumed training sees the same data
+  EXPECT_NE(j1, j3);
+  double mean_diff = 0;
+  for (size_t i = 0; i < plain.size(); ++i) {
+    ASSERT_GE(j1[i], 0.f);
+    ASSERT_LE(j1[i], 1.f);
+    mean_diff += std::abs(j1[i] - plain[i]);
+  }
+  mean_diff /= plain.size();
+  EXPECT_GT(mean_diff, 1e-3);  // it does change the image
+  EXPECT_LT(mean_diff, 0.2);   // but stays close to it
+}
+
+TEST(RefinerBopData, CropAtTheGtPoseAlignsWithTheRendering) {
+  // The dataset's intrinsics and image reach the refiner's crop: at the GT pose the rendered plane and the
+  // plane in the cropped image cover the same pixels (as Refiner.RenderingAtTheEstimateAlignsWithTheCrop
+  // for synthetic frames). A wrong K or a flipped channel order would not.
+  PlaneDataset d;
+  const RefinerModel model = plane_model(d.mesh, 64);
+  Refiner refiner(d.dev, d.renderer, model, {d.mesh});
+  BopRefinerData data(d.dev, d.source(), model.objects);
+  std::mt19937_64 rng(4);
+  const RefinerSample s = data.sample(4, 0, 0, rng);
+  // Background (0.45, 0.5, 0.55) in the image, black in the rendering: the overlap of the object's pixels.
+  auto overlap = [&](const std::vector<RefineItem>& items) {
+    refiner.prepare(data.images(), items);
+    const auto img = refiner.graph().input("image").download();
+    const auto ren = refiner.graph().input("render").download();
+    EXPECT_EQ(img.size(), ren.size());
+    const size_t plane = img.size() / (items.size() * 3);
+    int both = 0, either = 0;
+    for (size_t n = 0; n < items.size(); ++n)
+      for (size_t p = 0; p < plane; ++p) {
+        const float* a = &img[n * 3 * plane + p];
+        const bool in_image =
+            std::abs(a[0] - 0.45f) + std::abs(a[plane] - 0.5f) + std::abs(a[2 * plane] - 0.55f) > 0.1f;
+        const bool in_render = ren[n * 3 * plane + p] + ren[n * 3 * plane + plane + p] > 0.05f;
+        both += in_image && in_render;
+        either += in_image || in_render;
+      }
+    EXPECT_GT(either, int(plane / 2) * int(items.size()) / 4);  // the tilted plane covers about a fifth
+    return double(both) / either;
+  };
+  const double at_gt = overlap(s.items);
+  EXPECT_GT(at_gt, 0.9);
+  // The control: an estimate 4 mm to the side (about 3 crop pixels), crop and rendering moving with it.
+  std::vector<RefineItem> moved = s.items;
+  for (auto& it : moved) it.t.x() += 4;
+  const double off = overlap(moved);
+  EXPECT_LT(off, at_gt - 0.05);
+  std::printf("overlap at the GT pose %.3f, 4 mm off %.3f\n", at_gt, off);
+}
+
+TEST(RefinerBopData, TrainingStepsOnTheDatasetLowerTheLoss) {
+  PlaneDataset d;
+  const RefinerModel model = plane_model(d.mesh);
+  RefinerTrainConfig cfg;
+  cfg.batch = 4;
+  cfg.points = 500;
+  cfg.bop = d.source();
+  cfg.bop.jitter = true;
+  // The recorded settings bring the source back on resume.
+  const RefinerTrainConfig back = RefinerTrainConfig::from_json(cfg.to_json());
+  EXPECT_EQ(back.bop.dataset, cfg.bop.dataset);
+  EXPECT_TRUE(back.bop.jitter);
+  EXPECT_FALSE(RefinerTrainConfig::from_json(RefinerTrainConfig{}.to_json()).bop.enabled());
+  vk::ops::AdamParams adam;
+  adam.lr = 1e-3f;
+  RefinerTrainer trainer(d.dev, d.renderer, model, {d.mesh}, cfg, 5, adam);
+  ASSERT_NE(trainer.bop_data(), nullptr);
+  const RefinerBatchLoss start = trainer.evaluate(0);
+  EXPECT_NEAR(start.loss, start.initial_loss, 1e-6);  // the untrained refiner returns its input
+  EXPECT_GT(start.loss, 0.05);
+  for (int i = 0; i < 25; ++i) trainer.step(0);
+  const RefinerBatchLoss end = trainer.evaluate(0);
+  EXPECT_LT(end.loss, 0.7 * start.loss) << "start " << start.loss;
+  EXPECT_NEAR(end.initial_loss, start.initial_loss, 1e-9);  // step 0's data each time
+}
