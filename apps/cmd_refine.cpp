@@ -3,6 +3,7 @@
 // initial poses drawn from the training prior) and dpod bench refine (ms per object per iteration, with and
 // without the rendering at the estimate).
 #include <chrono>
+#include <climits>
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -115,7 +116,7 @@ int run_refine(const cli::Args& a) {
 
 int run_eval_refiner(const cli::Args& a) {
   a.allow_only({"refiner", "synthetic", "seed", "iterations", "rot-noise", "trans-noise", "models", "batch",
-                "device", "probe"});
+                "device", "probe", "dataset", "crops", "images", "skip-images", "min-visib"});
   const std::string path = a.required("refiner");
   const render::RefinerModel model = render::load_refiner_model(path);
   const nlohmann::json training = model.network.metadata.value("training", nlohmann::json::object());
@@ -123,25 +124,64 @@ int run_eval_refiner(const cli::Args& a) {
   const uint64_t train_seed = training.value("seed", 1ull);
   const uint64_t seed = static_cast<uint64_t>(a.integer("seed", static_cast<long>(train_seed + 1000003)));
   if (seed == train_seed) throw cli::UsageError("--seed is the training seed; give a held-out one");
-  const int count = static_cast<int>(a.integer("synthetic", 200));
+  // Real crops: instances of a BOP dataset's images. By default the images after those a refiner trained
+  // on this dataset with --images N saw (as dpod eval --skip-images N); all of them otherwise.
+  std::string held_out;
+  if (a.has("dataset")) {
+    if (a.has("synthetic")) throw cli::UsageError("--synthetic N or --dataset DIR --crops N, not both");
+    const render::BopRefinerSource trained = tc.bop;
+    tc.bop = {};
+    tc.bop.dataset = a.str("dataset");
+    if (tc.bop.dataset.empty()) throw cli::UsageError("--dataset expects a BOP dataset folder");
+    tc.bop.min_visib = a.number("min-visib", trained.enabled() ? trained.min_visib : tc.bop.min_visib);
+    const bool same =
+        trained.enabled() && fs::exists(trained.dataset) && fs::equivalent(trained.dataset, tc.bop.dataset);
+    if (a.has("images") || a.has("skip-images")) {
+      tc.bop.max_images = static_cast<int>(a.integer("images", 0));
+      tc.bop.skip_images = static_cast<int>(a.integer("skip-images", 0));
+      if (tc.bop.max_images < 0 || tc.bop.skip_images < 0)
+        throw cli::UsageError("--images and --skip-images must be >= 0");
+    } else if (same && trained.max_images > 0) {
+      tc.bop.skip_images = trained.skip_images + trained.max_images;
+      held_out = ", held out: the images after the " + std::to_string(tc.bop.skip_images) + " it trained on";
+    }
+    // Per scene, training saw images [ts, ts + tm) and these are [es, es + em) (a count of 0: to the end).
+    const long ts = trained.skip_images, te = trained.max_images ? ts + trained.max_images : LONG_MAX;
+    const long es = tc.bop.skip_images, ee = tc.bop.max_images ? es + tc.bop.max_images : LONG_MAX;
+    if (same && es < te && ts < ee)
+      held_out = ", NOT held out: the refiner trained on (some of) these images";
+  } else {
+    for (const char* k : {"crops", "images", "skip-images", "min-visib"})
+      if (a.has(k)) throw cli::UsageError(std::string("--") + k + " needs --dataset");
+    tc.bop = {};
+  }
+  const int count = static_cast<int>(a.integer(tc.bop.enabled() ? "crops" : "synthetic", 200));
   const int iterations = static_cast<int>(a.integer("iterations", 2));
   tc.rot_deg = a.number("rot-noise", tc.rot_deg);
   tc.trans_frac = a.number("trans-noise", tc.trans_frac);
   tc.batch = static_cast<int>(a.integer("batch", tc.batch));
   if (count < 1 || iterations < 1 || iterations > 10 || tc.batch < 1)
-    throw cli::UsageError("--synthetic >= 1, --iterations in 1..10, --batch >= 1");
-  const auto meshes = render::load_refiner_meshes(model, a.str("models"));
+    throw cli::UsageError("--synthetic (--crops) >= 1, --iterations in 1..10, --batch >= 1");
+  const auto meshes = render::load_refiner_meshes(model, a.str("models"), tc.bop.dataset);
   vk::Device dev(a.str("device"));
   render::Renderer renderer(dev);
   render::Refiner refiner(dev, renderer, model, meshes);
   refiner.set_bias_probe(cli::refiner_probe(a));
   const auto r = render::evaluate_refiner(refiner, meshes, model, tc, count, seed, iterations);
-  std::printf(
-      "refiner %s (step %lld), %d held-out synthetic crops (seed %llu, %dx%d), initial poses: up to %.1f deg "
-      "and %.0f%% of the distance\n",
-      path.c_str(), static_cast<long long>(training.value("step", 0)), count,
-      static_cast<unsigned long long>(seed), tc.synth.width, tc.synth.height, tc.rot_deg,
-      100 * tc.trans_frac);
+  if (tc.bop.enabled())
+    std::printf(
+        "refiner %s (step %lld), %d crops of %s (instances with visib_fract >= %.2f, skipping %d images per "
+        "scene%s; seed %llu), initial poses: up to %.1f deg and %.0f%% of the distance\n",
+        path.c_str(), static_cast<long long>(training.value("step", 0)), count, tc.bop.dataset.c_str(),
+        tc.bop.min_visib, tc.bop.skip_images, held_out.c_str(), static_cast<unsigned long long>(seed),
+        tc.rot_deg, 100 * tc.trans_frac);
+  else
+    std::printf(
+        "refiner %s (step %lld), %d held-out synthetic crops (seed %llu, %dx%d), initial poses: up to %.1f "
+        "deg and %.0f%% of the distance\n",
+        path.c_str(), static_cast<long long>(training.value("step", 0)), count,
+        static_cast<unsigned long long>(seed), tc.synth.width, tc.synth.height, tc.rot_deg,
+        100 * tc.trans_frac);
   std::fputs(render::format_refiner_eval(r, model).c_str(), stdout);
   double mean0 = 0, meanN = 0;
   for (const auto& o : r.objects) {
@@ -236,14 +276,17 @@ DPOD_COMMAND("refine",
              "Refine the poses of a BOP results CSV with a trained refiner (images and cameras from the "
              "dataset's test/ folder); poses of objects the refiner does not know pass unchanged",
              run_refine);
-DPOD_COMMAND("eval-refiner",
-             "--refiner MODEL [--synthetic N] [--seed S] [--iterations N] [--probe on|off] [--rot-noise DEG] "
-             "[--trans-noise FRAC] "
-             "[--models DIR] [--batch B] [--device D]",
-             "ADD(-S)-0.1d before refinement and after each iteration, per object and mean, on held-out "
-             "synthetic crops (default seed: training seed + 1000003; the training seed is refused) with "
-             "initial poses from the training prior",
-             run_eval_refiner);
+DPOD_COMMAND(
+    "eval-refiner",
+    "--refiner MODEL [--synthetic N | --dataset DIR [--crops N] [--images N] [--skip-images N] "
+    "[--min-visib V]] [--seed S] [--iterations N] [--probe on|off] [--rot-noise DEG] "
+    "[--trans-noise FRAC] "
+    "[--models DIR] [--batch B] [--device D]",
+    "ADD(-S)-0.1d before refinement and after each iteration, per object and mean, on held-out "
+    "synthetic crops (default seed: training seed + 1000003; the training seed is refused), or on GT "
+    "instances of a BOP dataset's real images (by default the images after those a refiner trained "
+    "there with --images N saw), with initial poses from the training prior",
+    run_eval_refiner);
 DPOD_COMMAND("bench refine", "--refiner MODEL | --models DIR|FILES [--repeats N] [--device D]",
              "Refiner speed: ms per object per iteration for 1, 4 and 16 objects, with and without the "
              "rendering at the estimate",

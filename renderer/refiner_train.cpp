@@ -205,32 +205,49 @@ RefinerEvalReport evaluate_refiner(Refiner& refiner, const std::vector<Mesh>& me
   for (size_t i = 0; i < meshes.size(); ++i)
     trees.push_back(model.objects[i].symmetric ? std::make_unique<pose::KdTree3>(meshes[i].positions)
                                                : nullptr);
-  auto error = [&](const RefineItem& it, const SynthInstance& s) {
+  auto error = [&](const RefineItem& it, const Eigen::Matrix3d& R, const Eigen::Vector3d& t) {
     const auto& pts = meshes[static_cast<size_t>(it.object)].positions;
     const auto* tree = trees[static_cast<size_t>(it.object)].get();
-    return tree ? pose::adds_error(it.R, it.t, s.R, s.t, pts, *tree)
-                : pose::add_error(it.R, it.t, s.R, s.t, pts);
+    return tree ? pose::adds_error(it.R, it.t, R, t, pts, *tree) : pose::add_error(it.R, it.t, R, t, pts);
   };
   // errors[object][iteration] over the instances: ADD(-S) mm, and the rotation error in degrees
   std::map<int, std::vector<std::vector<double>>> errors, rot_errors;
-  SyntheticGenerator gen(refiner.device(), refiner.renderer(), synth, c.synth, seed);
+  // The held-out crops: synthetic images from `seed`, or instances of the dataset's images (unjittered).
+  std::optional<SyntheticGenerator> gen;
+  std::unique_ptr<BopRefinerData> real;
+  if (c.bop.enabled()) {
+    BopRefinerSource src = c.bop;
+    src.jitter = false;
+    real = std::make_unique<BopRefinerData>(refiner.device(), src, model.objects);
+  } else {
+    gen.emplace(refiner.device(), refiner.renderer(), synth, c.synth, seed);
+  }
   std::mt19937_64 rng(seed ^ 0x5DEECE66Dull);
   RefinerEvalReport report;
   for (int done = 0; done < count;) {
     const int B = std::min(c.batch, count - done);
-    const SynthBatch b = gen.next_batch(B);
-    std::vector<SynthInstance> truth;
-    auto items = targets(b, refiner.objects(), c.rot_deg, c.trans_frac, rng, truth, 1, B);
+    std::optional<SynthBatch> b;
+    RefinerSample s;
+    if (real) {
+      s = real->sample(B, c.rot_deg, c.trans_frac, rng);
+    } else {
+      b = gen->next_batch(B);
+      std::vector<SynthInstance> truth;
+      s.items = targets(*b, refiner.objects(), c.rot_deg, c.trans_frac, rng, truth, 1, B);
+      for (const SynthInstance& t : truth) s.R.push_back(t.R), s.t.push_back(t.t);
+    }
+    const vk::Tensor& images = real ? real->images() : b->image;
+    auto& items = s.items;
     std::vector<std::vector<double>> e(items.size()), er(items.size());
     auto measure = [&] {
       for (size_t n = 0; n < items.size(); ++n) {
-        e[n].push_back(error(items[n], truth[n]));
-        er[n].push_back(pose::rotation_error_deg(items[n].R, truth[n].R));
+        e[n].push_back(error(items[n], s.R[n], s.t[n]));
+        er[n].push_back(pose::rotation_error_deg(items[n].R, s.R[n]));
       }
     };
     measure();
     for (int k = 0; k < iterations; ++k) {
-      refiner.refine(b.image, items, 1, &report.times);
+      refiner.refine(images, items, 1, &report.times);
       measure();
     }
     for (size_t n = 0; n < items.size(); ++n) {

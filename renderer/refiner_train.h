@@ -82,8 +82,9 @@ class RefinerTrainer {
   double data_ms_ = 0;
 };
 
-// ADD(-S)-0.1d of the refiner on held-out synthetic images: per object and overall, the share of
-// instances whose pose is correct before refinement and after each iteration.
+// ADD(-S)-0.1d of the refiner on held-out synthetic images (or, with config.bop enabled, on instances of
+// the dataset's images as they are, unjittered): per object and overall, the share of instances whose
+// pose is correct before refinement and after each iteration.
 struct RefinerEvalRow {
   int obj_id = 0;  // 0: all objects
   int instances = 0;

@@ -79,6 +79,9 @@ add_test(NAME train_refiner.MissingDatasetIsNamed
                  --models ${CMAKE_SOURCE_DIR}/assets/objects --steps 1)
 set_tests_properties(train_refiner.MissingDatasetIsNamed PROPERTIES
                      PASS_REGULAR_EXPRESSION "no_such_dataset: no test/ folder")
+add_test(NAME eval_refiner.CropsNeedDataset
+         COMMAND dpod eval-refiner --refiner ${CMAKE_SOURCE_DIR}/assets/demo-refiner.dpod --crops 20)
+set_tests_properties(eval_refiner.CropsNeedDataset PROPERTIES PASS_REGULAR_EXPRESSION "--crops needs --dataset")
 add_test(NAME train.InitRefusesAnotherWidth
          COMMAND dpod train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/init_wide.dpod
                  --preset small --width 8 --size 64x48 --batch 1 --steps 1 --init ${CMAKE_SOURCE_DIR}/assets/demo.dpod)

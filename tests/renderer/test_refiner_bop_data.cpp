@@ -275,3 +275,27 @@ TEST(RefinerBopData, TrainingStepsOnTheDatasetLowerTheLoss) {
   EXPECT_LT(end.loss, 0.7 * start.loss) << "start " << start.loss;
   EXPECT_NEAR(end.initial_loss, start.initial_loss, 1e-9);  // step 0's data each time
 }
+
+TEST(RefinerBopData, EvaluationOnTheDatasetMeasuresAgainstItsGt) {
+  // evaluate_refiner on the dataset's instances (eval-refiner --dataset): with no prior the initial poses
+  // are the GT ones (every instance correct, zero error); with a prior the errors come from it; the
+  // untrained refiner keeps them in every iteration.
+  PlaneDataset d;
+  const RefinerModel model = plane_model(d.mesh);
+  Refiner refiner(d.dev, d.renderer, model, {d.mesh});
+  RefinerTrainConfig cfg;
+  cfg.batch = 3;
+  cfg.bop = d.source();
+  cfg.bop.jitter = true;  // evaluation reads the images as they are whatever training did
+  cfg.rot_deg = 0, cfg.trans_frac = 0;
+  RefinerEvalReport r = evaluate_refiner(refiner, {d.mesh}, model, cfg, 7, 3, 1);
+  ASSERT_EQ(r.all.instances, 7);
+  EXPECT_EQ(r.all.correct[0], 7);
+  EXPECT_LT(r.all.median_add_mm[0], 1e-6);
+  cfg.rot_deg = 10, cfg.trans_frac = 0.05;
+  r = evaluate_refiner(refiner, {d.mesh}, model, cfg, 7, 3, 1);
+  EXPECT_GT(r.all.median_rot_deg[0], 0.5);
+  EXPECT_LE(r.all.median_rot_deg[0], 10.0 + 1e-9);
+  EXPECT_NEAR(r.all.median_rot_deg[1], r.all.median_rot_deg[0], 1e-4);
+  EXPECT_EQ(r.all.correct[1], r.all.correct[0]);
+}
