@@ -11,6 +11,7 @@
 #include "renderer/refiner.h"
 #include "renderer/refiner_train.h"
 #include "test_meshes.h"
+#include "tiny_refiner.h"
 
 using namespace dpod;
 using namespace dpod::render;
@@ -32,27 +33,12 @@ double ref_bilinear(const std::vector<float>& img, int b, int c, int H, int W, d
   return (1 - ay) * top + ay * bot;
 }
 
-RefinerModel tiny_model(const Mesh& mesh, const std::string& rotation_input = "spatial") {
-  net::RefinerNetConfig c;
-  c.crop = 32, c.width_base = 4, c.hidden = 8;
-  c.rotation_input = rotation_input;
-  RefinerModel m;
-  m.network = net::refiner_network(c, 9);
-  RefinerObject o;
-  o.obj_id = 1;
-  o.name = mesh.name;
-  o.diameter = mesh.diameter;
-  o.centre = mesh.centre.cast<double>();
-  m.objects = {o};
-  return m;
-}
-
 // The untrained refiner of a plane (it returns its input poses exactly).
 struct UntrainedPlane {
   vk::Device& dev = test::device();
   Renderer renderer{dev};
   Mesh mesh = test::plane(80.f, 6);
-  RefinerModel model = tiny_model(mesh);
+  RefinerModel model = test::tiny_refiner(mesh);
   Refiner refiner{dev, renderer, model, {mesh}};
 };
 
@@ -103,7 +89,7 @@ TEST(Refiner, RenderingAtTheEstimateAlignsWithTheCrop) {
   auto& dev = test::device();
   Renderer renderer(dev);
   const Mesh mesh = test::sphere(40.f);
-  const RefinerModel model = tiny_model(mesh);
+  const RefinerModel model = test::tiny_refiner(mesh);
   Refiner refiner(dev, renderer, model, {mesh});
   Camera cam;
   Object obj;
@@ -215,7 +201,7 @@ TEST(Refiner, TrainingStepsLowerTheLoss) {
   Renderer renderer(dev);
   const Mesh mesh = test::plane(80.f, 6);
   for (const char* input : {"spatial", "pooled"}) {
-    const RefinerModel model = tiny_model(mesh, input);
+    const RefinerModel model = test::tiny_refiner(mesh, input);
     RefinerTrainConfig cfg;
     cfg.batch = 4;
     cfg.points = 500;

@@ -15,6 +15,7 @@
 #include "renderer/refiner_bop_data.h"
 #include "renderer/refiner_train.h"
 #include "test_meshes.h"
+#include "tiny_refiner.h"
 
 using namespace dpod;
 using namespace dpod::render;
@@ -37,18 +38,9 @@ nlohmann::json row_major(const Eigen::Matrix3d& M) {
   return j;
 }
 
+// The dataset's object is obj 3; obj 4 below is unknown to the refiner.
 RefinerModel plane_model(const Mesh& mesh, int crop = 32) {
-  net::RefinerNetConfig c;
-  c.crop = crop, c.width_base = 4, c.hidden = 8;
-  RefinerModel m;
-  m.network = net::refiner_network(c, 9);
-  RefinerObject o;
-  o.obj_id = 3;  // the dataset's object; obj 4 below is unknown to the refiner
-  o.name = mesh.name;
-  o.diameter = mesh.diameter;
-  o.centre = mesh.centre.cast<double>();
-  m.objects = {o};
-  return m;
+  return test::tiny_refiner(mesh, "spatial", 3, crop);
 }
 
 // A BOP dataset of five images of the plane (obj 3) at known poses over a grey background, in scene 1;
