@@ -147,11 +147,15 @@ RefinerSample BopRefinerData::sample(int count, double rot_deg, double trans_fra
   }
   std::vector<size_t> order(slice.size());
   for (const auto& [image, k] : slice) order[static_cast<size_t>(k)] = image;
+  // One slice per drawn instance at most, so the tensor keeps its size from step to step (the slices after
+  // the distinct images are left as they were: no item points at them).
+  const size_t slice_floats = 3 * static_cast<size_t>(width_) * height_;
   std::vector<float> chw;
-  chw.reserve(order.size() * 3 * static_cast<size_t>(width_) * height_);
+  chw.reserve(static_cast<size_t>(count) * slice_floats);
   for (size_t image : order) append_rgb(bgr(image), chw, source_.jitter ? &rng : nullptr);
-  const vk::Shape shape{static_cast<int64_t>(order.size()), 3, height_, width_};
+  const vk::Shape shape{count, 3, height_, width_};
   if (!images_ || images_->shape() != shape) images_ = std::make_unique<vk::Tensor>(device_, shape);
+  chw.resize(static_cast<size_t>(count) * slice_floats, 0.f);
   images_->upload(chw);
   return s;
 }
