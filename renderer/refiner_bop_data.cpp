@@ -148,7 +148,7 @@ RefinerSample BopRefinerData::sample(int count, double rot_deg, double trans_fra
   std::vector<size_t> order(slice.size());
   for (const auto& [image, k] : slice) order[static_cast<size_t>(k)] = image;
   // One slice per drawn instance at most, so the tensor keeps its size from step to step (the slices after
-  // the distinct images are left as they were: no item points at them).
+  // the distinct images are zeros: no item points at them).
   const size_t slice_floats = 3 * static_cast<size_t>(width_) * height_;
   std::vector<float> chw;
   chw.reserve(static_cast<size_t>(count) * slice_floats);
