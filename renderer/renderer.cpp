@@ -29,7 +29,8 @@ struct DrawPush {
 };
 static_assert(sizeof(DrawPush) == 108, "push constants must match render_mesh.vert");
 
-struct FrameUbo {
+// The fragment stage's per-frame shading (render_mesh.frag: a read-only storage buffer, std430).
+struct FrameShading {
   float ambient[4];
   float params[4];
   float light_pos[kMaxLights][4];
@@ -214,7 +215,7 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
     rci.pDependencies = deps;
     VK_CHECK(vkCreateRenderPass(d, &rci, nullptr, &render_pass_));
 
-    VkDescriptorSetLayoutBinding fb{0, VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, 1, VK_SHADER_STAGE_FRAGMENT_BIT,
+    VkDescriptorSetLayoutBinding fb{0, VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, 1, VK_SHADER_STAGE_FRAGMENT_BIT,
                                     nullptr};
     VkDescriptorSetLayoutCreateInfo lci{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO};
     lci.bindingCount = 1;
@@ -240,8 +241,8 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
     sci.maxLod = 0;
     VK_CHECK(vkCreateSampler(d, &sci, nullptr, &sampler_));
 
-    frame_ubo_ = std::make_unique<vk::Buffer>(device, sizeof(FrameUbo), vk::BufferKind::Uniform);
-    VkDescriptorPoolSize ps{VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, 1};
+    frame_shading_ = std::make_unique<vk::Buffer>(device, sizeof(FrameShading), vk::BufferKind::Device);
+    VkDescriptorPoolSize ps{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, 1};
     VkDescriptorPoolCreateInfo pci{VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO};
     pci.maxSets = 1;
     pci.poolSizeCount = 1;
@@ -252,11 +253,11 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
     ai.descriptorSetCount = 1;
     ai.pSetLayouts = &frame_layout_;
     VK_CHECK(vkAllocateDescriptorSets(d, &ai, &frame_set_));
-    VkDescriptorBufferInfo bi{frame_ubo_->handle(), 0, sizeof(FrameUbo)};
+    VkDescriptorBufferInfo bi{frame_shading_->handle(), 0, sizeof(FrameShading)};
     VkWriteDescriptorSet w{VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET};
     w.dstSet = frame_set_;
     w.descriptorCount = 1;
-    w.descriptorType = VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER;
+    w.descriptorType = VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
     w.pBufferInfo = &bi;
     vkUpdateDescriptorSets(d, 1, &w, 0, nullptr);
 
@@ -293,7 +294,7 @@ void Renderer::release() {
   vkDeviceWaitIdle(d);
   targets_.clear();
   white_.reset();
-  frame_ubo_.reset();
+  frame_shading_.reset();
   if (queries_) vkDestroyQueryPool(d, queries_, nullptr);
   if (frame_pool_) vkDestroyDescriptorPool(d, frame_pool_, nullptr);
   if (sampler_) vkDestroySampler(d, sampler_, nullptr);
@@ -462,15 +463,15 @@ Frame Renderer::render(const Camera& cam, const std::vector<Object>& objects, co
   Targets& tg = targets(cam.width, cam.height);
   const uint32_t W = cam.width, H = cam.height, N = W * H;
 
-  FrameUbo ubo{};
+  FrameShading shading{};
   const Shading& s = opt.shading;
-  for (int k = 0; k < 3; ++k) ubo.ambient[k] = s.ambient[k];
-  ubo.params[0] = float(s.lights.size()), ubo.params[1] = s.diffuse, ubo.params[2] = s.specular;
-  ubo.params[3] = s.shininess;
+  for (int k = 0; k < 3; ++k) shading.ambient[k] = s.ambient[k];
+  shading.params[0] = float(s.lights.size()), shading.params[1] = s.diffuse, shading.params[2] = s.specular;
+  shading.params[3] = s.shininess;
   for (size_t i = 0; i < s.lights.size(); ++i)
     for (int k = 0; k < 3; ++k)
-      ubo.light_pos[i][k] = s.lights[i].position[k], ubo.light_color[i][k] = s.lights[i].color[k];
-  frame_ubo_->write(&ubo, sizeof(ubo));
+      shading.light_pos[i][k] = s.lights[i].position[k], shading.light_color[i][k] = s.lights[i].color[k];
+  frame_shading_->write(&shading, sizeof(shading));
 
   const Eigen::Matrix4d P = cam.clip_from_camera();
   vk::Sequence seq(device_);

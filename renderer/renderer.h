@@ -158,7 +158,7 @@ class Renderer {
   VkDescriptorSet frame_set_ = VK_NULL_HANDLE;
   VkQueryPool queries_ = VK_NULL_HANDLE;
   double timestamp_ns_ = 0;  // ns per tick; 0 = no timestamps
-  std::unique_ptr<vk::Buffer> frame_ubo_;
+  std::unique_ptr<vk::Buffer> frame_shading_;
   std::unique_ptr<GpuImage> white_;  // bound for untextured parts
   std::map<std::pair<int, int>, std::unique_ptr<Targets>> targets_;
 };

@@ -16,10 +16,6 @@ Buffer::Buffer(Device& device, uint64_t bytes, BufferKind kind) : device_(&devic
       ci.usage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | transfer;
       preferred = VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT;
       break;
-    case BufferKind::Uniform:
-      ci.usage = VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT | VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | transfer;
-      preferred = VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT;
-      break;
     case BufferKind::Vertex:
       ci.usage = VK_BUFFER_USAGE_VERTEX_BUFFER_BIT | VK_BUFFER_USAGE_INDEX_BUFFER_BIT |
                  VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | transfer;

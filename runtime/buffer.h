@@ -12,7 +12,6 @@ namespace dpod::vk {
 enum class BufferKind {
   Device,   // storage + transfer; device-local, mapped if that memory is host-visible
   Staging,  // transfer source/destination; host-visible and coherent
-  Uniform,  // uniform + transfer; device-local, mapped if host-visible
   Vertex,   // vertex/index + storage + transfer
 };
 

@@ -18,7 +18,10 @@ layout(push_constant) uniform Draw {
   uint flags;
 } d;
 
-layout(set = 0, binding = 0) uniform Frame {
+// A read-only storage buffer, not a uniform buffer, on purpose: lavapipe (Mesa 22.3) "inlines" uniform-buffer
+// values that bound a loop (the light count) by recompiling the shader for every render pass with a single
+// draw, which cost about 7 ms and leaked about 1.2 MB per one-object render (test Renderer.RepeatedOneObjectRendersKeepMemoryFlat).
+layout(std430, set = 0, binding = 0) readonly buffer Frame {
   vec4 ambient;        // rgb
   vec4 params;         // (light count, diffuse, specular, shininess)
   vec4 light_pos[8];   // camera frame, mm

@@ -3,9 +3,11 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <fstream>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 #include <opencv2/imgproc.hpp>
+#include <string>
 
 #include "renderer/renderer.h"
 #include "runtime/device.h"
@@ -176,6 +178,30 @@ TEST(Renderer, DeviceTensorsMatchHostImages) {
       fg += f.instance_id.at<uint16_t>(y, x) == 2;
     }
   EXPECT_GT(fg, 1000);
+}
+
+double resident_mb() {
+  std::ifstream status("/proc/self/status");
+  for (std::string line; std::getline(status, line);)
+    if (line.rfind("VmRSS:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
+  return -1;
+}
+
+// Every refiner crop is a render of one object. On lavapipe a uniform-buffer loop bound in the fragment
+// stage made each such render recompile the shader and keep about 1.2 MB (renders of two or more objects
+// did not); 23 GB after a few thousand refiner training steps. 80 renders would have kept about 95 MB.
+TEST(Renderer, RepeatedOneObjectRendersKeepMemoryFlat) {
+  if (resident_mb() < 0) GTEST_SKIP() << "no /proc/self/status on this system";
+  Renderer r(device());
+  auto mesh = r.upload(test::sphere(40.f, 2));
+  Camera cam = Camera{}.crop(280, 200, 96, 80);
+  RenderOptions opt;
+  opt.shading.lights = {Light{}, Light{{200.f, -100.f, 0.f}, {0.5f, 0.5f, 0.5f}}};
+  auto render = [&](int i) { r.render(cam, {Object{mesh, rot(0.01 * i, 0.2, 0), {0, 0, 500}, 1, 1}}, opt); };
+  for (int i = 0; i < 10; ++i) render(i);  // warm up the targets and caches
+  const double before = resident_mb();
+  for (int i = 0; i < 80; ++i) render(i);
+  EXPECT_LT(resident_mb() - before, 12.0) << "MB kept by 80 one-object renders";
 }
 
 }  // namespace
