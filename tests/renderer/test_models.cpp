@@ -14,10 +14,19 @@ namespace fs = std::filesystem;
 namespace dpod::render {
 namespace {
 
+// This process's scratch folder, removed when the test process exits (ctest runs each test in its own).
+struct ScratchDir {
+  fs::path path = fs::temp_directory_path() / ("dpod_render_tests_" + std::to_string(::getpid()));
+  ~ScratchDir() {
+    std::error_code ec;
+    fs::remove_all(path, ec);
+  }
+};
+
 std::string temp_file(const std::string& name, const std::string& content) {
-  fs::path dir = fs::temp_directory_path() / ("dpod_render_tests_" + std::to_string(::getpid()));
-  fs::create_directories(dir);
-  fs::path p = dir / name;
+  static ScratchDir dir;
+  fs::create_directories(dir.path);
+  fs::path p = dir.path / name;
   std::ofstream(p, std::ios::binary) << content;
   return p.string();
 }
