@@ -11,6 +11,7 @@
 #include "renderer/bop_scene.h"
 #include "renderer/corr_eval.h"
 #include "renderer/detector.h"
+#include "train_loop.h"
 
 using namespace dpod;
 namespace fs = std::filesystem;
@@ -28,13 +29,13 @@ void write_text(const std::string& path, const std::string& text) {
 }
 
 int run_eval_corr(const cli::Args& a) {
-  a.allow_only(
-      {"model", "synthetic", "seed", "dataset", "scene", "images", "min-visib", "json", "device", "batch"});
+  a.allow_only({"model", "synthetic", "seed", "dataset", "scene", "images", "skip-images", "min-visib",
+                "json", "device", "batch"});
   const std::string model_path = a.required("model");
   const bool synthetic = a.has("synthetic"), bop = a.has("dataset");
   if (synthetic == bop) throw cli::UsageError("give either --synthetic N or --dataset DIR");
-  if (synthetic && (a.has("scene") || a.has("images") || a.has("min-visib")))
-    throw cli::UsageError("--scene, --images and --min-visib go with --dataset");
+  if (synthetic && (a.has("scene") || a.has("images") || a.has("skip-images") || a.has("min-visib")))
+    throw cli::UsageError("--scene, --images, --skip-images and --min-visib go with --dataset");
   if (bop && a.has("seed")) throw cli::UsageError("--seed goes with --synthetic");
   const std::string json_path = a.str("json");
   if (a.has("json") && json_path.empty()) throw cli::UsageError("--json expects a file name");
@@ -50,11 +51,15 @@ int run_eval_corr(const cli::Args& a) {
 
   std::vector<render::EvalImage> images;
   std::vector<int> scenes;
+  std::string held_out;
   render::EvalSelection sel;
   if (bop) {
     sel.min_visib = a.number("min-visib", sel.min_visib);
-    sel.max_images = int(a.integer("images", 0));
-    if (sel.max_images < 0) throw cli::UsageError("--images must be >= 0");
+    // A detector trained on this dataset's first N images (dpod train --dataset --images N) is evaluated
+    // on the others by default.
+    held_out = train_loop::held_out_split(
+        a, render::BopTrainingSource::from_json(training.value("bop", nlohmann::json())), dataset, "detector",
+        sel.skip_images, sel.max_images);
     scenes = a.has("scene") ? std::vector<int>{int(a.integer("scene", 0))} : render::dataset_scenes(dataset);
     for (int s : scenes) {
       auto list = render::load_eval_images(dataset, s, sel);
@@ -95,6 +100,8 @@ int run_eval_corr(const cli::Args& a) {
     std::snprintf(b, sizeof b, ", %zu scene(s), %zu images, instances with visib_fract >= %.2f",
                   scenes.size(), images.size(), sel.min_visib);
     source = "dataset " + dataset + b;
+    if (sel.skip_images > 0) source += ", after the first " + std::to_string(sel.skip_images) + " per scene";
+    source += held_out;
   }
   std::fprintf(stderr, "\n");
   std::printf("model %s: %zu objects, input %dx%d, device %s\n", model_path.c_str(), model.objects.size(), W,
@@ -116,9 +123,10 @@ int run_eval_corr(const cli::Args& a) {
 
 }  // namespace
 
-DPOD_COMMAND("eval-corr",
-             "--model MODEL (--synthetic N [--seed S] | --dataset DIR [--scene N] [--images K] "
-             "[--min-visib 0.1]) [--batch B] [--json FILE] [--device D]",
-             "Mask IoU, detection rate and correspondence error (mm) per object of a trained model, on "
-             "held-out synthetic images (default seed: training seed + 1000003) or a BOP dataset",
-             run_eval_corr);
+DPOD_COMMAND(
+    "eval-corr",
+    "--model MODEL (--synthetic N [--seed S] | --dataset DIR [--scene N] [--images K] [--skip-images K] "
+    "[--min-visib 0.1]) [--batch B] [--json FILE] [--device D]",
+    "Mask IoU, detection rate and correspondence error (mm) per object of a trained model, on "
+    "held-out synthetic images (default seed: training seed + 1000003) or a BOP dataset",
+    run_eval_corr);

@@ -13,6 +13,7 @@
 #include "cli.h"
 #include "pose/bop_io.h"
 #include "renderer/refiner_train.h"
+#include "train_loop.h"
 
 using namespace dpod;
 namespace fs = std::filesystem;
@@ -129,27 +130,13 @@ int run_eval_refiner(const cli::Args& a) {
   std::string held_out;
   if (a.has("dataset")) {
     if (a.has("synthetic")) throw cli::UsageError("--synthetic N or --dataset DIR --crops N, not both");
-    const render::BopRefinerSource trained = tc.bop;
+    const render::BopTrainingSource trained = tc.bop;
     tc.bop = {};
     tc.bop.dataset = a.str("dataset");
     if (tc.bop.dataset.empty()) throw cli::UsageError("--dataset expects a BOP dataset folder");
     tc.bop.min_visib = a.number("min-visib", trained.enabled() ? trained.min_visib : tc.bop.min_visib);
-    const bool same =
-        trained.enabled() && fs::exists(trained.dataset) && fs::equivalent(trained.dataset, tc.bop.dataset);
-    if (a.has("images") || a.has("skip-images")) {
-      tc.bop.max_images = static_cast<int>(a.integer("images", 0));
-      tc.bop.skip_images = static_cast<int>(a.integer("skip-images", 0));
-      if (tc.bop.max_images < 0 || tc.bop.skip_images < 0)
-        throw cli::UsageError("--images and --skip-images must be >= 0");
-    } else if (same && trained.max_images > 0) {
-      tc.bop.skip_images = trained.skip_images + trained.max_images;
-      held_out = ", held out: the images after the " + std::to_string(tc.bop.skip_images) + " it trained on";
-    }
-    // Per scene, training saw images [ts, ts + tm) and these are [es, es + em) (a count of 0: to the end).
-    const long ts = trained.skip_images, te = trained.max_images ? ts + trained.max_images : LONG_MAX;
-    const long es = tc.bop.skip_images, ee = tc.bop.max_images ? es + tc.bop.max_images : LONG_MAX;
-    if (same && es < te && ts < ee)
-      held_out = ", NOT held out: the refiner trained on (some of) these images";
+    held_out = train_loop::held_out_split(a, trained, tc.bop.dataset, "refiner", tc.bop.skip_images,
+                                          tc.bop.max_images);
   } else {
     for (const char* k : {"crops", "images", "skip-images", "min-visib"})
       if (a.has(k)) throw cli::UsageError(std::string("--") + k + " needs --dataset");

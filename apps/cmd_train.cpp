@@ -1,7 +1,8 @@
 // dpod train: trains the DPOD correspondence network on the Vulkan device from synthetic renders of the CAD
 // models alone. Progress line with loss terms, images/s and time left; checkpoints (network, optimizer
 // state, step) written atomically every few minutes, at the end and at Ctrl-C; --resume continues exactly
-// where the checkpoint stopped: the data of step k comes from a generator seeded with (seed, k).
+// where the checkpoint stopped: the data of step k comes from a generator seeded with (seed, k). With
+// --dataset, part of each batch are real BOP images (renderer/detector_bop_data.h).
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -9,10 +10,13 @@
 #include <cstdlib>
 #include <filesystem>
 #include <map>
+#include <memory>
+#include <random>
 
 #include "cli.h"
 #include "pose/bop_io.h"
 #include "renderer/corr_eval.h"
+#include "renderer/detector_bop_data.h"
 #include "renderer/detector_model.h"
 #include "renderer/synthetic.h"
 #include "runtime/architectures.h"
@@ -107,10 +111,32 @@ std::string changeable_flags() {
 }
 
 int run_train(const cli::Args& a) {
-  a.allow_only(
-      {"models", "out",      "preset",   "backgrounds",        "steps",     "batch",      "seed",
-       "resume", "size",     "lr",       "checkpoint-minutes", "device",    "projection", "objects-per-image",
-       "width",  "distance", "uv-sigma", "head-lr-scale",      "uv-pixels", "init",       "head-width"});
+  a.allow_only({"models",
+                "out",
+                "preset",
+                "backgrounds",
+                "steps",
+                "batch",
+                "seed",
+                "resume",
+                "size",
+                "lr",
+                "checkpoint-minutes",
+                "device",
+                "projection",
+                "objects-per-image",
+                "width",
+                "distance",
+                "uv-sigma",
+                "head-lr-scale",
+                "uv-pixels",
+                "init",
+                "head-width",
+                "dataset",
+                "images",
+                "skip-images",
+                "jitter",
+                "real-fraction"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -119,10 +145,11 @@ int run_train(const cli::Args& a) {
   if (steps < 1 || batch < 1 || batch > 64) throw cli::UsageError("--steps >= 1 and --batch in 1..64");
   const bool resume = a.has("resume");
   // Settings that fix the network, its tables or its data layout.
-  train_loop::refuse_on_resume(a,
-                               {"models", "preset", "size", "batch", "width", "head-width", "distance",
-                                "projection", "backgrounds", "init"},
-                               changeable_flags());
+  train_loop::refuse_on_resume(
+      a,
+      {"models", "preset", "size", "batch", "width", "head-width", "distance", "projection", "backgrounds",
+       "init", "dataset", "images", "skip-images", "jitter", "real-fraction"},
+      changeable_flags());
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
 
   vk::Device dev(a.str("device"));
@@ -158,7 +185,17 @@ int run_train(const cli::Args& a) {
       throw cli::UsageError("--preset is small or paper, got '" + preset + "'");
     render::CorrespondenceOptions co;
     co.projection = render::parse_projection(a.str("projection", "auto"));
-    model.objects = build_objects(a.required("models"), co, cms);
+    const render::BopTrainingSource bop = train_loop::bop_source(a, false);
+    const double real_fraction = a.number("real-fraction", 0.5);
+    if (!bop.enabled() && a.has("real-fraction")) throw cli::UsageError("--real-fraction needs --dataset");
+    if (!(real_fraction > 0 && real_fraction <= 1)) throw cli::UsageError("--real-fraction in (0, 1]");
+    if (bop.enabled() && std::lround(real_fraction * batch) < 1)
+      throw cli::UsageError("--real-fraction " + a.str("real-fraction") + " of --batch " +
+                            std::to_string(batch) + " gives no real image per step");
+    // With --dataset the objects default to the dataset's models.
+    const std::string models = bop.enabled() && !a.has("models") ? (fs::path(bop.dataset) / "models").string()
+                                                                 : a.required("models");
+    model.objects = build_objects(models, co, cms);
     auto cfg = net::DpodNetConfig::from_preset(preset, static_cast<int>(model.objects.size()));
     cfg.width = w, cfg.height = h;
     cfg.width_base = static_cast<int>(a.integer("width", 0));
@@ -174,6 +211,7 @@ int run_train(const cli::Args& a) {
                 {"projection", a.str("projection", "auto")},
                 {"distance", {dmin, dmax}},
                 {"step", 0}};
+    if (bop.enabled()) training["bop"] = bop.to_json(), training["real_fraction"] = real_fraction;
     for (const auto& s : kChangeable) training[s.key] = changeable_value(a, s);
     if (a.has("init")) {  // fine-tuning: start from another detector's weights (e.g. one for other objects)
       const std::string from = a.str("init");
@@ -202,6 +240,20 @@ int run_train(const cli::Args& a) {
         render::make_synth_object(renderer, cms[i], static_cast<uint16_t>(model.objects[i].class_id)));
   model.network.metadata["training"] = training;
   const render::SynthConfig sc = render::training_synth_config(model);  // the one eval-corr and demo use
+  // Real images (--dataset): the last round(real_fraction x B) slices of every batch, the rest synthetic.
+  const render::BopTrainingSource bop =
+      render::BopTrainingSource::from_json(training.value("bop", nlohmann::json()));
+  std::unique_ptr<render::BopDetectorData> real;
+  int n_real = 0;
+  if (bop.enabled()) {
+    std::vector<int> obj_ids;
+    for (const auto& o : model.objects) obj_ids.push_back(o.obj_id);
+    real = std::make_unique<render::BopDetectorData>(renderer, bop, synth, obj_ids, W, H);
+    n_real = static_cast<int>(std::lround(training.value("real_fraction", 0.5) * B));
+    std::printf("real images: %s, %zu images with %zu instances of the objects%s; %d of %d per batch\n",
+                bop.dataset.c_str(), real->images().size(), real->instance_count(),
+                bop.jitter ? ", jittered" : "", n_real, B);
+  }
 
   vk::ops::AdamParams adam;
   adam.lr = training.value("lr", 3e-4f);
@@ -244,14 +296,20 @@ int run_train(const cli::Args& a) {
   int64_t step = start;
   for (; loop.running(step); ++step) {
     auto ta = clock::now();
-    render::SyntheticGenerator gen(dev, renderer, synth, sc, step_seed(seed, step));
-    render::SynthBatch b = gen.next_batch(B);
-    vk::Sequence copy(dev);
-    copy.copy(b.image.buffer(), image.buffer(), image.numel() * 4);
-    copy.copy(b.mask.buffer(), mask.buffer(), mask.numel() * 4);
-    copy.copy(b.u.buffer(), u.buffer(), u.numel() * 4);
-    copy.copy(b.v.buffer(), v.buffer(), v.numel() * 4);
-    copy.submit();
+    if (n_real < B) {  // synthetic slices first
+      render::SyntheticGenerator gen(dev, renderer, synth, sc, step_seed(seed, step));
+      render::SynthBatch b = gen.next_batch(B - n_real);
+      vk::Sequence copy(dev);
+      copy.copy(b.image.buffer(), image.buffer(), b.image.numel() * 4);
+      copy.copy(b.mask.buffer(), mask.buffer(), b.mask.numel() * 4);
+      copy.copy(b.u.buffer(), u.buffer(), b.u.numel() * 4);
+      copy.copy(b.v.buffer(), v.buffer(), b.v.numel() * 4);
+      copy.submit();
+    }
+    if (real) {  // its own stream per step, so that --resume draws the same images
+      std::mt19937_64 rng(step_seed(seed ^ 0x7265616C696D6773ull, step));
+      real->fill(n_real, B - n_real, image, mask, u, v, rng);
+    }
     auto tb = clock::now();
     train::LossTerms l = trainer.step();
     auto tc = clock::now();
@@ -284,6 +342,12 @@ DPOD_COMMAND(
     "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
     "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--uv-sigma CLASSES] [--head-lr-scale S] "
     "[--uv-pixels M] [--objects-per-image N] [--init MODEL] [--width W] [--head-width N] "
+    "[--dataset DIR [--images N] [--skip-images N] [--real-fraction F] [--jitter on|off]] "
     "[--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
-    "Train the DPOD correspondence network on synthetic renders of the models", run_train);
+    "Train the DPOD correspondence network on synthetic renders of the models; with --dataset, a fraction "
+    "(default 0.5) of every batch are real images of a BOP dataset with targets rendered from their GT poses "
+    "(--models then defaults to DIR/models; --images / --skip-images choose the images per scene as dpod "
+    "eval "
+    "does, so eval --skip-images N holds out what --images N trained on)",
+    run_train);

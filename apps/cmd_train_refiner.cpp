@@ -105,22 +105,10 @@ int run_train_refiner(const cli::Args& a) {
     const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance", "450:1100"));
     tc.synth.min_distance = float(dmin), tc.synth.max_distance = float(dmax);
     tc.synth.backgrounds = a.str("backgrounds");
-    if (a.has("dataset")) {  // real images: the synthetic generator's settings do not apply
+    tc.bop = train_loop::bop_source(a, true);
+    if (tc.bop.enabled())  // real images: the synthetic generator's settings do not apply
       for (const char* k : {"size", "objects-per-image", "distance", "backgrounds", "crops-per-image"})
         if (a.has(k)) throw cli::UsageError(std::string("--") + k + " is for synthetic data, not --dataset");
-      tc.bop.dataset = a.str("dataset");
-      if (tc.bop.dataset.empty()) throw cli::UsageError("--dataset expects a BOP dataset folder");
-      tc.bop.max_images = static_cast<int>(a.integer("images", 0));
-      tc.bop.skip_images = static_cast<int>(a.integer("skip-images", 0));
-      tc.bop.min_visib = a.number("min-visib", tc.bop.min_visib);
-      tc.bop.jitter = cli::on_off(a, "jitter");
-      if (tc.bop.max_images < 0 || tc.bop.skip_images < 0)
-        throw cli::UsageError("--images and --skip-images must be >= 0");
-      if (!(tc.bop.min_visib >= 0 && tc.bop.min_visib <= 1)) throw cli::UsageError("--min-visib in [0, 1]");
-    } else {
-      for (const char* k : {"images", "skip-images", "min-visib", "jitter"})
-        if (a.has(k)) throw cli::UsageError(std::string("--") + k + " needs --dataset");
-    }
     if (tc.batch < 1 || tc.batch > 64) throw cli::UsageError("--batch in 1..64");
     if (tc.rot_deg < 0 || tc.trans_frac < 0)
       throw cli::UsageError("--rot-noise and --trans-noise must be >= 0");

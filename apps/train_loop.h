@@ -5,6 +5,7 @@
 #pragma once
 #include <atomic>
 #include <chrono>
+#include <climits>
 #include <csignal>
 #include <cstdint>
 #include <cstdio>
@@ -13,8 +14,10 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "cli.h"
+#include "renderer/refiner_bop_data.h"
 #include "runtime/network_file.h"
 
 namespace dpod::train_loop {
@@ -30,6 +33,51 @@ inline std::string hms(double seconds) {
   char b[32];
   std::snprintf(b, sizeof b, "%d:%02d:%02d", s / 3600, s / 60 % 60, s % 60);
   return b;
+}
+
+// --dataset DIR [--images N] [--skip-images N] [--jitter on|off], and --min-visib V when `min_visib`: the
+// real images of a BOP dataset to train on (disabled without --dataset, which the other options need).
+inline render::BopTrainingSource bop_source(const cli::Args& a, bool min_visib) {
+  std::vector<std::string> split = {"images", "skip-images", "jitter"};
+  if (min_visib) split.push_back("min-visib");
+  render::BopTrainingSource s;
+  if (!a.has("dataset")) {
+    for (const auto& k : split)
+      if (a.has(k)) throw cli::UsageError("--" + k + " needs --dataset");
+    return s;
+  }
+  s.dataset = a.str("dataset");
+  if (s.dataset.empty()) throw cli::UsageError("--dataset expects a BOP dataset folder");
+  s.max_images = static_cast<int>(a.integer("images", 0));
+  s.skip_images = static_cast<int>(a.integer("skip-images", 0));
+  if (s.max_images < 0 || s.skip_images < 0) throw cli::UsageError("--images and --skip-images must be >= 0");
+  if (min_visib) s.min_visib = a.number("min-visib", s.min_visib);
+  if (!(s.min_visib >= 0 && s.min_visib <= 1)) throw cli::UsageError("--min-visib in [0, 1]");
+  s.jitter = cli::on_off(a, "jitter");
+  return s;
+}
+
+// The images a model is evaluated on in a BOP dataset, per scene [skip, skip + max) (max 0: to the end), as
+// they relate to those it trained on there (`trained`, per scene [ts, ts + tm)): by default (neither
+// --images nor --skip-images given) the images after the training ones. Returns the note for the report:
+// "" when it did not train on this dataset, else ", held out: ..." or ", NOT held out: ...".
+inline std::string held_out_split(const cli::Args& a, const render::BopTrainingSource& trained,
+                                  const std::string& dataset, const std::string& who, int& skip, int& max) {
+  const bool same = trained.enabled() && std::filesystem::exists(trained.dataset) &&
+                    std::filesystem::exists(dataset) && std::filesystem::equivalent(trained.dataset, dataset);
+  std::string note;
+  if (a.has("images") || a.has("skip-images")) {
+    max = static_cast<int>(a.integer("images", 0));
+    skip = static_cast<int>(a.integer("skip-images", 0));
+    if (max < 0 || skip < 0) throw cli::UsageError("--images and --skip-images must be >= 0");
+  } else if (same && trained.max_images > 0) {
+    skip = trained.skip_images + trained.max_images, max = 0;
+    note = ", held out: the images after the " + std::to_string(skip) + " it trained on";
+  }
+  const long ts = trained.skip_images, te = trained.max_images ? ts + trained.max_images : LONG_MAX;
+  const long es = skip, ee = max ? es + max : LONG_MAX;
+  if (same && es < te && ts < ee) note = ", NOT held out: the " + who + " trained on (some of) these images";
+  return note;
 }
 
 // The checkpoint of model `out`: out + ".ckpt", which must exist with --resume.

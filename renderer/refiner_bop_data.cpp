@@ -10,7 +10,7 @@
 
 namespace dpod::render {
 
-nlohmann::json BopRefinerSource::to_json() const {
+nlohmann::json BopTrainingSource::to_json() const {
   if (!enabled()) return nullptr;
   return {{"dataset", dataset},
           {"max_images", max_images},
@@ -19,8 +19,8 @@ nlohmann::json BopRefinerSource::to_json() const {
           {"jitter", jitter}};
 }
 
-BopRefinerSource BopRefinerSource::from_json(const nlohmann::json& j) {
-  BopRefinerSource s;
+BopTrainingSource BopTrainingSource::from_json(const nlohmann::json& j) {
+  BopTrainingSource s;
   if (!j.is_object()) return s;
   s.dataset = j.value("dataset", std::string());
   s.max_images = j.value("max_images", 0);
@@ -79,7 +79,7 @@ void append_rgb(const cv::Mat& bgr, std::vector<float>& chw, std::mt19937_64* rn
   }
 }
 
-BopRefinerData::BopRefinerData(vk::Device& device, const BopRefinerSource& source,
+BopRefinerData::BopRefinerData(vk::Device& device, const BopTrainingSource& source,
                                const std::vector<RefinerObject>& objects)
     : device_(device), source_(source) {
   EvalSelection sel;  // eval's default visibility, so that --images / --skip-images split as dpod eval does

@@ -21,15 +21,17 @@
 
 namespace dpod::render {
 
-struct BopRefinerSource {
+// Real training images of a BOP dataset, for the refiner (here) and the detector (detector_bop_data.h).
+struct BopTrainingSource {
   std::string dataset;     // "": synthetic training data
   int max_images = 0;      // per scene, after the skipped ones; 0: all
   int skip_images = 0;     // per scene, the first ones left out
-  double min_visib = 0.3;  // instances less visible than this are not drawn (LM-O's are often occluded)
+  double min_visib =
+      0.3;  // refiner: instances less visible than this are not drawn (LM-O's are often occluded)
   bool jitter = true;      // brightness, contrast and saturation jitter and Gaussian noise per image
   bool enabled() const { return !dataset.empty(); }
   nlohmann::json to_json() const;
-  static BopRefinerSource from_json(const nlohmann::json& j);  // {} or null: disabled
+  static BopTrainingSource from_json(const nlohmann::json& j);  // {} or null: disabled
 };
 
 // The drawn instances: items[n] (object index, image slice, intrinsics, initial pose) with its true pose.
@@ -44,7 +46,7 @@ class BopRefinerData {
   // `objects`: the refiner's objects; instances of other objects are not drawn. Throws std::runtime_error
   // naming the problem: missing dataset files, no instance of a known object passing the selection, or
   // images of different sizes.
-  BopRefinerData(vk::Device& device, const BopRefinerSource& source,
+  BopRefinerData(vk::Device& device, const BopTrainingSource& source,
                  const std::vector<RefinerObject>& objects);
 
   // `count` instances drawn uniformly with replacement; their images are uploaded into images().
@@ -58,7 +60,7 @@ class BopRefinerData {
  private:
   const cv::Mat& bgr(size_t image);  // read on first use, then kept (LM-O's 100 images: 92 MB)
   vk::Device& device_;
-  BopRefinerSource source_;
+  BopTrainingSource source_;
   std::vector<EvalImage> images_list_;
   std::vector<cv::Mat> bgr_;
   struct Instance {

@@ -40,7 +40,7 @@ RefinerTrainConfig RefinerTrainConfig::from_json(const nlohmann::json& j) {
     c.synth.max_distance = j["distance"][1].get<float>();
   c.synth.min_objects = 1;
   c.synth.backgrounds = j.value("backgrounds", std::string());
-  if (j.contains("dataset")) c.bop = BopRefinerSource::from_json(j["dataset"]);
+  if (j.contains("dataset")) c.bop = BopTrainingSource::from_json(j["dataset"]);
   return c;
 }
 
@@ -216,7 +216,7 @@ RefinerEvalReport evaluate_refiner(Refiner& refiner, const std::vector<Mesh>& me
   std::optional<SyntheticGenerator> gen;
   std::unique_ptr<BopRefinerData> real;
   if (c.bop.enabled()) {
-    BopRefinerSource src = c.bop;
+    BopTrainingSource src = c.bop;
     src.jitter = false;
     real = std::make_unique<BopRefinerData>(refiner.device(), src, model.objects);
   } else {

@@ -34,7 +34,7 @@ struct RefinerTrainConfig {
   double rot_deg = 15, trans_frac = 0.1;  // the prior
   int points = 10000;                     // model points per loss evaluation
   SynthConfig synth;                      // image size, objects per image, backgrounds, jitter
-  BopRefinerSource bop;                   // when enabled: real images of a BOP dataset instead of synth
+  BopTrainingSource bop;                  // when enabled: real images of a BOP dataset instead of synth
   nlohmann::json to_json() const;
   static RefinerTrainConfig from_json(const nlohmann::json& j);
   // Throws std::invalid_argument naming the problem: batch < 1, crops_per_image outside 1..batch, or fewer

@@ -79,6 +79,21 @@ add_test(NAME train_refiner.MissingDatasetIsNamed
                  --models ${CMAKE_SOURCE_DIR}/assets/objects --steps 1)
 set_tests_properties(train_refiner.MissingDatasetIsNamed PROPERTIES
                      PASS_REGULAR_EXPRESSION "no_such_dataset: no test/ folder")
+# The detector's real images (dpod train --dataset): the same split options, and a real fraction that must
+# leave a real image in every batch; refused before any file is read. A missing dataset is named.
+add_test(NAME train.SplitNeedsDataset
+         COMMAND dpod train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
+                 --real-fraction 0.5)
+set_tests_properties(train.SplitNeedsDataset PROPERTIES PASS_REGULAR_EXPRESSION "--real-fraction needs --dataset")
+add_test(NAME train.RealFractionLeavesARealImage
+         COMMAND dpod train --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_model.dpod
+                 --batch 4 --real-fraction 0.1)
+set_tests_properties(train.RealFractionLeavesARealImage PROPERTIES
+                     PASS_REGULAR_EXPRESSION "--real-fraction 0.1 of --batch 4 gives no real image per step")
+add_test(NAME train.MissingDatasetIsNamed
+         COMMAND dpod train --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_model.dpod
+                 --models ${CMAKE_SOURCE_DIR}/assets/objects --size 64x48 --batch 2 --steps 1)
+set_tests_properties(train.MissingDatasetIsNamed PROPERTIES PASS_REGULAR_EXPRESSION "no_such_dataset: no test/ folder")
 add_test(NAME eval_refiner.CropsNeedDataset
          COMMAND dpod eval-refiner --refiner ${CMAKE_SOURCE_DIR}/assets/demo-refiner.dpod --crops 20)
 set_tests_properties(eval_refiner.CropsNeedDataset PROPERTIES PASS_REGULAR_EXPRESSION "--crops needs --dataset")

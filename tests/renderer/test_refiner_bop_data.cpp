@@ -12,6 +12,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "plane_dataset.h"
 #include "renderer/refiner_bop_data.h"
 #include "renderer/refiner_train.h"
 #include "test_meshes.h"
@@ -21,96 +22,17 @@ using namespace dpod;
 using namespace dpod::render;
 namespace fs = std::filesystem;
 
+using test::kH;
+using test::kW;
+using test::PlaneDataset;
+using test::small_camera;
+
 namespace {
-
-constexpr int kW = 160, kH = 120;
-
-Camera small_camera() {
-  Camera c;
-  c.fx = 280, c.fy = 282, c.cx = 81.5, c.cy = 58.25, c.width = kW, c.height = kH;
-  return c;
-}
-
-nlohmann::json row_major(const Eigen::Matrix3d& M) {
-  nlohmann::json j = nlohmann::json::array();
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) j.push_back(M(r, c));
-  return j;
-}
 
 // The dataset's object is obj 3; obj 4 below is unknown to the refiner.
 RefinerModel plane_model(const Mesh& mesh, int crop = 32) {
   return test::tiny_refiner(mesh, "spatial", 3, crop);
 }
-
-// A BOP dataset of five images of the plane (obj 3) at known poses over a grey background, in scene 1;
-// each image also lists an obj 4 (not rendered) and image 4's plane is marked barely visible.
-struct PlaneDataset {
-  vk::Device& dev = test::device();
-  Renderer renderer{dev};
-  Mesh mesh = test::plane(80.f, 6);
-  fs::path dir = fs::temp_directory_path() / ("dpod_bop_refiner_" + std::to_string(::getpid()));
-  std::vector<Pose> poses;
-  std::vector<cv::Mat> bgr;
-
-  PlaneDataset() {
-    fs::remove_all(dir);
-    const fs::path scene = dir / "test" / "000001";
-    fs::create_directories(scene / "rgb");
-    const Camera cam = small_camera();
-    nlohmann::json gt, info, cams;
-    auto gpu = renderer.upload(mesh);
-    for (int i = 0; i < 5; ++i) {
-      Pose p;
-      p.R = (Eigen::AngleAxisd(0.3 * i - 0.5, Eigen::Vector3d::UnitY()) *
-             Eigen::AngleAxisd(0.2 * i + 0.3, Eigen::Vector3d::UnitX()))
-                .toRotationMatrix();
-      p.t = Eigen::Vector3d(-20 + 10 * i, 8 - 4 * i, 420 + 15 * i);
-      poses.push_back(p);
-      Object o;
-      o.mesh = gpu;
-      o.R = p.R, o.t = p.t;
-      RenderOptions opt;
-      opt.shading.background = Eigen::Vector3f(0.45f, 0.5f, 0.55f);
-      const Frame f = renderer.render(cam, {o}, opt);
-      cv::Mat b;
-      cv::cvtColor(f.rgb, b, cv::COLOR_RGB2BGR);
-      bgr.push_back(b);
-      const int im_id = 10 + 7 * i;  // not consecutive, as LM-O's
-      char name[16];
-      std::snprintf(name, sizeof name, "%06d.png", im_id);
-      cv::imwrite((scene / "rgb" / name).string(), b);
-      const std::string key = std::to_string(im_id);
-      gt[key] = {{{"obj_id", 3}, {"cam_R_m2c", row_major(p.R)}, {"cam_t_m2c", {p.t.x(), p.t.y(), p.t.z()}}},
-                 {{"obj_id", 4}, {"cam_R_m2c", row_major(p.R)}, {"cam_t_m2c", {0, 0, 800}}}};
-      const nlohmann::json box = {10, 10, 40, 40};
-      info[key] = {{{"bbox_obj", box}, {"bbox_visib", box}, {"visib_fract", i == 4 ? 0.2 : 0.9}},
-                   {{"bbox_obj", box}, {"bbox_visib", box}, {"visib_fract", 1.0}}};
-      cams[key] = {{"cam_K", row_major(cam.K())}, {"depth_scale", 1.0}};
-    }
-    std::ofstream(scene / "scene_gt.json") << gt.dump();
-    std::ofstream(scene / "scene_gt_info.json") << info.dump();
-    std::ofstream(scene / "scene_camera.json") << cams.dump();
-    std::ofstream(dir / "camera.json")
-        << nlohmann::json{{"fx", cam.fx}, {"fy", cam.fy}, {"cx", cam.cx},      {"cy", cam.cy},
-                          {"width", kW},  {"height", kH}, {"depth_scale", 1.0}}
-               .dump();
-  }
-  ~PlaneDataset() { fs::remove_all(dir); }
-
-  BopRefinerSource source() const {
-    BopRefinerSource s;
-    s.dataset = dir.string();
-    s.jitter = false;
-    return s;
-  }
-  // Which of the five images (by pose) an item's GT pose is.
-  int image_of(const Eigen::Matrix3d& R, const Eigen::Vector3d& t) const {
-    for (size_t i = 0; i < poses.size(); ++i)
-      if ((poses[i].R - R).norm() < 1e-9 && (poses[i].t - t).norm() < 1e-9) return int(i);
-    return -1;
-  }
-};
 
 }  // namespace
 
@@ -156,7 +78,7 @@ TEST(RefinerBopData, DrawsTheVisibleInstancesOfKnownObjectsWithTheirImages) {
 TEST(RefinerBopData, SplitsTheImagesAsEvalDoes) {
   PlaneDataset d;
   const RefinerModel model = plane_model(d.mesh);
-  BopRefinerSource train = d.source(), held_out = d.source();
+  BopTrainingSource train = d.source(), held_out = d.source();
   train.max_images = 2;
   held_out.skip_images = 2;
   BopRefinerData a(d.dev, train, model.objects), b(d.dev, held_out, model.objects);
@@ -172,7 +94,7 @@ TEST(RefinerBopData, SplitsTheImagesAsEvalDoes) {
   ASSERT_EQ(eval.size(), 3u);
   EXPECT_EQ(eval.front().im_id, 24);
   // Nothing to draw: a clear error, not an empty batch.
-  BopRefinerSource none = d.source();
+  BopTrainingSource none = d.source();
   none.skip_images = 5;
   EXPECT_THROW(BopRefinerData(d.dev, none, model.objects), std::runtime_error);
   none = d.source();
