@@ -32,6 +32,7 @@
 #include "renderer/bop_eval.h"
 #include "renderer/detector.h"
 #include "renderer/refiner_train.h"
+#include "train_loop.h"
 
 using namespace dpod;
 
@@ -328,7 +329,14 @@ DPOD_COMMAND(
       std::printf("dataset %s, %zu scene(s), %zu images, targets %s, visib_fract >= %.2f\n", dataset.c_str(),
                   scenes.size(), images.size(), sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all",
                   sel.min_visib);
-      std::printf("source: %s\n", source.description.c_str());
+      std::string held_out;  // a detector trained on this dataset's images (dpod train --dataset)
+      if (source.model)
+        held_out = train_loop::held_out_note(
+            render::BopTrainingSource::from_json(
+                source.model->network.metadata.value("training", nlohmann::json::object())
+                    .value("bop", nlohmann::json())),
+            dataset, "detector", sel.skip_images, sel.max_images, ", held out from the images it trained on");
+      std::printf("source: %s%s\n", source.description.c_str(), held_out.c_str());
       std::printf("RANSAC: threshold %.2f px%s, %d iterations; noise %.2f px, outliers %.2f\n",
                   options.ransac.threshold_px,
                   a.has("threshold") ? ""
@@ -361,10 +369,15 @@ DPOD_COMMAND(
                                             refine, &rt);
         size_t n = 0;
         for (const auto& r : report.instances) n += r.found && rm.index_of(r.obj_id) >= 0;
+        const std::string refiner_held_out = train_loop::held_out_note(
+            render::RefinerTrainConfig::from_json(
+                rm.network.metadata.value("training", nlohmann::json::object()))
+                .bop,
+            dataset, "refiner", sel.skip_images, sel.max_images, ", held out from the images it trained on");
         std::printf(
-            "refiner %s: %zu found poses, %d iteration%s; per pose and iteration: render %.1f ms, crop "
+            "refiner %s%s: %zu found poses, %d iteration%s; per pose and iteration: render %.1f ms, crop "
             "%.1f ms, network %.1f ms, bias probe %.1f ms, rotation re-fit %.2f ms\n",
-            a.str("refiner").c_str(), n, refine, refine > 1 ? "s" : "",
+            a.str("refiner").c_str(), refiner_held_out.c_str(), n, refine, refine > 1 ? "s" : "",
             rt.render / std::max<size_t>(n * refine, 1), rt.crop / std::max<size_t>(n * refine, 1),
             rt.network / std::max<size_t>(n * refine, 1), rt.probe / std::max<size_t>(n * refine, 1),
             rt.refit / std::max<size_t>(n * refine, 1));

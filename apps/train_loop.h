@@ -57,27 +57,35 @@ inline render::BopTrainingSource bop_source(const cli::Args& a, bool min_visib) 
   return s;
 }
 
-// The images a model is evaluated on in a BOP dataset, per scene [skip, skip + max) (max 0: to the end), as
-// they relate to those it trained on there (`trained`, per scene [ts, ts + tm)): by default (neither
-// --images nor --skip-images given) the images after the training ones. Returns the note for the report:
-// "" when it did not train on this dataset, else ", held out: ..." or ", NOT held out: ...".
+// How the images [skip, skip + max) per scene (max 0: to the end) of `dataset` relate to those a model
+// trained on there (`trained`): "" when it did not train on this dataset, else ", NOT held out: ..." when
+// they overlap, or `held_out`.
+inline std::string held_out_note(const render::BopTrainingSource& trained, const std::string& dataset,
+                                 const std::string& who, int skip, int max,
+                                 const std::string& held_out = "") {
+  namespace fs = std::filesystem;
+  if (!trained.enabled() || !fs::exists(trained.dataset) || !fs::exists(dataset) ||
+      !fs::equivalent(trained.dataset, dataset))
+    return "";
+  const long ts = trained.skip_images, te = trained.max_images ? ts + trained.max_images : LONG_MAX;
+  const long es = skip, ee = max ? es + max : LONG_MAX;
+  if (es < te && ts < ee) return ", NOT held out: the " + who + " trained on (some of) these images";
+  return held_out;
+}
+
+// The images a model is evaluated on in a BOP dataset, per scene [skip, skip + max): --images and
+// --skip-images when given, else the images after those it trained on there (`trained`), else all. Returns
+// held_out_note's note for the report.
 inline std::string held_out_split(const cli::Args& a, const render::BopTrainingSource& trained,
                                   const std::string& dataset, const std::string& who, int& skip, int& max) {
-  const bool same = trained.enabled() && std::filesystem::exists(trained.dataset) &&
-                    std::filesystem::exists(dataset) && std::filesystem::equivalent(trained.dataset, dataset);
-  std::string note;
   if (a.has("images") || a.has("skip-images")) {
     max = static_cast<int>(a.integer("images", 0));
     skip = static_cast<int>(a.integer("skip-images", 0));
     if (max < 0 || skip < 0) throw cli::UsageError("--images and --skip-images must be >= 0");
-  } else if (same && trained.max_images > 0) {
+  } else if (!held_out_note(trained, dataset, who, 0, 0).empty() && trained.max_images > 0) {
     skip = trained.skip_images + trained.max_images, max = 0;
-    note = ", held out: the images after the " + std::to_string(skip) + " it trained on";
   }
-  const long ts = trained.skip_images, te = trained.max_images ? ts + trained.max_images : LONG_MAX;
-  const long es = skip, ee = max ? es + max : LONG_MAX;
-  if (same && es < te && ts < ee) note = ", NOT held out: the " + who + " trained on (some of) these images";
-  return note;
+  return held_out_note(trained, dataset, who, skip, max, ", held out from the images it trained on");
 }
 
 // The checkpoint of model `out`: out + ".ckpt", which must exist with --resume.
