@@ -1,5 +1,6 @@
 #include "renderer/detector_bop_data.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -39,7 +40,7 @@ BopDetectorData::BopDetectorData(Renderer& renderer, const BopTrainingSource& so
   cache_.resize(images_.size());
 }
 
-const BopDetectorData::Cached& BopDetectorData::cached(size_t index) {
+BopDetectorData::Cached BopDetectorData::cached(size_t index) {
   std::optional<Cached>& c = cache_.at(index);
   if (c) return *c;
   const EvalImage& im = images_[index];
@@ -78,8 +79,8 @@ const BopDetectorData::Cached& BopDetectorData::cached(size_t index) {
   const Frame f =
       renderer_.render(Camera::from_K(scale_intrinsics(im.K, sx, sy), width_, height_), drawn, opt);
   out.class_id = f.object_id, out.uv = f.uv;
-  c = std::move(out);
-  return *c;
+  if (cached_ < kMaxCached) c = out, ++cached_;  // past that, read and render again when drawn
+  return out;
 }
 
 std::vector<size_t> BopDetectorData::fill(int count, int first, vk::Tensor& image, vk::Tensor& mask,
@@ -99,7 +100,7 @@ std::vector<size_t> BopDetectorData::fill(int count, int first, vk::Tensor& imag
   rgb.reserve(size_t(count) * 3 * plane);
   for (auto& l : labels) l.reserve(size_t(count) * plane);
   for (size_t index : drawn) {
-    const Cached& c = cached(index);
+    const Cached c = cached(index);
     append_rgb(c.bgr, rgb, source_.jitter ? &rng : nullptr);
     for (int y = 0; y < height_; ++y)
       for (int x = 0; x < width_; ++x) {

@@ -45,7 +45,11 @@ class BopDetectorData {
     cv::Mat class_id;  // CV_16U
     cv::Mat uv;        // CV_8UC2
   };
-  const Cached& cached(size_t image);  // read and rendered on first use, then kept (LM-O: 100 x 0.6 MB)
+  // Read and rendered on first use, then kept, for the first kMaxCached images drawn (at 320 x 240 about
+  // 0.5 MB each: LM-O's 100 images take 50 MB, and the bound 1 GB).
+  Cached cached(size_t image);
+  static constexpr size_t kMaxCached = 2048;
+  size_t cached_ = 0;
 
   Renderer& renderer_;
   BopTrainingSource source_;
