@@ -335,7 +335,8 @@ DPOD_COMMAND(
             render::BopTrainingSource::from_json(
                 source.model->network.metadata.value("training", nlohmann::json::object())
                     .value("bop", nlohmann::json())),
-            dataset, "detector", sel.skip_images, sel.max_images, ", held out from the images it trained on");
+            dataset, "detector", sel.skip_images, sel.max_images, ", held out from the images it trained on",
+            sel.min_visib);
       std::printf("source: %s%s\n", source.description.c_str(), held_out.c_str());
       std::printf("RANSAC: threshold %.2f px%s, %d iterations; noise %.2f px, outliers %.2f\n",
                   options.ransac.threshold_px,
@@ -369,11 +370,12 @@ DPOD_COMMAND(
                                             refine, &rt);
         size_t n = 0;
         for (const auto& r : report.instances) n += r.found && rm.index_of(r.obj_id) >= 0;
-        const std::string refiner_held_out = train_loop::held_out_note(
-            render::RefinerTrainConfig::from_json(
-                rm.network.metadata.value("training", nlohmann::json::object()))
-                .bop,
-            dataset, "refiner", sel.skip_images, sel.max_images, ", held out from the images it trained on");
+        const std::string refiner_held_out =
+            train_loop::held_out_note(render::RefinerTrainConfig::from_json(
+                                          rm.network.metadata.value("training", nlohmann::json::object()))
+                                          .bop,
+                                      dataset, "refiner", sel.skip_images, sel.max_images,
+                                      ", held out from the images it trained on", sel.min_visib);
         std::printf(
             "refiner %s%s: %zu found poses, %d iteration%s; per pose and iteration: render %.1f ms, crop "
             "%.1f ms, network %.1f ms, bias probe %.1f ms, rotation re-fit %.2f ms\n",

@@ -59,7 +59,7 @@ int run_eval_corr(const cli::Args& a) {
     // on the others by default.
     held_out = train_loop::held_out_split(
         a, render::BopTrainingSource::from_json(training.value("bop", nlohmann::json())), dataset, "detector",
-        sel.skip_images, sel.max_images);
+        sel.skip_images, sel.max_images, sel.min_visib);
     scenes = a.has("scene") ? std::vector<int>{int(a.integer("scene", 0))} : render::dataset_scenes(dataset);
     for (int s : scenes) {
       auto list = render::load_eval_images(dataset, s, sel);

@@ -192,6 +192,11 @@ int run_train(const cli::Args& a) {
     if (bop.enabled() && std::lround(real_fraction * batch) < 1)
       throw cli::UsageError("--real-fraction " + a.str("real-fraction") + " of --batch " +
                             std::to_string(batch) + " gives no real image per step");
+    if (bop.enabled() && std::lround(real_fraction * batch) == batch)  // no synthetic image is made
+      for (const char* k : {"backgrounds", "objects-per-image", "distance"})
+        if (a.has(k))
+          throw cli::UsageError(std::string("--") + k + " is for synthetic images, and --real-fraction " +
+                                a.str("real-fraction") + " leaves none");
     // With --dataset the objects default to the dataset's models.
     const std::string models = bop.enabled() && !a.has("models") ? (fs::path(bop.dataset) / "models").string()
                                                                  : a.required("models");

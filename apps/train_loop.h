@@ -46,8 +46,9 @@ inline render::BopTrainingSource bop_source(const cli::Args& a, bool min_visib) 
       if (a.has(k)) throw cli::UsageError("--" + k + " needs --dataset");
     return s;
   }
-  s.dataset = a.str("dataset");
-  if (s.dataset.empty()) throw cli::UsageError("--dataset expects a BOP dataset folder");
+  if (a.str("dataset").empty()) throw cli::UsageError("--dataset expects a BOP dataset folder");
+  // Absolute, so that evaluation from another folder still knows which images training saw.
+  s.dataset = std::filesystem::absolute(a.str("dataset")).lexically_normal().string();
   s.max_images = static_cast<int>(a.integer("images", 0));
   s.skip_images = static_cast<int>(a.integer("skip-images", 0));
   if (s.max_images < 0 || s.skip_images < 0) throw cli::UsageError("--images and --skip-images must be >= 0");
@@ -57,19 +58,28 @@ inline render::BopTrainingSource bop_source(const cli::Args& a, bool min_visib) 
   return s;
 }
 
-// How the images [skip, skip + max) per scene (max 0: to the end) of `dataset` relate to those a model
-// trained on there (`trained`): "" when it did not train on this dataset, else ", NOT held out: ..." when
-// they overlap, or `held_out`.
+// How the images [skip, skip + max) per scene (max 0: to the end) of `dataset`, selected at visibility
+// `min_visib`, relate to those a model trained on there (`trained`; training splits at EvalSelection's
+// default visibility): "" when it did not train on this dataset, else ", NOT held out: ..." when they
+// overlap (or may: a looser selection counts other images), or `held_out`. A recorded training dataset
+// that is not found here counts as this one when the folder names agree.
 inline std::string held_out_note(const render::BopTrainingSource& trained, const std::string& dataset,
-                                 const std::string& who, int skip, int max,
-                                 const std::string& held_out = "") {
+                                 const std::string& who, int skip, int max, const std::string& held_out = "",
+                                 double min_visib = render::EvalSelection{}.min_visib) {
   namespace fs = std::filesystem;
-  if (!trained.enabled() || !fs::exists(trained.dataset) || !fs::exists(dataset) ||
-      !fs::equivalent(trained.dataset, dataset))
-    return "";
+  if (!trained.enabled()) return "";
+  const bool same = fs::exists(trained.dataset) && fs::exists(dataset)
+                        ? fs::equivalent(trained.dataset, dataset)
+                        : fs::path(trained.dataset).lexically_normal().filename() ==
+                              fs::path(dataset).lexically_normal().filename();
+  if (!same) return "";
   const long ts = trained.skip_images, te = trained.max_images ? ts + trained.max_images : LONG_MAX;
   const long es = skip, ee = max ? es + max : LONG_MAX;
   if (es < te && ts < ee) return ", NOT held out: the " + who + " trained on (some of) these images";
+  if (min_visib < render::EvalSelection{}.min_visib)
+    return ", perhaps NOT held out: --min-visib below training's " +
+           std::to_string(render::EvalSelection{}.min_visib).substr(0, 4) +
+           " counts other images in --images / --skip-images";
   return held_out;
 }
 
@@ -77,7 +87,8 @@ inline std::string held_out_note(const render::BopTrainingSource& trained, const
 // --skip-images when given, else the images after those it trained on there (`trained`), else all. Returns
 // held_out_note's note for the report.
 inline std::string held_out_split(const cli::Args& a, const render::BopTrainingSource& trained,
-                                  const std::string& dataset, const std::string& who, int& skip, int& max) {
+                                  const std::string& dataset, const std::string& who, int& skip, int& max,
+                                  double min_visib = render::EvalSelection{}.min_visib) {
   if (a.has("images") || a.has("skip-images")) {
     max = static_cast<int>(a.integer("images", 0));
     skip = static_cast<int>(a.integer("skip-images", 0));
@@ -85,7 +96,8 @@ inline std::string held_out_split(const cli::Args& a, const render::BopTrainingS
   } else if (!held_out_note(trained, dataset, who, 0, 0).empty() && trained.max_images > 0) {
     skip = trained.skip_images + trained.max_images, max = 0;
   }
-  return held_out_note(trained, dataset, who, skip, max, ", held out from the images it trained on");
+  return held_out_note(trained, dataset, who, skip, max, ", held out from the images it trained on",
+                       min_visib);
 }
 
 // The checkpoint of model `out`: out + ".ckpt", which must exist with --resume.

@@ -20,7 +20,7 @@ layout(push_constant) uniform Draw {
 
 // A read-only storage buffer, not a uniform buffer, on purpose: lavapipe (Mesa 22.3) "inlines" uniform-buffer
 // values that bound a loop (the light count) by recompiling the shader for every render pass with a single
-// draw, which cost about 7 ms and leaked about 1.2 MB per one-object render (test Renderer.RepeatedOneObjectRendersKeepMemoryFlat).
+// draw, which cost about 8 ms and kept about 1.2 MB per one-object render (test Renderer.RepeatedOneObjectRendersKeepMemoryFlat).
 layout(std430, set = 0, binding = 0) readonly buffer Frame {
   vec4 ambient;        // rgb
   vec4 params;         // (light count, diffuse, specular, shininess)

@@ -90,6 +90,11 @@ add_test(NAME train.RealFractionLeavesARealImage
                  --batch 4 --real-fraction 0.1)
 set_tests_properties(train.RealFractionLeavesARealImage PROPERTIES
                      PASS_REGULAR_EXPRESSION "--real-fraction 0.1 of --batch 4 gives no real image per step")
+add_test(NAME train.AllRealRefusesSyntheticSettings
+         COMMAND dpod train --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_model.dpod
+                 --real-fraction 1 --backgrounds ${CMAKE_BINARY_DIR})
+set_tests_properties(train.AllRealRefusesSyntheticSettings PROPERTIES
+                     PASS_REGULAR_EXPRESSION "--backgrounds is for synthetic images, and --real-fraction 1 leaves none")
 add_test(NAME train.MissingDatasetIsNamed
          COMMAND dpod train --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_model.dpod
                  --models ${CMAKE_SOURCE_DIR}/assets/objects --size 64x48 --batch 2 --steps 1)

@@ -4,6 +4,7 @@
 #pragma once
 #include <unistd.h>
 #include <Eigen/Geometry>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
