@@ -179,15 +179,18 @@ std::vector<SynthObject> synth_objects_of(Renderer& renderer, const DetectorMode
   return out;
 }
 
+cv::Mat resize_to_input(const cv::Mat& image, int W, int H) {
+  if (image.cols == W && image.rows == H) return image;
+  const double sx = double(W) / image.cols, sy = double(H) / image.rows;
+  cv::Mat small;
+  cv::resize(image, small, cv::Size(W, H), 0, 0, sx < 1 && sy < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
+  return small;
+}
+
 void image_to_chw(const cv::Mat& bgr, int W, int H, std::vector<float>& chw) {
   if (bgr.empty() || bgr.type() != CV_8UC3)
     throw std::invalid_argument("image_to_chw: expects a CV_8UC3 image");
-  const double sx = double(W) / bgr.cols, sy = double(H) / bgr.rows;
-  cv::Mat small;
-  if (bgr.cols == W && bgr.rows == H)
-    small = bgr;
-  else
-    cv::resize(bgr, small, cv::Size(W, H), 0, 0, sx < 1 && sy < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
+  const cv::Mat small = resize_to_input(bgr, W, H);
   chw.resize(size_t(3) * H * W);
   for (int y = 0; y < H; ++y)
     for (int x = 0; x < W; ++x) {

@@ -99,8 +99,11 @@ void check_correspondences(const GtMaps& gt, int instance_id, const pose::Corres
 
 using CorrProgress = std::function<void(size_t done, size_t total, const std::string& what)>;
 
-// One BGR (CV_8UC3) image as the network's input: resized to width x height (INTER_AREA when shrinking in
-// both directions, else INTER_LINEAR), RGB in [0, 1], planar (C x H x W) into `chw`.
+// An image resized to the network's input width x height: INTER_AREA when shrinking in both directions, else
+// INTER_LINEAR (the same image when it has that size). Training on real images resizes them this way too.
+cv::Mat resize_to_input(const cv::Mat& image, int width, int height);
+// One BGR (CV_8UC3) image as the network's input: resize_to_input, RGB in [0, 1], planar (C x H x W) into
+// `chw`.
 void image_to_chw(const cv::Mat& bgr, int width, int height, std::vector<float>& chw);
 // The intrinsics of an image resized by (sx, sy): cv::resize maps pixel centres x' = (x + 0.5) s - 0.5.
 Eigen::Matrix3d scale_intrinsics(const Eigen::Matrix3d& K, double sx, double sy);

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
 #include "renderer/corr_eval.h"
@@ -52,11 +51,7 @@ BopDetectorData::Cached BopDetectorData::cached(size_t index) {
                              "x" + std::to_string(im.height));
   Cached out;
   const double sx = double(width_) / bgr.cols, sy = double(height_) / bgr.rows;
-  if (bgr.cols == width_ && bgr.rows == height_)
-    out.bgr = bgr;
-  else  // as image_to_chw resizes for inference
-    cv::resize(bgr, out.bgr, cv::Size(width_, height_), 0, 0,
-               sx < 1 && sy < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
+  out.bgr = resize_to_input(bgr, width_, height_);  // as inference resizes it
   std::vector<Object> drawn;
   for (size_t k = 0; k < im.gts.size(); ++k) {
     const pose::GtPose& gt = im.gts[k];
