@@ -191,13 +191,13 @@ int run_train(const cli::Args& a) {
     if (!(real_fraction > 0 && real_fraction <= 1)) throw cli::UsageError("--real-fraction in (0, 1]");
     const std::string rf = a.has("real-fraction") ? a.str("real-fraction") : "0.5 (the default)";
     if (bop.enabled() && std::lround(real_fraction * batch) < 1)
-      throw cli::UsageError("--real-fraction " + rf + " of --batch " +
-                            std::to_string(batch) + " gives no real image per step");
+      throw cli::UsageError("--real-fraction " + rf + " of --batch " + std::to_string(batch) +
+                            " gives no real image per step");
     if (bop.enabled() && std::lround(real_fraction * batch) == batch)  // no synthetic image is made
       for (const char* k : {"backgrounds", "objects-per-image", "distance"})
         if (a.has(k))
-          throw cli::UsageError(std::string("--") + k + " is for synthetic images, and --real-fraction " + rf +
-                                " leaves none");
+          throw cli::UsageError(std::string("--") + k + " is for synthetic images, and --real-fraction " +
+                                rf + " leaves none");
     // With --dataset the objects default to the dataset's models.
     const std::string models = bop.enabled() && !a.has("models") ? (fs::path(bop.dataset) / "models").string()
                                                                  : a.required("models");
