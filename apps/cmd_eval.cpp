@@ -242,7 +242,8 @@ void write_text(const std::string& path, const std::string& text) {
 
 DPOD_COMMAND(
     "eval",
-    "--dataset DIR --oracle|--model MODEL [--ransac-sweep] [--scene N] [--noise PX] [--outliers FRAC] "
+    "--dataset DIR [--split test] --oracle|--model MODEL [--ransac-sweep] [--scene N] [--noise PX] "
+    "[--outliers FRAC] "
     "[--ransac-iters N] [--threshold PX] "
     "[--min-visib 0.1] [--targets bop19|all] [--points decoded|exact] "
     "[--projection auto|spherical|cylindrical] [--centre auto|bbox|mean|centroid] [--layer area|outermost] "
@@ -258,11 +259,11 @@ DPOD_COMMAND(
     "whose table leaves the least surface area on other layers; layered cells keep the largest layer); "
     "--refine N refines the found poses with a trained refiner and compares 0..N iterations",
     [](const cli::Args& a) {
-      a.allow_only({"dataset", "oracle",      "model",        "ransac-sweep", "scene",
-                    "noise",   "outliers",    "ransac-iters", "threshold",    "min-visib",
-                    "targets", "points",      "projection",   "centre",       "layer",
-                    "images",  "skip-images", "seed",         "json",         "csv",
-                    "device",  "refine",      "refiner",      "probe",        "rot-refit"});
+      a.allow_only({"dataset",    "oracle",       "model",     "ransac-sweep", "scene",       "noise",
+                    "outliers",   "ransac-iters", "threshold", "min-visib",    "targets",     "points",
+                    "projection", "centre",       "layer",     "images",       "skip-images", "seed",
+                    "json",       "csv",          "device",    "refine",       "refiner",     "probe",
+                    "rot-refit",  "split"});
       const int refine = int(a.integer("refine", 0));
       if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
       if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
@@ -271,11 +272,14 @@ DPOD_COMMAND(
       const std::string dataset = a.required("dataset");
       pose::OracleOptions options = eval_options(a);
       render::EvalSelection sel;
+      sel.split = train_loop::split_option(a);
       try {
         sel.targets = render::parse_eval_targets(a.str("targets", "all"));
       } catch (const std::invalid_argument& e) {
         throw cli::UsageError(std::string("--") + e.what());
       }
+      if (sel.targets == render::EvalTargets::Bop19 && sel.split != render::kDefaultSplit)
+        throw cli::UsageError("--targets bop19 lists test images: it needs --split test");
       sel.min_visib = a.number("min-visib", sel.min_visib);
       sel.max_images = int(a.integer("images", 0));
       sel.skip_images = int(a.integer("skip-images", 0));
@@ -290,7 +294,7 @@ DPOD_COMMAND(
       if (a.has("scene"))
         scenes.push_back(int(a.integer("scene", 0)));
       else
-        scenes = render::dataset_scenes(dataset);
+        scenes = render::dataset_scenes(dataset, sel.split);
       std::vector<render::EvalImage> images;
       for (int s : scenes) {
         auto list = render::load_eval_images(dataset, s, sel);
@@ -326,17 +330,17 @@ DPOD_COMMAND(
       std::fprintf(stderr, "\neval: RANSAC-PnP on %zu instances ...\n", instances.size());
       const pose::OracleReport report = pose::run_oracle_eval(instances, eval_models, options);
 
-      std::printf("dataset %s, %zu scene(s), %zu images, targets %s, visib_fract >= %.2f\n", dataset.c_str(),
-                  scenes.size(), images.size(), sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all",
-                  sel.min_visib);
+      std::printf("dataset %s (%s), %zu scene(s), %zu images, targets %s, visib_fract >= %.2f\n",
+                  dataset.c_str(), sel.split.c_str(), scenes.size(), images.size(),
+                  sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all", sel.min_visib);
       std::string held_out;  // a detector trained on this dataset's images (dpod train --dataset)
       if (source.model)
         held_out = train_loop::held_out_note(
             render::BopTrainingSource::from_json(
                 source.model->network.metadata.value("training", nlohmann::json::object())
                     .value("bop", nlohmann::json())),
-            dataset, "detector", sel.skip_images, sel.max_images, ", held out from the images it trained on",
-            sel.min_visib);
+            dataset, sel.split, "detector", sel.skip_images, sel.max_images,
+            ", held out from the images it trained on", sel.min_visib);
       std::printf("source: %s%s\n", source.description.c_str(), held_out.c_str());
       std::printf("RANSAC: threshold %.2f px%s, %d iterations; noise %.2f px, outliers %.2f\n",
                   options.ransac.threshold_px,
@@ -374,7 +378,7 @@ DPOD_COMMAND(
             train_loop::held_out_note(render::RefinerTrainConfig::from_json(
                                           rm.network.metadata.value("training", nlohmann::json::object()))
                                           .bop,
-                                      dataset, "refiner", sel.skip_images, sel.max_images,
+                                      dataset, sel.split, "refiner", sel.skip_images, sel.max_images,
                                       ", held out from the images it trained on", sel.min_visib);
         std::printf(
             "refiner %s%s: %zu found poses, %d iteration%s; per pose and iteration: render %.1f ms, crop "
@@ -411,6 +415,7 @@ DPOD_COMMAND(
       if (!json_path.empty()) {
         nlohmann::json j = pose::oracle_report_json(report, true);
         j["dataset"] = dataset;
+        j["split"] = sel.split;
         j["scenes"] = scenes;
         j["images"] = images.size();
         j["targets"] = sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all";

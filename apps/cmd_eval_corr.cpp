@@ -29,13 +29,14 @@ void write_text(const std::string& path, const std::string& text) {
 }
 
 int run_eval_corr(const cli::Args& a) {
-  a.allow_only({"model", "synthetic", "seed", "dataset", "scene", "images", "skip-images", "min-visib",
-                "json", "device", "batch"});
+  a.allow_only({"model", "synthetic", "seed", "dataset", "split", "scene", "images", "skip-images",
+                "min-visib", "json", "device", "batch"});
   const std::string model_path = a.required("model");
   const bool synthetic = a.has("synthetic"), bop = a.has("dataset");
   if (synthetic == bop) throw cli::UsageError("give either --synthetic N or --dataset DIR");
-  if (synthetic && (a.has("scene") || a.has("images") || a.has("skip-images") || a.has("min-visib")))
-    throw cli::UsageError("--scene, --images, --skip-images and --min-visib go with --dataset");
+  if (synthetic &&
+      (a.has("scene") || a.has("images") || a.has("skip-images") || a.has("min-visib") || a.has("split")))
+    throw cli::UsageError("--split, --scene, --images, --skip-images and --min-visib go with --dataset");
   if (bop && a.has("seed")) throw cli::UsageError("--seed goes with --synthetic");
   const std::string json_path = a.str("json");
   if (a.has("json") && json_path.empty()) throw cli::UsageError("--json expects a file name");
@@ -55,12 +56,14 @@ int run_eval_corr(const cli::Args& a) {
   render::EvalSelection sel;
   if (bop) {
     sel.min_visib = a.number("min-visib", sel.min_visib);
+    sel.split = train_loop::split_option(a);
     // A detector trained on this dataset's first N images (dpod train --dataset --images N) is evaluated
     // on the others by default.
     held_out = train_loop::held_out_split(
-        a, render::BopTrainingSource::from_json(training.value("bop", nlohmann::json())), dataset, "detector",
-        sel.skip_images, sel.max_images, sel.min_visib);
-    scenes = a.has("scene") ? std::vector<int>{int(a.integer("scene", 0))} : render::dataset_scenes(dataset);
+        a, render::BopTrainingSource::from_json(training.value("bop", nlohmann::json())), dataset, sel.split,
+        "detector", sel.skip_images, sel.max_images, sel.min_visib);
+    scenes = a.has("scene") ? std::vector<int>{int(a.integer("scene", 0))}
+                            : render::dataset_scenes(dataset, sel.split);
     for (int s : scenes) {
       auto list = render::load_eval_images(dataset, s, sel);
       images.insert(images.end(), std::make_move_iterator(list.begin()), std::make_move_iterator(list.end()));
@@ -99,7 +102,7 @@ int run_eval_corr(const cli::Args& a) {
     char b[128];
     std::snprintf(b, sizeof b, ", %zu scene(s), %zu images, instances with visib_fract >= %.2f",
                   scenes.size(), images.size(), sel.min_visib);
-    source = "dataset " + dataset + b;
+    source = "dataset " + dataset + " (" + sel.split + ")" + b;
     if (sel.skip_images > 0) source += ", after the first " + std::to_string(sel.skip_images) + " per scene";
     source += held_out;
   }
@@ -114,7 +117,8 @@ int run_eval_corr(const cli::Args& a) {
     j["source"] = source;
     j["input_size"] = {W, H};
     if (synthetic) j["seed"] = seed, j["training_seed"] = train_seed;
-    if (bop) j["dataset"] = dataset, j["scenes"] = scenes, j["min_visib"] = sel.min_visib;
+    if (bop)
+      j["dataset"] = dataset, j["split"] = sel.split, j["scenes"] = scenes, j["min_visib"] = sel.min_visib;
     write_text(json_path, j.dump(2) + "\n");
     std::printf("wrote %s\n", json_path.c_str());
   }
@@ -125,7 +129,8 @@ int run_eval_corr(const cli::Args& a) {
 
 DPOD_COMMAND(
     "eval-corr",
-    "--model MODEL (--synthetic N [--seed S] | --dataset DIR [--scene N] [--images K] [--skip-images K] "
+    "--model MODEL (--synthetic N [--seed S] | --dataset DIR [--split test] [--scene N] [--images K] "
+    "[--skip-images K] "
     "[--min-visib 0.1]) [--batch B] [--json FILE] [--device D]",
     "Mask IoU, detection rate and correspondence error (mm) per object of a trained model, on "
     "held-out synthetic images (default seed: training seed + 1000003) or a BOP dataset",

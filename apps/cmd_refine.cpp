@@ -20,20 +20,15 @@ namespace fs = std::filesystem;
 
 namespace {
 
-std::string image_path(const std::string& dataset, int scene, int im) {
-  char s[64];
-  for (const char* dir : {"rgb", "gray"})
-    for (const char* ext : {".png", ".jpg", ".tif"}) {
-      std::snprintf(s, sizeof s, "%06d/%s/%06d%s", scene, dir, im, ext);
-      const fs::path p = fs::path(dataset) / "test" / s;
-      if (fs::exists(p)) return p.string();
-    }
-  std::snprintf(s, sizeof s, "%06d/rgb/%06d.png", scene, im);
-  throw std::runtime_error("no image " + (fs::path(dataset) / "test" / s).string());
+std::string image_path(const std::string& dataset, const std::string& split, int scene, int im) {
+  const std::string path = render::image_path(render::scene_path(dataset, split, scene), im);
+  if (!fs::exists(path)) throw std::runtime_error("no image " + path);
+  return path;
 }
 
 int run_refine(const cli::Args& a) {
-  a.allow_only({"refiner", "dataset", "in", "out", "iterations", "models", "device", "probe"});
+  a.allow_only({"refiner", "dataset", "split", "in", "out", "iterations", "models", "device", "probe"});
+  const std::string split = train_loop::split_option(a);
   const std::string dataset = a.required("dataset"), in = a.required("in"), out = a.required("out");
   const int iterations = static_cast<int>(a.integer("iterations", 1));
   if (iterations < 1 || iterations > 10) throw cli::UsageError("--iterations in 1..10");
@@ -53,12 +48,9 @@ int run_refine(const cli::Args& a) {
   size_t done = 0;
   for (const auto& [key, idx] : by_image) {
     const auto [scene, im] = key;
-    if (!cameras.count(scene)) {
-      char s[32];
-      std::snprintf(s, sizeof s, "%06d", scene);
+    if (!cameras.count(scene))
       cameras[scene] =
-          pose::read_scene_camera((fs::path(dataset) / "test" / s / "scene_camera.json").string());
-    }
+          pose::read_scene_camera((render::scene_path(dataset, split, scene) / "scene_camera.json").string());
     const auto cam = cameras[scene].find(im);
     if (cam == cameras[scene].end())
       throw std::runtime_error("scene " + std::to_string(scene) + " has no camera for image " +
@@ -75,7 +67,7 @@ int run_refine(const cli::Args& a) {
       which.push_back(i);
     }
     if (!items.empty()) {
-      const std::string path = image_path(dataset, scene, im);
+      const std::string path = image_path(dataset, split, scene, im);
       const cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
       if (bgr.empty()) throw std::runtime_error("cannot read image " + path + " (corrupt or not an image)");
       render::RefineTimes t;
@@ -117,7 +109,7 @@ int run_refine(const cli::Args& a) {
 
 int run_eval_refiner(const cli::Args& a) {
   a.allow_only({"refiner", "synthetic", "seed", "iterations", "rot-noise", "trans-noise", "models", "batch",
-                "device", "probe", "dataset", "crops", "images", "skip-images", "min-visib"});
+                "device", "probe", "dataset", "split", "crops", "images", "skip-images", "min-visib"});
   const std::string path = a.required("refiner");
   const render::RefinerModel model = render::load_refiner_model(path);
   const nlohmann::json training = model.network.metadata.value("training", nlohmann::json::object());
@@ -134,11 +126,12 @@ int run_eval_refiner(const cli::Args& a) {
     tc.bop = {};
     tc.bop.dataset = a.str("dataset");
     if (tc.bop.dataset.empty()) throw cli::UsageError("--dataset expects a BOP dataset folder");
+    tc.bop.split = train_loop::split_option(a);
     tc.bop.min_visib = a.number("min-visib", trained.enabled() ? trained.min_visib : tc.bop.min_visib);
-    held_out = train_loop::held_out_split(a, trained, tc.bop.dataset, "refiner", tc.bop.skip_images,
-                                          tc.bop.max_images);
+    held_out = train_loop::held_out_split(a, trained, tc.bop.dataset, tc.bop.split, "refiner",
+                                          tc.bop.skip_images, tc.bop.max_images);
   } else {
-    for (const char* k : {"crops", "images", "skip-images", "min-visib"})
+    for (const char* k : {"split", "crops", "images", "skip-images", "min-visib"})
       if (a.has(k)) throw cli::UsageError(std::string("--") + k + " needs --dataset");
     tc.bop = {};
   }
@@ -157,11 +150,12 @@ int run_eval_refiner(const cli::Args& a) {
   const auto r = render::evaluate_refiner(refiner, meshes, model, tc, count, seed, iterations);
   if (tc.bop.enabled())
     std::printf(
-        "refiner %s (step %lld), %d crops of %s (instances with visib_fract >= %.2f, skipping %d images per "
+        "refiner %s (step %lld), %d crops of %s (%s; instances with visib_fract >= %.2f, skipping %d images "
+        "per "
         "scene%s; seed %llu), initial poses: up to %.1f deg and %.0f%% of the distance\n",
         path.c_str(), static_cast<long long>(training.value("step", 0)), count, tc.bop.dataset.c_str(),
-        tc.bop.min_visib, tc.bop.skip_images, held_out.c_str(), static_cast<unsigned long long>(seed),
-        tc.rot_deg, 100 * tc.trans_frac);
+        tc.bop.split.c_str(), tc.bop.min_visib, tc.bop.skip_images, held_out.c_str(),
+        static_cast<unsigned long long>(seed), tc.rot_deg, 100 * tc.trans_frac);
   else
     std::printf(
         "refiner %s (step %lld), %d held-out synthetic crops (seed %llu, %dx%d), initial poses: up to %.1f "
@@ -256,16 +250,17 @@ int run_bench_refine(const cli::Args& a) {
 
 }  // namespace
 
-DPOD_COMMAND("refine",
-             "--refiner MODEL --dataset DIR --in results.csv --out refined.csv [--iterations N] [--probe "
-             "on|off] [--models DIR] "
-             "[--device D]",
-             "Refine the poses of a BOP results CSV with a trained refiner (images and cameras from the "
-             "dataset's test/ folder); poses of objects the refiner does not know pass unchanged",
-             run_refine);
+DPOD_COMMAND(
+    "refine",
+    "--refiner MODEL --dataset DIR [--split test] --in results.csv --out refined.csv "
+    "[--iterations N] [--probe on|off] [--models DIR] [--device D]",
+    "Refine the poses of a BOP results CSV with a trained refiner (images and cameras from the "
+    "dataset's --split folder, default test/); poses of objects the refiner does not know pass unchanged",
+    run_refine);
 DPOD_COMMAND(
     "eval-refiner",
-    "--refiner MODEL [--synthetic N | --dataset DIR [--crops N] [--images N] [--skip-images N] "
+    "--refiner MODEL [--synthetic N | --dataset DIR [--split test] [--crops N] [--images N] "
+    "[--skip-images N] "
     "[--min-visib V]] [--seed S] [--iterations N] [--probe on|off] [--rot-noise DEG] "
     "[--trans-noise FRAC] "
     "[--models DIR] [--batch B] [--device D]",

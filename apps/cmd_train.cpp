@@ -133,6 +133,7 @@ int run_train(const cli::Args& a) {
                 "init",
                 "head-width",
                 "dataset",
+                "split",
                 "images",
                 "skip-images",
                 "jitter",
@@ -148,7 +149,7 @@ int run_train(const cli::Args& a) {
   train_loop::refuse_on_resume(
       a,
       {"models", "preset", "size", "batch", "width", "head-width", "distance", "projection", "backgrounds",
-       "init", "dataset", "images", "skip-images", "jitter", "real-fraction"},
+       "init", "dataset", "split", "images", "skip-images", "jitter", "real-fraction"},
       changeable_flags());
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
 
@@ -256,8 +257,8 @@ int run_train(const cli::Args& a) {
     for (const auto& o : model.objects) obj_ids.push_back(o.obj_id);
     real = std::make_unique<render::BopDetectorData>(renderer, bop, synth, obj_ids, W, H);
     n_real = static_cast<int>(std::lround(training.value("real_fraction", 0.5) * B));
-    std::printf("real images: %s, %zu images with %zu instances of the objects%s; %d of %d per batch\n",
-                bop.dataset.c_str(), real->images().size(), real->instance_count(),
+    std::printf("real images: %s (%s), %zu images with %zu instances of the objects%s; %d of %d per batch\n",
+                bop.dataset.c_str(), bop.split.c_str(), real->images().size(), real->instance_count(),
                 bop.jitter ? ", jittered" : "", n_real, B);
   }
 
@@ -348,7 +349,7 @@ DPOD_COMMAND(
     "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
     "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--uv-sigma CLASSES] [--head-lr-scale S] "
     "[--uv-pixels M] [--objects-per-image N] [--init MODEL] [--width W] [--head-width N] "
-    "[--dataset DIR [--images N] [--skip-images N] [--real-fraction F] [--jitter on|off]] "
+    "[--dataset DIR [--split test] [--images N] [--skip-images N] [--real-fraction F] [--jitter on|off]] "
     "[--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models; with --dataset, a fraction "

@@ -29,44 +29,27 @@ std::vector<render::Mesh> load_meshes(const render::RefinerModel& m) {
 }
 
 int run_train_refiner(const cli::Args& a) {
-  a.allow_only({"models",    "out",         "steps",
-                "batch",     "seed",        "resume",
-                "rot-noise", "trans-noise", "crop",
-                "width",     "hidden",      "lr",
-                "size",      "backgrounds", "objects-per-image",
-                "points",    "crop-scale",  "crops-per-image",
-                "distance",  "init",        "checkpoint-minutes",
-                "device",    "rotation",    "rotation-input",
-                "dataset",   "images",      "skip-images",
-                "min-visib", "jitter"});
+  a.allow_only({"models",      "out",         "steps",
+                "batch",       "seed",        "resume",
+                "rot-noise",   "trans-noise", "crop",
+                "width",       "hidden",      "lr",
+                "size",        "backgrounds", "objects-per-image",
+                "points",      "crop-scale",  "crops-per-image",
+                "distance",    "init",        "checkpoint-minutes",
+                "device",      "rotation",    "rotation-input",
+                "dataset",     "split",       "images",
+                "skip-images", "min-visib",   "jitter"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));
   const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
   if (steps < 1) throw cli::UsageError("--steps must be >= 1");
-  train_loop::refuse_on_resume(a, {"models",
-                                   "batch",
-                                   "rot-noise",
-                                   "trans-noise",
-                                   "crop",
-                                   "width",
-                                   "hidden",
-                                   "size",
-                                   "backgrounds",
-                                   "objects-per-image",
-                                   "points",
-                                   "crop-scale",
-                                   "crops-per-image",
-                                   "distance",
-                                   "init",
-                                   "rotation",
-                                   "rotation-input",
-                                   "dataset",
-                                   "images",
-                                   "skip-images",
-                                   "min-visib",
-                                   "jitter"},
-                               "--lr");
+  train_loop::refuse_on_resume(
+      a, {"models",          "batch",    "rot-noise",   "trans-noise",       "crop",           "width",
+          "hidden",          "size",     "backgrounds", "objects-per-image", "points",         "crop-scale",
+          "crops-per-image", "distance", "init",        "rotation",          "rotation-input", "dataset",
+          "split",           "images",   "skip-images", "min-visib",         "jitter"},
+      "--lr");
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
   const bool resume = a.has("resume");
 
@@ -161,9 +144,9 @@ int run_train_refiner(const cli::Args& a) {
       out.c_str(), model.objects.size(), nc.crop, model.crop_scale, nc.width_base, tc.batch, tc.rot_deg,
       100 * tc.trans_frac, trainer.refiner().graph().parameter_count(), dev.info().name.c_str());
   if (const render::BopRefinerData* d = trainer.bop_data())
-    std::printf("real images: %s, %zu images, %zu instances with visib_fract >= %.2f%s\n",
-                tc.bop.dataset.c_str(), d->image_count(), d->instance_count(), tc.bop.min_visib,
-                tc.bop.jitter ? ", jittered" : "");
+    std::printf("real images: %s (%s), %zu images, %zu instances with visib_fract >= %.2f%s\n",
+                tc.bop.dataset.c_str(), tc.bop.split.c_str(), d->image_count(), d->instance_count(),
+                tc.bop.min_visib, tc.bop.jitter ? ", jittered" : "");
 
   auto save = [&](int64_t step, bool final_model) {
     training["step"] = step;
@@ -211,7 +194,8 @@ DPOD_COMMAND(
     "[--init REFINER] [--rotation delta|absolute] [--rotation-input spatial|pooled] "
     "[--distance MIN:MAX] "
     "[--backgrounds DIR] [--objects-per-image N] [--crops-per-image N] [--points N] [--checkpoint-minutes M] "
-    "[--dataset DIR [--images N] [--skip-images N] [--min-visib V] [--jitter on|off]] [--device D]",
+    "[--dataset DIR [--split test] [--images N] [--skip-images N] [--min-visib V] [--jitter on|off]] "
+    "[--device D]",
     "Train the DPOD refiner on synthetic crops, or with --dataset on the GT instances of a BOP dataset's "
     "real "
     "images (--models then defaults to DIR/models; --images / --skip-images choose the images per scene as "

@@ -35,10 +35,22 @@ inline std::string hms(double seconds) {
   return b;
 }
 
-// --dataset DIR [--images N] [--skip-images N] [--jitter on|off], and --min-visib V when `min_visib`: the
-// real images of a BOP dataset to train on (disabled without --dataset, which the other options need).
+// --split NAME: the dataset's folder of scenes (BOP's test, train_pbr, ...; default test).
+inline std::string split_option(const cli::Args& a) {
+  const std::string split = a.str("split", render::kDefaultSplit);
+  try {
+    render::scene_path("", split, 0);  // refuses what is not a plain folder name
+  } catch (const std::invalid_argument& e) {
+    throw cli::UsageError(std::string("--split: ") + e.what());
+  }
+  return split;
+}
+
+// --dataset DIR [--split NAME] [--images N] [--skip-images N] [--jitter on|off], and --min-visib V when
+// `min_visib`: the real images of a BOP dataset to train on (disabled without --dataset, which the other
+// options need).
 inline render::BopTrainingSource bop_source(const cli::Args& a, bool min_visib) {
-  std::vector<std::string> split = {"images", "skip-images", "jitter"};
+  std::vector<std::string> split = {"split", "images", "skip-images", "jitter"};
   if (min_visib) split.push_back("min-visib");
   render::BopTrainingSource s;
   if (!a.has("dataset")) {
@@ -49,6 +61,7 @@ inline render::BopTrainingSource bop_source(const cli::Args& a, bool min_visib) 
   if (a.str("dataset").empty()) throw cli::UsageError("--dataset expects a BOP dataset folder");
   // Absolute, so that evaluation from another folder still knows which images training saw.
   s.dataset = std::filesystem::absolute(a.str("dataset")).lexically_normal().string();
+  s.split = split_option(a);
   s.max_images = static_cast<int>(a.integer("images", 0));
   s.skip_images = static_cast<int>(a.integer("skip-images", 0));
   if (s.max_images < 0 || s.skip_images < 0) throw cli::UsageError("--images and --skip-images must be >= 0");
@@ -58,13 +71,15 @@ inline render::BopTrainingSource bop_source(const cli::Args& a, bool min_visib) 
   return s;
 }
 
-// How the images [skip, skip + max) per scene (max 0: to the end) of `dataset`, selected at visibility
-// `min_visib`, relate to those a model trained on there (`trained`; training splits at EvalSelection's
-// default visibility): "" when it did not train on this dataset, else ", NOT held out: ..." when they
-// overlap (or may: a looser selection counts other images), or `held_out`. A recorded training dataset
-// that is not found here counts as this one when the folder names agree.
+// How the images [skip, skip + max) per scene (max 0: to the end) of `dataset`'s `split`, selected at
+// visibility `min_visib`, relate to those a model trained on there (`trained`; training splits at
+// EvalSelection's default visibility): "" when it did not train on this dataset, `held_out` (naming the
+// split it trained on) when it trained on another split, else ", NOT held out: ..." when they overlap (or
+// may: a looser selection counts other images), or `held_out`. A recorded training dataset that is not
+// found here counts as this one when the folder names agree.
 inline std::string held_out_note(const render::BopTrainingSource& trained, const std::string& dataset,
-                                 const std::string& who, int skip, int max, const std::string& held_out = "",
+                                 const std::string& split, const std::string& who, int skip, int max,
+                                 const std::string& held_out = "",
                                  double min_visib = render::EvalSelection{}.min_visib) {
   namespace fs = std::filesystem;
   if (!trained.enabled()) return "";
@@ -73,6 +88,8 @@ inline std::string held_out_note(const render::BopTrainingSource& trained, const
                         : fs::path(trained.dataset).lexically_normal().filename() ==
                               fs::path(dataset).lexically_normal().filename();
   if (!same) return "";
+  if (trained.split != split)
+    return held_out.empty() ? "" : held_out + " (it trained on the " + trained.split + " split)";
   const long ts = trained.skip_images, te = trained.max_images ? ts + trained.max_images : LONG_MAX;
   const long es = skip, ee = max ? es + max : LONG_MAX;
   if (es < te && ts < ee) return ", NOT held out: the " + who + " trained on (some of) these images";
@@ -83,20 +100,21 @@ inline std::string held_out_note(const render::BopTrainingSource& trained, const
   return held_out;
 }
 
-// The images a model is evaluated on in a BOP dataset, per scene [skip, skip + max): --images and
+// The images a model is evaluated on in a BOP dataset's `split`, per scene [skip, skip + max): --images and
 // --skip-images when given, else the images after those it trained on there (`trained`), else all. Returns
 // held_out_note's note for the report.
 inline std::string held_out_split(const cli::Args& a, const render::BopTrainingSource& trained,
-                                  const std::string& dataset, const std::string& who, int& skip, int& max,
+                                  const std::string& dataset, const std::string& split,
+                                  const std::string& who, int& skip, int& max,
                                   double min_visib = render::EvalSelection{}.min_visib) {
   if (a.has("images") || a.has("skip-images")) {
     max = static_cast<int>(a.integer("images", 0));
     skip = static_cast<int>(a.integer("skip-images", 0));
     if (max < 0 || skip < 0) throw cli::UsageError("--images and --skip-images must be >= 0");
-  } else if (!held_out_note(trained, dataset, who, 0, 0).empty() && trained.max_images > 0) {
+  } else if (!held_out_note(trained, dataset, split, who, 0, 0).empty() && trained.max_images > 0) {
     skip = trained.skip_images + trained.max_images, max = 0;
   }
-  return held_out_note(trained, dataset, who, skip, max, ", held out from the images it trained on",
+  return held_out_note(trained, dataset, split, who, skip, max, ", held out from the images it trained on",
                        min_visib);
 }
 

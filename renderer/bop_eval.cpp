@@ -20,10 +20,48 @@ int EvalImage::evaluated_count() const {
   return int(std::count(evaluated.begin(), evaluated.end(), uint8_t(1)));
 }
 
-std::vector<int> dataset_scenes(const std::string& dataset) {
-  const fs::path test = fs::path(dataset) / "test";
+std::string EvalImage::mask_visib_path(size_t gt) const {
+  char name[32];
+  std::snprintf(name, sizeof name, "%06d_%06zu.png", im_id, gt);
+  return (fs::path(scene_path) / "mask_visib" / name).string();
+}
+
+namespace {
+
+void check_split(const std::string& split) {
+  if (split.empty() || split == "." || split == ".." || split.find('/') != std::string::npos ||
+      split.find('\\') != std::string::npos)
+    throw std::invalid_argument("a split is a folder name of the dataset (test, train_pbr, ...), got '" +
+                                split + "'");
+}
+
+}  // namespace
+
+fs::path scene_path(const std::string& dataset, const std::string& split, int scene_id) {
+  check_split(split);
+  char sdir[16];
+  std::snprintf(sdir, sizeof sdir, "%06d", scene_id);
+  return fs::path(dataset) / split / sdir;
+}
+
+std::string image_path(const fs::path& scene, int im_id) {
+  char name[32];
+  for (const char* dir : {"rgb", "gray"})
+    for (const char* ext : {".png", ".jpg", ".tif"}) {
+      std::snprintf(name, sizeof name, "%06d%s", im_id, ext);
+      const fs::path p = scene / dir / name;
+      if (fs::exists(p)) return p.string();
+    }
+  std::snprintf(name, sizeof name, "%06d.png", im_id);
+  return (scene / "rgb" / name).string();
+}
+
+std::vector<int> dataset_scenes(const std::string& dataset, const std::string& split) {
+  check_split(split);
+  const fs::path test = fs::path(dataset) / split;
   if (!fs::is_directory(test))
-    throw std::runtime_error(dataset + ": no test/ folder (is this a BOP dataset?)");
+    throw std::runtime_error(dataset + ": no " + split + "/ folder (is this a BOP dataset" +
+                             (split == kDefaultSplit ? "?)" : " with that split?)"));
   std::vector<int> ids;
   for (const auto& d : fs::directory_iterator(test)) {
     const std::string name = d.path().filename().string();
@@ -36,10 +74,11 @@ std::vector<int> dataset_scenes(const std::string& dataset) {
 }
 
 std::vector<EvalImage> load_eval_images(const std::string& dataset, int scene_id, const EvalSelection& sel) {
-  char sdir[16];
-  std::snprintf(sdir, sizeof sdir, "%06d", scene_id);
-  const fs::path scene = fs::path(dataset) / "test" / sdir;
+  const fs::path scene = scene_path(dataset, sel.split, scene_id);
   if (!fs::is_directory(scene)) throw std::runtime_error(scene.string() + ": no such scene");
+  if (sel.targets == EvalTargets::Bop19 && sel.split != kDefaultSplit)
+    throw std::invalid_argument("the bop19 targets list test images; the " + sel.split +
+                                " split has none (use --targets all)");
   const auto gts = pose::read_scene_gt((scene / "scene_gt.json").string());
   const auto infos = pose::read_scene_gt_info((scene / "scene_gt_info.json").string());
   const auto cams = pose::read_scene_camera((scene / "scene_camera.json").string());
@@ -67,9 +106,8 @@ std::vector<EvalImage> load_eval_images(const std::string& dataset, int scene_id
     im.K = cam->second.K;
     im.width = camera.width;
     im.height = camera.height;
-    char name[16];
-    std::snprintf(name, sizeof name, "%06d.png", im_id);
-    im.rgb_path = (scene / "rgb" / name).string();
+    im.rgb_path = image_path(scene, im_id);
+    im.scene_path = scene.string();
     im.gts = list;
     for (size_t i = 0; i < list.size(); ++i) {
       const double v = info->second[i].visib_fract;

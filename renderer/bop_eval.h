@@ -4,6 +4,7 @@
 // renders the GT poses, the trained detector will be another source with the same signature.
 #pragma once
 #include <Eigen/Core>
+#include <filesystem>
 #include <functional>
 #include <map>
 #include <opencv2/core/types.hpp>
@@ -23,8 +24,13 @@ enum class EvalTargets {
 };
 EvalTargets parse_eval_targets(const std::string& name);  // "all", "bop19"; throws std::invalid_argument
 
+// BOP's split folders: test/ (real test images), train_pbr/ (PBR renders, .jpg), train/ or train_real/
+// (real training images, in some datasets). The tools read test/ unless told another (--split).
+inline const std::string kDefaultSplit = "test";
+
 struct EvalSelection {
-  EvalTargets targets = EvalTargets::All;
+  std::string split = kDefaultSplit;       // the folder under the dataset the scenes are in
+  EvalTargets targets = EvalTargets::All;  // Bop19 needs the test split (the targets list test images)
   double min_visib = 0.1;  // BOP's visib_gt_min: from the dataset's scene_gt_info.json
   int max_images = 0;      // per scene, the first ones in im_id order (after the skipped ones); 0: all
   int skip_images = 0;     // per scene, the first ones in im_id order left out (a held-out split)
@@ -34,16 +40,26 @@ struct EvalImage {
   int scene_id = 0, im_id = 0;
   Eigen::Matrix3d K;
   int width = 0, height = 0;
-  std::string rgb_path;             // test/SCENE/rgb/IM.png (not read here; for detectors)
+  std::string rgb_path;    // SPLIT/SCENE/rgb/IM.png or .jpg (image_path; not read here; for detectors)
+  std::string scene_path;  // DATASET/SPLIT/SCENE
   std::vector<pose::GtPose> gts;    // all GT instances, in scene_gt order (also the occluders)
   std::vector<double> visib_fract;  // per gts entry, from scene_gt_info.json
   std::vector<cv::Rect> bbox_visib;  // per gts entry, scene_gt_info's bbox of the visible part (empty: none)
   std::vector<uint8_t> evaluated;   // per gts entry: selected for the evaluation
   int evaluated_count() const;
+  // BOP's mask of the visible part of gts[gt]: SCENE/mask_visib/IM_GT.png (it may not exist: LM-O's test
+  // split in ../shared has none).
+  std::string mask_visib_path(size_t gt) const;
 };
 
-// The scene ids under DATASET/test/ (ascending); throws when there is none.
-std::vector<int> dataset_scenes(const std::string& dataset);
+// The scene ids under DATASET/SPLIT/ (ascending); throws when there is none.
+std::vector<int> dataset_scenes(const std::string& dataset, const std::string& split = kDefaultSplit);
+// DATASET/SPLIT/SCENE, as BOP names the folder (six digits); throws std::invalid_argument for a split that
+// is not a plain folder name.
+std::filesystem::path scene_path(const std::string& dataset, const std::string& split, int scene_id);
+// Image im_id of a scene folder: the first of rgb/ then gray/ with .png, .jpg (BOP's PBR renders) or .tif
+// that exists; the rgb/ .png path when none does (reading it then fails with that name).
+std::string image_path(const std::filesystem::path& scene, int im_id);
 // The images of one scene with their GT and the selection applied; images without a selected instance are
 // left out (and not counted by max_images and skip_images). Throws std::runtime_error naming the file on
 // missing or malformed dataset files.

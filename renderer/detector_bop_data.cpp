@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
 #include "renderer/corr_eval.h"
@@ -23,9 +24,10 @@ BopDetectorData::BopDetectorData(Renderer& renderer, const BopTrainingSource& so
     throw std::invalid_argument("BopDetectorData: one BOP id per object, at least one object");
   if (width_ < 1 || height_ < 1) throw std::invalid_argument("BopDetectorData: empty input size");
   EvalSelection sel;  // eval's default selection, so that --images / --skip-images split as dpod eval does
+  sel.split = source.split;
   sel.max_images = source.max_images;
   sel.skip_images = source.skip_images;
-  for (int scene : dataset_scenes(source.dataset))
+  for (int scene : dataset_scenes(source.dataset, source.split))
     for (auto& im : load_eval_images(source.dataset, scene, sel)) {
       size_t known = 0;
       for (const auto& gt : im.gts)
@@ -37,6 +39,28 @@ BopDetectorData::BopDetectorData(Renderer& renderer, const BopTrainingSource& so
   if (images_.empty())
     throw std::runtime_error(source.dataset + ": no selected image shows one of the detector's objects");
   cache_.resize(images_.size());
+}
+
+void BopDetectorData::cut_to_visible(const EvalImage& im, const cv::Mat& instance, cv::Mat& class_id) const {
+  for (size_t k = 0; k < im.gts.size(); ++k) {
+    const std::string path = im.mask_visib_path(k);
+    if (std::find(obj_ids_.begin(), obj_ids_.end(), im.gts[k].obj_id) == obj_ids_.end() ||
+        !std::filesystem::exists(path))
+      continue;
+    const cv::Mat visib = cv::imread(path, cv::IMREAD_GRAYSCALE);
+    if (visib.empty()) throw std::runtime_error("cannot read mask " + path);
+    if (visib.cols != im.width || visib.rows != im.height)
+      throw std::runtime_error(path + " is " + std::to_string(visib.cols) + "x" + std::to_string(visib.rows) +
+                               ", its image " + std::to_string(im.width) + "x" + std::to_string(im.height));
+    // The fraction of each input pixel's image pixels that are visible, as the image itself is resized;
+    // a pixel counts as the object's when most of it is.
+    cv::Mat small;
+    cv::resize(visib, small, class_id.size(), 0, 0, cv::INTER_AREA);
+    for (int y = 0; y < class_id.rows; ++y)
+      for (int x = 0; x < class_id.cols; ++x)
+        if (instance.at<uint16_t>(y, x) == k + 1 && small.at<uint8_t>(y, x) < 128)
+          class_id.at<uint16_t>(y, x) = 0;
+  }
 }
 
 BopDetectorData::Cached BopDetectorData::cached(size_t index) {
@@ -74,6 +98,7 @@ BopDetectorData::Cached BopDetectorData::cached(size_t index) {
   const Frame f =
       renderer_.render(Camera::from_K(scale_intrinsics(im.K, sx, sy), width_, height_), drawn, opt);
   out.class_id = f.object_id, out.uv = f.uv;
+  cut_to_visible(im, f.instance_id, out.class_id);
   if (cached_ < kMaxCached) c = out, ++cached_;  // past that, read and render again when drawn
   return out;
 }

@@ -12,17 +12,15 @@ namespace dpod::render {
 
 nlohmann::json BopTrainingSource::to_json() const {
   if (!enabled()) return nullptr;
-  return {{"dataset", dataset},
-          {"max_images", max_images},
-          {"skip_images", skip_images},
-          {"min_visib", min_visib},
-          {"jitter", jitter}};
+  return {{"dataset", dataset},         {"split", split},         {"max_images", max_images},
+          {"skip_images", skip_images}, {"min_visib", min_visib}, {"jitter", jitter}};
 }
 
 BopTrainingSource BopTrainingSource::from_json(const nlohmann::json& j) {
   BopTrainingSource s;
   if (!j.is_object()) return s;
   s.dataset = j.value("dataset", std::string());
+  s.split = j.value("split", kDefaultSplit);  // files from before the option: test/
   s.max_images = j.value("max_images", 0);
   s.skip_images = j.value("skip_images", 0);
   s.min_visib = j.value("min_visib", s.min_visib);
@@ -83,6 +81,7 @@ BopRefinerData::BopRefinerData(vk::Device& device, const BopTrainingSource& sour
                                const std::vector<RefinerObject>& objects)
     : device_(device), source_(source) {
   EvalSelection sel;  // eval's default visibility, so that --images / --skip-images split as dpod eval does
+  sel.split = source.split;
   sel.max_images = source.max_images;
   sel.skip_images = source.skip_images;
   std::map<int, int> index;  // obj_id -> the refiner's object
@@ -90,7 +89,7 @@ BopRefinerData::BopRefinerData(vk::Device& device, const BopTrainingSource& sour
     index[objects[i].obj_id] = static_cast<int>(i);
     centres_.push_back(objects[i].centre);
   }
-  for (int scene : dataset_scenes(source.dataset))
+  for (int scene : dataset_scenes(source.dataset, source.split))
     for (auto& im : load_eval_images(source.dataset, scene, sel)) images_list_.push_back(std::move(im));
   for (size_t i = 0; i < images_list_.size(); ++i) {
     const EvalImage& im = images_list_[i];

@@ -24,6 +24,7 @@ namespace dpod::render {
 // Real training images of a BOP dataset, for the refiner (here) and the detector (detector_bop_data.h).
 struct BopTrainingSource {
   std::string dataset;     // "": synthetic training data
+  std::string split = kDefaultSplit;  // the dataset's folder of scenes (test, train_pbr, ...)
   int max_images = 0;      // per scene, after the skipped ones; 0: all
   int skip_images = 0;     // per scene, the first ones left out
   double min_visib =

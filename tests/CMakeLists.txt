@@ -99,6 +99,23 @@ add_test(NAME train.MissingDatasetIsNamed
          COMMAND dpod train --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_model.dpod
                  --models ${CMAKE_SOURCE_DIR}/assets/objects --size 64x48 --batch 2 --steps 1)
 set_tests_properties(train.MissingDatasetIsNamed PROPERTIES PASS_REGULAR_EXPRESSION "no_such_dataset: no test/ folder")
+# --split names a folder of the dataset (BOP's test, train_pbr, ...): a path is refused, a missing split is
+# named, the bop19 targets (test images) need test/, and the trainers' --split needs --dataset.
+add_test(NAME eval.SplitIsAFolderName
+         COMMAND dpod eval --dataset ${CMAKE_BINARY_DIR} --oracle --split ../test)
+set_tests_properties(eval.SplitIsAFolderName PROPERTIES PASS_REGULAR_EXPRESSION "--split: a split is a folder name")
+add_test(NAME eval.MissingSplitIsNamed
+         COMMAND dpod eval --dataset ${CMAKE_BINARY_DIR} --oracle --split train_pbr)
+set_tests_properties(eval.MissingSplitIsNamed PROPERTIES
+                     PASS_REGULAR_EXPRESSION "no train_pbr/ folder \\(is this a BOP dataset with that split")
+add_test(NAME eval.Bop19TargetsNeedTheTestSplit
+         COMMAND dpod eval --dataset ${CMAKE_BINARY_DIR} --oracle --split train_pbr --targets bop19)
+set_tests_properties(eval.Bop19TargetsNeedTheTestSplit PROPERTIES
+                     PASS_REGULAR_EXPRESSION "--targets bop19 lists test images: it needs --split test")
+add_test(NAME train.SplitOptionNeedsDataset
+         COMMAND dpod train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
+                 --split train_pbr)
+set_tests_properties(train.SplitOptionNeedsDataset PROPERTIES PASS_REGULAR_EXPRESSION "--split needs --dataset")
 add_test(NAME eval_refiner.CropsNeedDataset
          COMMAND dpod eval-refiner --refiner ${CMAKE_SOURCE_DIR}/assets/demo-refiner.dpod --crops 20)
 set_tests_properties(eval_refiner.CropsNeedDataset PROPERTIES PASS_REGULAR_EXPRESSION "--crops needs --dataset")

@@ -3,6 +3,7 @@
 #   - every row of the results CSV comes back, in order, with its ids, score and time column;
 #   - a pose the refiner cannot take (the object behind the camera) is reported and left exactly as it was;
 #   - an object the refiner does not know passes unchanged;
+#   - --split reads another split folder (BOP's train_pbr, .jpg images) to the same poses;
 #   - a row whose image is missing fails with a message naming the image, and writes no output.
 # Usage: refine_cli.sh DPOD REFINER OBJECTS_DIR WORK_DIR
 set -euo pipefail
@@ -50,6 +51,23 @@ done
 [ "$(field 1 "$work/in.csv" 6)" != "$(field 1 "$work/out.csv" 6)" ] || fail "row 1 was not refined"
 # BOP's time is per image: the refinement's time is added to every row of the image.
 awk -F, 'NR > 1 && $7 <= 0.25 { bad = 1 } END { exit bad }' "$work/out.csv" || fail "time not increased"
+
+# The same image where BOP keeps PBR renders (train_pbr/SCENE/rgb/IM.jpg), read with --split: the same
+# refined poses. (OpenCV reads the PNG bytes by their content, whatever the name.)
+mkdir -p "$work/pbr/train_pbr" && cp -r "$work/data/test/000001" "$work/pbr/train_pbr/"
+mv "$work/pbr/train_pbr/000001/rgb/000000.png" "$work/pbr/train_pbr/000001/rgb/000000.jpg"
+"$dpod" refine --refiner "$refiner" --dataset "$work/pbr" --split train_pbr --in "$work/in.csv" \
+  --out "$work/out_pbr.csv" --models "$objects" --iterations 2 > /dev/null
+for n in 1 2 3; do
+  for k in 1 2 3 4 5 6; do
+    [ "$(field $n "$work/out.csv" $k)" = "$(field $n "$work/out_pbr.csv" $k)" ] || fail "--split: row $n column $k"
+  done
+done
+if msg=$("$dpod" refine --refiner "$refiner" --dataset "$work/pbr" --in "$work/in.csv" --out "$work/out3.csv" \
+         --models "$objects" 2>&1); then
+  fail "the missing test/ split was accepted"
+fi
+grep -q "pbr/test/000001/scene_camera.json" <<< "$msg" || fail "the error does not name the test/ split: $msg"
 
 # Image 5 has a camera but no image file; image 6 is not a PNG.
 echo "not a png" > "$work/data/test/000001/rgb/000006.png"

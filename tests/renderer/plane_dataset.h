@@ -36,8 +36,9 @@ inline nlohmann::json row_major(const Eigen::Matrix3d& M) {
   return j;
 }
 
-// A BOP dataset of five images of the plane (obj 3) at known poses over a grey background, in scene 1;
-// each image also lists an obj 4 (not rendered) and image 4's plane is marked barely visible.
+// A BOP dataset of five images of the plane (obj 3) at known poses over a grey background, in scene 1 of
+// `split` (BOP's test/ by default), as `ext` files (.png; .jpg as BOP's PBR renders); each image also lists
+// an obj 4 (not rendered) and image 4's plane is marked barely visible.
 struct PlaneDataset {
   vk::Device& dev = test::device();
   Renderer renderer{dev};
@@ -46,9 +47,11 @@ struct PlaneDataset {
   std::vector<Pose> poses;
   std::vector<cv::Mat> bgr;
 
-  PlaneDataset() {
+  fs::path scene;
+
+  explicit PlaneDataset(const std::string& split = "test", const std::string& ext = ".png") {
     fs::remove_all(dir);
-    const fs::path scene = dir / "test" / "000001";
+    scene = dir / split / "000001";
     fs::create_directories(scene / "rgb");
     const Camera cam = small_camera();
     nlohmann::json gt, info, cams;
@@ -71,7 +74,7 @@ struct PlaneDataset {
       bgr.push_back(b);
       const int im_id = 10 + 7 * i;  // not consecutive, as LM-O's
       char name[16];
-      std::snprintf(name, sizeof name, "%06d.png", im_id);
+      std::snprintf(name, sizeof name, "%06d%s", im_id, ext.c_str());
       cv::imwrite((scene / "rgb" / name).string(), b);
       const std::string key = std::to_string(im_id);
       gt[key] = {{{"obj_id", 3}, {"cam_R_m2c", row_major(p.R)}, {"cam_t_m2c", {p.t.x(), p.t.y(), p.t.z()}}},

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Core>
+#include <map>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 #include <set>
@@ -189,4 +190,112 @@ TEST(DetectorBopData, SplitsTheImagesAsEvalDoes) {
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("no selected image"), std::string::npos) << e.what();
   }
+}
+
+// BOP's mask_visib files (SCENE/mask_visib/IM_GT.png) say what of an instance is visible: pixels the GT
+// render gives the object but its mask marks hidden (by an occluder nobody annotated) become background.
+TEST(DetectorBopData, MaskVisibCutsUnannotatedOccluders) {
+  PlaneDataset d;
+  write_obj4_model(d);
+  const size_t P = size_t(kNetW) * kNetH;
+  // Each image's mask target, as a fill draws it.
+  auto masks = [&](BopDetectorData& data, uint64_t seed) {
+    Batch b(d.dev, 8);
+    std::mt19937_64 rng(seed);
+    const std::vector<size_t> drawn = data.fill(8, 0, b.image, b.mask, b.u, b.v, rng);
+    const auto m = b.mask.download();
+    std::map<size_t, std::vector<float>> out;
+    for (size_t n = 0; n < drawn.size(); ++n)
+      out[drawn[n]].assign(m.begin() + n * P, m.begin() + (n + 1) * P);
+    return out;
+  };
+  BopDetectorData plain = plane_data(d, d.source());
+  const auto before = masks(plain, 3);
+  int left = 0;  // object pixels in the half the masks will hide: the cut must have something to cut
+  for (const auto& [i, m] : before)
+    for (int y = 0; y < kNetH; ++y)
+      for (int x = 0; x < kNetW / 2; ++x) left += m[size_t(y) * kNetW + x] == float(kClass);
+  ASSERT_GT(left, 100);
+
+  // The plane (GT 0) visible in the right half of the image only; obj 4's (GT 1) file is not an image,
+  // and the detector does not know obj 4, so it must not be read.
+  fs::create_directories(d.scene / "mask_visib");
+  cv::Mat visib(test::kH, test::kW, CV_8U, cv::Scalar(255));
+  visib.colRange(0, test::kW / 2).setTo(0);
+  for (int i = 0; i < 5; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "%06d_%06d.png", 10 + 7 * i, 0);
+    cv::imwrite((d.scene / "mask_visib" / name).string(), visib);
+    std::snprintf(name, sizeof name, "%06d_%06d.png", 10 + 7 * i, 1);
+    std::ofstream(d.scene / "mask_visib" / name) << "not a png";
+  }
+  BopDetectorData cut = plane_data(d, d.source());
+  const auto after = masks(cut, 3);  // the same draws
+  ASSERT_EQ(after.size(), before.size());
+  for (const auto& [i, m] : after) {
+    const std::vector<float>& was = before.at(i);
+    for (int y = 0; y < kNetH; ++y)
+      for (int x = 0; x < kNetW; ++x) {
+        const size_t k = size_t(y) * kNetW + x;
+        ASSERT_EQ(m[k], x < kNetW / 2 ? 0.f : was[k]) << "image " << i << " at " << x << ", " << y;
+      }
+  }
+
+  // A mask of another size than its image is an error naming the file, not a silently shifted cut.
+  cv::Mat small;
+  cv::resize(visib, small, cv::Size(kNetW, kNetH), 0, 0, cv::INTER_NEAREST);
+  for (int i = 0; i < 5; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "%06d_%06d.png", 10 + 7 * i, 0);
+    cv::imwrite((d.scene / "mask_visib" / name).string(), small);
+  }
+  BopDetectorData wrong = plane_data(d, d.source());
+  Batch b(d.dev, 1);
+  std::mt19937_64 rng(1);
+  try {
+    wrong.fill(1, 0, b.image, b.mask, b.u, b.v, rng);
+    FAIL() << "no error for a mask of the wrong size";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("mask_visib"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("is 80x60"), std::string::npos) << e.what();
+  }
+}
+
+// Other BOP splits than test/ (--split): PBR renders come as train_pbr/SCENE/rgb/IM.jpg.
+TEST(DetectorBopData, ReadsOtherSplitsAndJpegImages) {
+  PlaneDataset d("train_pbr", ".jpg");
+  write_obj4_model(d);
+  BopTrainingSource s = d.source();
+  try {  // the default split is test/, which this dataset does not have
+    plane_data(d, s);
+    FAIL() << "no error for the missing test/ split";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("no test/ folder"), std::string::npos) << e.what();
+  }
+  s.split = "train_pbr";
+  BopDetectorData data = plane_data(d, s);
+  ASSERT_EQ(data.images().size(), 5u);
+  const std::string path = data.images()[0].rgb_path;
+  EXPECT_EQ(path.substr(path.size() - 4), ".jpg") << path;
+  Batch b(d.dev, 3);
+  std::mt19937_64 rng(4);
+  const std::vector<size_t> drawn = data.fill(3, 0, b.image, b.mask, b.u, b.v, rng);
+  const auto rgb = b.image.download();
+  const size_t P = size_t(kNetW) * kNetH;
+  for (size_t n = 0; n < drawn.size(); ++n) {
+    cv::Mat small;
+    cv::resize(d.bgr[drawn[n]], small, cv::Size(kNetW, kNetH), 0, 0, cv::INTER_AREA);
+    double err = 0;
+    for (int y = 0; y < kNetH; ++y)
+      for (int x = 0; x < kNetW; ++x)
+        for (int c = 0; c < 3; ++c)
+          err += std::abs(rgb[(n * 3 + c) * P + size_t(y) * kNetW + x] -
+                          small.at<cv::Vec3b>(y, x)[2 - c] / 255.0);
+    EXPECT_LT(err / (3.0 * P), 0.02) << "image " << drawn[n];  // JPEG's loss, not another image
+  }
+  s.split = "../train_pbr";  // not a folder of the dataset
+  EXPECT_THROW(plane_data(d, s), std::invalid_argument);
+  EvalSelection sel;  // the bop19 targets list test images only
+  sel.split = "train_pbr", sel.targets = EvalTargets::Bop19;
+  EXPECT_THROW(load_eval_images(d.dir.string(), 1, sel), std::invalid_argument);
 }
