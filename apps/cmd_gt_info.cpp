@@ -11,26 +11,14 @@
 
 #include "cli.h"
 #include "pose/bop_io.h"
+#include "renderer/bop_eval.h"
 #include "renderer/bop_scene.h"
+#include "train_loop.h"
 
 namespace fs = std::filesystem;
 using namespace dpod;
 
 namespace {
-
-int first_scene(const std::string& dataset) {
-  std::vector<int> ids;
-  const fs::path test = fs::path(dataset) / "test";
-  if (!fs::is_directory(test))
-    throw std::runtime_error(dataset + ": no test/ folder (is this a BOP dataset?)");
-  for (const auto& d : fs::directory_iterator(test))
-    if (d.is_directory()) try {
-        ids.push_back(std::stoi(d.path().filename().string()));
-      } catch (...) {
-      }
-  if (ids.empty()) throw std::runtime_error(test.string() + " has no scene folders");
-  return *std::min_element(ids.begin(), ids.end());
-}
 
 std::string entry_json(const render::GtInfoEntry& e) {
   nlohmann::ordered_json j;
@@ -55,21 +43,23 @@ struct Case {
 }  // namespace
 
 DPOD_COMMAND(
-    "gt-info", "--dataset DIR [--scene N] [--out FILE] [--masks] [--pixel-centres bop|opencv] [--device D]",
+    "gt-info",
+    "--dataset DIR [--split test] [--scene N] [--out FILE] [--masks] [--pixel-centres bop|opencv] [--device "
+    "D]",
     "Render BOP's scene_gt_info.json (and masks) from the GT poses and compare with the dataset's",
     [](const cli::Args& a) {
-      a.allow_only({"dataset", "scene", "out", "masks", "pixel-centres", "device"});
+      a.allow_only({"dataset", "split", "scene", "out", "masks", "pixel-centres", "device"});
       const std::string dataset = a.required("dataset");
-      const int scene = int(a.integer("scene", -1) >= 0 ? a.integer("scene", -1) : first_scene(dataset));
+      const std::string split = train_loop::split_option(a);
+      const int scene = int(a.integer("scene", -1) >= 0 ? a.integer("scene", -1)
+                                                        : render::dataset_scenes(dataset, split).front());
       const std::string centres = a.str("pixel-centres", "bop");
       if (centres != "bop" && centres != "opencv")
         throw cli::UsageError("--pixel-centres expects bop or opencv, got '" + centres + "'");
       const bool masks = a.has("masks");
       const std::string out = a.str("out");
       if (masks && out.empty()) throw cli::UsageError("--masks writes next to --out FILE; give --out");
-      char sdir[16];
-      std::snprintf(sdir, sizeof sdir, "%06d", scene);
-      const fs::path scene_dir = fs::path(dataset) / "test" / sdir;
+      const fs::path scene_dir = render::scene_path(dataset, split, scene);
       const auto gts = pose::read_scene_gt((scene_dir / "scene_gt.json").string());
       const auto cams = pose::read_scene_camera((scene_dir / "scene_camera.json").string());
       const auto cam_info = pose::read_camera((fs::path(dataset) / "camera.json").string());

@@ -7,21 +7,22 @@
 
 #include "cli.h"
 #include "pose/bop_io.h"
+#include "renderer/bop_eval.h"
 #include "renderer/bop_scene.h"
+#include "train_loop.h"
 
 namespace fs = std::filesystem;
 using namespace dpod;
 
-DPOD_COMMAND("render", "--dataset DIR --image ID [--scene N] [--projection P] --out DIR [--device D]",
+DPOD_COMMAND("render",
+             "--dataset DIR [--split test] --image ID [--scene N] [--projection P] --out DIR [--device D]",
              "Render the GT objects of one BOP image: rgb, depth, instance mask, (u,v) map, overlay PNGs",
              [](const cli::Args& a) {
-               a.allow_only({"dataset", "image", "scene", "projection", "out", "device"});
+               a.allow_only({"dataset", "split", "image", "scene", "projection", "out", "device"});
                const fs::path dataset = a.required("dataset"), out = a.required("out");
                const int im_id = int(a.integer("image", -1)), scene = int(a.integer("scene", 2));
-               char sdir[16], iname[16];
-               std::snprintf(sdir, sizeof sdir, "%06d", scene);
-               std::snprintf(iname, sizeof iname, "%06d.png", im_id);
-               const fs::path scene_dir = dataset / "test" / sdir;
+               const fs::path scene_dir =
+                   render::scene_path(dataset.string(), train_loop::split_option(a), scene);
                const auto gts = pose::read_scene_gt((scene_dir / "scene_gt.json").string());
                const auto cams = pose::read_scene_camera((scene_dir / "scene_camera.json").string());
                if (!gts.count(im_id) || !cams.count(im_id))
@@ -64,7 +65,7 @@ DPOD_COMMAND("render", "--dataset DIR --image ID [--scene N] [--projection P] --
                  }
                save_rgb("instances.png", inst);
                save_rgb("uv.png", uv);
-               cv::Mat photo = cv::imread((scene_dir / "rgb" / iname).string(), cv::IMREAD_COLOR);
+               cv::Mat photo = cv::imread(render::image_path(scene_dir, im_id), cv::IMREAD_COLOR);
                if (!photo.empty()) {
                  cv::cvtColor(photo, photo, cv::COLOR_BGR2RGB);
                  cv::Mat overlay = photo.clone();

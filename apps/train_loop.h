@@ -1,4 +1,5 @@
-// What dpod train and dpod train-refiner share around their training steps: the checkpoint beside the model
+// What the commands share around BOP datasets (--split, held-out notes) and what dpod train and dpod
+// train-refiner share around their training steps: the checkpoint beside the model
 // (MODEL.ckpt) and where --resume continues, Ctrl-C (SIGINT) and SIGTERM ending the loop after the current
 // step, the time left for the progress line, a checkpoint every few minutes, and the end (the last save and
 // its message).
