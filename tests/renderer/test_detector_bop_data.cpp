@@ -57,6 +57,18 @@ struct Batch {
   }
 };
 
+// The message of the error a fill() of one image throws ("" when it throws none).
+std::string fill_error(vk::Device& dev, BopDetectorData& data) {
+  Batch b(dev, 1);
+  std::mt19937_64 rng(1);
+  try {
+    data.fill(1, 0, b.image, b.mask, b.u, b.v, rng);
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+
 BopDetectorData plane_data(PlaneDataset& d, BopTrainingSource source) {
   const CorrespondenceModel cm = make_correspondence_model(d.mesh, CorrespondenceOptions{});
   return BopDetectorData(d.renderer, source, {make_synth_object(d.renderer, cm, kClass)}, {3}, kNetW, kNetH);
@@ -142,14 +154,8 @@ TEST(DetectorBopData, UnknownGtObjectsOccludeAsBackground) {
   move_obj4(d, {0, 0, 300});  // in front of every plane, over the image centre
   {
     BopDetectorData data = plane_data(d, d.source());
-    Batch b(d.dev, 1);
-    std::mt19937_64 rng(1);
-    try {
-      data.fill(1, 0, b.image, b.mask, b.u, b.v, rng);
-      FAIL() << "no error for the missing model of obj 4";
-    } catch (const std::exception& e) {
-      EXPECT_NE(std::string(e.what()).find("obj_000004"), std::string::npos) << e.what();
-    }
+    const std::string e = fill_error(d.dev, data);
+    EXPECT_NE(e.find("obj_000004"), std::string::npos) << "no error for obj 4's missing model: " << e;
   }
   write_obj4_model(d);
   BopDetectorData data = plane_data(d, d.source());
@@ -250,15 +256,9 @@ TEST(DetectorBopData, MaskVisibCutsUnannotatedOccluders) {
     cv::imwrite((d.scene / "mask_visib" / name).string(), small);
   }
   BopDetectorData wrong = plane_data(d, d.source());
-  Batch b(d.dev, 1);
-  std::mt19937_64 rng(1);
-  try {
-    wrong.fill(1, 0, b.image, b.mask, b.u, b.v, rng);
-    FAIL() << "no error for a mask of the wrong size";
-  } catch (const std::runtime_error& e) {
-    EXPECT_NE(std::string(e.what()).find("mask_visib"), std::string::npos) << e.what();
-    EXPECT_NE(std::string(e.what()).find("is 80x60"), std::string::npos) << e.what();
-  }
+  const std::string e = fill_error(d.dev, wrong);
+  EXPECT_NE(e.find("mask_visib"), std::string::npos) << "no error for a mask of the wrong size: " << e;
+  EXPECT_NE(e.find("is 80x60"), std::string::npos) << e;
 }
 
 // Other BOP splits than test/ (--split): PBR renders come as train_pbr/SCENE/rgb/IM.jpg.
