@@ -12,7 +12,9 @@
 // of every detection (score = inlier ratio, the region's box) against the GT instances' bbox_visib from
 // scene_gt_info.json, and the 3D error of the correspondences each GT instance was given against the exact
 // surface points of a render of the GT poses at the network's input size (renderer/corr_eval.h, the
-// render eval-corr makes), looked up at the correspondences' own head pixels.
+// render eval-corr makes), looked up at the correspondences' own head pixels. A detector trained on this
+// dataset's first N images (dpod train --dataset --images N) is evaluated on the images after them unless
+// --images / --skip-images choose, as eval-corr and eval-refiner do.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -22,6 +24,7 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 #include <set>
 
 #include "cli.h"
@@ -252,7 +255,8 @@ DPOD_COMMAND(
     "[--rot-refit on|off]] "
     "[--device D]",
     "Pose accuracy per object (ADD(-S)-0.1d, median errors) on a BOP dataset, from ground-truth "
-    "correspondences (--oracle) or the trained detector (--model; "
+    "correspondences (--oracle) or the trained detector (--model; one trained on this dataset's first N "
+    "images is evaluated on the others unless --images / --skip-images are given; "
     "--ransac-sweep: ADD and PnP time for 5 .. 500 iterations). --threshold (RANSAC inlier reprojection "
     "error) defaults to max(1 px, --noise), with --model to one pixel of the network's heads; "
     "--projection/--centre/--layer choose the correspondence model (default auto: per object the variant "
@@ -295,6 +299,21 @@ DPOD_COMMAND(
         scenes.push_back(int(a.integer("scene", 0)));
       else
         scenes = render::dataset_scenes(dataset, sel.split);
+      vk::Device dev(a.str("device"));
+      // The detector before the images: one trained on this dataset's first N images (dpod train --dataset
+      // --images N) is evaluated on the others unless --images / --skip-images say otherwise, as in
+      // eval-corr.
+      std::optional<Source> source;
+      std::string held_out;
+      if (a.has("model")) {
+        source.emplace(make_source(a, dev, dataset, options.ransac));
+        held_out = train_loop::held_out_split(
+            a,
+            render::BopTrainingSource::from_json(
+                source->model->network.metadata.value("training", nlohmann::json::object())
+                    .value("bop", nlohmann::json())),
+            dataset, sel.split, "detector", sel.skip_images, sel.max_images, sel.min_visib);
+      }
       std::vector<render::EvalImage> images;
       for (int s : scenes) {
         auto list = render::load_eval_images(dataset, s, sel);
@@ -308,17 +327,16 @@ DPOD_COMMAND(
           if (im.evaluated[i]) obj_ids.insert(im.gts[i].obj_id);
       const auto eval_models = render::load_eval_models(dataset, obj_ids);
 
-      vk::Device dev(a.str("device"));
-      Source source = make_source(a, dev, dataset, options.ransac);
+      if (!source) source.emplace(make_source(a, dev, dataset, options.ransac));
       // The detector's correspondences are only as fine as its heads' grid: one head pixel by default.
-      if (source.detector && !a.has("threshold"))
+      if (source->detector && !a.has("threshold"))
         options.ransac.threshold_px = std::max(
-            options.noise_px, source.detector->head_pixel_px({images.front().width, images.front().height}));
+            options.noise_px, source->detector->head_pixel_px({images.front().width, images.front().height}));
       std::vector<pose::OracleInstance> instances;
       std::vector<size_t> instance_image;  // for the refiner: the image of each instance
       const auto t0 = std::chrono::steady_clock::now();
       for (size_t k = 0; k < images.size(); ++k) {
-        auto more = render::eval_instances(images[k], source.correspondences(images[k]));
+        auto more = render::eval_instances(images[k], source->correspondences(images[k]));
         instances.insert(instances.end(), std::make_move_iterator(more.begin()),
                          std::make_move_iterator(more.end()));
         instance_image.resize(instances.size(), k);
@@ -330,32 +348,27 @@ DPOD_COMMAND(
       std::fprintf(stderr, "\neval: RANSAC-PnP on %zu instances ...\n", instances.size());
       const pose::OracleReport report = pose::run_oracle_eval(instances, eval_models, options);
 
-      std::printf("dataset %s (%s), %zu scene(s), %zu images, targets %s, visib_fract >= %.2f\n",
+      std::printf("dataset %s (%s), %zu scene(s), %zu images%s, targets %s, visib_fract >= %.2f\n",
                   dataset.c_str(), sel.split.c_str(), scenes.size(), images.size(),
+                  sel.skip_images > 0
+                      ? (" after the first " + std::to_string(sel.skip_images) + " per scene").c_str()
+                      : "",
                   sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all", sel.min_visib);
-      std::string held_out;  // a detector trained on this dataset's images (dpod train --dataset)
-      if (source.model)
-        held_out = train_loop::held_out_note(
-            render::BopTrainingSource::from_json(
-                source.model->network.metadata.value("training", nlohmann::json::object())
-                    .value("bop", nlohmann::json())),
-            dataset, sel.split, "detector", sel.skip_images, sel.max_images,
-            ", held out from the images it trained on", sel.min_visib);
-      std::printf("source: %s%s\n", source.description.c_str(), held_out.c_str());
+      std::printf("source: %s%s\n", source->description.c_str(), held_out.c_str());
       std::printf("RANSAC: threshold %.2f px%s, %d iterations; noise %.2f px, outliers %.2f\n",
                   options.ransac.threshold_px,
                   a.has("threshold") ? ""
-                  : source.detector  ? " (default: one head pixel)"
+                  : source->detector ? " (default: one head pixel)"
                                      : " (default: max(1 px, --noise))",
                   options.ransac.iterations, options.noise_px, options.outlier_fraction);
-      if (source.models)
+      if (source->models)
         for (int id : obj_ids)
-          if (const render::CorrespondenceModel* cm = source.models->correspondence(id))
+          if (const render::CorrespondenceModel* cm = source->models->correspondence(id))
             std::printf("obj %2d: %s\n", id, cm->describe().c_str());
-      std::fputs(pose::format_oracle_table(report, source.table_header).c_str(), stdout);
+      std::fputs(pose::format_oracle_table(report, source->table_header).c_str(), stdout);
       nlohmann::json detector_json;
-      if (source.detector) {
-        const DetectorFigures& f = *source.figures;
+      if (source->detector) {
+        const DetectorFigures& f = *source->figures;
         const pose::DetectionApReport ap = pose::detection_ap(f.gt_boxes, f.detections);
         detector_json = pose::detection_ap_json(ap);
         detector_json["gt_box"] = "bbox_visib";
@@ -390,8 +403,8 @@ DPOD_COMMAND(
         std::fputs(render::format_refine_comparison(report, refined).c_str(), stdout);
       }
       nlohmann::json sweep = nlohmann::json::array();
-      if (source.detector) {
-        const render::StageTimes& t = *source.times;
+      if (source->detector) {
+        const render::StageTimes& t = *source->times;
         const double n = double(images.size());
         std::printf(
             "detector, mean per image: upload %.1f ms, network %.1f ms, decode %.1f ms, PnP %.1f ms "
@@ -420,13 +433,13 @@ DPOD_COMMAND(
         j["images"] = images.size();
         j["targets"] = sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all";
         j["min_visib"] = sel.min_visib;
-        j["source"] = source.description;
+        j["source"] = source->description;
         if (a.has("ransac-sweep")) j["ransac_sweep"] = sweep;
         for (size_t k = 0; k < refined.size(); ++k)
           j["refined"].push_back(pose::oracle_report_json(refined[k], false));
-        if (source.detector) {
+        if (source->detector) {
           j["detector"] = detector_json;
-          const render::StageTimes& t = *source.times;
+          const render::StageTimes& t = *source->times;
           const double n = double(images.size());
           j["detector_ms_per_image"] = {{"upload", t.upload / n},
                                         {"network", t.network / n},

@@ -101,9 +101,17 @@ inline std::string held_out_note(const render::BopTrainingSource& trained, const
   return held_out;
 }
 
+// The images per scene [skip, skip + max) of `dataset`'s `split` to evaluate a model on by default: those
+// after the ones it trained on, when it trained on the first ones there; all of them otherwise.
+inline void default_held_out_range(const render::BopTrainingSource& trained, const std::string& dataset,
+                                   const std::string& split, int& skip, int& max) {
+  skip = 0, max = 0;
+  if (!held_out_note(trained, dataset, split, "", 0, 0).empty() && trained.max_images > 0)
+    skip = trained.skip_images + trained.max_images;
+}
+
 // The images a model is evaluated on in a BOP dataset's `split`, per scene [skip, skip + max): --images and
-// --skip-images when given, else the images after those it trained on there (`trained`), else all. Returns
-// held_out_note's note for the report.
+// --skip-images when given, else default_held_out_range. Returns held_out_note's note for the report.
 inline std::string held_out_split(const cli::Args& a, const render::BopTrainingSource& trained,
                                   const std::string& dataset, const std::string& split,
                                   const std::string& who, int& skip, int& max,
@@ -112,8 +120,8 @@ inline std::string held_out_split(const cli::Args& a, const render::BopTrainingS
     max = static_cast<int>(a.integer("images", 0));
     skip = static_cast<int>(a.integer("skip-images", 0));
     if (max < 0 || skip < 0) throw cli::UsageError("--images and --skip-images must be >= 0");
-  } else if (!held_out_note(trained, dataset, split, who, 0, 0).empty() && trained.max_images > 0) {
-    skip = trained.skip_images + trained.max_images, max = 0;
+  } else {
+    default_held_out_range(trained, dataset, split, skip, max);
   }
   return held_out_note(trained, dataset, split, who, skip, max, ", held out from the images it trained on",
                        min_visib);

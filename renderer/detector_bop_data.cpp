@@ -41,12 +41,20 @@ BopDetectorData::BopDetectorData(Renderer& renderer, const BopTrainingSource& so
   cache_.resize(images_.size());
 }
 
+bool BopDetectorData::has_visible_masks(const EvalImage& im) {
+  return std::filesystem::is_directory(std::filesystem::path(im.scene_path) / "mask_visib");
+}
+
 void BopDetectorData::cut_to_visible(const EvalImage& im, const cv::Mat& instance, cv::Mat& class_id) const {
+  if (!has_visible_masks(im)) return;
   for (size_t k = 0; k < im.gts.size(); ++k) {
+    if (std::find(obj_ids_.begin(), obj_ids_.end(), im.gts[k].obj_id) == obj_ids_.end()) continue;
+    // A scene with visible masks has them for every instance (BOP writes them all); a missing one would
+    // leave that instance uncut, and unknown occluders without a model (below) undrawn: refused.
     const std::string path = im.mask_visib_path(k);
-    if (std::find(obj_ids_.begin(), obj_ids_.end(), im.gts[k].obj_id) == obj_ids_.end() ||
-        !std::filesystem::exists(path))
-      continue;
+    if (!std::filesystem::exists(path))
+      throw std::runtime_error(path +
+                               " is missing (the scene has mask_visib/, so every instance needs its mask)");
     const cv::Mat visib = cv::imread(path, cv::IMREAD_GRAYSCALE);
     if (visib.empty()) throw std::runtime_error("cannot read mask " + path);
     if (visib.cols != im.width || visib.rows != im.height)
@@ -77,6 +85,7 @@ BopDetectorData::Cached BopDetectorData::cached(size_t index) {
   const double sx = double(width_) / bgr.cols, sy = double(height_) / bgr.rows;
   out.bgr = resize_to_input(bgr, width_, height_);  // as inference resizes it
   std::vector<Object> drawn;
+  const bool masks = has_visible_masks(im);
   for (size_t k = 0; k < im.gts.size(); ++k) {
     const pose::GtPose& gt = im.gts[k];
     const auto it = std::find(obj_ids_.begin(), obj_ids_.end(), gt.obj_id);
@@ -89,6 +98,10 @@ BopDetectorData::Cached BopDetectorData::cached(size_t index) {
       if (!occluders_)
         occluders_ = std::make_unique<ModelCache>(
             renderer_, (std::filesystem::path(source_.dataset) / "models").string());
+      // With visible masks the cut removes what this object hides, so it is drawn only when its model is
+      // there (BOP's LM-O train_pbr is LM's, with all 15 LM objects; LM-O's models/ has 8). Without them it
+      // must be drawn, and a missing model is an error naming the file.
+      if (masks && !std::filesystem::exists(occluders_->path(gt.obj_id))) continue;
       mesh = occluders_->gpu(gt.obj_id);
     }
     drawn.push_back({mesh, gt.R, gt.t, class_id, uint16_t(k + 1)});

@@ -6,9 +6,10 @@
 // GT instances of objects the detector does not know are drawn as occluders (class 0) from the dataset's
 // models. Occluders that are not annotated at all (LM-O's benchvise) are cut out with BOP's mask_visib
 // files where the split has them (SCENE/mask_visib/IM_GT.png: what of the instance is visible): a pixel of
-// the render that is mostly outside its instance's visible mask becomes background. Without them (LM-O's
-// test split in ../shared), the pixels such occluders hide keep the label of the object behind them. The
-// images are chosen per scene as dpod eval chooses them (BopTrainingSource: --split, --images /
+// the render that is mostly outside its instance's visible mask becomes background. With those masks,
+// unknown GT objects without a model in DIR/models are not drawn (the cut removes what they hide). Without
+// them (LM-O's test split in ../shared), the pixels such occluders hide keep the label of the object behind
+// them. The images are chosen per scene as dpod eval chooses them (BopTrainingSource: --split, --images /
 // --skip-images), so a detector trained with --images N is evaluated on held-out images with
 // `eval --skip-images N` and `eval-corr --skip-images N`.
 #pragma once
@@ -51,6 +52,8 @@ class BopDetectorData {
   // Read and rendered on first use, then kept, for the first kMaxCached images drawn (at 320 x 240 about
   // 0.5 MB each: LM-O's 100 images take 50 MB, and the bound 1 GB).
   Cached cached(size_t image);
+  // Whether the image's scene has BOP's visible masks (SCENE/mask_visib/).
+  static bool has_visible_masks(const EvalImage& im);
   // Sets class 0 where a known instance (`instance` id k + 1 of the render) is mostly outside its mask_visib.
   void cut_to_visible(const EvalImage& im, const cv::Mat& instance, cv::Mat& class_id) const;
   static constexpr size_t kMaxCached = 2048;

@@ -141,6 +141,11 @@ set_tests_properties(train_refiner.InitAcrossCropSizes PROPERTIES FIXTURES_REQUI
                      PASS_REGULAR_EXPRESSION "initialised from .*init_source_refiner.dpod: 34 of 34 layers")
 set_tests_properties(train_refiner.InitRefusesAnotherNetwork PROPERTIES FIXTURES_REQUIRED init_refiner
                      PASS_REGULAR_EXPRESSION "--init: no layer of .* fits this network")
+# dpod train --dataset end to end on a four-image BOP-layout dataset the script builds, and the held-out
+# images eval and eval-corr then choose by default.
+add_test(NAME train.RealImagesHeldOutEndToEnd
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/held_out_cli.sh $<TARGET_FILE:dpod> ${CMAKE_SOURCE_DIR}/assets/objects
+                 ${CMAKE_BINARY_DIR}/held_out_cli)
 # dpod refine end to end on a one-image BOP-layout dataset the script builds: rows kept, unknown objects
 # and poses behind the camera left as they were (and reported), missing or unreadable images named.
 add_test(NAME refine.CsvEndToEnd

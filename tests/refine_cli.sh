@@ -3,7 +3,7 @@
 #   - every row of the results CSV comes back, in order, with its ids, score and time column;
 #   - a pose the refiner cannot take (the object behind the camera) is reported and left exactly as it was;
 #   - an object the refiner does not know passes unchanged;
-#   - --split reads another split folder (BOP's train_pbr, .jpg images) to the same poses;
+#   - --split reads another split folder (BOP's train_pbr, images named .jpg) to the same poses;
 #   - a row whose image is missing fails with a message naming the image, and writes no output.
 # Usage: refine_cli.sh DPOD REFINER OBJECTS_DIR WORK_DIR
 set -euo pipefail

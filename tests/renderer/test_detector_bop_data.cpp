@@ -200,8 +200,15 @@ TEST(DetectorBopData, SplitsTheImagesAsEvalDoes) {
 
 // BOP's mask_visib files (SCENE/mask_visib/IM_GT.png) say what of an instance is visible: pixels the GT
 // render gives the object but its mask marks hidden (by an occluder nobody annotated) become background.
-TEST(DetectorBopData, MaskVisibCutsUnannotatedOccluders) {
+// The plane is GT 1 in the odd images, so the masks must be found by GT index, not by object.
+TEST(DetectorBopData, MaskVisibCutsWhatItsMaskHides) {
   PlaneDataset d;
+  for (const char* file : {"scene_gt.json", "scene_gt_info.json"}) {  // obj 4 first in images 17 and 31
+    const fs::path path = d.scene / file;
+    nlohmann::json j = nlohmann::json::parse(std::ifstream(path));
+    for (const char* key : {"17", "31"}) std::swap(j[key][0], j[key][1]);
+    std::ofstream(path) << j.dump();
+  }
   write_obj4_model(d);
   const size_t P = size_t(kNetW) * kNetH;
   // Each image's mask target, as a fill draws it.
@@ -222,19 +229,24 @@ TEST(DetectorBopData, MaskVisibCutsUnannotatedOccluders) {
     for (int y = 0; y < kNetH; ++y)
       for (int x = 0; x < kNetW / 2; ++x) left += m[size_t(y) * kNetW + x] == float(kClass);
   ASSERT_GT(left, 100);
+  ASSERT_TRUE(before.count(1) || before.count(3)) << "no image with the plane at GT 1 drawn";
 
-  // The plane (GT 0) visible in the right half of the image only; obj 4's (GT 1) file is not an image,
-  // and the detector does not know obj 4, so it must not be read.
+  // The plane visible in the right half of the image only; obj 4's file is not an image, and the detector
+  // does not know obj 4, so it must not be read. Nor is obj 4's model needed now: the masks stand for it.
   fs::create_directories(d.scene / "mask_visib");
   cv::Mat visib(test::kH, test::kW, CV_8U, cv::Scalar(255));
   visib.colRange(0, test::kW / 2).setTo(0);
-  for (int i = 0; i < 5; ++i) {
+  auto mask_name = [](int i, int gt) {
     char name[32];
-    std::snprintf(name, sizeof name, "%06d_%06d.png", 10 + 7 * i, 0);
-    cv::imwrite((d.scene / "mask_visib" / name).string(), visib);
-    std::snprintf(name, sizeof name, "%06d_%06d.png", 10 + 7 * i, 1);
-    std::ofstream(d.scene / "mask_visib" / name) << "not a png";
+    std::snprintf(name, sizeof name, "%06d_%06d.png", 10 + 7 * i, gt);
+    return std::string(name);
+  };
+  for (int i = 0; i < 5; ++i) {
+    const int plane_gt = i % 2;
+    cv::imwrite((d.scene / "mask_visib" / mask_name(i, plane_gt)).string(), visib);
+    std::ofstream(d.scene / "mask_visib" / mask_name(i, 1 - plane_gt)) << "not a png";
   }
+  fs::remove(d.dir / "models" / "obj_000004.ply");
   BopDetectorData cut = plane_data(d, d.source());
   const auto after = masks(cut, 3);  // the same draws
   ASSERT_EQ(after.size(), before.size());
@@ -247,16 +259,18 @@ TEST(DetectorBopData, MaskVisibCutsUnannotatedOccluders) {
       }
   }
 
+  // A scene with masks needs the mask of every known instance: a missing one is named.
+  for (int i = 0; i < 5; ++i) fs::remove(d.scene / "mask_visib" / mask_name(i, i % 2));
+  BopDetectorData missing = plane_data(d, d.source());
+  std::string e = fill_error(d.dev, missing);
+  EXPECT_NE(e.find("mask_visib"), std::string::npos) << "no error for a missing mask: " << e;
+  EXPECT_NE(e.find("is missing"), std::string::npos) << e;
   // A mask of another size than its image is an error naming the file, not a silently shifted cut.
   cv::Mat small;
   cv::resize(visib, small, cv::Size(kNetW, kNetH), 0, 0, cv::INTER_NEAREST);
-  for (int i = 0; i < 5; ++i) {
-    char name[32];
-    std::snprintf(name, sizeof name, "%06d_%06d.png", 10 + 7 * i, 0);
-    cv::imwrite((d.scene / "mask_visib" / name).string(), small);
-  }
+  for (int i = 0; i < 5; ++i) cv::imwrite((d.scene / "mask_visib" / mask_name(i, i % 2)).string(), small);
   BopDetectorData wrong = plane_data(d, d.source());
-  const std::string e = fill_error(d.dev, wrong);
+  e = fill_error(d.dev, wrong);
   EXPECT_NE(e.find("mask_visib"), std::string::npos) << "no error for a mask of the wrong size: " << e;
   EXPECT_NE(e.find("is 80x60"), std::string::npos) << e;
 }
