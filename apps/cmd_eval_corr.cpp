@@ -30,14 +30,15 @@ void write_text(const std::string& path, const std::string& text) {
 
 int run_eval_corr(const cli::Args& a) {
   a.allow_only({"model", "synthetic", "seed", "dataset", "split", "scene", "images", "skip-images",
-                "min-visib", "json", "device", "batch"});
+                "min-visib", "json", "device", "batch", "distractors"});
   const std::string model_path = a.required("model");
   const bool synthetic = a.has("synthetic"), bop = a.has("dataset");
   if (synthetic == bop) throw cli::UsageError("give either --synthetic N or --dataset DIR");
   if (synthetic &&
       (a.has("scene") || a.has("images") || a.has("skip-images") || a.has("min-visib") || a.has("split")))
     throw cli::UsageError("--split, --scene, --images, --skip-images and --min-visib go with --dataset");
-  if (bop && a.has("seed")) throw cli::UsageError("--seed goes with --synthetic");
+  if (bop && (a.has("seed") || a.has("distractors")))
+    throw cli::UsageError("--seed and --distractors go with --synthetic");
   const std::string json_path = a.str("json");
   if (a.has("json") && json_path.empty()) throw cli::UsageError("--json expects a file name");
   const long n_synth = synthetic ? a.integer("synthetic", 100) : 0;
@@ -92,10 +93,15 @@ int run_eval_corr(const cli::Args& a) {
   std::string source;
   if (synthetic) {
     const auto objects = render::synth_objects_of(renderer, model);
-    report = render::eval_corr_synthetic(dev, renderer, model, objects, render::training_synth_config(model),
-                                         int(n_synth), seed, progress, int(a.integer("batch", 4)));
+    render::SynthConfig sc = render::training_synth_config(model);  // the training images' generator
+    sc.max_distractors = int(a.integer("distractors", sc.max_distractors));
+    if (sc.max_distractors < 0 || sc.max_distractors > 64)
+      throw cli::UsageError("--distractors expects 0..64");
+    report = render::eval_corr_synthetic(dev, renderer, model, objects, sc, int(n_synth), seed, progress,
+                                         int(a.integer("batch", 4)));
     source = "synthetic, " + std::to_string(n_synth) + " images, seed " + std::to_string(seed) +
-             " (training seed " + std::to_string(train_seed) + ")";
+             " (training seed " + std::to_string(train_seed) + ")" +
+             (sc.max_distractors > 0 ? ", up to " + std::to_string(sc.max_distractors) + " distractors" : "");
   } else {
     render::ModelCache models(renderer, dataset + "/models");
     report = render::eval_corr_bop(dev, renderer, model, models, images, progress);
@@ -127,11 +133,11 @@ int run_eval_corr(const cli::Args& a) {
 
 }  // namespace
 
-DPOD_COMMAND(
-    "eval-corr",
-    "--model MODEL (--synthetic N [--seed S] | --dataset DIR [--split test] [--scene N] [--images K] "
-    "[--skip-images K] "
-    "[--min-visib 0.1]) [--batch B] [--json FILE] [--device D]",
-    "Mask IoU, detection rate and correspondence error (mm) per object of a trained model, on "
-    "held-out synthetic images (default seed: training seed + 1000003) or a BOP dataset",
-    run_eval_corr);
+DPOD_COMMAND("eval-corr",
+             "--model MODEL (--synthetic N [--seed S] [--distractors N] | --dataset DIR [--split test] "
+             "[--scene N] [--images K] "
+             "[--skip-images K] "
+             "[--min-visib 0.1]) [--batch B] [--json FILE] [--device D]",
+             "Mask IoU, detection rate and correspondence error (mm) per object of a trained model, on "
+             "held-out synthetic images (default seed: training seed + 1000003) or a BOP dataset",
+             run_eval_corr);

@@ -57,6 +57,7 @@ render::SynthConfig config_from(const cli::Args& a) {
   c.min_distance = float(a.number("min-distance", c.min_distance));
   c.max_distance = float(a.number("max-distance", c.max_distance));
   c.background_shapes = int(a.integer("shapes", c.background_shapes));
+  c.max_distractors = int(a.integer("distractors", c.max_distractors));
   return c;
 }
 
@@ -65,7 +66,9 @@ struct Setup {
   render::Renderer renderer;
   std::vector<render::SynthObject> objects;
   std::vector<std::string> names;
+  std::vector<render::SynthObject> distractors;  // with --distractors N > 0
   Setup(const cli::Args& a) : device(a.str("device")), renderer(device) {
+    if (a.integer("distractors", 0) > 0) distractors = render::make_distractors(renderer);
     const auto projection = render::parse_projection(a.str("projection", "spherical"));
     for (const auto& f : model_files(a)) {
       const render::CorrespondenceModel cm =
@@ -76,16 +79,16 @@ struct Setup {
   }
 };
 
-const std::vector<std::string> kCommonOptions = {"models",      "size",         "backgrounds",  "min-objects",
-                                                 "max-objects", "min-distance", "max-distance", "projection",
-                                                 "device",      "seed",         "batch",        "shapes"};
+const std::vector<std::string> kCommonOptions = {
+    "models",     "size",   "backgrounds", "min-objects", "max-objects", "min-distance", "max-distance",
+    "projection", "device", "seed",        "batch",       "shapes",      "distractors"};
 
 }  // namespace
 
 DPOD_COMMAND("synth",
              "--models DIR|FILES --out DIR [--count N] [--seed S] [--size WxH] [--backgrounds DIR] "
              "[--batch B] [--min-objects N] [--max-objects N] [--min-distance MM] [--max-distance MM] "
-             "[--projection P] [--device D]",
+             "[--distractors N] [--projection P] [--device D]",
              "Write synthetic training samples (image, mask, uv PNGs) and print the generator's images/s",
              [](const cli::Args& a) {
                std::vector<std::string> known = kCommonOptions;
@@ -95,7 +98,7 @@ DPOD_COMMAND("synth",
                const int count = int(a.integer("count", 16)), batch = int(a.integer("batch", 8));
                Setup s(a);
                render::SyntheticGenerator gen(s.device, s.renderer, s.objects, config_from(a),
-                                              uint64_t(a.integer("seed", 0)));
+                                              uint64_t(a.integer("seed", 0)), s.distractors);
                for (size_t i = 0; i < s.names.size(); ++i)
                  std::printf("class %zu: %s\n", i + 1, s.names[i].c_str());
                fs::create_directories(out);
@@ -169,7 +172,7 @@ DPOD_COMMAND("bench synth",
                const int batch = int(a.integer("batch", 8)), repeats = int(a.integer("repeats", 5));
                Setup s(a);
                render::SyntheticGenerator gen(s.device, s.renderer, s.objects, config_from(a),
-                                              uint64_t(a.integer("seed", 0)));
+                                              uint64_t(a.integer("seed", 0)), s.distractors);
                double sample = 0, render = 0, composite = 0;
                int runs = 0, warm = 0;
                const double ms = bench::median_ms(

@@ -92,7 +92,10 @@ constexpr Changeable kChangeable[] = {{"lr", "lr", 3e-4},
                                       {"uv-pixels", "uv_pixels", -1.0, true},
                                       // More objects per image on resume: e.g. all of LM-O's 8, as in its
                                       // test images, once the first phase has learnt the masks.
-                                      {"objects-per-image", "objects_per_image", 4.0, true}};
+                                      {"objects-per-image", "objects_per_image", 4.0, true},
+                                      // Distractor shapes per image (SynthConfig::max_distractors), e.g.
+                                      // to fine-tune a detector that takes real clutter for objects.
+                                      {"distractors", "distractors", 0.0, true}};
 // The value of a changeable setting as given (or its default); a fraction where a whole number is expected
 // is refused rather than truncated.
 nlohmann::json changeable_value(const cli::Args& a, const Changeable& s) {
@@ -137,7 +140,8 @@ int run_train(const cli::Args& a) {
                 "images",
                 "skip-images",
                 "jitter",
-                "real-fraction"});
+                "real-fraction",
+                "distractors"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -195,7 +199,7 @@ int run_train(const cli::Args& a) {
       throw cli::UsageError("--real-fraction " + rf + " of --batch " + std::to_string(batch) +
                             " gives no real image per step");
     if (bop.enabled() && std::lround(real_fraction * batch) == batch)  // no synthetic image is made
-      for (const char* k : {"backgrounds", "objects-per-image", "distance"})
+      for (const char* k : {"backgrounds", "objects-per-image", "distance", "distractors"})
         if (a.has(k))
           throw cli::UsageError(std::string("--") + k + " is for synthetic images, and --real-fraction " +
                                 rf + " leaves none");
@@ -230,6 +234,9 @@ int run_train(const cli::Args& a) {
   const double per_image = training.value("objects_per_image", 4.0);
   if (!(per_image >= 1 && per_image <= 255 && per_image == std::floor(per_image)))
     throw cli::UsageError("--objects-per-image expects a whole number in 1..255");
+  const int64_t max_distractors = training.value("distractors", int64_t(0));
+  if (max_distractors < 0 || max_distractors > 64)
+    throw cli::UsageError("--distractors expects 0..64 per image");
   const int W = training["size"][0].get<int>(), H = training["size"][1].get<int>();
   const int B = training["batch"].get<int>();
   // The U/V heads on at most this many object pixels per batch (train::LossWeights::uv_pixels); the
@@ -247,6 +254,8 @@ int run_train(const cli::Args& a) {
         render::make_synth_object(renderer, cms[i], static_cast<uint16_t>(model.objects[i].class_id)));
   model.network.metadata["training"] = training;
   const render::SynthConfig sc = render::training_synth_config(model);  // the one eval-corr and demo use
+  const std::vector<render::SynthObject> distractors =
+      sc.max_distractors > 0 ? render::make_distractors(renderer) : std::vector<render::SynthObject>{};
   // Real images (--dataset): the last round(real_fraction x B) slices of every batch, the rest synthetic.
   const render::BopTrainingSource bop =
       render::BopTrainingSource::from_json(training.value("bop", nlohmann::json()));
@@ -304,7 +313,7 @@ int run_train(const cli::Args& a) {
   for (; loop.running(step); ++step) {
     auto ta = clock::now();
     if (n_real < B) {  // synthetic slices first
-      render::SyntheticGenerator gen(dev, renderer, synth, sc, step_seed(seed, step));
+      render::SyntheticGenerator gen(dev, renderer, synth, sc, step_seed(seed, step), distractors);
       render::SynthBatch b = gen.next_batch(B - n_real);
       vk::Sequence copy(dev);
       copy.copy(b.image.buffer(), image.buffer(), b.image.numel() * 4);
@@ -348,7 +357,7 @@ DPOD_COMMAND(
     "train",
     "--models DIR|FILES --out MODEL [--preset small|paper] [--backgrounds DIR] [--steps N] [--batch B] "
     "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--uv-sigma CLASSES] [--head-lr-scale S] "
-    "[--uv-pixels M] [--objects-per-image N] [--init MODEL] [--width W] [--head-width N] "
+    "[--uv-pixels M] [--objects-per-image N] [--distractors N] [--init MODEL] [--width W] [--head-width N] "
     "[--dataset DIR [--split test] [--images N] [--skip-images N] [--real-fraction F] [--jitter on|off]] "
     "[--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",

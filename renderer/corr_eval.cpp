@@ -151,6 +151,7 @@ SynthConfig training_synth_config(const DetectorModel& model) {
   sc.width = w, sc.height = h;
   sc.backgrounds = t.value("backgrounds", std::string());
   sc.max_objects = std::min<int>(t.value("objects_per_image", 4), int(model.objects.size()));
+  sc.max_distractors = t.value("distractors", 0);
   if (t.contains("distance")) {  // older models: the generator's default range
     sc.min_distance = t["distance"][0].get<float>();
     sc.max_distance = t["distance"][1].get<float>();
@@ -221,7 +222,9 @@ CorrReport eval_corr_synthetic(vk::Device& device, Renderer& renderer, const Det
   if (images < 1 || batch < 1) throw std::invalid_argument("eval_corr_synthetic: images and batch >= 1");
   std::vector<SynthObject> synth = objects;
   for (size_t i = 0; i < synth.size(); ++i) synth[i].class_id = uint16_t(model.objects[i].class_id);
-  SyntheticGenerator gen(device, renderer, synth, config, seed);
+  SyntheticGenerator gen(
+      device, renderer, synth, config, seed,
+      config.max_distractors > 0 ? make_distractors(renderer) : std::vector<SynthObject>{});
   HeadPredictor predictor(device, model.network);
   const int stride = predictor.stride(config.width, config.height);
   CorrAccumulator acc(model.objects);
@@ -236,6 +239,10 @@ CorrReport eval_corr_synthetic(vk::Device& device, Renderer& renderer, const Det
         const SynthInstance& si = sb.info[i].instances[k];
         objs.push_back({synth[si.object].mesh, si.R, si.t, si.class_id, uint16_t(k + 1)});
         inst.push_back({si.class_id, true});
+      }
+      for (const SynthInstance& d : sb.info[i].distractors) {  // they occlude the objects
+        objs.push_back({gen.distractors()[size_t(d.object)].mesh, d.R, d.t, 0, uint16_t(objs.size() + 1)});
+        inst.push_back({0, false});
       }
       acc.add(render_gt_maps(renderer, sb.camera, objs, stride), inst, pred[i]);
     }

@@ -9,6 +9,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <random>
 
 #include "renderer/procedural_surface.h"
 
@@ -229,6 +230,46 @@ std::vector<Solid> duck(float s) {
 }
 
 }  // namespace
+
+std::vector<Mesh> build_distractors(int count, uint32_t seed) {
+  // Our own mapping from raw mt19937 outputs to floats (as the demo objects), so the shapes are the same
+  // on every standard library.
+  std::mt19937 rng(seed);
+  auto uniform = [&](float lo, float hi) { return lo + (hi - lo) * float(rng() >> 8) * (1.f / 16777216.f); };
+  auto random_rotation = [&] {  // Shoemake's uniform quaternion
+    const float u1 = uniform(0, 1), u2 = uniform(0, 2 * kPi), u3 = uniform(0, 2 * kPi);
+    const float a = std::sqrt(1 - u1), b = std::sqrt(u1);
+    return Eigen::Quaternionf(a * std::sin(u2), a * std::cos(u2), b * std::sin(u3), b * std::cos(u3))
+        .toRotationMatrix();
+  };
+  std::vector<Mesh> out;
+  for (int i = 0; i < count; ++i) {
+    const float size = uniform(25, 110);  // the first solid's largest half-extent, mm
+    std::vector<Solid> solids;
+    const int parts = 1 + int(rng() % 3);
+    for (int k = 0; k < parts; ++k) {
+      // Later parts smaller, overlapping the first so the union stays one piece. (One draw per statement:
+      // the order of a call's arguments is unspecified.)
+      const float s = k == 0 ? size : size * uniform(0.3f, 0.7f);
+      V3 c = V3::Zero();
+      if (k > 0)
+        for (int d = 0; d < 3; ++d) c[d] = uniform(-0.6f, 0.6f) * size;
+      const M3 R = random_rotation();
+      const float spacing = std::max(4.f, s / 5);  // coarse: a few hundred triangles per part
+      const uint32_t kind = rng() % 3;
+      const float e1 = uniform(0.2f, 1), e2 = uniform(0.2f, 1);
+      if (kind == 0)
+        solids.push_back(box(c, V3(s, s * e1, s * e2), R, spacing));
+      else if (kind == 1)
+        solids.push_back(cylinder(c, R, s * 0.8f * e1, s, spacing));
+      else
+        solids.push_back(ellipsoid(c, V3(s, s * std::max(e1, 0.3f), s * std::max(e2, 0.3f)), R, spacing));
+    }
+    out.push_back(
+        mesh_from_solids("distractor_" + std::to_string(i), solids, {uniform(0, 1), uint32_t(rng())}));
+  }
+  return out;
+}
 
 std::vector<NamedMesh> build_demo_objects() {
   // Hues far apart (blue, crimson, green, yellow): each object's gradient spans +-0.1 around its hue.

@@ -11,6 +11,7 @@
 // The colour is a function of the 3D point, baked into one atlas texture per object: each surface patch
 // gets its own tile, so the mesh stays coarse (1-6k triangles) while the texture keeps sharp markings.
 #pragma once
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -27,5 +28,11 @@ struct NamedMesh {
 // bytes on every platform with the same float arithmetic (a fixed-seed mt19937 with our own mapping to
 // floats; no std::uniform_*_distribution, whose output differs between standard libraries).
 std::vector<NamedMesh> build_demo_objects();
+
+// `count` distractors for synthetic training data: random unions of one to three boxes, cylinders and
+// ellipsoids, 50-220 mm across, each with its own colours and markings (the demo objects' texturing).
+// Rendered as background, they are 3D clutter with the objects' kind of shading, so that shading alone
+// does not tell the network "object" (procedural backgrounds are flat). Deterministic for a seed.
+std::vector<Mesh> build_distractors(int count, uint32_t seed);
 
 }  // namespace dpod::render

@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
+#include "renderer/procedural_objects.h"
 #include "runtime/sequence.h"
 
 namespace dpod::render {
@@ -51,11 +52,25 @@ SynthObject make_synth_object(Renderer& renderer, const CorrespondenceModel& mod
   return o;
 }
 
+std::vector<SynthObject> make_distractors(Renderer& renderer, int count, uint32_t seed) {
+  std::vector<SynthObject> out;
+  for (Mesh& m : build_distractors(count, seed)) {
+    SynthObject o;
+    o.centre = m.centre;
+    for (const auto& p : m.positions) o.radius = std::max(o.radius, (p - o.centre).norm());
+    o.mesh = renderer.upload(m);
+    out.push_back(std::move(o));
+  }
+  return out;
+}
+
 SyntheticGenerator::SyntheticGenerator(vk::Device& device, Renderer& renderer,
-                                       std::vector<SynthObject> objects, SynthConfig config, uint64_t seed)
+                                       std::vector<SynthObject> objects, SynthConfig config, uint64_t seed,
+                                       std::vector<SynthObject> distractors)
     : device_(device),
       renderer_(renderer),
       objects_(std::move(objects)),
+      distractors_(std::move(distractors)),
       config_(std::move(config)),
       rng_(seed) {
   if (objects_.empty()) throw std::invalid_argument("SyntheticGenerator: no objects");
@@ -70,6 +85,13 @@ SyntheticGenerator::SyntheticGenerator(vk::Device& device, Renderer& renderer,
   if (c.max_lights < 1 || c.max_lights > 8) throw std::invalid_argument("SyntheticGenerator: 1..8 lights");
   if (c.background_shapes < 0 || c.background_shapes > 64)
     throw std::invalid_argument("SyntheticGenerator: background_shapes must be 0..64");
+  if (c.max_distractors < 0 || c.max_distractors > 64)
+    throw std::invalid_argument("SyntheticGenerator: max_distractors must be 0..64");
+  if (c.max_distractors > 0 && distractors_.empty())
+    throw std::invalid_argument(
+        "SyntheticGenerator: max_distractors needs distractor meshes (make_distractors)");
+  for (const SynthObject& d : distractors_)
+    if (!d.mesh) throw std::invalid_argument("SyntheticGenerator: a distractor has no mesh");
   for (size_t i = 0; i < objects_.size(); ++i) {
     SynthObject& o = objects_[i];
     if (!o.mesh)
@@ -196,6 +218,23 @@ SynthImageInfo SyntheticGenerator::sample_image() {
   info.saturation = float(1 + uniform(-c.saturation, c.saturation));
   info.noise_sigma = float(uniform(0, c.noise));
   if (!background_files_.empty()) info.background = integer(0, int(background_files_.size()) - 1);
+  // Last, so that without distractors the engine's sequence is the one it always was.
+  const int distractors = c.max_distractors > 0 ? integer(0, c.max_distractors) : 0;
+  const Eigen::Matrix3d Kinv = K.inverse();
+  for (int i = 0; i < distractors; ++i) {
+    SynthInstance d;
+    d.object = integer(0, int(distractors_.size()) - 1);
+    // Uniform rotation (Shoemake), centre on the ray through a uniform pixel at the objects' distances.
+    const double u1 = uniform(), u2 = uniform(0, 2 * kPi), u3 = uniform(0, 2 * kPi);
+    const double a = std::sqrt(1 - u1), b = std::sqrt(u1);
+    d.R = Eigen::Quaterniond(a * std::sin(u2), a * std::cos(u2), b * std::sin(u3), b * std::cos(u3))
+              .toRotationMatrix();
+    const double px = uniform(0, W), py = uniform(0, H);
+    const Eigen::Vector3d ray = (Kinv * Eigen::Vector3d(px, py, 1)).normalized();
+    const double distance = uniform(c.min_distance, c.max_distance);
+    d.t = distance * ray - d.R * distractors_[size_t(d.object)].centre.cast<double>();
+    info.distractors.push_back(d);
+  }
   return info;
 }
 
@@ -276,6 +315,10 @@ SynthBatch SyntheticGenerator::next_batch(int B) {
     for (size_t i = 0; i < inst.size(); ++i)
       objs.push_back(
           {objects_[inst[i].object].mesh, inst[i].R, inst[i].t, inst[i].class_id, uint16_t(i + 1)});
+    const auto& dis = batch.info[b].distractors;
+    for (size_t i = 0; i < dis.size(); ++i)
+      objs.push_back(
+          {distractors_[dis[i].object].mesh, dis[i].R, dis[i].t, 0, uint16_t(inst.size() + i + 1)});
     opt.shading = batch.info[b].shading;
     frames.push_back(std::move(*renderer_.render(camera_, objs, opt).device));
   }

@@ -34,6 +34,9 @@ struct SynthObject {
 };
 // From a correspondence model: uploads its mesh and takes centre and radius from its bounding box.
 SynthObject make_synth_object(Renderer& renderer, const CorrespondenceModel& model, uint16_t class_id);
+// The distractors SynthConfig::max_distractors draws from: `count` procedural shapes
+// (build_distractors), uploaded, class 0.
+std::vector<SynthObject> make_distractors(Renderer& renderer, int count = 16, uint32_t seed = 0xD157AC7u);
 
 struct SynthConfig {
   int width = 320, height = 240;
@@ -49,6 +52,12 @@ struct SynthConfig {
   // the others stands).
   // 0 = independent positions, any occlusion (training).
   float min_separation = 0;
+  // Distractors per image, 0..max_distractors (uniform): shapes that are none of the objects
+  // (make_distractors), in random orientations at the objects' distances, anywhere in the image, rendered as
+  // background (class 0; they occlude objects and are occluded). Procedural backgrounds are flat, so without
+  // them the only shaded 3D things in an image are the objects. 0 = none (and no draw from the engine for
+  // them).
+  int max_distractors = 0;
   std::string backgrounds;     // folder of images; empty = procedural
   int background_shapes = 40;  // procedural: shapes per background (<= 64)
   // Lighting: 1..max_lights point lights at 1-3 m around the scene, colours near white.
@@ -70,6 +79,8 @@ struct SynthInstance {
 
 struct SynthImageInfo {
   std::vector<SynthInstance> instances;  // instance_id = index + 1, drawn in this order
+  // object: index into the generator's distractors; class 0; instance_id = instances.size() + index + 1.
+  std::vector<SynthInstance> distractors;
   Shading shading;                       // lights of this image
   float brightness = 1, contrast = 1, saturation = 1, noise_sigma = 0;
   int background = -1;  // index into the background file list, -1 = procedural
@@ -89,9 +100,10 @@ struct SynthBatch {
 
 class SyntheticGenerator {
  public:
-  // `objects` must be non-empty, their meshes uploaded by `renderer` (which must use `device`).
+  // `objects` must be non-empty, their meshes uploaded by `renderer` (which must use `device`);
+  // `distractors` (make_distractors) are needed when config.max_distractors > 0.
   SyntheticGenerator(vk::Device& device, Renderer& renderer, std::vector<SynthObject> objects,
-                     SynthConfig config = {}, uint64_t seed = 0);
+                     SynthConfig config = {}, uint64_t seed = 0, std::vector<SynthObject> distractors = {});
 
   // Renders and composites the next B images. Successive calls continue one deterministic stream: the
   // k-th batch of a generator depends only on (seed, config, objects, the sizes of batches 0..k).
@@ -100,6 +112,7 @@ class SyntheticGenerator {
   const Camera& camera() const { return camera_; }
   const SynthConfig& config() const { return config_; }
   const std::vector<SynthObject>& objects() const { return objects_; }
+  const std::vector<SynthObject>& distractors() const { return distractors_; }
   const std::vector<std::string>& background_files() const { return background_files_; }
 
   // The model-to-camera pose of a viewpoint: camera at `centre + distance * dir` (model frame, dir a unit
@@ -118,6 +131,7 @@ class SyntheticGenerator {
   vk::Device& device_;
   Renderer& renderer_;
   std::vector<SynthObject> objects_;
+  std::vector<SynthObject> distractors_;
   SynthConfig config_;
   Camera camera_;
   std::mt19937_64 rng_;

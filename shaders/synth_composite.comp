@@ -58,7 +58,9 @@ void main() {
   image[three] = c.r;
   image[three + plane] = c.g;
   image[three + 2 * plane] = c.b;
-  mask[one] = fg ? ids[two] : 0.0;
-  u_out[one] = fg ? uv[two] : 0.0;
-  v_out[one] = fg ? uv[two + plane] : 0.0;
+  // Distractors are rendered (fg) with class 0: background in the targets, u = v = 0 there too.
+  const float cls = fg ? ids[two] : 0.0;
+  mask[one] = cls;
+  u_out[one] = cls != 0.0 ? uv[two] : 0.0;
+  v_out[one] = cls != 0.0 ? uv[two + plane] : 0.0;
 }

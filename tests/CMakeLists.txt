@@ -116,6 +116,15 @@ add_test(NAME train.SplitOptionNeedsDataset
          COMMAND dpod train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
                  --split train_pbr)
 set_tests_properties(train.SplitOptionNeedsDataset PROPERTIES PASS_REGULAR_EXPRESSION "--split needs --dataset")
+# Distractors per image are bounded, and only the synthetic evaluation has them.
+add_test(NAME train.DistractorsAreBounded
+         COMMAND dpod train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
+                 --size 64x48 --distractors 65)
+set_tests_properties(train.DistractorsAreBounded PROPERTIES PASS_REGULAR_EXPRESSION "--distractors expects 0..64 per image")
+add_test(NAME eval_corr.DistractorsAreSynthetic
+         COMMAND dpod eval-corr --model ${CMAKE_SOURCE_DIR}/assets/demo.dpod --dataset ${CMAKE_BINARY_DIR} --distractors 2)
+set_tests_properties(eval_corr.DistractorsAreSynthetic PROPERTIES
+                     PASS_REGULAR_EXPRESSION "--seed and --distractors go with --synthetic")
 add_test(NAME eval_refiner.CropsNeedDataset
          COMMAND dpod eval-refiner --refiner ${CMAKE_SOURCE_DIR}/assets/demo-refiner.dpod --crops 20)
 set_tests_properties(eval_refiner.CropsNeedDataset PROPERTIES PASS_REGULAR_EXPRESSION "--crops needs --dataset")

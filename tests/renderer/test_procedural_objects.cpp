@@ -245,3 +245,23 @@ TEST(ProceduralObjects, ShippedAssetsMatchTheGenerator) {
 
 }  // namespace
 }  // namespace dpod::render
+
+// The distractors of synthetic training data: deterministic per seed, different across seeds, closed
+// shapes of the documented size with their own texture.
+TEST(ProceduralObjects, DistractorsAreDeterministicShapesOfTheirSize) {
+  using dpod::render::build_distractors;
+  const std::vector<dpod::render::Mesh> a = build_distractors(8, 3), b = build_distractors(8, 3),
+                                        c = build_distractors(8, 4);
+  ASSERT_EQ(a.size(), 8u);
+  for (size_t i = 0; i < a.size(); ++i) {
+    ASSERT_EQ(a[i].positions.size(), b[i].positions.size());
+    for (size_t k = 0; k < a[i].positions.size(); ++k) ASSERT_EQ(a[i].positions[k], b[i].positions[k]);
+    EXPECT_GE(a[i].diameter, 40.f) << i;
+    EXPECT_LE(a[i].diameter, 600.f) << i;
+    EXPECT_GT(a[i].indices.size(), 3u * 50) << i;
+    EXPECT_EQ(a[i].textures.size(), 1u) << i;
+  }
+  bool differ = false;
+  for (size_t i = 0; i < a.size(); ++i) differ |= a[i].positions.size() != c[i].positions.size();
+  EXPECT_TRUE(differ);
+}

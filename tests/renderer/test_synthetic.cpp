@@ -141,6 +141,93 @@ TEST(Synthetic, TargetsAndPastingMatchAPlainRender) {
   }
 }
 
+// Distractors (SynthConfig::max_distractors) are in the image as rendered, background in the targets, and
+// occlude the objects as any object does; the objects' own poses and the stream without them are unchanged.
+TEST(Synthetic, DistractorsAreRenderedAsBackground) {
+  Fixture fx;
+  const std::vector<SynthObject> distractors = make_distractors(fx.renderer, 6, 11);
+  ASSERT_EQ(distractors.size(), 6u);
+  SynthConfig cfg = no_jitter(small_config());
+  cfg.min_objects = 2, cfg.max_objects = 3;
+  EXPECT_THROW(
+      {
+        SynthConfig with = cfg;
+        with.max_distractors = 4;
+        SyntheticGenerator g(device(), fx.renderer, fx.objects, with, 5);  // no meshes for them
+      },
+      std::invalid_argument);
+  // max_distractors 0: the meshes change nothing, bit for bit.
+  {
+    SyntheticGenerator plain(device(), fx.renderer, fx.objects, cfg, 5);
+    SyntheticGenerator given(device(), fx.renderer, fx.objects, cfg, 5, distractors);
+    const auto a = download(plain.next_batch(2)), b = download(given.next_batch(2));
+    for (size_t i = 0; i < a.size(); ++i)
+      EXPECT_EQ(0, std::memcmp(a[i].data(), b[i].data(), a[i].size() * 4));
+  }
+  SyntheticGenerator before(device(), fx.renderer, fx.objects, cfg, 5);
+  cfg.max_distractors = 8;
+  SyntheticGenerator g(device(), fx.renderer, fx.objects, cfg, 5, distractors);
+  const int B = 4, W = cfg.width, H = cfg.height, P = W * H;
+  const SynthBatch old_batch = before.next_batch(1);
+  SynthBatch batch = g.next_batch(B);
+  // Image 0's objects are where they were without distractors (those are drawn after everything else).
+  ASSERT_EQ(batch.info[0].instances.size(), old_batch.info[0].instances.size());
+  for (size_t i = 0; i < batch.info[0].instances.size(); ++i)
+    EXPECT_LT((batch.info[0].instances[i].t - old_batch.info[0].instances[i].t).norm(), 1e-12);
+  const auto img = batch.image.download(), mask = batch.mask.download(), u = batch.u.download(),
+             v = batch.v.download(), bg = batch.background.download();
+  int distractor_px = 0, hidden = 0, drawn = 0;
+  for (int b = 0; b < B; ++b) {
+    const SynthImageInfo& info = batch.info[b];
+    drawn += int(info.distractors.size());
+    std::vector<Object> objs, alone;
+    for (size_t i = 0; i < info.instances.size(); ++i) {
+      const auto& s = info.instances[i];
+      objs.push_back({fx.objects[s.object].mesh, s.R, s.t, s.class_id, uint16_t(i + 1)});
+    }
+    alone = objs;
+    for (size_t i = 0; i < info.distractors.size(); ++i) {
+      const auto& d = info.distractors[i];
+      objs.push_back({distractors[d.object].mesh, d.R, d.t, 0, uint16_t(info.instances.size() + i + 1)});
+    }
+    RenderOptions opt;
+    opt.shading = info.shading;
+    const Frame f = fx.renderer.render(batch.camera, objs, opt),
+                o = fx.renderer.render(batch.camera, alone, opt);
+    int bad_mask = 0, bad_uv = 0, bad_rgb = 0, bad_bg = 0;
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        const int i = y * W + x, m = b * P + i;
+        const int inst = f.instance_id.at<uint16_t>(y, x);
+        const bool object = inst > 0 && size_t(inst) <= info.instances.size(),
+                   distractor = inst > 0 && !object;
+        distractor_px += distractor;
+        hidden += distractor && o.instance_id.at<uint16_t>(y, x) != 0;  // an object pixel it covers
+        bad_mask += mask[m] != (object ? float(f.object_id.at<uint16_t>(y, x)) : 0.f);
+        if (object) {
+          const cv::Vec2b c = f.uv.at<cv::Vec2b>(y, x);
+          bad_uv += u[m] != float(c[0]) || v[m] != float(c[1]);
+        } else {
+          bad_uv += u[m] != 0.f || v[m] != 0.f;
+        }
+        for (int k = 0; k < 3; ++k) {
+          const float got = img[(b * 3 + k) * P + i];
+          if (inst > 0)
+            bad_rgb += std::abs(got - f.rgb.at<cv::Vec3b>(y, x)[k] / 255.f) > 1e-5f;
+          else
+            bad_bg += std::abs(got - bg[(b * 3 + k) * P + i]) > 1e-5f;
+        }
+      }
+    EXPECT_EQ(bad_mask, 0) << "image " << b;
+    EXPECT_EQ(bad_uv, 0) << "image " << b;
+    EXPECT_EQ(bad_rgb, 0) << "image " << b;
+    EXPECT_EQ(bad_bg, 0) << "image " << b;
+  }
+  EXPECT_GT(drawn, 4);             // 0..8 per image
+  EXPECT_GT(distractor_px, 1000);  // they show
+  EXPECT_GT(hidden, 0);            // and hide parts of objects
+}
+
 TEST(Synthetic, StrongJitterStaysInUnitRangeAndLeavesTargets) {
   Fixture fx;
   SynthConfig strong = small_config();
