@@ -68,6 +68,35 @@ std::vector<std::vector<float>> download(const SynthBatch& b) {
   return {b.image.download(), b.mask.download(), b.u.download(), b.v.download(), b.background.download()};
 }
 
+// Pixels of batch image b that disagree with a plain render `f` of its scene: the mask (instances 1..objects
+// are the objects: their class; other pixels 0), u and v (the render's on objects, else 0), the image (the
+// render's wherever anything is drawn, distractors too, else the background). t: download() of the batch.
+struct Mismatches {
+  int mask = 0, uv = 0, rgb = 0, bg = 0;
+};
+Mismatches compare_to_render(const Frame& f, const std::vector<std::vector<float>>& t, int b,
+                             size_t objects) {
+  const int W = f.instance_id.cols, H = f.instance_id.rows, P = W * H;
+  const auto &img = t[0], &mask = t[1], &u = t[2], &v = t[3], &bg = t[4];
+  Mismatches n;
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const int i = y * W + x, m = b * P + i, inst = f.instance_id.at<uint16_t>(y, x);
+      const bool object = inst > 0 && size_t(inst) <= objects;
+      n.mask += mask[m] != (object ? float(f.object_id.at<uint16_t>(y, x)) : 0.f);
+      const cv::Vec2b c = f.uv.at<cv::Vec2b>(y, x);
+      n.uv += object ? (u[m] != float(c[0]) || v[m] != float(c[1])) : (u[m] != 0.f || v[m] != 0.f);
+      for (int k = 0; k < 3; ++k) {
+        const float got = img[(b * 3 + k) * P + i];
+        if (inst > 0)
+          n.rgb += std::abs(got - f.rgb.at<cv::Vec3b>(y, x)[k] / 255.f) > 1e-5f;
+        else
+          n.bg += std::abs(got - bg[(b * 3 + k) * P + i]) > 1e-5f;
+      }
+    }
+  return n;
+}
+
 TEST(Synthetic, SameSeedIsBitIdenticalOtherSeedDiffers) {
   Fixture fx;
   auto run = [&](uint64_t seed) {
@@ -99,8 +128,7 @@ TEST(Synthetic, TargetsAndPastingMatchAPlainRender) {
   SynthBatch batch = g.next_batch(B);
   ASSERT_EQ(batch.image.shape(), (vk::Shape{B, 3, H, W}));
   ASSERT_EQ(batch.mask.shape(), (vk::Shape{B, 1, H, W}));
-  const auto img = batch.image.download(), mask = batch.mask.download(), u = batch.u.download(),
-             v = batch.v.download(), bg = batch.background.download();
+  const auto t = download(batch);
   for (int b = 0; b < B; ++b) {
     const SynthImageInfo& info = batch.info[b];
     ASSERT_GE(info.instances.size(), 2u);
@@ -112,32 +140,14 @@ TEST(Synthetic, TargetsAndPastingMatchAPlainRender) {
     RenderOptions opt;
     opt.shading = info.shading;
     Frame f = fx.renderer.render(batch.camera, objs, opt);
-    int fg = 0, bad_mask = 0, bad_uv = 0, bad_rgb = 0, bad_bg = 0;
-    for (int y = 0; y < H; ++y)
-      for (int x = 0; x < W; ++x) {
-        const int i = y * W + x, m = b * P + i;
-        const bool obj = f.instance_id.at<uint16_t>(y, x) != 0;
-        fg += obj;
-        bad_mask += mask[m] != (obj ? float(f.object_id.at<uint16_t>(y, x)) : 0.f);
-        if (obj) {
-          const cv::Vec2b c = f.uv.at<cv::Vec2b>(y, x);
-          bad_uv += u[m] != float(c[0]) || v[m] != float(c[1]);
-        } else {
-          bad_uv += u[m] != 0.f || v[m] != 0.f;
-        }
-        for (int k = 0; k < 3; ++k) {
-          const float got = img[(b * 3 + k) * P + i];
-          if (obj)
-            bad_rgb += std::abs(got - f.rgb.at<cv::Vec3b>(y, x)[k] / 255.f) > 1e-5f;
-          else
-            bad_bg += std::abs(got - bg[(b * 3 + k) * P + i]) > 1e-5f;
-        }
-      }
+    int fg = 0;
+    for (int k = 0; k < P; ++k) fg += f.instance_id.at<uint16_t>(k / W, k % W) != 0;
+    const Mismatches n = compare_to_render(f, t, b, info.instances.size());
     EXPECT_GT(fg, 200) << "image " << b;
-    EXPECT_EQ(bad_mask, 0) << "image " << b;
-    EXPECT_EQ(bad_uv, 0) << "image " << b;
-    EXPECT_EQ(bad_rgb, 0) << "image " << b;
-    EXPECT_EQ(bad_bg, 0) << "image " << b;
+    EXPECT_EQ(n.mask, 0) << "image " << b;
+    EXPECT_EQ(n.uv, 0) << "image " << b;
+    EXPECT_EQ(n.rgb, 0) << "image " << b;
+    EXPECT_EQ(n.bg, 0) << "image " << b;
   }
 }
 
@@ -167,15 +177,14 @@ TEST(Synthetic, DistractorsAreRenderedAsBackground) {
   SyntheticGenerator before(device(), fx.renderer, fx.objects, cfg, 5);
   cfg.max_distractors = 8;
   SyntheticGenerator g(device(), fx.renderer, fx.objects, cfg, 5, distractors);
-  const int B = 4, W = cfg.width, H = cfg.height, P = W * H;
+  const int B = 4, W = cfg.width, H = cfg.height;
   const SynthBatch old_batch = before.next_batch(1);
   SynthBatch batch = g.next_batch(B);
   // Image 0's objects are where they were without distractors (those are drawn after everything else).
   ASSERT_EQ(batch.info[0].instances.size(), old_batch.info[0].instances.size());
   for (size_t i = 0; i < batch.info[0].instances.size(); ++i)
     EXPECT_LT((batch.info[0].instances[i].t - old_batch.info[0].instances[i].t).norm(), 1e-12);
-  const auto img = batch.image.download(), mask = batch.mask.download(), u = batch.u.download(),
-             v = batch.v.download(), bg = batch.background.download();
+  const auto t = download(batch);
   int distractor_px = 0, hidden = 0, drawn = 0;
   for (int b = 0; b < B; ++b) {
     const SynthImageInfo& info = batch.info[b];
@@ -194,34 +203,17 @@ TEST(Synthetic, DistractorsAreRenderedAsBackground) {
     opt.shading = info.shading;
     const Frame f = fx.renderer.render(batch.camera, objs, opt),
                 o = fx.renderer.render(batch.camera, alone, opt);
-    int bad_mask = 0, bad_uv = 0, bad_rgb = 0, bad_bg = 0;
     for (int y = 0; y < H; ++y)
       for (int x = 0; x < W; ++x) {
-        const int i = y * W + x, m = b * P + i;
-        const int inst = f.instance_id.at<uint16_t>(y, x);
-        const bool object = inst > 0 && size_t(inst) <= info.instances.size(),
-                   distractor = inst > 0 && !object;
+        const bool distractor = size_t(f.instance_id.at<uint16_t>(y, x)) > info.instances.size();
         distractor_px += distractor;
         hidden += distractor && o.instance_id.at<uint16_t>(y, x) != 0;  // an object pixel it covers
-        bad_mask += mask[m] != (object ? float(f.object_id.at<uint16_t>(y, x)) : 0.f);
-        if (object) {
-          const cv::Vec2b c = f.uv.at<cv::Vec2b>(y, x);
-          bad_uv += u[m] != float(c[0]) || v[m] != float(c[1]);
-        } else {
-          bad_uv += u[m] != 0.f || v[m] != 0.f;
-        }
-        for (int k = 0; k < 3; ++k) {
-          const float got = img[(b * 3 + k) * P + i];
-          if (inst > 0)
-            bad_rgb += std::abs(got - f.rgb.at<cv::Vec3b>(y, x)[k] / 255.f) > 1e-5f;
-          else
-            bad_bg += std::abs(got - bg[(b * 3 + k) * P + i]) > 1e-5f;
-        }
       }
-    EXPECT_EQ(bad_mask, 0) << "image " << b;
-    EXPECT_EQ(bad_uv, 0) << "image " << b;
-    EXPECT_EQ(bad_rgb, 0) << "image " << b;
-    EXPECT_EQ(bad_bg, 0) << "image " << b;
+    const Mismatches n = compare_to_render(f, t, b, info.instances.size());
+    EXPECT_EQ(n.mask, 0) << "image " << b;
+    EXPECT_EQ(n.uv, 0) << "image " << b;
+    EXPECT_EQ(n.rgb, 0) << "image " << b;
+    EXPECT_EQ(n.bg, 0) << "image " << b;
   }
   EXPECT_GT(drawn, 4);             // 0..8 per image
   EXPECT_GT(distractor_px, 1000);  // they show
