@@ -44,8 +44,8 @@ struct Case {
 
 DPOD_COMMAND(
     "gt-info",
-    "--dataset DIR [--split test] [--scene N] [--out FILE] [--masks] [--pixel-centres bop|opencv] [--device "
-    "D]",
+    "--dataset DIR [--split test] [--scene N] [--out FILE] [--masks] [--pixel-centres bop|opencv] "
+    "[--device D]",
     "Render BOP's scene_gt_info.json (and masks) from the GT poses and compare with the dataset's",
     [](const cli::Args& a) {
       a.allow_only({"dataset", "split", "scene", "out", "masks", "pixel-centres", "device"});

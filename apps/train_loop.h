@@ -40,7 +40,7 @@ inline std::string hms(double seconds) {
 inline std::string split_option(const cli::Args& a) {
   const std::string split = a.str("split", render::kDefaultSplit);
   try {
-    render::scene_path("", split, 0);  // refuses what is not a plain folder name
+    render::check_split(split);
   } catch (const std::invalid_argument& e) {
     throw cli::UsageError(std::string("--split: ") + e.what());
   }

@@ -26,16 +26,12 @@ std::string EvalImage::mask_visib_path(size_t gt) const {
   return (fs::path(scene_path) / "mask_visib" / name).string();
 }
 
-namespace {
-
 void check_split(const std::string& split) {
   if (split.empty() || split == "." || split == ".." || split.find('/') != std::string::npos ||
       split.find('\\') != std::string::npos)
     throw std::invalid_argument("a split is a folder name of the dataset (test, train_pbr, ...), got '" +
                                 split + "'");
 }
-
-}  // namespace
 
 fs::path scene_path(const std::string& dataset, const std::string& split, int scene_id) {
   check_split(split);

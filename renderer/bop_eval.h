@@ -54,8 +54,9 @@ struct EvalImage {
 
 // The scene ids under DATASET/SPLIT/ (ascending); throws when there is none.
 std::vector<int> dataset_scenes(const std::string& dataset, const std::string& split = kDefaultSplit);
-// DATASET/SPLIT/SCENE, as BOP names the folder (six digits); throws std::invalid_argument for a split that
-// is not a plain folder name.
+// Throws std::invalid_argument for a split that is not a plain folder name (empty, ".", "..", a path).
+void check_split(const std::string& split);
+// DATASET/SPLIT/SCENE, as BOP names the folder (six digits); check_split's error for a bad split.
 std::filesystem::path scene_path(const std::string& dataset, const std::string& split, int scene_id);
 // Image im_id of a scene folder: the first of rgb/ then gray/ with .png, .jpg (BOP's PBR renders) or .tif
 // that exists; the rgb/ .png path when none does (reading it then fails with that name).
