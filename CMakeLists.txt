@@ -23,6 +23,9 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(OpenMP)
+# ONNX's own C++ library reads ONNX models (runtime/onnx_import); it needs protobuf's CMake targets first.
+find_package(Protobuf REQUIRED)
+find_package(ONNX REQUIRED)
 
 add_subdirectory(shaders)
 add_subdirectory(runtime)

@@ -141,7 +141,10 @@ int run_train(const cli::Args& a) {
                 "skip-images",
                 "jitter",
                 "real-fraction",
-                "distractors"});
+                "distractors",
+                "encoder",
+                "taps",
+                "freeze-through"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -153,7 +156,8 @@ int run_train(const cli::Args& a) {
   train_loop::refuse_on_resume(
       a,
       {"models", "preset", "size", "batch", "width", "head-width", "distance", "projection", "backgrounds",
-       "init", "dataset", "split", "images", "skip-images", "jitter", "real-fraction"},
+       "init", "dataset", "split", "images", "skip-images", "jitter", "real-fraction", "encoder", "taps",
+       "freeze-through"},
       changeable_flags());
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
 
@@ -213,16 +217,24 @@ int run_train(const cli::Args& a) {
     const int64_t head_width = a.integer("head-width", 0);
     if (head_width < 0 || head_width > 4096) throw cli::UsageError("--head-width expects 0..4096 (0: none)");
     cfg.head_width = static_cast<int>(head_width);
-    model.network = net::dpod_network(cfg, static_cast<uint32_t>(seed));
+    if (a.has("encoder")) {
+      if (a.has("preset")) throw cli::UsageError("--preset and --encoder exclude each other");
+      model.network = train_loop::network_on_encoder(a, cfg, static_cast<uint32_t>(seed));
+    } else {
+      for (const char* k : {"taps", "freeze-through"})
+        if (a.has(k)) throw cli::UsageError(std::string("--") + k + " needs --encoder");
+      model.network = net::dpod_network(cfg, static_cast<uint32_t>(seed));
+    }
     training = {{"seed", seed},
                 {"batch", batch},
-                {"preset", cfg.preset},
+                {"preset", model.network.metadata.value("preset", cfg.preset)},
                 {"size", {w, h}},
                 {"backgrounds", a.str("backgrounds")},
                 {"projection", a.str("projection", "auto")},
                 {"distance", {dmin, dmax}},
                 {"step", 0}};
     if (bop.enabled()) training["bop"] = bop.to_json(), training["real_fraction"] = real_fraction;
+    if (a.has("encoder")) training["encoder"] = a.str("encoder");
     for (const auto& s : kChangeable) training[s.key] = changeable_value(a, s);
     if (a.has("init")) {  // fine-tuning: start from another detector's weights (e.g. one for other objects)
       const std::string from = a.str("init");
@@ -282,7 +294,7 @@ int run_train(const cli::Args& a) {
   if (!(head_scale > 0 && head_scale <= 1000)) throw cli::UsageError("--head-lr-scale expects (0, 1000]");
   std::map<std::string, float> lr_scales;
   for (const auto& o : model.network.outputs) lr_scales[o] = head_scale;
-  train::GraphTrainer trainer(dev, model.network, lw, adam, {}, lr_scales);
+  train::GraphTrainer trainer(dev, model.network, lw, adam, net::frozen_layers(model.network), lr_scales);
   const bool profile = std::getenv("DPOD_PROFILE") != nullptr;  // per-shader device time of the first steps
   trainer.set_profiling(profile);
   if (resume) trainer.restore_optimizer(model.network);
@@ -359,6 +371,7 @@ DPOD_COMMAND(
     "[--seed S] [--size WxH] [--distance MIN:MAX] [--lr LR] [--uv-sigma CLASSES] [--head-lr-scale S] "
     "[--uv-pixels M] [--objects-per-image N] [--distractors N] [--init MODEL] [--width W] [--head-width N] "
     "[--dataset DIR [--split test] [--images N] [--skip-images N] [--real-fraction F] [--jitter on|off]] "
+    "[--encoder NET.dpod|MODEL.onnx [--taps S2,S4,S8,S16] [--freeze-through LAYER|auto|none]] "
     "[--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models; with --dataset, a fraction "

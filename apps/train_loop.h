@@ -19,7 +19,9 @@
 
 #include "cli.h"
 #include "renderer/refiner_bop_data.h"
+#include "runtime/encoder_net.h"
 #include "runtime/network_file.h"
+#include "runtime/onnx_import.h"
 
 namespace dpod::train_loop {
 
@@ -242,5 +244,36 @@ class Loop {
   double checkpoint_s_;
   clock::time_point t0_, last_checkpoint_, now_;
 };
+
+
+// --encoder NET.dpod|MODEL.onnx [--taps S2,S4,S8,S16] [--freeze-through LAYER|auto|none]: the detector on an
+// imported encoder (runtime/encoder_net.h). An .onnx file is imported with its recorded convention (or
+// torchvision's default); a .dpod file is one `dpod import-onnx` wrote.
+inline net::Description network_on_encoder(const cli::Args& a, const net::DpodNetConfig& cfg, uint32_t seed) {
+  const std::string path = a.str("encoder");
+  const bool onnx = std::filesystem::path(path).extension() == ".onnx";
+  const net::Description enc = onnx ? net::import_onnx(path) : net::load(path);
+  net::EncoderNetConfig ec;
+  ec.net = cfg;
+  if (a.has("taps")) {
+    std::string list = a.str("taps");
+    size_t k = 0, start = 0;
+    for (; k < 4; ++k) {
+      const size_t comma = list.find(',', start);
+      ec.taps[k] = list.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
+      if (comma == std::string::npos) break;
+      start = comma + 1;
+    }
+    if (k != 3) throw cli::UsageError("--taps expects four layer names (strides 2, 4, 8, 16), comma-separated; an empty one is found by stride");
+  }
+  const std::string freeze = a.str("freeze-through", "auto");
+  ec.freeze_through = freeze == "none" ? "" : freeze;
+  net::Description d = net::dpod_network_on_encoder(enc, ec, seed);
+  std::printf("encoder %s: taps %s, %s, %s, %s; %zu layers frozen (through %s)\n", path.c_str(),
+              d.metadata["taps"][0].get<std::string>().c_str(), d.metadata["taps"][1].get<std::string>().c_str(),
+              d.metadata["taps"][2].get<std::string>().c_str(), d.metadata["taps"][3].get<std::string>().c_str(),
+              net::frozen_layers(d).size(), freeze == "none" ? "none" : d.metadata["freeze_through"].get<std::string>().c_str());
+  return d;
+}
 
 }  // namespace dpod::train_loop

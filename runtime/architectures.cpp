@@ -74,42 +74,23 @@ std::string classifier(Builder& b, const std::string& x, int in_ch, int classes,
 
 }  // namespace
 
-Description dpod_network(const DpodNetConfig& c, uint32_t seed) {
-  if (c.height % 16 || c.width % 16 || c.height <= 0 || c.width <= 0)
-    throw std::runtime_error("DPOD network input " + std::to_string(c.width) + "x" + std::to_string(c.height) +
-                             " must be a positive multiple of 16");
-  if (c.objects < 1 || c.objects > 254) throw std::runtime_error("DPOD network: 1 to 254 objects");
+void dpod_decoder_heads(Builder& b, const std::array<std::string, 4>& taps, const std::array<int, 4>& ch,
+                        const DpodNetConfig& c, int w0, uint32_t& seed) {
   const bool paper = c.preset == "paper";
-  const int w0 = c.width_base > 0 ? c.width_base : (paper ? 64 : 16);
-  Builder b("dpod-" + c.preset);
-  b.description().metadata = {{"architecture", "dpod"}, {"preset", c.preset}, {"objects", c.objects},
-                              {"height", c.height}, {"width", c.width}, {"width_base", w0}};
-  if (c.head_width < 0 || c.head_width > 4096)
-    throw std::runtime_error("DPOD network: head width " + std::to_string(c.head_width) + " not in 0..4096");
-  if (c.head_width > 0) b.description().metadata["head_width"] = c.head_width;
-  auto x = b.input("image", {-1, 3, c.height, c.width});
-  auto s2 = conv_bn(b, x, 3, w0, 7, 2, 3, true, seed, "enc_conv1");  // 1/2
-  auto s4 = b.maxpool(s2, 3, 2, 1, "enc_pool");                       // 1/4
-  s4 = basic_block(b, s4, w0, w0, 1, seed, "enc_l1_0");
-  s4 = basic_block(b, s4, w0, w0, 1, seed, "enc_l1_1");
-  auto s8 = basic_block(b, s4, w0, 2 * w0, 2, seed, "enc_l2_0");  // 1/8
-  s8 = basic_block(b, s8, 2 * w0, 2 * w0, 1, seed, "enc_l2_1");
-  auto s16 = basic_block(b, s8, 2 * w0, 4 * w0, 2, seed, "enc_l3_0");  // 1/16
-  s16 = basic_block(b, s16, 4 * w0, 4 * w0, 1, seed, "enc_l3_1");
-
+  const std::string &s2 = taps[0], &s4 = taps[1], &s8 = taps[2], &s16 = taps[3];
   // One decoder: up x2 + concat skip + conv3x3-bn-relu, three times, to half resolution. The heads run at
   // half resolution: the 256-class logits at full resolution would be 4x the memory and time (they dominate
   // training), and a correspondence per 2x2 pixels is still thousands per object for PnP.
   auto decode = [&](const std::string& p) {
     auto d = b.upsample(s16, 2.0f, p + "_up8");
     d = b.concat({d, s8}, p + "_cat8");
-    d = conv_bn(b, d, 4 * w0 + 2 * w0, 2 * w0, 3, 1, 1, true, seed, p + "_conv8");
+    d = conv_bn(b, d, ch[3] + ch[2], 2 * w0, 3, 1, 1, true, seed, p + "_conv8");
     d = b.upsample(d, 2.0f, p + "_up4");
     d = b.concat({d, s4}, p + "_cat4");
-    d = conv_bn(b, d, 2 * w0 + w0, w0, 3, 1, 1, true, seed, p + "_conv4");
+    d = conv_bn(b, d, 2 * w0 + ch[1], w0, 3, 1, 1, true, seed, p + "_conv4");
     d = b.upsample(d, 2.0f, p + "_up2");
     d = b.concat({d, s2}, p + "_cat2");
-    return conv_bn(b, d, 2 * w0, w0, 3, 1, 1, true, seed, p + "_conv2");
+    return conv_bn(b, d, w0 + ch[0], w0, 3, 1, 1, true, seed, p + "_conv2");
   };
   std::string fm, fu, fv;
   if (paper) {
@@ -135,6 +116,32 @@ Description dpod_network(const DpodNetConfig& c, uint32_t seed) {
   b.output(classifier(b, fm, w0, c.objects + 1, seed, "mask"));
   b.output(classifier(b, fu, uv_in, c.classes_uv, seed, "u"));
   b.output(classifier(b, fv, uv_in, c.classes_uv, seed, "v"));
+}
+
+Description dpod_network(const DpodNetConfig& c, uint32_t seed) {
+  if (c.height % 16 || c.width % 16 || c.height <= 0 || c.width <= 0)
+    throw std::runtime_error("DPOD network input " + std::to_string(c.width) + "x" + std::to_string(c.height) +
+                             " must be a positive multiple of 16");
+  if (c.objects < 1 || c.objects > 254) throw std::runtime_error("DPOD network: 1 to 254 objects");
+  const bool paper = c.preset == "paper";
+  const int w0 = c.width_base > 0 ? c.width_base : (paper ? 64 : 16);
+  Builder b("dpod-" + c.preset);
+  b.description().metadata = {{"architecture", "dpod"}, {"preset", c.preset}, {"objects", c.objects},
+                              {"height", c.height}, {"width", c.width}, {"width_base", w0}};
+  if (c.head_width < 0 || c.head_width > 4096)
+    throw std::runtime_error("DPOD network: head width " + std::to_string(c.head_width) + " not in 0..4096");
+  if (c.head_width > 0) b.description().metadata["head_width"] = c.head_width;
+  auto x = b.input("image", {-1, 3, c.height, c.width});
+  auto s2 = conv_bn(b, x, 3, w0, 7, 2, 3, true, seed, "enc_conv1");  // 1/2
+  auto s4 = b.maxpool(s2, 3, 2, 1, "enc_pool");                       // 1/4
+  s4 = basic_block(b, s4, w0, w0, 1, seed, "enc_l1_0");
+  s4 = basic_block(b, s4, w0, w0, 1, seed, "enc_l1_1");
+  auto s8 = basic_block(b, s4, w0, 2 * w0, 2, seed, "enc_l2_0");  // 1/8
+  s8 = basic_block(b, s8, 2 * w0, 2 * w0, 1, seed, "enc_l2_1");
+  auto s16 = basic_block(b, s8, 2 * w0, 4 * w0, 2, seed, "enc_l3_0");  // 1/16
+  s16 = basic_block(b, s16, 4 * w0, 4 * w0, 1, seed, "enc_l3_1");
+
+  dpod_decoder_heads(b, {s2, s4, s8, s16}, {w0, w0, 2 * w0, 4 * w0}, c, w0, seed);
   return b.description();
 }
 

@@ -1,6 +1,7 @@
 // Network architectures built in code as Descriptions: ResNet-18 (the benchmark reference and the backbone
 // the DPOD networks are derived from). Weights are He-initialised from a seed unless loaded from a file.
 #pragma once
+#include <array>
 #include <cstdint>
 #include <string>
 
@@ -31,6 +32,11 @@ struct DpodNetConfig {
 };
 // Outputs, in order: "mask" (N x objects+1 x H/2 x W/2 logits), "u" and "v" (N x 256 x H/2 x W/2 logits).
 Description dpod_network(const DpodNetConfig& config, uint32_t seed = 1);
+
+// Appends dpod_network's decoders (one, or one per head for the paper preset) and heads over feature maps
+// at strides 2, 4, 8 and 16 with `channels` channels; `w0` is the decoders' width (the first at 2 * w0).
+void dpod_decoder_heads(Builder& b, const std::array<std::string, 4>& taps, const std::array<int, 4>& channels,
+                        const DpodNetConfig& config, int w0, uint32_t& seed);
 
 // Appends one ResNet basic block (conv3x3-bn-relu-conv3x3-bn + shortcut, relu) and returns its output.
 std::string basic_block(Builder& b, const std::string& x, int in_ch, int out_ch, int stride, uint32_t& seed,

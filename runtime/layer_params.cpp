@@ -35,6 +35,7 @@ vk::ops::Conv2dParams conv2d_params(const Layer& l) {
   cp.pad_top = pads[0], cp.pad_left = pads[1], cp.pad_bottom = pads[2], cp.pad_right = pads[3];
   cp.groups = p.value("groups", 1);
   cp.relu = p.value("relu", false);
+  cp.relu6 = p.value("relu6", false);
   return cp;
 }
 
@@ -47,6 +48,13 @@ vk::ops::MaxPoolParams maxpool_params(const Layer& l) {
   mp.pad_top = pads[0], mp.pad_left = pads[1], mp.pad_bottom = pads[2], mp.pad_right = pads[3];
   mp.ceil_mode = p.value("ceil", false);
   return mp;
+}
+
+vk::ops::AvgPoolParams avgpool_params(const Layer& l) {
+  vk::ops::AvgPoolParams ap;
+  ap.pool = maxpool_params(l);
+  ap.count_include_pad = l.params.value("count_include_pad", false);
+  return ap;
 }
 
 }  // namespace dpod::net

@@ -8,8 +8,10 @@
 namespace dpod::net {
 
 // "kernel", "stride", "dilation": an int or [h, w]; "pad": an int or [top, left, bottom, right]; "groups",
-// "relu" (conv2d), "ceil" (maxpool).
+// "relu", "relu6" (conv2d), "ceil" (maxpool, avgpool), "count_include_pad" (avgpool).
 vk::ops::Conv2dParams conv2d_params(const Layer& l);
 vk::ops::MaxPoolParams maxpool_params(const Layer& l);
+// avgpool: the max-pool fields (no dilation) and "count_include_pad".
+vk::ops::AvgPoolParams avgpool_params(const Layer& l);
 
 }  // namespace dpod::net

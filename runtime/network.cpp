@@ -27,6 +27,13 @@ const std::vector<float>& weight(const Layer& l, const char* key) {
   return it->second;
 }
 
+float clip_bound(const Layer& l, const char* key, float fallback) {
+  return l.params.contains(key) && !l.params.at(key).is_null() ? l.params.at(key).get<float>() : fallback;
+}
+bool is_relu6(const Layer& clip) {
+  return clip_bound(clip, "min", -INFINITY) == 0.0f && clip_bound(clip, "max", INFINITY) == 6.0f;
+}
+
 }  // namespace
 
 // One executable layer: computes its output shape from its inputs' and records its dispatches.
@@ -162,6 +169,12 @@ void Network::build() {
           step_of[r->name] = static_cast<int>(steps_.size());
           ++folded_;
           alias = r->name;
+        } else if (const Layer* c = sole_consumer(last, "clip"); c && is_relu6(*c)) {
+          cp.relu6 = true;
+          absorbed.insert(c->name);
+          step_of[c->name] = static_cast<int>(steps_.size());
+          ++folded_;
+          alias = c->name;
         }
         vk::ops::Conv2d op(device_, cp, w, b);
         double fpo = 2.0 * (cp.in_channels / cp.groups) * cp.kernel_h * cp.kernel_w;
@@ -177,6 +190,28 @@ void Network::build() {
         step = make_step(
             vk::ops::Relu(device_), [](auto&, const std::vector<Shape>& s) { return s[0]; },
             [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
+      } else if (l.type == "clip") {
+        step = make_step(
+            vk::ops::Clip(device_, clip_bound(l, "min", -INFINITY), clip_bound(l, "max", INFINITY)),
+            [](auto&, const std::vector<Shape>& s) { return s[0]; },
+            [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
+      } else if (l.type == "scale_shift") {
+        // y = x * scale + shift per channel: an inference batch norm with mean 0, variance 1, epsilon 0.
+        const auto& sc = weight(l, "scale");
+        step = make_step(
+            vk::ops::BatchNorm(device_, sc, weight(l, "shift"), std::vector<float>(sc.size(), 0.0f),
+                               std::vector<float>(sc.size(), 1.0f), 0.0f),
+            [](auto&, const std::vector<Shape>& s) { return s[0]; },
+            [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
+      } else if (l.type == "flatten") {
+        // N x (everything else), ONNX Flatten with axis 1: the same floats, copied.
+        step = make_step(
+            0, [](auto&, const std::vector<Shape>& s) { return Shape{s[0].dims[0], s[0].numel() / std::max<int64_t>(s[0].dims[0], 1)}; },
+            [](auto&, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) {
+              s.copy(x[0]->buffer(), y.buffer(), static_cast<uint64_t>(y.numel()) * 4);
+            });
+      } else if (l.type == "avgpool") {
+        step = unary(vk::ops::AvgPool2d(device_, avgpool_params(l)));
       } else if (l.type == "maxpool") {
         step = unary(vk::ops::MaxPool2d(device_, maxpool_params(l)));
       } else if (l.type == "upsample") {

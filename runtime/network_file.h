@@ -18,7 +18,9 @@ constexpr uint32_t kFormatVersion = 1;
 
 struct Layer {
   std::string name;
-  std::string type;  // input conv2d batchnorm relu maxpool upsample concat add global_avgpool fc softmax argmax
+  // input conv2d batchnorm relu clip scale_shift maxpool avgpool upsample concat add global_avgpool flatten
+  // fc softmax argmax
+  std::string type;
   std::vector<std::string> inputs;
   nlohmann::json params = nlohmann::json::object();
   std::map<std::string, std::vector<float>> weights;

@@ -38,6 +38,12 @@ bool matches(const std::string& name, const std::vector<std::string>& patterns) 
 struct GraphTrainer::Node : graph::Node {
   float scale = 2.0f;
   int axis = 1;
+  float lo = 0, hi = 0;                        // clip
+  std::unique_ptr<ops::BatchNorm> scale_shift;  // scale_shift: y = x * scale + shift (on the image only)
+  bool frozen = false;
+  // Some parameter at or before this node trains: its output needs a gradient. Where nothing upstream
+  // trains (a frozen encoder's first layers), the backward pass stops: those layers run forward only.
+  bool requires_grad = false;
   // A U/V head on selected object pixels (LossWeights::uv_pixels): its input gathered there, and the
   // gradient with respect to that gathered input.
   std::unique_ptr<Tensor> gathered, gathered_grad;
@@ -95,6 +101,10 @@ struct GraphTrainer::Impl {
                              update_running);
       } else if (t == "relu") {
         relu.record(s, x, y);
+      } else if (t == "clip") {
+        ops::Clip(dev, n.lo, n.hi).record(s, x, y);
+      } else if (t == "scale_shift") {
+        n.scale_shift->record(s, x, y);
       } else if (t == "maxpool") {
         n.pool->record_forward(s, x, y);
       } else if (t == "upsample") {
@@ -178,7 +188,7 @@ struct GraphTrainer::Impl {
   template <typename F>
   void into_input(Sequence& s, Node& n, size_t k, F&& record) {
     int src = n.inputs[k];
-    if (src < 0) return;  // the image needs no gradient
+    if (src < 0 || !nodes[src].requires_grad) return;  // the image and frozen prefixes need no gradient
     Node& m = nodes[src];
     record(*m.grad, m.grad_written);
     m.grad_written = true;
@@ -189,15 +199,17 @@ struct GraphTrainer::Impl {
     for (int h : heads) nodes[h].grad_written = true;
     for (int i = static_cast<int>(nodes.size()) - 1; i >= 0; --i) {
       Node& n = nodes[i];
-      if (!n.grad_written) continue;  // feeds nothing that has a loss
+      if (!n.grad_written || !n.requires_grad) continue;  // feeds no loss, or nothing before it trains
       const std::string& t = n.layer->type;
       s.set_scope(n.layer->name + " backward");
       const Tensor& dy = *n.grad;
       const Tensor& x = input_of(n, 0);
       if (t == "conv2d") {
         Tensor* w = n.param("weight");
-        n.conv->record_weight_grad(s, x, dy, *n.params[0].grad);
-        if (n.params.size() > 1) n.conv->record_bias_grad(s, dy, *n.params[1].grad);
+        if (!n.frozen) {
+          n.conv->record_weight_grad(s, x, dy, *n.params[0].grad);
+          if (n.params.size() > 1) n.conv->record_bias_grad(s, dy, *n.params[1].grad);
+        }
         if (n.gathered) {  // through the gathered columns, then scattered back to the selected pixels
           n.conv->record_input_grad(s, dy, *w, *n.gathered_grad, false);
           into_input(s, n, 0, [&](Tensor& dx, bool acc) {
@@ -216,6 +228,9 @@ struct GraphTrainer::Impl {
         });
       } else if (t == "relu") {
         into_input(s, n, 0, [&](Tensor& dx, bool acc) { relu_back.record(s, *n.out, dy, dx, acc); });
+      } else if (t == "clip") {
+        ops::ClipBackward cb(dev, n.lo, n.hi);
+        into_input(s, n, 0, [&](Tensor& dx, bool acc) { cb.record(s, *n.out, dy, dx, acc); });
       } else if (t == "maxpool") {
         into_input(s, n, 0, [&](Tensor& dx, bool acc) { n.pool->record_backward(s, dy, dx, acc); });
       } else if (t == "upsample") {
@@ -274,6 +289,15 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
       n.scale = p.value("scale", 2.0f);
     } else if (l.type == "concat") {
       n.axis = p.value("axis", 1);
+    } else if (l.type == "clip") {
+      auto bound = [&](const char* k, float f) { return p.contains(k) && !p.at(k).is_null() ? p.at(k).get<float>() : f; };
+      n.lo = bound("min", -INFINITY), n.hi = bound("max", INFINITY);
+    } else if (l.type == "scale_shift") {
+      // The input normalisation of an imported encoder: fixed, and only on the image (no gradient needed).
+      if (n.inputs.size() != 1 || n.inputs[0] >= 0) throw std::runtime_error("scale_shift must read the image");
+      const auto& sc = l.weights.at("scale");
+      n.scale_shift = std::make_unique<ops::BatchNorm>(dev, sc, l.weights.at("shift"), std::vector<float>(sc.size(), 0.0f),
+                                                       std::vector<float>(sc.size(), 1.0f), 0.0f);
     } else if (l.type != "relu" && l.type != "add" && l.type != "global_avgpool") {
       throw std::runtime_error("layer type '" + l.type + "' cannot be trained");
     }
@@ -285,11 +309,13 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
     m.heads.push_back(it->second);
   }
   for (auto& n : m.nodes) {
-    bool is_frozen = matches(n.layer->name, frozen);
+    n.frozen = matches(n.layer->name, frozen);
     float scale = 1.0f;
     for (const auto& [pattern, s] : lr_scales)
       if (matches(n.layer->name, {pattern})) scale = s;
-    for (auto& prm : n.params) m.adam.add(*prm.value, *prm.grad, is_frozen, scale);
+    for (auto& prm : n.params) m.adam.add(*prm.value, *prm.grad, n.frozen, scale);
+    n.requires_grad = !n.frozen && !n.params.empty();
+    for (int src : n.inputs) n.requires_grad = n.requires_grad || (src >= 0 && m.nodes[src].requires_grad);
   }
 }
 

@@ -12,6 +12,7 @@ PACKAGES=(
   libopencv-dev libeigen3-dev
   libgtest-dev googletest
   libonnx-testdata
+  libonnx-dev libprotobuf-dev   # ONNX's C++ library: dpod import-onnx
   assimp-testmodels   # broken and valid glTF samples for the model-loader tests (optional)
 )
 

@@ -9,7 +9,7 @@ layout(constant_id = 3) const int OCB = 16;  // output channels per invocation, 
 layout(constant_id = 4) const int PXB = 4;   // output pixels per invocation (along x)
 layout(constant_id = 5) const int KH = 3;
 layout(constant_id = 6) const int KW = 3;
-layout(constant_id = 7) const int RELU = 0;
+layout(constant_id = 7) const int RELU = 0;  // 0 none, 1 ReLU, 2 ReLU6
 
 layout(std430, binding = 0) readonly buffer Input { float x[]; };
 layout(std430, binding = 1) readonly buffer Weight { vec4 w[]; };
@@ -80,7 +80,8 @@ void main() {
         int ox = ox0 + i;
         if (ox >= p.OW) continue;
         float r = acc[i][j][e] + b;
-        if (RELU != 0) r = max(r, 0.0);
+        if (RELU == 1) r = max(r, 0.0);
+        if (RELU == 2) r = clamp(r, 0.0, 6.0);  // ReLU6
         y[ybase + ox] = r;
       }
     }

@@ -15,7 +15,7 @@ layout(constant_id = 3) const int OCB = 16;  // output channels per invocation, 
 layout(constant_id = 4) const int PXB = 4;   // output pixels per invocation (along x)
 layout(constant_id = 5) const int KH = 3;
 layout(constant_id = 6) const int KW = 3;
-layout(constant_id = 7) const int RELU = 0;
+layout(constant_id = 7) const int RELU = 0;  // 0 none, 1 ReLU, 2 ReLU6
 layout(constant_id = 8) const int SW = 1;   // stride along x
 layout(constant_id = 9) const int DW = 1;   // dilation along x
 layout(constant_id = 10) const int SG = 8;  // subgroup size
@@ -120,7 +120,8 @@ void main() {
       int ox = ox0 + i;
       if (ox >= p.OW) continue;
       float r = acc[i][j] + b;
-      if (RELU != 0) r = max(r, 0.0);
+      if (RELU == 1) r = max(r, 0.0);
+      if (RELU == 2) r = clamp(r, 0.0, 6.0);  // ReLU6
       y[ybase + ox] = r;
     }
   }

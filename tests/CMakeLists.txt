@@ -23,11 +23,21 @@ foreach(DIR ${DPOD_TEST_DIRS})
         set(LIBS dpod_runtime dpod_pose dpod_renderer)
       endif()
       target_link_libraries(${T} PRIVATE ${LIBS} GTest::gtest GTest::gtest_main)
+      if(MODULE STREQUAL "runtime")
+        target_link_libraries(${T} PRIVATE onnx)  # the ONNX import tests write their graphs with it
+      endif()
       gtest_discover_tests(${T} DISCOVERY_TIMEOUT 60
         PROPERTIES ENVIRONMENT "DPOD_SHARED=${DPOD_SHARED_DIR}" TIMEOUT 600)
     endif()
   endif()
 endforeach()
+
+# The ONNX import reproduces the reference ImageNet figures of ../shared's MobileNetV2 (skipped without it).
+add_test(NAME import_onnx.MobileNetV2ReproducesTheReferenceTop1Top5
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/imagenet_reference.sh $<TARGET_FILE:dpod> ${DPOD_SHARED_DIR}
+                 ${CMAKE_BINARY_DIR}/imagenet_reference)
+set_tests_properties(import_onnx.MobileNetV2ReproducesTheReferenceTop1Top5 PROPERTIES SKIP_RETURN_CODE 77
+                     TIMEOUT 900)
 
 # The main job end to end on the bundled model and objects (assets/demo.dpod, assets/objects).
 # With --oracle (the maps a perfect network would give, rendered from the true poses) the rest of the

@@ -31,6 +31,19 @@ void ReluBackward::record(Sequence& seq, const Tensor& y, const Tensor& dy, Tens
   seq.dispatch_linear(*pipeline_, {&y.buffer(), &dy.buffer(), &dx.buffer()}, p, sizeof(p), p[0]);
 }
 
+ClipBackward::ClipBackward(Device& device, float lo, float hi)
+    : lo_(lo), hi_(hi), pipeline_(&device.pipeline("clip_grad.comp", 3, 16, {kLocal1D, 1, 1})) {}
+
+void ClipBackward::record(Sequence& seq, const Tensor& y, const Tensor& dy, Tensor& dx, bool accumulate) const {
+  check_output(dy, y.shape(), "ClipBackward (dy)");
+  check_output(dx, y.shape(), "ClipBackward (dx)");
+  struct {
+    int32_t total, accumulate;
+    float lo, hi;
+  } push{to_i32(y.numel(), "ClipBackward size"), accumulate ? 1 : 0, lo_, hi_};
+  seq.dispatch_linear(*pipeline_, {&y.buffer(), &dy.buffer(), &dx.buffer()}, &push, sizeof(push), push.total);
+}
+
 namespace {
 struct ReducePush {
   int32_t total, rank, count, accumulate;

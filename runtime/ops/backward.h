@@ -27,6 +27,17 @@ class ReluBackward {
   const ComputePipeline* pipeline_;
 };
 
+// Clip backward (shaders/clip_grad.comp): dx (+)= dy where the forward output lies strictly inside (lo, hi).
+class ClipBackward {
+ public:
+  ClipBackward(Device& device, float lo, float hi);
+  void record(Sequence& seq, const Tensor& y, const Tensor& dy, Tensor& dx, bool accumulate = false) const;
+
+ private:
+  float lo_, hi_;
+  const ComputePipeline* pipeline_;
+};
+
 // Add (NumPy broadcasting): da = dy and db = dy, each summed over the axes it was broadcast along
 // (shaders/reduce_broadcast.comp), or copied when it has the output's shape. Either gradient may be null.
 class AddBackward {

@@ -10,11 +10,17 @@ struct Push {
 };
 int pick_ocb(int kg) { return kg >= 16 ? 16 : (kg >= 8 ? 8 : 4); }
 
+bool plain_forced() {
+  const char* env = std::getenv("DPOD_CONV");
+  return env && std::string(env) == "plain";
+}
+bool want_depthwise(const Conv2dParams& p) { return p.depthwise() && !plain_forced(); }
+uint32_t activation(const Conv2dParams& p) { return p.relu6 ? 2u : (p.relu ? 1u : 0u); }
+
 // The subgroup variant pays off where per-lane loads are the bottleneck and the subgroup is narrow enough
 // that OCB = 16 channels are a whole number of subgroups; DPOD_CONV=plain forces the plain shader.
 bool want_subgroup(const Device& d, int kg) {
-  const char* env = std::getenv("DPOD_CONV");
-  if (env && std::string(env) == "plain") return false;
+  if (plain_forced()) return false;
   uint32_t sg = d.info().subgroup_size;
   return d.info().subgroup_shuffle && (sg == 4 || sg == 8 || sg == 16) && kg >= 8;
 }
@@ -23,8 +29,9 @@ bool want_subgroup(const Device& d, int kg) {
 Conv2d::Conv2d(Device& device, const Conv2dParams& p, const std::vector<float>& weight,
                const std::vector<float>& bias)
     : p_(p),
-      ocb_(p.groups > 0 && p.out_channels > 0 ? pick_ocb(p.out_channels / p.groups) : 4),
-      subgroup_(p.groups > 0 && want_subgroup(device, p.out_channels / p.groups)),
+      ocb_(want_depthwise(p) ? 1 : (p.groups > 0 && p.out_channels > 0 ? pick_ocb(p.out_channels / p.groups) : 4)),
+      subgroup_(p.groups > 0 && !want_depthwise(p) && want_subgroup(device, p.out_channels / p.groups)),
+      depthwise_(want_depthwise(p)),
       has_bias_(!bias.empty()),
       weight_(device, 4),
       bias_(device, std::max<size_t>(bias.size(), 1) * 4) {
@@ -74,15 +81,18 @@ Conv2d::Conv2d(Device& device, const Conv2dParams& p, const std::vector<float>& 
   if (subgroup_) {
     auto make = [&](bool xvec) {
       return &device.pipeline("conv2d_sg.comp", 4, sizeof(Push),
-                              {local_, 1, 1, u(ocb_), u(pxb_), u(p.kernel_h), u(p.kernel_w), p.relu ? 1u : 0u,
+                              {local_, 1, 1, u(ocb_), u(pxb_), u(p.kernel_h), u(p.kernel_w), activation(p),
                                u(p.stride_w), u(p.dilation_w), device.info().subgroup_size, wvec_ ? 1u : 0u,
                                xvec ? 1u : 0u});
     };
     pipeline_ = make(false);
     if (xvec_) pipeline_xvec_ = make(true);
+  } else if (depthwise_) {
+    pipeline_ = &device.pipeline("depthwise_conv.comp", 4, sizeof(Push),
+                                 {64, 1, 1, u(pxb_), u(p.kernel_h), u(p.kernel_w), activation(p)});
   } else {
     pipeline_ = &device.pipeline("conv2d.comp", 4, sizeof(Push),
-                                 {64, 1, 1, u(ocb_), u(pxb_), u(p.kernel_h), u(p.kernel_w), p.relu ? 1u : 0u});
+                                 {64, 1, 1, u(ocb_), u(pxb_), u(p.kernel_h), u(p.kernel_w), activation(p)});
   }
 }
 
@@ -154,6 +164,11 @@ void Conv2d::record(Sequence& seq, const Tensor& in, Tensor& out) const {
             p_.stride_h, p_.stride_w, p_.pad_top, p_.pad_left, p_.dilation_h, p_.dilation_w, p_.groups,
             has_bias_ ? 1 : 0};
   const int64_t pixels = o.h() * ((o.w() + pxb_ - 1) / pxb_);
+  if (depthwise_) {
+    seq.dispatch(*pipeline_, {&in.buffer(), &weight_, &bias_, &out.buffer()}, &push, sizeof(push),
+                 groups_for(pixels, 64), static_cast<uint32_t>(p_.out_channels), static_cast<uint32_t>(o.n()));
+    return;
+  }
   const uint32_t gy = static_cast<uint32_t>(p_.groups * ((kg + ocb_ - 1) / ocb_));
   const bool vec_rows = pipeline_xvec_ && in.shape().w() % 4 == 0;
   seq.dispatch(vec_rows ? *pipeline_xvec_ : *pipeline_, {&in.buffer(), &weight_, &bias_, &out.buffer()}, &push,

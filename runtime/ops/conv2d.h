@@ -1,5 +1,6 @@
 // 2-D convolution (shaders/conv2d.comp): ONNX Conv semantics with groups, stride, dilation and asymmetric
-// padding, optional bias, optional fused ReLU. Holds its weights on the device, packed for the shader.
+// padding, optional bias, optional fused ReLU or ReLU6; depthwise layers (groups == channels) use
+// shaders/depthwise_conv.comp. Holds its weights on the device, packed for the shader.
 #pragma once
 #include <vector>
 
@@ -15,6 +16,9 @@ struct Conv2dParams {
   int dilation_h = 1, dilation_w = 1;
   int groups = 1;
   bool relu = false;
+  bool relu6 = false;  // fused Clip(0, 6) (MobileNet's ReLU6); takes precedence over relu
+  // groups == in_channels == out_channels: shaders/depthwise_conv.comp (DPOD_CONV=plain: conv2d.comp)
+  bool depthwise() const { return groups > 1 && groups == in_channels && groups == out_channels; }
 };
 
 // Throws naming `layer` when the parameters cannot describe a convolution (channels, groups, sizes).
@@ -45,6 +49,7 @@ class Conv2d {
   int pxb_ = 4;
   uint32_t local_ = 64;  // invocations per workgroup
   bool subgroup_ = false;  // shaders/conv2d_sg.comp instead of conv2d.comp
+  bool depthwise_ = false;  // shaders/depthwise_conv.comp (one channel per block, OCB = 1)
   bool wvec_ = false;      // conv2d_sg: weights loaded as vec4
   bool xvec_ = false;      // conv2d_sg: input rows loaded as vec4 (needs W % 4 == 0, checked per input)
   bool has_bias_ = false;

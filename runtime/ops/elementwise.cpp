@@ -12,6 +12,20 @@ void Relu::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   seq.dispatch_linear(*pipeline_, {&in.buffer(), &out.buffer()}, &total, 4, total);
 }
 
+Clip::Clip(Device& device, float lo, float hi)
+    : lo_(lo), hi_(hi), pipeline_(&device.pipeline("clip.comp", 2, 12, {kLocal1D, 1, 1})) {
+  check_shape(!(lo > hi), "Clip", "min " + std::to_string(lo) + " is above max " + std::to_string(hi));
+}
+
+void Clip::record(Sequence& seq, const Tensor& in, Tensor& out) const {
+  check_output(out, in.shape(), "Clip");
+  struct {
+    int32_t total;
+    float lo, hi;
+  } push{to_i32(in.numel(), "Clip size"), lo_, hi_};
+  seq.dispatch_linear(*pipeline_, {&in.buffer(), &out.buffer()}, &push, sizeof(push), push.total);
+}
+
 namespace {
 struct AddPush {
   int32_t total, rank, relu;

@@ -1,4 +1,4 @@
-// Elementwise layers: ReLU (shaders/relu.comp), broadcasting Add with optional ReLU (shaders/add.comp),
+// Elementwise layers: ReLU (shaders/relu.comp), Clip (shaders/clip.comp), broadcasting Add with optional ReLU (shaders/add.comp),
 // and inference batch normalization (shaders/batchnorm.comp).
 #pragma once
 #include <vector>
@@ -13,6 +13,19 @@ class Relu {
   void record(Sequence& seq, const Tensor& input, Tensor& output) const;  // output may alias input
 
  private:
+  const ComputePipeline* pipeline_;
+};
+
+// Clip (ONNX): y = min(max(x, lo), hi); lo = -inf or hi = +inf leave that side open.
+class Clip {
+ public:
+  Clip(Device& device, float lo, float hi);
+  void record(Sequence& seq, const Tensor& input, Tensor& output) const;  // output may alias input
+  float lo() const { return lo_; }
+  float hi() const { return hi_; }
+
+ private:
+  float lo_, hi_;
   const ComputePipeline* pipeline_;
 };
 

@@ -42,6 +42,33 @@ void MaxPool2d::record(Sequence& seq, const Tensor& in, Tensor& out) const {
                static_cast<uint32_t>(p.NC));
 }
 
+AvgPool2d::AvgPool2d(Device& device, const AvgPoolParams& p)
+    : p_(p), pipeline_(&device.pipeline("avgpool.comp", 2, 14 * 4, {8, 8, 1})) {
+  check_shape(p.pool.dilation_h == 1 && p.pool.dilation_w == 1, "AvgPool2d", "dilation is not supported");
+  MaxPool2d check(device, p.pool);  // the same window checks
+}
+
+Shape AvgPool2d::output_shape(const Shape& in) const {
+  check_shape(in.rank() == 4, "AvgPool2d", "input must be NCHW, got " + in.str());
+  const MaxPoolParams& q = p_.pool;
+  int64_t oh = pooled_size(in.h(), q.pad_top, q.pad_bottom, q.kernel_h, q.stride_h, 1, q.ceil_mode);
+  int64_t ow = pooled_size(in.w(), q.pad_left, q.pad_right, q.kernel_w, q.stride_w, 1, q.ceil_mode);
+  check_shape(oh > 0 && ow > 0, "AvgPool2d", "input " + in.str() + " is smaller than the window");
+  return Shape{in.n(), in.c(), oh, ow};
+}
+
+void AvgPool2d::record(Sequence& seq, const Tensor& in, Tensor& out) const {
+  Shape o = output_shape(in.shape());
+  check_output(out, o, "AvgPool2d");
+  const MaxPoolParams& q = p_.pool;
+  int32_t p[14] = {to_i32(in.shape().n() * in.shape().c(), "NC"), to_i32(in.shape().h(), "H"),
+                   to_i32(in.shape().w(), "W"), to_i32(o.h(), "OH"), to_i32(o.w(), "OW"), q.kernel_h, q.kernel_w,
+                   q.stride_h, q.stride_w, q.pad_top, q.pad_left, q.pad_bottom, q.pad_right,
+                   p_.count_include_pad ? 1 : 0};
+  seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, p, sizeof(p), groups_for(o.w(), 8), groups_for(o.h(), 8),
+               static_cast<uint32_t>(p[0]));
+}
+
 GlobalAvgPool::GlobalAvgPool(Device& device)
     : pipeline_(&device.pipeline("global_avgpool.comp", 2, 8, {kLocal1D, 1, 1})) {}
 

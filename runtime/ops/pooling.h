@@ -1,4 +1,5 @@
-// Pooling layers: 2-D max pooling (shaders/maxpool.comp) and global average pooling
+// Pooling layers: 2-D max pooling (shaders/maxpool.comp), 2-D average pooling (shaders/avgpool.comp) and
+// global average pooling
 // (shaders/global_avgpool.comp).
 #pragma once
 #include "runtime/ops/op_common.h"
@@ -22,6 +23,22 @@ class MaxPool2d {
 
  private:
   MaxPoolParams p_;
+  const ComputePipeline* pipeline_;
+};
+
+struct AvgPoolParams {
+  MaxPoolParams pool;              // window, stride, padding, ceil mode (dilation must be 1)
+  bool count_include_pad = false;  // ONNX AveragePool's count_include_pad
+};
+
+class AvgPool2d {
+ public:
+  AvgPool2d(Device& device, const AvgPoolParams& params);
+  Shape output_shape(const Shape& input) const;
+  void record(Sequence& seq, const Tensor& input, Tensor& output) const;
+
+ private:
+  AvgPoolParams p_;
   const ComputePipeline* pipeline_;
 };
 

@@ -1,0 +1,66 @@
+#version 450
+// Depthwise 2-D convolution (ONNX Conv with groups == input channels == output channels): stride, dilation,
+// asymmetric padding, optional bias, optional fused ReLU / ReLU6. conv2d.comp computes OCB output channels
+// per invocation, so with one channel per group it would spend 3 of every 4 multiply-adds on zero weights;
+// here each invocation computes PXB neighbouring output pixels of one row of one channel, and the KH x KW
+// weights of that channel are loaded once. Weights are OIHW (C x 1 x KH x KW), as Conv2d packs them with
+// one channel per block.
+layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
+layout(constant_id = 3) const int PXB = 4;  // output pixels per invocation (along x)
+layout(constant_id = 4) const int KH = 3;
+layout(constant_id = 5) const int KW = 3;
+layout(constant_id = 6) const int RELU = 0;  // 0 none, 1 ReLU, 2 ReLU6
+
+layout(std430, binding = 0) readonly buffer Input { float x[]; };
+layout(std430, binding = 1) readonly buffer Weight { float w[]; };
+layout(std430, binding = 2) readonly buffer Bias { float bias[]; };
+layout(std430, binding = 3) writeonly buffer Output { float y[]; };
+
+layout(push_constant) uniform Params {
+  int N, C, H, W;      // input
+  int K, OH, OW;       // output channels (= C) and size
+  int sh, sw, ph, pw;  // stride, top/left padding
+  int dh, dw;          // dilation
+  int groups, has_bias;
+} p;
+
+void main() {
+  int xblocks = (p.OW + PXB - 1) / PXB;
+  int pix = int(gl_GlobalInvocationID.x);
+  int oy = pix / xblocks;
+  int ox0 = (pix - oy * xblocks) * PXB;
+  int c = int(gl_GlobalInvocationID.y);
+  int n = int(gl_GlobalInvocationID.z);
+  if (oy >= p.OH || c >= p.C || n >= p.N) return;
+
+  float wk[KH * KW];
+  for (int i = 0; i < KH * KW; ++i) wk[i] = w[c * KH * KW + i];
+  float acc[PXB];
+  for (int i = 0; i < PXB; ++i) acc[i] = 0.0;
+
+  int ix0 = ox0 * p.sw - p.pw;
+  int iy0 = oy * p.sh - p.ph;
+  int xc = (n * p.C + c) * p.H * p.W;
+  for (int ky = 0; ky < KH; ++ky) {
+    int iy = iy0 + ky * p.dh;
+    if (iy < 0 || iy >= p.H) continue;
+    int xr = xc + iy * p.W;
+    for (int kx = 0; kx < KW; ++kx) {
+      float wv = wk[ky * KW + kx];
+      for (int i = 0; i < PXB; ++i) {
+        int ix = ix0 + i * p.sw + kx * p.dw;
+        acc[i] += (ix >= 0 && ix < p.W) ? x[xr + ix] * wv : 0.0;
+      }
+    }
+  }
+  float b = p.has_bias != 0 ? bias[c] : 0.0;
+  int ybase = ((n * p.C + c) * p.OH + oy) * p.OW;
+  for (int i = 0; i < PXB; ++i) {
+    int ox = ox0 + i;
+    if (ox >= p.OW) continue;
+    float r = acc[i] + b;
+    if (RELU == 1) r = max(r, 0.0);
+    if (RELU == 2) r = clamp(r, 0.0, 6.0);
+    y[ybase + ox] = r;
+  }
+}
