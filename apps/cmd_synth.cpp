@@ -58,6 +58,12 @@ render::SynthConfig config_from(const cli::Args& a) {
   c.max_distance = float(a.number("max-distance", c.max_distance));
   c.background_shapes = int(a.integer("shapes", c.background_shapes));
   c.max_distractors = int(a.integer("distractors", c.max_distractors));
+  c.occluders = a.str("occluders");
+  c.max_occluders = int(a.integer("max-occluders", c.occluders.empty() ? 0 : 3));
+  c.scale_jitter = float(a.number("scale-jitter", 0));
+  c.hue = float(a.number("hue", 0));
+  c.blur = float(a.number("blur", 0));
+  c.motion_blur = float(a.number("motion-blur", 0));
   return c;
 }
 
@@ -81,14 +87,16 @@ struct Setup {
 
 const std::vector<std::string> kCommonOptions = {
     "models",     "size",   "backgrounds", "min-objects", "max-objects", "min-distance", "max-distance",
-    "projection", "device", "seed",        "batch",       "shapes",      "distractors"};
+    "projection", "device", "seed",        "batch",       "shapes",      "distractors",
+    "occluders",  "max-occluders", "scale-jitter", "hue", "blur", "motion-blur"};
 
 }  // namespace
 
 DPOD_COMMAND("synth",
              "--models DIR|FILES --out DIR [--count N] [--seed S] [--size WxH] [--backgrounds DIR] "
              "[--batch B] [--min-objects N] [--max-objects N] [--min-distance MM] [--max-distance MM] "
-             "[--distractors N] [--projection P] [--device D]",
+             "[--distractors N] [--occluders DIR [--max-occluders 3]] [--scale-jitter S] [--hue H] [--blur P] "
+             "[--motion-blur P] [--projection P] [--device D]",
              "Write synthetic training samples (image, mask, uv PNGs) and print the generator's images/s",
              [](const cli::Args& a) {
                std::vector<std::string> known = kCommonOptions;

@@ -95,7 +95,14 @@ constexpr Changeable kChangeable[] = {{"lr", "lr", 3e-4},
                                       {"objects-per-image", "objects_per_image", 4.0, true},
                                       // Distractor shapes per image (SynthConfig::max_distractors), e.g.
                                       // to fine-tune a detector that takes real clutter for objects.
-                                      {"distractors", "distractors", 0.0, true}};
+                                      {"distractors", "distractors", 0.0, true},
+                                      // Real occluders per image from --occluders (SynthConfig::max_occluders).
+                                      {"max-occluders", "max_occluders", 3.0, true},
+                                      // Whole-image augmentations (SynthConfig): off unless given.
+                                      {"scale-jitter", "scale_jitter", 0.0},
+                                      {"hue", "hue", 0.0},
+                                      {"blur", "blur", 0.0},
+                                      {"motion-blur", "motion_blur", 0.0}};
 // The value of a changeable setting as given (or its default); a fraction where a whole number is expected
 // is refused rather than truncated.
 nlohmann::json changeable_value(const cli::Args& a, const Changeable& s) {
@@ -144,7 +151,13 @@ int run_train(const cli::Args& a) {
                 "distractors",
                 "encoder",
                 "taps",
-                "freeze-through"});
+                "freeze-through",
+                "occluders",
+                "max-occluders",
+                "scale-jitter",
+                "hue",
+                "blur",
+                "motion-blur"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -157,7 +170,7 @@ int run_train(const cli::Args& a) {
       a,
       {"models", "preset", "size", "batch", "width", "head-width", "distance", "projection", "backgrounds",
        "init", "dataset", "split", "images", "skip-images", "jitter", "real-fraction", "encoder", "taps",
-       "freeze-through"},
+       "freeze-through", "occluders"},
       changeable_flags());
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
 
@@ -230,6 +243,7 @@ int run_train(const cli::Args& a) {
                 {"preset", model.network.metadata.value("preset", cfg.preset)},
                 {"size", {w, h}},
                 {"backgrounds", a.str("backgrounds")},
+                {"occluders", a.str("occluders")},
                 {"projection", a.str("projection", "auto")},
                 {"distance", {dmin, dmax}},
                 {"step", 0}};
@@ -372,6 +386,7 @@ DPOD_COMMAND(
     "[--uv-pixels M] [--objects-per-image N] [--distractors N] [--init MODEL] [--width W] [--head-width N] "
     "[--dataset DIR [--split test] [--images N] [--skip-images N] [--real-fraction F] [--jitter on|off]] "
     "[--encoder NET.dpod|MODEL.onnx [--taps S2,S4,S8,S16] [--freeze-through LAYER|auto|none]] "
+    "[--occluders DIR [--max-occluders 3]] [--scale-jitter S] [--hue H] [--blur P] [--motion-blur P] "
     "[--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models; with --dataset, a fraction "

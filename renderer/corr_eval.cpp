@@ -152,6 +152,12 @@ SynthConfig training_synth_config(const DetectorModel& model) {
   sc.backgrounds = t.value("backgrounds", std::string());
   sc.max_objects = std::min<int>(t.value("objects_per_image", 4), int(model.objects.size()));
   sc.max_distractors = t.value("distractors", 0);
+  sc.occluders = t.value("occluders", std::string());
+  sc.max_occluders = sc.occluders.empty() ? 0 : t.value("max_occluders", 0);
+  sc.scale_jitter = t.value("scale_jitter", 0.0f);
+  sc.hue = t.value("hue", 0.0f);
+  sc.blur = t.value("blur", 0.0f);
+  sc.motion_blur = t.value("motion_blur", 0.0f);
   if (t.contains("distance")) {  // older models: the generator's default range
     sc.min_distance = t["distance"][0].get<float>();
     sc.max_distance = t["distance"][1].get<float>();

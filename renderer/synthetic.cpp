@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <limits>
 #include <numeric>
+#include <sstream>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
@@ -115,15 +116,27 @@ SyntheticGenerator::SyntheticGenerator(vk::Device& device, Renderer& renderer,
   camera_.near_mm = 10.f;
   camera_.far_mm = std::max(10000.f, 4 * c.max_distance);
   if (!c.backgrounds.empty()) {
-    if (!fs::is_directory(c.backgrounds))
-      throw std::invalid_argument("SyntheticGenerator: no background folder " + c.backgrounds);
-    for (const auto& e : fs::recursive_directory_iterator(c.backgrounds))
-      if (e.is_regular_file() && is_image_file(e.path())) background_files_.push_back(e.path().string());
+    std::stringstream folders(c.backgrounds);
+    for (std::string folder; std::getline(folders, folder, ',');) {
+      if (!fs::is_directory(folder))
+        throw std::invalid_argument("SyntheticGenerator: no background folder " + folder);
+      for (const auto& e : fs::recursive_directory_iterator(folder))
+        if (e.is_regular_file() && is_image_file(e.path())) background_files_.push_back(e.path().string());
+    }
     // Sorted, so that the file an index names does not depend on the file system's listing order.
     std::sort(background_files_.begin(), background_files_.end());
     if (background_files_.empty())
       throw std::invalid_argument("SyntheticGenerator: no images in " + c.backgrounds);
   }
+  if (c.max_occluders < 0 || c.max_occluders > 16)
+    throw std::invalid_argument("SyntheticGenerator: max_occluders must be 0..16");
+  if (c.max_occluders > 0 && c.occluders.empty())
+    throw std::invalid_argument("SyntheticGenerator: max_occluders needs an occluder folder");
+  if (!c.occluders.empty() && c.max_occluders > 0) occluders_ = OccluderLibrary(c.occluders);
+  if (!(c.scale_jitter >= 0 && c.scale_jitter < 1) || !(c.hue >= 0 && c.hue <= 0.5) || !(c.blur >= 0 && c.blur <= 1) ||
+      !(c.motion_blur >= 0 && c.motion_blur <= 1))
+    throw std::invalid_argument(
+        "SyntheticGenerator: scale_jitter in [0, 1), hue in [0, 0.5], blur and motion_blur in [0, 1]");
 }
 
 double SyntheticGenerator::uniform() {
@@ -235,7 +248,68 @@ SynthImageInfo SyntheticGenerator::sample_image() {
     d.t = distance * ray - d.R * distractors_[size_t(d.object)].centre.cast<double>();
     info.distractors.push_back(d);
   }
+  sample_occluders_and_augment(info, K);  // last again: without them, the sequence is unchanged
   return info;
+}
+
+bool SyntheticGenerator::host_augment() const {
+  const SynthConfig& c = config_;
+  return c.max_occluders > 0 || c.scale_jitter > 0 || c.hue > 0 || c.blur > 0 || c.motion_blur > 0;
+}
+
+void SyntheticGenerator::sample_occluders_and_augment(SynthImageInfo& info, const Eigen::Matrix3d& K) {
+  const SynthConfig& c = config_;
+  if (c.max_occluders > 0 && !info.instances.empty()) {
+    const int n = integer(0, c.max_occluders);
+    for (int i = 0; i < n; ++i) {
+      const SynthInstance& target = info.instances[size_t(integer(0, int(info.instances.size()) - 1))];
+      const SynthObject& o = objects_[size_t(target.object)];
+      const Eigen::Vector3d centre = target.R * o.centre.cast<double>() + target.t;
+      const double r_px = K(0, 0) * o.radius / std::max(centre.z(), 1.0);
+      OccluderDraw d;
+      d.instance = integer(0, int(occluders_.size()) - 1);
+      d.size_px = float(2 * r_px * uniform(0.5, 1.5));
+      d.cx = float(K(0, 0) * centre.x() / centre.z() + K(0, 2) + r_px * uniform(-1, 1));
+      d.cy = float(K(1, 1) * centre.y() / centre.z() + K(1, 2) + r_px * uniform(-1, 1));
+      d.flip = uniform() < 0.5;
+      info.occluders.push_back(d);
+    }
+  }
+  ImageAugment& a = info.augment;
+  if (c.scale_jitter > 0) {
+    a.zoom = float(1 + uniform(-c.scale_jitter, c.scale_jitter));
+    a.shift_x = float(uniform(-0.5, 0.5) * c.scale_jitter * c.width);
+    a.shift_y = float(uniform(-0.5, 0.5) * c.scale_jitter * c.height);
+  }
+  if (c.hue > 0) a.hue = float(uniform(-c.hue, c.hue));
+  if (c.blur > 0 && uniform() < c.blur) a.blur_sigma = float(uniform(0.3, 1.5));
+  if (c.motion_blur > 0 && uniform() < c.motion_blur) {
+    a.motion_length = float(uniform(3, 9));
+    a.motion_angle = float(uniform(0, kPi));
+  }
+}
+
+void SyntheticGenerator::apply_host_augment(SynthBatch& batch) {
+  const int W = config_.width, H = config_.height;
+  const size_t plane = size_t(W) * H;
+  std::vector<float> image = batch.image.download(), mask = batch.mask.download(), u = batch.u.download(),
+                     v = batch.v.download();
+  for (size_t b = 0; b < batch.info.size(); ++b) {
+    const SynthImageInfo& info = batch.info[b];
+    if (info.occluders.empty() && info.augment.identity()) continue;
+    cv::Mat planes[3], rgb;
+    for (int k = 0; k < 3; ++k) planes[k] = cv::Mat(H, W, CV_32F, image.data() + (b * 3 + k) * plane);
+    cv::merge(planes, 3, rgb);
+    cv::Mat m(H, W, CV_32F, mask.data() + b * plane), mu(H, W, CV_32F, u.data() + b * plane),
+        mv(H, W, CV_32F, v.data() + b * plane);
+    for (const OccluderDraw& d : info.occluders) occluders_.paste(d, rgb, {&m, &mu, &mv});
+    apply_augment(info.augment, rgb, {&m, &mu, &mv});
+    cv::split(rgb, planes);  // back into the planar buffer (planes point into it)
+  }
+  batch.image.upload(image);
+  batch.mask.upload(mask);
+  batch.u.upload(u);
+  batch.v.upload(v);
 }
 
 cv::Mat SyntheticGenerator::background_crop(int index) {
@@ -353,6 +427,7 @@ SynthBatch SyntheticGenerator::next_batch(int B) {
                 &batch.image.buffer(), &batch.mask.buffer(), &batch.u.buffer(), &batch.v.buffer()},
                &cp, sizeof cp, gx, gy, uint32_t(B));
   seq.submit();
+  if (host_augment()) apply_host_augment(batch);
   batch.composite_ms = ms_since(t0);
   return batch;
 }

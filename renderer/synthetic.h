@@ -22,6 +22,7 @@
 
 #include "renderer/correspondence.h"
 #include "renderer/renderer.h"
+#include "renderer/synth_augment.h"
 
 namespace dpod::render {
 
@@ -58,7 +59,7 @@ struct SynthConfig {
   // them the only shaded 3D things in an image are the objects. 0 = none (and no draw from the engine for
   // them).
   int max_distractors = 0;
-  std::string backgrounds;     // folder of images; empty = procedural
+  std::string backgrounds;     // folders of images (searched recursively), comma-separated; empty = procedural
   int background_shapes = 40;  // procedural: shapes per background (<= 64)
   // Lighting: 1..max_lights point lights at 1-3 m around the scene, colours near white.
   int max_lights = 3;
@@ -67,6 +68,16 @@ struct SynthConfig {
   // 1 + U(-c, c); saturation: blend with the pixel's luma, factor 1 + U(-s, s); noise: Gaussian with sigma
   // U(0, noise) in [0, 1] units, independent per pixel and channel. All zero = no jitter.
   float brightness = 0.25f, contrast = 0.25f, saturation = 0.3f, noise = 0.03f;
+  // Real occluders (renderer/synth_augment: OccluderLibrary of this folder, e.g. COCO's images/ and labels/):
+  // 0..max_occluders instances per image, each over one of the image's objects (its size 0.5-1.5 times the
+  // object's projected diameter, its centre within the object's radius), background in the targets.
+  std::string occluders;
+  int max_occluders = 0;
+  // Whole-image augmentations after the composite, on the host (synth_augment: apply_augment): scale by
+  // 1 + U(-s, s) and shift by U(-s/2, s/2) of each side (targets alike); hue rotation by U(-h, h) turns;
+  // with probability blur a Gaussian blur of sigma U(0.3, 1.5) px; with probability motion_blur a linear
+  // motion blur of 3-9 px at a random angle. All zero (and no occluders) = none, and no draws for them.
+  float scale_jitter = 0, hue = 0, blur = 0, motion_blur = 0;
 };
 
 // One placed object of a sampled image (host copy of what was rendered).
@@ -84,6 +95,8 @@ struct SynthImageInfo {
   Shading shading;                       // lights of this image
   float brightness = 1, contrast = 1, saturation = 1, noise_sigma = 0;
   int background = -1;  // index into the background file list, -1 = procedural
+  std::vector<OccluderDraw> occluders;  // pasted in this order
+  ImageAugment augment;
 };
 
 struct SynthBatch {
@@ -126,6 +139,9 @@ class SyntheticGenerator {
   double uniform(double lo, double hi) { return lo + (hi - lo) * uniform(); }
   int integer(int lo, int hi);  // [lo, hi]
   SynthImageInfo sample_image();
+  void sample_occluders_and_augment(SynthImageInfo& info, const Eigen::Matrix3d& K);
+  bool host_augment() const;
+  void apply_host_augment(SynthBatch& batch);
   cv::Mat background_crop(int index);
 
   vk::Device& device_;
@@ -137,6 +153,7 @@ class SyntheticGenerator {
   std::mt19937_64 rng_;
   std::vector<std::string> background_files_;
   std::map<int, cv::Mat> background_cache_;  // decoded RGB backgrounds (bounded, see background_crop)
+  OccluderLibrary occluders_;
 };
 
 }  // namespace dpod::render

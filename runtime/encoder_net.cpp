@@ -154,7 +154,7 @@ Description dpod_network_on_encoder(const Description& enc, const EncoderNetConf
   Builder b("dpod-encoder");
   Description& d = b.description();
   const InputConvention conv = InputConvention::of(enc);
-  const int w0 = c.width_base > 0 ? c.width_base : 32;
+  const int w0 = c.width_base > 0 ? c.width_base : 16;
   d.metadata = {{"architecture", "dpod"}, {"preset", "encoder"},
                 {"objects", c.objects},   {"height", c.height},
                 {"width", c.width},       {"width_base", w0},
@@ -171,7 +171,7 @@ Description dpod_network_on_encoder(const Description& enc, const EncoderNetConf
   d.layers.push_back(norm);
   std::vector<std::string> frozen;
   bool freezing = !cfg.freeze_through.empty();
-  const std::string freeze_at = cfg.freeze_through == "auto" ? taps[1] : cfg.freeze_through;
+  const std::string freeze_at = cfg.freeze_through == "auto" ? taps[2] : cfg.freeze_through;
   if (freezing && !shapes.count(freeze_at))
     throw std::runtime_error("the encoder has no layer '" + freeze_at + "' (--freeze-through)");
   for (size_t i = 1; i < enc.layers.size(); ++i) {

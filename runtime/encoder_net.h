@@ -28,7 +28,8 @@ std::array<std::string, 4> find_taps(const Description& encoder, int height, int
 struct EncoderNetConfig {
   DpodNetConfig net;                // objects, input size, head_width, classes; width_base = decoder width
   std::array<std::string, 4> taps;  // empty entries: found by stride
-  // The encoder's layers up to and including this one are frozen ("" = none; "auto" = the stride-4 tap).
+  // The encoder's layers up to and including this one are frozen ("" = none; "auto" = the stride-8 tap:
+  // the layers before it then run forward only, which halved the step; see assets/README.md).
   std::string freeze_through = "auto";
 };
 

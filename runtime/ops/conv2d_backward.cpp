@@ -31,6 +31,9 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
       t.pad_left = ew - p.pad_left, t.pad_right = ew - p.pad_right;
       fast_input_grad_ = std::make_unique<Conv2d>(device, t, false);
     }
+    if (p.depthwise())
+      depthwise_grad_input_ = &device.pipeline("depthwise_grad_input.comp", 3, sizeof(Push),
+                                               {64, 1, 1, uint32_t(p.kernel_h), uint32_t(p.kernel_w)});
     const uint32_t sg = device.info().subgroup_size;
     if (p.groups == 1 && device.info().subgroup_shuffle && (sg == 4 || sg == 8 || sg == 16))
       grad_weight_sg_ = &device.pipeline("conv2d_grad_weight_sg.comp", 3, sizeof(Push), {sg, 1, 1, 16, 4, sg});
@@ -109,6 +112,12 @@ void Conv2dTrain::record_input_grad(Sequence& seq, const Tensor& dy, const Tenso
   }
   Push ps = push(dx.shape(), accumulate ? 1 : 0);
   const Shape& s = dx.shape();
+  if (depthwise_grad_input_) {
+    seq.dispatch(*depthwise_grad_input_, {&dy.buffer(), &w.buffer(), &dx.buffer()}, &ps, sizeof(ps),
+                 groups_for(s.h() * ((s.w() + 3) / 4), 64), static_cast<uint32_t>(s.c()),
+                 static_cast<uint32_t>(s.n()));
+    return;
+  }
   // shaders/conv2d_grad_input.comp: blocks of 4 channels (within a group) x 4 pixels of one stride phase.
   constexpr int64_t kChannels = 4, kPixels = 4;
   const int64_t sw = p_.stride_w, cg = p_.in_channels / p_.groups;

@@ -62,6 +62,11 @@ TEST(GradConv2d, InputWeightAndBiasMatchFiniteDifferences) {
       // Full and partial blocks of the strided input gradient (4 channels x 4 pixels of one phase).
       {"1x9x9x11 k3 s2 p1", {1, 9, 9, 11, 5, 3, 3, 2, 2, 1, 1, 1, 1}},
       {"2x6x10x14 k3 s3 pads 1,2,0,1", {2, 6, 10, 14, 4, 3, 3, 3, 3, 1, 2, 0, 1}},
+      // Depthwise (groups = channels: shaders/depthwise_conv.comp, depthwise_grad_input.comp): MobileNet's
+      // stride 1 and stride 2 with TensorFlow's asymmetric SAME pads, and a dilated one.
+      {"2x5x9x11 depthwise k3 s1 p1", {2, 5, 9, 11, 5, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 5}},
+      {"2x6x9x11 depthwise k3 s2 pads 0,0,1,1", {2, 6, 9, 11, 6, 3, 3, 2, 2, 0, 0, 1, 1, 1, 1, 6}},
+      {"1x3x10x7 depthwise k3 s2 p2 d2", {1, 3, 10, 7, 3, 3, 3, 2, 2, 2, 2, 2, 2, 2, 2, 3}},
   };
   uint32_t seed = 10;
   for (const auto& c : cases) {
