@@ -123,10 +123,10 @@ Row bench_resnet(vk::Device& dev, int repeats) {
 
 }  // namespace
 
-DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|gemm|resnet|dpod-small|dpod-paper] [--profile] [--json FILE]",
+DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|gemm|resnet|dpod-small|dpod-paper|model] [--model NET.dpod [--size WxH]] [--profile] [--json FILE]",
              "Layer and ResNet-18 speed on the Vulkan device against Eigen on the CPU",
              [](const cli::Args& a) {
-               a.allow_only({"device", "repeats", "threads", "only", "json", "profile"});
+               a.allow_only({"device", "repeats", "threads", "only", "json", "profile", "model", "size"});
                const int repeats = static_cast<int>(a.integer("repeats", 5));
                const int threads = static_cast<int>(a.integer("threads", 2));
                if (repeats < 1 || threads < 1) throw cli::UsageError("--repeats and --threads must be >= 1");
@@ -148,6 +148,21 @@ DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv
                  auto cfg = net::DpodNetConfig::from_preset(preset, 8);
                  rows.push_back(bench_network(dev, net::dpod_network(cfg), "DPOD " + preset + " forward 1x3x240x320",
                                               240, 320, repeats));
+               }
+               if (a.has("model") && (only.empty() || only == "model")) {
+                 // Any network file (an imported encoder, say) at its own input size and at --size.
+                 const net::Description d = net::load(a.str("model"));
+                 const auto& shape = d.layers.at(0).params.at("shape");
+                 std::vector<std::pair<int, int>> sizes{{shape.at(3).get<int>(), shape.at(2).get<int>()}};
+                 int w = 0, h = 0;
+                 if (a.has("size") && std::sscanf(a.str("size").c_str(), "%dx%d", &w, &h) != 2)
+                   throw cli::UsageError("--size expects WxH");
+                 if (w > 0 && h > 0) sizes.emplace_back(w, h);
+                 for (auto [sw, sh] : sizes) {
+                   net::Description at = d;
+                   at.layers[0].params["shape"] = {-1, 3, sh, sw};
+                   rows.push_back(bench_network(dev, at, d.name + " forward 1x3x" + std::to_string(sh) + "x" + std::to_string(sw), sh, sw, repeats));
+                 }
                }
                bench::Table t{{"case", "GFLOP", "dpod ms", "dpod GFLOP/s", "Eigen ms", "Eigen GFLOP/s",
                                "ratio (Eigen/dpod)", "max rel diff"}};

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "runtime/layer_params.h"
+
 namespace dpod::net {
 namespace {
 using RowMat = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -65,6 +67,55 @@ void cpu_conv2d(const CpuTensor& x, const std::vector<float>& w, const std::vect
   }
 }
 
+// Any convolution of Conv2dParams: im2col per group and Eigen's GEMM; depthwise layers as a direct loop (a
+// GEMM of one output row per group would be all overhead).
+void cpu_conv2d_general(const CpuTensor& x, const std::vector<float>& w, const std::vector<float>& b,
+                        const vk::ops::Conv2dParams& p, CpuTensor& y, std::vector<float>& col) {
+  const int64_t N = x.dims[0], C = x.dims[1], H = x.dims[2], W = x.dims[3], K = p.out_channels, G = p.groups;
+  const int64_t OH = (H + p.pad_top + p.pad_bottom - (p.dilation_h * (p.kernel_h - 1) + 1)) / p.stride_h + 1;
+  const int64_t OW = (W + p.pad_left + p.pad_right - (p.dilation_w * (p.kernel_w - 1) + 1)) / p.stride_w + 1;
+  const int64_t Cg = C / G, Kg = K / G, khw = int64_t(p.kernel_h) * p.kernel_w, cols = OH * OW;
+  y.dims = {N, K, OH, OW};
+  y.data.assign(size_t(N * K * cols), 0.0f);
+  auto tap = [&](const float* xc, int64_t oy, int64_t ox, int ky, int kx) {
+    const int64_t iy = oy * p.stride_h - p.pad_top + ky * p.dilation_h, ix = ox * p.stride_w - p.pad_left + kx * p.dilation_w;
+    return (iy >= 0 && iy < H && ix >= 0 && ix < W) ? xc[iy * W + ix] : 0.0f;
+  };
+  col.resize(size_t(Cg * khw * cols));
+  for (int64_t n = 0; n < N; ++n)
+    for (int64_t g = 0; g < G; ++g) {
+      float* yg = y.data.data() + (n * K + g * Kg) * cols;
+      if (Cg == 1 && Kg == 1) {  // depthwise
+        const float* xc = x.data.data() + (n * C + g) * H * W;
+        for (int64_t oy = 0; oy < OH; ++oy)
+          for (int64_t ox = 0; ox < OW; ++ox) {
+            float acc = 0;
+            for (int ky = 0; ky < p.kernel_h; ++ky)
+              for (int kx = 0; kx < p.kernel_w; ++kx) acc += w[(g * p.kernel_h + ky) * p.kernel_w + kx] * tap(xc, oy, ox, ky, kx);
+            yg[oy * OW + ox] = acc;
+          }
+      } else {
+        for (int64_t c = 0; c < Cg; ++c) {
+          const float* xc = x.data.data() + (n * C + g * Cg + c) * H * W;
+          for (int ky = 0; ky < p.kernel_h; ++ky)
+            for (int kx = 0; kx < p.kernel_w; ++kx) {
+              float* dst = col.data() + ((c * p.kernel_h + ky) * p.kernel_w + kx) * cols;
+              for (int64_t oy = 0; oy < OH; ++oy)
+                for (int64_t ox = 0; ox < OW; ++ox) dst[oy * OW + ox] = tap(xc, oy, ox, ky, kx);
+            }
+        }
+        cpu_gemm(w.data() + g * Kg * Cg * khw, col.data(), yg, int(Kg), int(cols), int(Cg * khw));
+      }
+      for (int64_t k = 0; k < Kg; ++k)
+        for (int64_t i = 0; i < cols; ++i) {
+          float& v = yg[k * cols + i];
+          if (!b.empty()) v += b[g * Kg + k];
+          if (p.relu6) v = std::clamp(v, 0.0f, 6.0f);
+          else if (p.relu) v = std::max(v, 0.0f);
+        }
+    }
+}
+
 CpuNetwork::CpuNetwork(const Description& d) : d_(d) {}
 
 std::vector<CpuTensor> CpuNetwork::forward(const CpuTensor& input) {
@@ -75,9 +126,34 @@ std::vector<CpuTensor> CpuNetwork::forward(const CpuTensor& input) {
     CpuTensor out;
     if (l.type == "input") {
       out = input;
+    } else if (l.type == "conv2d" && (p.value("groups", 1) != 1 || p.contains("dilation") || (p.contains("pad") && p.at("pad").is_array()) ||
+                                      (p.contains("stride") && p.at("stride").is_array()))) {
+      const auto& bias = l.weights.count("bias") ? l.weights.at("bias") : std::vector<float>{};
+      cpu_conv2d_general(in(0), l.weights.at("weight"), bias, conv2d_params(l), out, col_);
+    } else if (l.type == "clip") {
+      out = in(0);
+      const float lo = p.contains("min") && !p.at("min").is_null() ? p.at("min").get<float>() : -INFINITY;
+      const float hi = p.contains("max") && !p.at("max").is_null() ? p.at("max").get<float>() : INFINITY;
+      for (auto& x : out.data) x = std::min(std::max(x, lo), hi);
+    } else if (l.type == "scale_shift") {
+      out = in(0);
+      const auto &sc = l.weights.at("scale"), &sh = l.weights.at("shift");
+      const int64_t C = out.dims[1], HW = out.numel() / (out.dims[0] * C);
+      for (int64_t i = 0; i < out.numel(); ++i) out.data[i] = out.data[i] * sc[(i / HW) % C] + sh[(i / HW) % C];
+    } else if (l.type == "flatten") {
+      out = in(0);
+      out.dims = {out.dims[0], out.numel() / out.dims[0]};
+    } else if (l.type == "softmax") {
+      out = in(0);
+      if (out.dims.size() != 2 || p.value("axis", 1) != 1) throw std::runtime_error("CPU baseline: softmax over N x C only");
+      for (int64_t n = 0; n < out.dims[0]; ++n) {
+        float* r = out.data.data() + n * out.dims[1];
+        const float m = *std::max_element(r, r + out.dims[1]);
+        double sum = 0;
+        for (int64_t c = 0; c < out.dims[1]; ++c) sum += (r[c] = std::exp(r[c] - m));
+        for (int64_t c = 0; c < out.dims[1]; ++c) r[c] = float(r[c] / sum);
+      }
     } else if (l.type == "conv2d") {
-      if (p.value("groups", 1) != 1 || p.value("dilation", 1) != 1)
-        throw std::runtime_error("CPU baseline: grouped or dilated convolution not supported");
       auto [k, k2] = param2(p, "kernel", 3);
       auto [s, s2] = param2(p, "stride", 1);
       int pad = p.contains("pad") && !p.at("pad").is_array() ? p.at("pad").get<int>() : 0;

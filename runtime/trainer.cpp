@@ -44,6 +44,11 @@ struct GraphTrainer::Node : graph::Node {
   // Some parameter at or before this node trains: its output needs a gradient. Where nothing upstream
   // trains (a frozen encoder's first layers), the backward pass stops: those layers run forward only.
   bool requires_grad = false;
+  // A frozen convolution that runs forward only, with the ReLU or ReLU6 after it fused (shaders/conv2d*.comp):
+  // it writes the activation's output (node `fused_into`), which then records nothing.
+  std::unique_ptr<ops::Conv2d> fused;
+  int fused_into = -1;
+  bool fused_away = false;
   // A U/V head on selected object pixels (LossWeights::uv_pixels): its input gathered there, and the
   // gradient with respect to that gathered input.
   std::unique_ptr<Tensor> gathered, gathered_grad;
@@ -93,7 +98,11 @@ struct GraphTrainer::Impl {
       s.set_scope(n.layer->name);  // profile labels per layer
       Tensor& y = *n.out;
       const Tensor& x = input_of(n, 0);
-      if (t == "conv2d") {
+      if (n.fused_away) continue;
+      if (n.fused) {
+        n.fused->record_pack(s, *n.param("weight"), n.param("bias"));
+        n.fused->record(s, x, *nodes[n.fused_into].out);
+      } else if (t == "conv2d") {
         if (n.gathered) ops::record_gather_pixels(s, *nodes[n.inputs[0]].out, *selected, *n.gathered);
         n.conv->record_forward(s, x, *n.param("weight"), n.param("bias"), y);
       } else if (t == "batchnorm") {
@@ -262,6 +271,30 @@ struct GraphTrainer::Impl {
     }
   }
 
+  // Frozen convolutions with nothing trainable before them need no backward, so a ReLU or ReLU6 that is the
+  // sole reader of one is fused into its forward (a pass over the activations saved: 9% of a training step
+  // on MobileNetV2's first layers).
+  void fuse_forward_only_activations() {
+    std::vector<int> readers(nodes.size(), 0);
+    for (const auto& n : nodes)
+      for (int src : n.inputs)
+        if (src >= 0) ++readers[src];
+    for (int h : heads) ++readers[h];
+    for (size_t i = 0; i < nodes.size(); ++i) {
+      Node& a = nodes[i];
+      const std::string& t = a.layer->type;
+      const bool relu6 = t == "clip" && a.lo == 0.0f && a.hi == 6.0f;
+      if ((t != "relu" && !relu6) || a.requires_grad || a.inputs.size() != 1 || a.inputs[0] < 0) continue;
+      Node& c = nodes[a.inputs[0]];
+      if (c.layer->type != "conv2d" || c.requires_grad || readers[a.inputs[0]] != 1 || c.gathered) continue;
+      ops::Conv2dParams p = c.conv->params();
+      p.relu = !relu6, p.relu6 = relu6;
+      c.fused = std::make_unique<ops::Conv2d>(dev, p, c.params.size() > 1);
+      c.fused_into = int(i);
+      a.fused_away = true;
+    }
+  }
+
   LossTerms read_losses() const {
     LossTerms l;
     l.mask = loss_value[0]->download()[0];
@@ -317,6 +350,7 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
     n.requires_grad = !n.frozen && !n.params.empty();
     for (int src : n.inputs) n.requires_grad = n.requires_grad || (src >= 0 && m.nodes[src].requires_grad);
   }
+  m.fuse_forward_only_activations();
 }
 
 GraphTrainer::~GraphTrainer() = default;

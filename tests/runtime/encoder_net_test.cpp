@@ -146,6 +146,15 @@ TEST(EncoderNet, FrozenLayersStayAndTheRestLearns) {
   adam.lr = 1e-2f;
   train::GraphTrainer t(dev, d, {}, adam, frozen);
   t.bind(image, mask, u, v);
+  {
+    // The frozen prefix runs forward only, its ReLU6s fused into the convolutions: the same forward as the
+    // unfrozen network's.
+    train::GraphTrainer all(dev, d, {}, adam);
+    all.bind(image, mask, u, v);
+    const auto a = all.evaluate(), f = t.evaluate();
+    EXPECT_NEAR(a.mask, f.mask, 1e-5 * a.mask);
+    EXPECT_NEAR(a.u, f.u, 1e-5 * a.u);
+  }
   const auto first = t.step();
   train::LossTerms last;
   for (int i = 0; i < 30; ++i) last = t.step();
