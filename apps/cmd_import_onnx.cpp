@@ -55,9 +55,10 @@ int run_import(const cli::Args& a) {
   for (const auto& name : d.outputs) std::printf(" %s", name.c_str());
   std::printf("\ninput convention: (pixel - [%g, %g, %g]) / [%g, %g, %g], pixels 0..255%s\n", c.mean[0],
               c.mean[1], c.mean[2], c.std[0], c.std[1], c.std[2],
-              o.convention_given             ? ""
-              : d.metadata.contains("input") ? " (from the file or the default)"
-                                             : "");
+              o.convention_given                              ? ""
+              : d.metadata["input"].value("recorded", false) ? " (from the file's metadata)"
+                                                              : " (torchvision's ImageNet default: give --mean and "
+                                                                "--std if the model was trained with another)");
   return 0;
 }
 }  // namespace

@@ -253,6 +253,11 @@ inline net::Description network_on_encoder(const cli::Args& a, const net::DpodNe
   const std::string path = a.str("encoder");
   const bool onnx = std::filesystem::path(path).extension() == ".onnx";
   const net::Description enc = onnx ? net::import_onnx(path) : net::load(path);
+  // An encoder fed the wrong normalisation still trains, silently worse: the convention must be stated.
+  if (onnx && !enc.metadata.at("input").value("recorded", false))
+    throw cli::UsageError(path + " does not record its input convention: import it first with dpod import-onnx " + path +
+                          " --out NET.dpod [--mean M --std S] (the defaults are torchvision's ImageNet ones) and "
+                          "pass --encoder NET.dpod");
   net::EncoderNetConfig ec;
   ec.net = cfg;
   if (a.has("taps")) {

@@ -409,6 +409,7 @@ struct Importer {
 
   void read_convention() {
     InputConvention c = opt.convention;
+    bool from_file = false;
     if (!opt.convention_given) {
       nlohmann::json j = nlohmann::json::object();
       for (const auto& p : model.metadata_props()) {
@@ -420,9 +421,11 @@ struct Importer {
           throw std::runtime_error(what + ": metadata '" + p.key() + "' is not three numbers: " + p.value());
         }
       }
-      if (!j.empty()) c = InputConvention::from_json(j);
+      if (!j.empty()) c = InputConvention::from_json(j), from_file = true;
     }
     d.metadata["input"] = c.to_json();
+    // Whether someone said so (the caller or the file), rather than the default standing in.
+    d.metadata["input"]["recorded"] = opt.convention_given || from_file;
   }
 
   Description run() {

@@ -39,6 +39,10 @@ add_test(NAME import_onnx.MobileNetV2ReproducesTheReferenceTop1Top5
 set_tests_properties(import_onnx.MobileNetV2ReproducesTheReferenceTop1Top5 PROPERTIES SKIP_RETURN_CODE 77
                      TIMEOUT 900)
 
+add_test(NAME import_onnx.RefusalsAndRunCli
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/import_cli.sh $<TARGET_FILE:dpod> ${DPOD_SHARED_DIR}
+                 ${CMAKE_BINARY_DIR}/import_cli)
+
 # The main job end to end on the bundled model and objects (assets/demo.dpod, assets/objects).
 # With --oracle (the maps a perfect network would give, rendered from the true poses) the rest of the
 # pipeline (scene render, decoding through the model's tables, RANSAC-PnP, ADD) must get >= 80% of the
