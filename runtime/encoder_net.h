@@ -28,8 +28,10 @@ std::array<std::string, 4> find_taps(const Description& encoder, int height, int
 struct EncoderNetConfig {
   DpodNetConfig net;                // objects, input size, head_width, classes; width_base = decoder width
   std::array<std::string, 4> taps;  // empty entries: found by stride
-  // The encoder's layers up to and including this one are frozen ("" = none; "auto" = the stride-8 tap:
-  // the layers before it then run forward only, which halved the step; see assets/README.md).
+  // The encoder's layers up to and including this one are frozen ("" = none; "auto" = the stride-8 tap: the
+  // layers before it run forward only, and keep the ImageNet features the paper freezes for real images).
+  // The choice was made for speed (MobileNetV2, decoder width 32: 0.73 images/s frozen through the stride-4
+  // tap, 0.78 through the stride-8 one, under the same load); the accuracy of other points is not measured.
   std::string freeze_through = "auto";
 };
 
