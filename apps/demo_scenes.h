@@ -73,6 +73,7 @@ class SceneSource {
       : renderer_(dev), synth_(render::synth_objects_of(renderer_, model, objects_dir, &models_)) {
     render::SynthConfig sc = render::training_synth_config(model);
     sc.min_separation = 0.8f;
+    sc.scale_jitter = 0, sc.max_occluders = 0;  // the true poses must hold for the image (no host warp)
     sc.min_objects = sc.max_objects = std::min<int>(3, int(model.objects.size()));  // 4 do not fit apart
     gen_ = std::make_unique<render::SyntheticGenerator>(dev, renderer_, synth_, sc, seed);
   }

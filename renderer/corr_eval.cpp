@@ -228,8 +228,12 @@ CorrReport eval_corr_synthetic(vk::Device& device, Renderer& renderer, const Det
   if (images < 1 || batch < 1) throw std::invalid_argument("eval_corr_synthetic: images and batch >= 1");
   std::vector<SynthObject> synth = objects;
   for (size_t i = 0; i < synth.size(); ++i) synth[i].class_id = uint16_t(model.objects[i].class_id);
+  // The ground truth is rendered again from the poses and the generator's camera: images zoomed, shifted or
+  // occluded on the host would no longer match it.
+  SynthConfig clean = config;
+  clean.scale_jitter = 0, clean.max_occluders = 0;
   SyntheticGenerator gen(
-      device, renderer, synth, config, seed,
+      device, renderer, synth, clean, seed,
       config.max_distractors > 0 ? make_distractors(renderer) : std::vector<SynthObject>{});
   HeadPredictor predictor(device, model.network);
   const int stride = predictor.stride(config.width, config.height);

@@ -127,7 +127,8 @@ std::vector<CpuTensor> CpuNetwork::forward(const CpuTensor& input) {
     if (l.type == "input") {
       out = input;
     } else if (l.type == "conv2d" && (p.value("groups", 1) != 1 || p.contains("dilation") || (p.contains("pad") && p.at("pad").is_array()) ||
-                                      (p.contains("stride") && p.at("stride").is_array()))) {
+                                      (p.contains("stride") && p.at("stride").is_array()) ||
+                                      (p.contains("kernel") && p.at("kernel").is_array()))) {
       const auto& bias = l.weights.count("bias") ? l.weights.at("bias") : std::vector<float>{};
       cpu_conv2d_general(in(0), l.weights.at("weight"), bias, conv2d_params(l), out, col_);
     } else if (l.type == "clip") {
@@ -179,6 +180,9 @@ std::vector<CpuTensor> CpuNetwork::forward(const CpuTensor& input) {
       const auto& b = in(1);
       for (int64_t i = 0; i < out.numel(); ++i) out.data[i] += b.data[i];
     } else if (l.type == "maxpool") {
+      if ((p.contains("pad") && p.at("pad").is_array()) || p.value("ceil", false) ||
+          (p.contains("kernel") && p.at("kernel").is_array()) || (p.contains("stride") && p.at("stride").is_array()))
+        throw std::runtime_error("CPU baseline: max pooling with per-side padding, ceil mode or non-square windows");
       auto [k, k2] = param2(p, "kernel", 2);
       auto [s, s2] = param2(p, "stride", 2);
       int pad = p.contains("pad") && !p.at("pad").is_array() ? p.at("pad").get<int>() : 0;

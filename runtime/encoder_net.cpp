@@ -84,7 +84,7 @@ std::map<std::string, Dims> layer_shapes(const Description& d, int height, int w
   return shapes;
 }
 
-std::array<std::string, 4> find_taps(const Description& enc, int height, int width) {
+std::array<std::string, 4> find_taps(const Description& enc, int height, int width, bool required) {
   const auto shapes = layer_shapes(enc, height, width);
   const auto& L = enc.layers;
   std::map<std::string, size_t> index;
@@ -108,7 +108,7 @@ std::array<std::string, 4> find_taps(const Description& enc, int height, int wid
       if (first_channels < 0) first_channels = d[1];
       if (d[1] <= first_channels) taps[k] = L[i].name;
     }
-    if (taps[k].empty())
+    if (taps[k].empty() && required)
       throw std::runtime_error("the encoder has no feature map at stride " + std::to_string(s) +
                                " for input " + std::to_string(width) + "x" + std::to_string(height) +
                                " (name it with --taps)");
@@ -131,9 +131,15 @@ Description dpod_network_on_encoder(const Description& enc, const EncoderNetConf
     throw std::runtime_error("the encoder has no input layer");
   if (enc.layers[0].params.contains("shape") && enc.layers[0].params.at("shape").at(1).get<int64_t>() != 3)
     throw std::runtime_error("the encoder's input must have 3 (colour) channels");
-  std::array<std::string, 4> taps = find_taps(enc, c.height, c.width);
-  for (int k = 0; k < 4; ++k)
-    if (!cfg.taps[k].empty()) taps[k] = cfg.taps[k];
+  // Named taps first, so that one named stride rescues an encoder where finding it fails.
+  std::array<std::string, 4> taps = cfg.taps;
+  const std::array<std::string, 4> found = find_taps(enc, c.height, c.width, false);
+  for (int k = 0; k < 4; ++k) {
+    if (taps[k].empty()) taps[k] = found[k];
+    if (taps[k].empty())
+      throw std::runtime_error("the encoder has no feature map at stride " + std::to_string(2 << k) + " for input " +
+                               std::to_string(c.width) + "x" + std::to_string(c.height) + " (name it with --taps)");
+  }
   const auto shapes = layer_shapes(enc, c.height, c.width);
   std::array<int, 4> ch{};
   for (int k = 0; k < 4; ++k) {
@@ -172,8 +178,9 @@ Description dpod_network_on_encoder(const Description& enc, const EncoderNetConf
   std::vector<std::string> frozen;
   bool freezing = !cfg.freeze_through.empty();
   const std::string freeze_at = cfg.freeze_through == "auto" ? taps[2] : cfg.freeze_through;
-  if (freezing && !shapes.count(freeze_at))
-    throw std::runtime_error("the encoder has no layer '" + freeze_at + "' (--freeze-through)");
+  if (freezing && !needed.count(freeze_at))
+    throw std::runtime_error("the encoder has no layer '" + freeze_at +
+                             "' before its taps (--freeze-through names one of the layers the taps read)");
   for (size_t i = 1; i < enc.layers.size(); ++i) {
     Layer l = enc.layers[i];
     if (!needed.count(l.name)) continue;
@@ -190,6 +197,10 @@ Description dpod_network_on_encoder(const Description& enc, const EncoderNetConf
             std::swap_ranges(w.begin() + o, w.begin() + o + per, w.begin() + o + 2 * per);
         }
       }
+    if (freezing && l.type == "batchnorm")  // the trainer would run it on batch statistics, drifting
+      throw std::runtime_error("frozen batch normalization ('" + l.name +
+                               "') is not supported: export the encoder with batch norm folded into its "
+                               "convolutions (PyTorch's eval-mode export does), or freeze less");
     if (freezing) frozen.push_back(l.name);
     if (l.name == freeze_at) freezing = false;
     d.layers.push_back(std::move(l));

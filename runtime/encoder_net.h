@@ -22,8 +22,8 @@ std::map<std::string, std::vector<int64_t>> layer_shapes(const Description& d, i
 // only tensor alive at that point of the graph (every later layer reads earlier ones only through it), the
 // last one with no more channels than the first such layer at that stride. That is the end of a stage:
 // ResNet's last block, MobileNetV2's last bottleneck before the next stride (its expansion layers, wider, are
-// not taken). Throws when a stride has no such layer.
-std::array<std::string, 4> find_taps(const Description& encoder, int height, int width);
+// not taken). Throws when a stride has no such layer, or (required = false) leaves its entry empty.
+std::array<std::string, 4> find_taps(const Description& encoder, int height, int width, bool required = true);
 
 struct EncoderNetConfig {
   DpodNetConfig net;                // objects, input size, head_width, classes; width_base = decoder width

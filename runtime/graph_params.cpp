@@ -21,7 +21,7 @@ bool init_trainable(vk::Device& dev, const net::Layer& l, Node& n) {
   const auto& p = l.params;
   if (l.type == "conv2d") {
     ops::Conv2dParams cp = net::conv2d_params(l);
-    if (cp.relu) throw std::runtime_error("fused ReLU is inference-only; use a relu layer");
+    if (cp.relu || cp.relu6) throw std::runtime_error("a fused ReLU or ReLU6 is inference-only; use a relu or clip layer");
     n.conv = std::make_unique<ops::Conv2dTrain>(dev, cp);
     add_param("weight", n.conv->weight_shape());
     if (l.weights.count("bias")) add_param("bias", Shape{cp.out_channels});

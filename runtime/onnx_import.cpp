@@ -23,7 +23,7 @@ InputConvention InputConvention::from_json(const nlohmann::json& j) {
   if (c.channels != "RGB" && c.channels != "BGR")
     throw std::runtime_error("input convention: channels must be RGB or BGR, got '" + c.channels + "'");
   for (float s : c.std)
-    if (!(s != 0.0f)) throw std::runtime_error("input convention: a std of 0");
+    if (!(s > 0.0f)) throw std::runtime_error("input convention: every std must be positive");
   return c;
 }
 
@@ -45,11 +45,20 @@ struct Importer {
   Description d;
   const onnx::NodeProto* node = nullptr;  // the node being converted (for errors)
 
+  // Names come from the file: control characters would break the one-line error.
+  static std::string printable(std::string s) {
+    for (char& c : s)
+      if (static_cast<unsigned char>(c) < 32 || c == 127) c = '?';
+    return s.size() > 300 ? s.substr(0, 300) + "..." : s;
+  }
+
   [[noreturn]] void fail(const std::string& msg) const {
-    std::string where = node ? ", node '" + (node->name().empty() ? node->output(0) : node->name()) + "' (" +
-                                   node->op_type() + ")"
-                             : "";
-    throw std::runtime_error(what + where + ": " + msg);
+    std::string where;
+    if (node) {
+      const std::string name = !node->name().empty() ? node->name() : node->output_size() ? node->output(0) : "?";
+      where = ", node '" + name + "' (" + node->op_type() + ")";
+    }
+    throw std::runtime_error(printable(what + where + ": " + msg));
   }
 
   const onnx::AttributeProto* attr(const std::string& name) const {
@@ -57,20 +66,26 @@ struct Importer {
       if (a.name() == name) return &a;
     return nullptr;
   }
-  int64_t attr_int(const std::string& name, int64_t fallback) const {
+  // Attributes of the wrong type are refused (a Gemm alpha stored as INT would read as 0.0 otherwise).
+  const onnx::AttributeProto* typed(const std::string& name, onnx::AttributeProto::AttributeType type) const {
     const auto* a = attr(name);
+    if (a && a->type() != type) fail("attribute '" + name + "' has the wrong type");
+    return a;
+  }
+  int64_t attr_int(const std::string& name, int64_t fallback) const {
+    const auto* a = typed(name, onnx::AttributeProto::INT);
     return a ? a->i() : fallback;
   }
   float attr_float(const std::string& name, float fallback) const {
-    const auto* a = attr(name);
+    const auto* a = typed(name, onnx::AttributeProto::FLOAT);
     return a ? a->f() : fallback;
   }
   std::string attr_string(const std::string& name, const std::string& fallback) const {
-    const auto* a = attr(name);
+    const auto* a = typed(name, onnx::AttributeProto::STRING);
     return a ? a->s() : fallback;
   }
   Dims attr_ints(const std::string& name, Dims fallback) const {
-    const auto* a = attr(name);
+    const auto* a = typed(name, onnx::AttributeProto::INTS);
     return a ? Dims(a->ints().begin(), a->ints().end()) : fallback;
   }
 
@@ -83,18 +98,30 @@ struct Importer {
   }
   bool has_input(int input) const { return input < node->input_size() && !node->input(input).empty(); }
 
-  static int64_t numel(const onnx::TensorProto& t) {
+  // The element count, refusing negative dimensions and counts past 2^31 (no overflow on the way).
+  int64_t numel(const onnx::TensorProto& t) const {
     int64_t n = 1;
-    for (int64_t v : t.dims()) n *= v;
+    for (int64_t v : t.dims()) {
+      if (v < 0) fail("tensor '" + t.name() + "' has a negative dimension");
+      if (v > 0 && n > (int64_t(1) << 31) / v) fail("tensor '" + t.name() + "' has an impossible size");
+      n *= v;
+    }
     return n;
   }
 
   std::vector<float> floats(const onnx::TensorProto& t) const {
     if (t.data_location() == onnx::TensorProto::EXTERNAL) fail("tensor '" + t.name() + "' has external data");
     const int64_t n = numel(t);
-    if (n < 0 || n > (int64_t(1) << 31)) fail("tensor '" + t.name() + "' has an impossible size");
-    std::vector<float> out(static_cast<size_t>(n));
     const std::string& raw = t.raw_data();
+    // The stored count first, so a few bytes declaring a huge tensor allocate nothing.
+    const bool dbl = t.data_type() == onnx::TensorProto::DOUBLE;
+    if (!dbl && t.data_type() != onnx::TensorProto::FLOAT)
+      fail("tensor '" + t.name() + "' is not float (data type " + std::to_string(t.data_type()) + ")");
+    const size_t stored = !raw.empty() ? raw.size() / (dbl ? 8 : 4)
+                                       : size_t(dbl ? t.double_data_size() : t.float_data_size());
+    if (stored != size_t(n) || (!raw.empty() && raw.size() % (dbl ? 8 : 4)))
+      fail("tensor '" + t.name() + "' holds " + std::to_string(stored) + " values for " + std::to_string(n));
+    std::vector<float> out(static_cast<size_t>(n));
     if (t.data_type() == onnx::TensorProto::FLOAT) {
       if (!raw.empty()) {
         if (raw.size() != out.size() * 4) fail("tensor '" + t.name() + "' has the wrong number of bytes");
@@ -300,6 +327,8 @@ struct Importer {
 
   void resize() {
     if (attr_string("mode", "nearest") != "linear") fail("only mode 'linear' (bilinear) is supported");
+    if (model_opset() < 11 || node->op_type() == "Upsample")
+      fail("before opset 11 bilinear resizing is 'asymmetric'; only half_pixel is supported");
     const std::string ct = attr_string("coordinate_transformation_mode", "half_pixel");
     if (ct != "half_pixel" && ct != "pytorch_half_pixel")
       fail("coordinate_transformation_mode '" + ct + "' is not supported");
@@ -327,7 +356,8 @@ struct Importer {
                                                for (size_t i = 1; i < in->size(); ++i) rest *= (*in)[i];
                                                return rest == target[1];
                                              }()));
-    if (!flat) fail("only a Reshape to N x -1 (a flatten) is supported");
+    if (!flat || (target[0] != 0 && target[0] != -1 && target[0] != 1))
+      fail("only a Reshape to N x -1 (a flatten) is supported");
     emit("flatten", {layer_input(0)});
   }
 
@@ -339,6 +369,8 @@ struct Importer {
 
   void convert(const onnx::NodeProto& n) {
     node = &n;
+    if (n.output_size() < 1 || n.output(0).empty()) fail("the node has no output");
+    if (n.op_type() != "Constant" && (n.input_size() < 1 || n.input(0).empty())) fail("the node has no input");
     if (!n.domain().empty() && n.domain() != "ai.onnx")
       fail("operators of domain '" + n.domain() + "' are not supported");
     const std::string& op = n.op_type();
@@ -362,6 +394,14 @@ struct Importer {
       return void(emit("concat", xs, {{"axis", axis_attr(0)}}));
     }
     if (op == "Resize" || op == "Upsample") return resize();
+    if (op == "Softmax" && model_opset() < 13) {
+      // There ONNX normalises over everything after the axis: the same as one axis only when that is last.
+      const Dims* s = shape_of(n.input(0));
+      const int64_t axis = axis_attr(1);
+      bool one_axis = s && int64_t(s->size()) >= axis + 1;
+      for (size_t k = size_t(axis) + 1; one_axis && k < s->size(); ++k) one_axis = (*s)[k] == 1;
+      if (!one_axis) fail("Softmax before opset 13 over more than one axis is not supported");
+    }
     if (op == "Softmax")
       return void(emit("softmax", {layer_input(0)}, {{"axis", axis_attr(model_opset() < 13 ? 1 : -1)}}));
     if (op == "Identity" || op == "Dropout") {
@@ -414,14 +454,20 @@ struct Importer {
       nlohmann::json j = nlohmann::json::object();
       for (const auto& p : model.metadata_props()) {
         try {
-          if (p.key() == "mean" || p.key() == "std")
+          if (p.key() == "mean" || p.key() == "std") {
             j[p.key()] = nlohmann::json::parse("[" + p.value() + "]");
+            if (j[p.key()].size() != 3) throw std::runtime_error("three numbers expected");
+          }
           if (p.key() == "channels") j["channels"] = p.value();
         } catch (const std::exception&) {
           throw std::runtime_error(what + ": metadata '" + p.key() + "' is not three numbers: " + p.value());
         }
       }
-      if (!j.empty()) c = InputConvention::from_json(j), from_file = true;
+      try {
+        if (!j.empty()) c = InputConvention::from_json(j), from_file = true;
+      } catch (const std::exception& e) {
+        throw std::runtime_error(what + ": metadata: " + e.what());
+      }
     }
     d.metadata["input"] = c.to_json();
     // Whether someone said so (the caller or the file), rather than the default standing in.

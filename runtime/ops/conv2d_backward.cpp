@@ -17,7 +17,7 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
       grad_input_(&device.pipeline("conv2d_grad_input.comp", 3, sizeof(Push), {8, 8, 1})),
       grad_weight_(&device.pipeline("conv2d_grad_weight.comp", 3, sizeof(Push), {16, 4, 1})) {
   const std::string name = "Conv2dTrain";
-  check_shape(!p.relu, name, "fused ReLU is not differentiable here; use Relu + ReluBackward");
+  check_shape(!p.relu && !p.relu6, name, "a fused ReLU or ReLU6 is not differentiable here; use relu / clip layers");
   check_conv2d_params(p, name.c_str());
   if (!std::getenv("DPOD_TRAIN_PLAIN")) {
     fast_forward_ = std::make_unique<Conv2d>(device, p, true);

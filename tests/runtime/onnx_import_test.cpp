@@ -226,6 +226,27 @@ TEST(OnnxImport, RefusalsNameTheNode) {
     EXPECT_NE(e.find("node 'up_node' (Resize): only mode 'linear'"), std::string::npos) << e;
   }
   {
+    Graph g;  // hostile shapes: a nameless node with no outputs, a huge declared tensor with no data
+    g.input("x", {1, 3, 8, 8});
+    g.g->add_node()->set_op_type("Relu");
+    EXPECT_EQ(import_error(g).rfind("test.onnx", 0), 0u) << import_error(g);  // refused, not a crash
+    Graph h;
+    h.input("x", {1, 3, 8, 8});
+    auto* t = h.g->add_initializer();
+    t->set_name("w"), t->set_data_type(onnx::TensorProto::FLOAT);
+    for (int64_t d : {int64_t(1) << 24, int64_t(3), int64_t(3), int64_t(3)}) t->add_dims(d);  // 1.8 GB declared
+    h.node("Conv", {"x", "w"}, "c");
+    h.output("c");
+    EXPECT_NE(import_error(h).find("holds 0 values"), std::string::npos) << import_error(h);
+    Graph k;  // a Gemm alpha stored as an integer would otherwise read as 0
+    k.input("x", {1, 3, 1, 1});
+    k.init("B", {3, 2}, ref::random_floats(6, 1));
+    k.node("Flatten", {"x"}, "f");
+    Graph::integer(k.node("Gemm", {"f", "B"}, "y"), "alpha", 2);
+    k.output("y");
+    EXPECT_NE(import_error(k).find("attribute 'alpha' has the wrong type"), std::string::npos) << import_error(k);
+  }
+  {
     Graph g;
     g.input("x", {1, 3, 8, 8});
     const auto w = ref::random_floats(4 * 27, 1);
