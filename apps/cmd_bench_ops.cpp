@@ -56,6 +56,36 @@ Row bench_conv(vk::Device& dev, const std::string& name, int C, int K, int k, in
   return {name, conv.flops(xt.shape()), gpu, cpu, max_rel_diff(yt.download(), cy.data)};
 }
 
+// A depthwise 3x3 convolution (MobileNetV2's stride-2 expansion width) through its own shader and through the
+// generic convolution (DPOD_DEPTHWISE=generic), each against Eigen's direct loop.
+Row bench_depthwise(vk::Device& dev, bool own_shader, int C, int H, int W, int repeats) {
+  if (!own_shader) setenv("DPOD_DEPTHWISE", "generic", 1);
+  vk::ops::Conv2dParams p{C, C, 3, 3, 1, 1, 1, 1, 1, 1};
+  p.groups = C;
+  auto x = randoms(size_t(C) * H * W, 1), w = randoms(size_t(C) * 9, 2);
+  std::vector<float> b(C, 0.1f);
+  vk::ops::Conv2d conv(dev, p, w, b);
+  if (!own_shader) unsetenv("DPOD_DEPTHWISE");
+  vk::Tensor xt(dev, {1, C, H, W});
+  xt.upload(x);
+  vk::Tensor yt(dev, conv.output_shape(xt.shape()));
+  vk::Sequence seq(dev);
+  conv.record(seq, xt, yt);
+  const double gpu = bench::median_ms([&] { seq.submit(); }, repeats);
+  net::Description d;
+  d.layers.push_back({"x", "input", {}, {{"shape", {1, C, H, W}}}, {}});
+  d.layers.push_back({"dw", "conv2d", {"x"}, {{"in", C}, {"out", C}, {"kernel", 3}, {"pad", {1, 1, 1, 1}}, {"groups", C}}, {}});
+  d.layers.back().weights = {{"weight", w}, {"bias", b}};
+  d.outputs = {"dw"};
+  net::CpuNetwork cpu_net(d);
+  net::CpuTensor cx{{1, C, H, W}, x};
+  std::vector<net::CpuTensor> cy;
+  const double cpu = bench::median_ms([&] { cy = cpu_net.forward(cx); }, repeats);
+  const std::string name = std::string("depthwise 3x3 ") + std::to_string(C) + "ch @" + std::to_string(W) + "x" +
+                           std::to_string(H) + (own_shader ? " (depthwise_conv)" : " (generic conv2d)");
+  return {name, conv.flops(xt.shape()), gpu, cpu, max_rel_diff(yt.download(), cy.back().data)};
+}
+
 Row bench_gemm(vk::Device& dev, int n, int repeats) {
   auto a = randoms(static_cast<size_t>(n) * n, 3), b = randoms(static_cast<size_t>(n) * n, 4);
   vk::ops::Gemm g(dev, {});
@@ -123,7 +153,7 @@ Row bench_resnet(vk::Device& dev, int repeats) {
 
 }  // namespace
 
-DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|gemm|resnet|dpod-small|dpod-paper|model] [--model NET.dpod [--size WxH]] [--profile] [--json FILE]",
+DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|depthwise|gemm|resnet|dpod-small|dpod-paper|model] [--model NET.dpod [--size WxH]] [--profile] [--json FILE]",
              "Layer and ResNet-18 speed on the Vulkan device against Eigen on the CPU",
              [](const cli::Args& a) {
                a.allow_only({"device", "repeats", "threads", "only", "json", "profile", "model", "size"});
@@ -141,6 +171,8 @@ DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv
                  rows.push_back(bench_conv(dev, "conv 3x3 64->64 @160x120", 64, 64, 3, 120, 160, repeats));
                if (only.empty() || only == "conv1")
                  rows.push_back(bench_conv(dev, "conv 1x1 64->256 @320x240", 64, 256, 1, 240, 320, repeats));
+               if (only.empty() || only == "depthwise")
+                 for (bool own : {true, false}) rows.push_back(bench_depthwise(dev, own, 96, 120, 160, repeats));
                if (only.empty() || only == "gemm") rows.push_back(bench_gemm(dev, 1024, repeats));
                if (only.empty() || only == "resnet") rows.push_back(bench_resnet(dev, repeats));
                for (const std::string preset : {"small", "paper"}) {

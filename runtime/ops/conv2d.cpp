@@ -14,7 +14,11 @@ bool plain_forced() {
   const char* env = std::getenv("DPOD_CONV");
   return env && std::string(env) == "plain";
 }
-bool want_depthwise(const Conv2dParams& p) { return p.depthwise() && !plain_forced(); }
+// DPOD_DEPTHWISE=generic keeps depthwise layers on conv2d.comp / conv2d_sg.comp (for benchmarks and tests).
+bool want_depthwise(const Conv2dParams& p) {
+  const char* env = std::getenv("DPOD_DEPTHWISE");
+  return p.depthwise() && !plain_forced() && !(env && std::string(env) == "generic");
+}
 uint32_t activation(const Conv2dParams& p) { return p.relu6 ? 2u : (p.relu ? 1u : 0u); }
 
 // The subgroup variant pays off where per-lane loads are the bottleneck and the subgroup is narrow enough
