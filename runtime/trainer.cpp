@@ -247,14 +247,15 @@ struct GraphTrainer::Impl {
         into_input(s, n, 0, [&](Tensor& dx, bool acc) { rb.record(s, dy, dx, acc); });
       } else if (t == "concat") {
         std::vector<Tensor*> dxs;
-        std::vector<bool> acc;
+        std::vector<bool> acc, needed;
         for (int src : n.inputs) {
           if (src < 0) throw std::runtime_error("trainer: concatenating the input image is not supported");
           dxs.push_back(nodes[src].grad.get());
           acc.push_back(nodes[src].grad_written);
-          nodes[src].grad_written = true;
+          needed.push_back(nodes[src].requires_grad);  // a frozen encoder's taps need no gradient
+          if (nodes[src].requires_grad) nodes[src].grad_written = true;
         }
-        ops::ConcatBackward(dev, n.axis).record(s, dy, dxs, acc);
+        ops::ConcatBackward(dev, n.axis).record(s, dy, dxs, acc, &needed);
       } else if (t == "add") {
         for (size_t k = 0; k < 2; ++k)
           into_input(s, n, k, [&](Tensor& dx, bool acc) { add_back.record_one(s, dy, dx, acc); });

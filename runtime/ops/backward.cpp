@@ -190,8 +190,9 @@ void ConcatBackward::record(Sequence& seq, const Tensor& dy, const std::vector<T
 }
 
 void ConcatBackward::record(Sequence& seq, const Tensor& dy, const std::vector<Tensor*>& dxs,
-                            const std::vector<bool>& accumulate) const {
+                            const std::vector<bool>& accumulate, const std::vector<bool>* needed) const {
   check_shape(accumulate.size() == dxs.size(), "ConcatBackward", "one accumulate flag per input");
+  check_shape(!needed || needed->size() == dxs.size(), "ConcatBackward", "one needed flag per input");
   const int a = normalize_axis(axis_, dy.shape().rank(), "ConcatBackward");
   int64_t offset = 0;
   for (Tensor* dx : dxs) check_shape(dx != nullptr, "ConcatBackward", "null gradient (shape unknown)");
@@ -207,8 +208,9 @@ void ConcatBackward::record(Sequence& seq, const Tensor& dy, const std::vector<T
     AxisSplit sp = split_at(s, a);
     int32_t p[6] = {to_i32(sp.outer, "outer"), to_i32(sp.axis, "axis"),   to_i32(dy.shape().dims[a], "axis"),
                     to_i32(offset, "offset"),  to_i32(sp.inner, "inner"), accumulate[i] ? 1 : 0};
-    seq.dispatch(*pipeline_, {&dy.buffer(), &dx->buffer()}, p, sizeof(p), groups_for(sp.inner),
-                 static_cast<uint32_t>(sp.axis), static_cast<uint32_t>(sp.outer));
+    if (!needed || (*needed)[i])
+      seq.dispatch(*pipeline_, {&dy.buffer(), &dx->buffer()}, p, sizeof(p), groups_for(sp.inner),
+                   static_cast<uint32_t>(sp.axis), static_cast<uint32_t>(sp.outer));
     offset += sp.axis;
   }
   check_shape(offset == dy.shape().dims[a], "ConcatBackward",

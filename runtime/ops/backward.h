@@ -106,8 +106,9 @@ class ConcatBackward {
   void record(Sequence& seq, const Tensor& dy, const std::vector<Tensor*>& dxs,
               bool accumulate = false) const;
   // One accumulate flag per input (an input that also feeds other layers adds; a fresh one overwrites).
+  // `needed` (optional, one per input): false skips that input's slice (a frozen prefix needs none).
   void record(Sequence& seq, const Tensor& dy, const std::vector<Tensor*>& dxs,
-              const std::vector<bool>& accumulate) const;
+              const std::vector<bool>& accumulate, const std::vector<bool>* needed = nullptr) const;
 
  private:
   int axis_;
