@@ -179,3 +179,39 @@ TEST(RefinePoseLm, ConvergesFromAPerturbedStart) {
   EXPECT_LT(rotation_error_deg(h.R, s.R), 1e-3);
   EXPECT_LT(translation_error_mm(h.t, s.t), 1e-2);
 }
+
+// The inlier threshold at its edge: at 2 px, correspondences 1.9 px off the true projection are inliers
+// and 2.1 px off are not (a threshold compared unsquared against squared errors, say, fails this).
+TEST(RansacPnp, InlierThresholdIsInPixelsAtItsEdge) {
+  Eigen::Matrix3d K;
+  K << 572.4, 0, 325.3, 0, 573.6, 242.0, 0, 0, 1;
+  const Eigen::Matrix3d R = random_rotation(7);
+  const Eigen::Vector3d t(20, -15, 700);
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(-50, 50);
+  auto project = [&](const Eigen::Vector3d& p) {
+    const Eigen::Vector3d c = K * (R * p + t);
+    return Eigen::Vector2d(c.x() / c.z(), c.y() / c.z());
+  };
+  Correspondences c;
+  for (int i = 0; i < 400; ++i) {  // exact: they fix the pose
+    const Eigen::Vector3d p(u(rng), u(rng), u(rng));
+    c.add(project(p).cast<float>(), p.cast<float>());
+  }
+  std::vector<std::pair<size_t, double>> probes;  // index, offset (px)
+  for (int i = 0; i < 24; ++i) {
+    const Eigen::Vector3d p(u(rng), u(rng), u(rng));
+    const double off = i % 2 ? 2.1 : 1.9, angle = 0.7 * i;
+    // In opposite directions by pairs, so that the refinement is not pulled towards them.
+    const Eigen::Vector2d d = (i / 2 % 2 ? -1.0 : 1.0) * off * Eigen::Vector2d(std::cos(angle), std::sin(angle));
+    probes.emplace_back(c.size(), off);
+    c.add((project(p) + d).cast<float>(), p.cast<float>());
+  }
+  RansacPnpOptions o;
+  o.threshold_px = 2.0;
+  const auto r = ransac_pnp(c, K, o);
+  ASSERT_TRUE(r.has_value());
+  EXPECT_LT(rotation_error_deg(r->R, R), 0.05);
+  for (const auto& [i, off] : probes) EXPECT_EQ(r->inlier_mask[i] != 0, off < 2.0) << "offset " << off << " px";
+  EXPECT_EQ(r->inliers, 400 + 12);
+}
