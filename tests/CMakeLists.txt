@@ -64,89 +64,78 @@ set_tests_properties(demo.OracleMapsGiveCorrectPoses demo.NetworkMaskWithTrueUv 
 # Settings that fix the network, its tables or its data layout are refused on --resume (they used to be
 # ignored silently), before any checkpoint is read.
 add_test(NAME train.ResumeRefusesFixedSettings
-         COMMAND dpod train --out ${CMAKE_BINARY_DIR}/no_such_model.dpod --resume --size 64x64)
-set_tests_properties(train.ResumeRefusesFixedSettings PROPERTIES
-                     PASS_REGULAR_EXPRESSION "--size is fixed by the checkpoint on --resume")
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--size is fixed by the checkpoint on --resume" $<TARGET_FILE:dpod> train --out ${CMAKE_BINARY_DIR}/no_such_model.dpod --resume --size 64x64)
+
 add_test(NAME train_refiner.ResumeRefusesFixedSettings
-         COMMAND dpod train-refiner --out ${CMAKE_BINARY_DIR}/no_such_refiner.dpod --resume --rot-noise 5)
-set_tests_properties(train_refiner.ResumeRefusesFixedSettings PROPERTIES
-                     PASS_REGULAR_EXPRESSION "--rot-noise is fixed by the checkpoint on --resume")
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--rot-noise is fixed by the checkpoint on --resume" $<TARGET_FILE:dpod> train-refiner --out ${CMAKE_BINARY_DIR}/no_such_refiner.dpod --resume --rot-noise 5)
+
 # Several crops of one image in a small batch train batch norm on statistics refinement never sees.
 add_test(NAME train_refiner.RefusesFewImagesPerBatch
-         COMMAND dpod train-refiner --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "leave 2 images per batch.*a batch of at least 32 or 1 crop per image" $<TARGET_FILE:dpod> train-refiner --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
                  --batch 8 --crops-per-image 4)
-set_tests_properties(train_refiner.RefusesFewImagesPerBatch PROPERTIES
-                     PASS_REGULAR_EXPRESSION "leave 2 images per batch.*a batch of at least 32 or 1 crop per image")
+
 # Real images (--dataset) take the synthetic generator's settings as a mistake, and the split options need
 # --dataset; both are refused before any file is read.
 add_test(NAME train_refiner.DatasetRefusesSyntheticSettings
-         COMMAND dpod train-refiner --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--size is for synthetic data, not --dataset" $<TARGET_FILE:dpod> train-refiner --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
                  --size 320x240)
-set_tests_properties(train_refiner.DatasetRefusesSyntheticSettings PROPERTIES
-                     PASS_REGULAR_EXPRESSION "--size is for synthetic data, not --dataset")
+
 add_test(NAME train_refiner.SplitNeedsDataset
-         COMMAND dpod train-refiner --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--images needs --dataset" $<TARGET_FILE:dpod> train-refiner --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
                  --images 50)
-set_tests_properties(train_refiner.SplitNeedsDataset PROPERTIES PASS_REGULAR_EXPRESSION "--images needs --dataset")
+
 add_test(NAME train_refiner.MissingDatasetIsNamed
-         COMMAND dpod train-refiner --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "no_such_dataset: no test/ folder" $<TARGET_FILE:dpod> train-refiner --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_refiner.dpod
                  --models ${CMAKE_SOURCE_DIR}/assets/objects --steps 1)
-set_tests_properties(train_refiner.MissingDatasetIsNamed PROPERTIES
-                     PASS_REGULAR_EXPRESSION "no_such_dataset: no test/ folder")
+
 # The detector's real images (dpod train --dataset): the same split options, and a real fraction that must
 # leave a real image in every batch; refused before any file is read. A missing dataset is named.
 add_test(NAME train.SplitNeedsDataset
-         COMMAND dpod train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--real-fraction needs --dataset" $<TARGET_FILE:dpod> train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
                  --real-fraction 0.5)
-set_tests_properties(train.SplitNeedsDataset PROPERTIES PASS_REGULAR_EXPRESSION "--real-fraction needs --dataset")
+
 add_test(NAME train.RealFractionLeavesARealImage
-         COMMAND dpod train --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_model.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--real-fraction 0.1 of --batch 4 gives no real image per step" $<TARGET_FILE:dpod> train --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_model.dpod
                  --batch 4 --real-fraction 0.1)
-set_tests_properties(train.RealFractionLeavesARealImage PROPERTIES
-                     PASS_REGULAR_EXPRESSION "--real-fraction 0.1 of --batch 4 gives no real image per step")
+
 add_test(NAME train.AllRealRefusesSyntheticSettings
-         COMMAND dpod train --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_model.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--backgrounds is for synthetic images, and --real-fraction 1 leaves none" $<TARGET_FILE:dpod> train --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_model.dpod
                  --real-fraction 1 --backgrounds ${CMAKE_BINARY_DIR})
-set_tests_properties(train.AllRealRefusesSyntheticSettings PROPERTIES
-                     PASS_REGULAR_EXPRESSION "--backgrounds is for synthetic images, and --real-fraction 1 leaves none")
+
 add_test(NAME train.MissingDatasetIsNamed
-         COMMAND dpod train --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_model.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "no_such_dataset: no test/ folder" $<TARGET_FILE:dpod> train --dataset ${CMAKE_BINARY_DIR}/no_such_dataset --out ${CMAKE_BINARY_DIR}/no_model.dpod
                  --models ${CMAKE_SOURCE_DIR}/assets/objects --size 64x48 --batch 2 --steps 1)
-set_tests_properties(train.MissingDatasetIsNamed PROPERTIES PASS_REGULAR_EXPRESSION "no_such_dataset: no test/ folder")
+
 # --split names a folder of the dataset (BOP's test, train_pbr, ...): a path is refused, a missing split is
 # named, the bop19 targets (test images) need test/, and the trainers' --split needs --dataset.
 add_test(NAME eval.SplitIsAFolderName
-         COMMAND dpod eval --dataset ${CMAKE_BINARY_DIR} --oracle --split ../test)
-set_tests_properties(eval.SplitIsAFolderName PROPERTIES PASS_REGULAR_EXPRESSION "--split: a split is a folder name")
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--split: a split is a folder name" $<TARGET_FILE:dpod> eval --dataset ${CMAKE_BINARY_DIR} --oracle --split ../test)
+
 add_test(NAME eval.MissingSplitIsNamed
-         COMMAND dpod eval --dataset ${CMAKE_BINARY_DIR} --oracle --split train_pbr)
-set_tests_properties(eval.MissingSplitIsNamed PROPERTIES
-                     PASS_REGULAR_EXPRESSION "no train_pbr/ folder \\(is this a BOP dataset with that split")
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "no train_pbr/ folder \\(is this a BOP dataset with that split" $<TARGET_FILE:dpod> eval --dataset ${CMAKE_BINARY_DIR} --oracle --split train_pbr)
+
 add_test(NAME eval.Bop19TargetsNeedTheTestSplit
-         COMMAND dpod eval --dataset ${CMAKE_BINARY_DIR} --oracle --split train_pbr --targets bop19)
-set_tests_properties(eval.Bop19TargetsNeedTheTestSplit PROPERTIES
-                     PASS_REGULAR_EXPRESSION "--targets bop19 lists test images: it needs --split test")
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--targets bop19 lists test images: it needs --split test" $<TARGET_FILE:dpod> eval --dataset ${CMAKE_BINARY_DIR} --oracle --split train_pbr --targets bop19)
+
 add_test(NAME train.SplitOptionNeedsDataset
-         COMMAND dpod train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--split needs --dataset" $<TARGET_FILE:dpod> train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
                  --split train_pbr)
-set_tests_properties(train.SplitOptionNeedsDataset PROPERTIES PASS_REGULAR_EXPRESSION "--split needs --dataset")
+
 # Distractors per image are bounded, and only the synthetic evaluation has them.
 add_test(NAME train.DistractorsAreBounded
-         COMMAND dpod train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--distractors expects 0..64 per image" $<TARGET_FILE:dpod> train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
                  --size 64x48 --distractors 65)
-set_tests_properties(train.DistractorsAreBounded PROPERTIES PASS_REGULAR_EXPRESSION "--distractors expects 0..64 per image")
+
 add_test(NAME eval_corr.DistractorsAreSynthetic
-         COMMAND dpod eval-corr --model ${CMAKE_SOURCE_DIR}/assets/demo.dpod --dataset ${CMAKE_BINARY_DIR} --distractors 2)
-set_tests_properties(eval_corr.DistractorsAreSynthetic PROPERTIES
-                     PASS_REGULAR_EXPRESSION "--seed and --distractors go with --synthetic")
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--seed and --distractors go with --synthetic" $<TARGET_FILE:dpod> eval-corr --model ${CMAKE_SOURCE_DIR}/assets/demo.dpod --dataset ${CMAKE_BINARY_DIR} --distractors 2)
+
 add_test(NAME eval_refiner.CropsNeedDataset
-         COMMAND dpod eval-refiner --refiner ${CMAKE_SOURCE_DIR}/assets/demo-refiner.dpod --crops 20)
-set_tests_properties(eval_refiner.CropsNeedDataset PROPERTIES PASS_REGULAR_EXPRESSION "--crops needs --dataset")
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--crops needs --dataset" $<TARGET_FILE:dpod> eval-refiner --refiner ${CMAKE_SOURCE_DIR}/assets/demo-refiner.dpod --crops 20)
+
 add_test(NAME train.InitRefusesAnotherWidth
-         COMMAND dpod train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/init_wide.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--init: no layer of .*demo.dpod fits this network" $<TARGET_FILE:dpod> train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/init_wide.dpod
                  --preset small --width 8 --size 64x48 --batch 1 --steps 1 --init ${CMAKE_SOURCE_DIR}/assets/demo.dpod)
-set_tests_properties(train.InitRefusesAnotherWidth PROPERTIES
-                     PASS_REGULAR_EXPRESSION "--init: no layer of .*demo.dpod fits this network")
+
 # --init: a refiner's weights do not depend on the crop size (global pooling), so a refiner of another crop
 # starts from all of them; one of another width and head size shares none and is refused.
 set(TINY_REFINER --models ${CMAKE_SOURCE_DIR}/assets/objects --size 64x48 --width 4 --hidden 4 --batch 1 --steps 1
@@ -155,15 +144,13 @@ add_test(NAME train_refiner.InitSource
          COMMAND dpod train-refiner ${TINY_REFINER} --crop 32 --out ${CMAKE_BINARY_DIR}/init_source_refiner.dpod)
 set_tests_properties(train_refiner.InitSource PROPERTIES FIXTURES_SETUP init_refiner)
 add_test(NAME train_refiner.InitAcrossCropSizes
-         COMMAND dpod train-refiner ${TINY_REFINER} --crop 64 --out ${CMAKE_BINARY_DIR}/init_crop64_refiner.dpod
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh ok "initialised from .*init_source_refiner.dpod: 34 of 34 layers" $<TARGET_FILE:dpod> train-refiner ${TINY_REFINER} --crop 64 --out ${CMAKE_BINARY_DIR}/init_crop64_refiner.dpod
                  --init ${CMAKE_BINARY_DIR}/init_source_refiner.dpod)
 add_test(NAME train_refiner.InitRefusesAnotherNetwork
-         COMMAND dpod train-refiner ${TINY_REFINER} --crop 32 --width 8 --hidden 8
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--init: no layer of .* fits this network" $<TARGET_FILE:dpod> train-refiner ${TINY_REFINER} --crop 32 --width 8 --hidden 8
                  --out ${CMAKE_BINARY_DIR}/init_wide_refiner.dpod --init ${CMAKE_BINARY_DIR}/init_source_refiner.dpod)
-set_tests_properties(train_refiner.InitAcrossCropSizes PROPERTIES FIXTURES_REQUIRED init_refiner
-                     PASS_REGULAR_EXPRESSION "initialised from .*init_source_refiner.dpod: 34 of 34 layers")
-set_tests_properties(train_refiner.InitRefusesAnotherNetwork PROPERTIES FIXTURES_REQUIRED init_refiner
-                     PASS_REGULAR_EXPRESSION "--init: no layer of .* fits this network")
+set_tests_properties(train_refiner.InitAcrossCropSizes PROPERTIES FIXTURES_REQUIRED init_refiner)
+set_tests_properties(train_refiner.InitRefusesAnotherNetwork PROPERTIES FIXTURES_REQUIRED init_refiner)
 # dpod train --dataset end to end on a four-image BOP-layout dataset the script builds, and the held-out
 # images eval and eval-corr then choose by default.
 add_test(NAME train.RealImagesHeldOutEndToEnd
