@@ -3,6 +3,7 @@
 #include <onnx/onnx_pb.h>
 #include <onnx/shape_inference/implementation.h>
 
+#include <cmath>
 #include <cstring>
 #include <fstream>
 #include <map>
@@ -342,6 +343,9 @@ struct Importer {
       if (!in || in->size() != 4 || sizes.size() != 4 || (*in)[2] <= 0 || (*in)[3] <= 0)
         fail("Resize by sizes needs the input's shape, which could not be resolved");
       scales = {1, 1, float(sizes[2]) / (*in)[2], float(sizes[3]) / (*in)[3]};
+      if (int64_t(std::floor((*in)[2] * double(scales[2]))) != sizes[2] ||
+          int64_t(std::floor((*in)[3] * double(scales[3]))) != sizes[3])
+        fail("Resize to sizes that are not a whole scale of the input is not supported");
     }
     if (scales.size() != 4 || scales[0] != 1 || scales[1] != 1 || scales[2] != scales[3] || !(scales[2] > 0))
       fail("only scales [1, 1, s, s] are supported");

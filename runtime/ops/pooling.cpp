@@ -38,6 +38,7 @@ void MaxPool2d::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   PoolPush p{to_i32(in.shape().n() * in.shape().c(), "NC"), to_i32(in.shape().h(), "H"),
              to_i32(in.shape().w(), "W"), to_i32(o.h(), "OH"), to_i32(o.w(), "OW"), p_.kernel_h, p_.kernel_w,
              p_.stride_h, p_.stride_w, p_.pad_top, p_.pad_left, p_.dilation_h, p_.dilation_w};
+  check_shape(p.NC <= 65535, "MaxPool2d", "N x C = " + std::to_string(p.NC) + " exceeds one dispatch (65535)");
   seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, &p, sizeof(p), groups_for(o.w(), 8), groups_for(o.h(), 8),
                static_cast<uint32_t>(p.NC));
 }
@@ -65,6 +66,7 @@ void AvgPool2d::record(Sequence& seq, const Tensor& in, Tensor& out) const {
                    to_i32(in.shape().w(), "W"), to_i32(o.h(), "OH"), to_i32(o.w(), "OW"), q.kernel_h, q.kernel_w,
                    q.stride_h, q.stride_w, q.pad_top, q.pad_left, q.pad_bottom, q.pad_right,
                    p_.count_include_pad ? 1 : 0};
+  check_shape(p[0] <= 65535, "AvgPool2d", "N x C = " + std::to_string(p[0]) + " exceeds one dispatch (65535)");
   seq.dispatch(*pipeline_, {&in.buffer(), &out.buffer()}, p, sizeof(p), groups_for(o.w(), 8), groups_for(o.h(), 8),
                static_cast<uint32_t>(p[0]));
 }
