@@ -223,6 +223,7 @@ int run_train(const cli::Args& a) {
     // With --dataset the objects default to the dataset's models.
     const std::string models = bop.enabled() && !a.has("models") ? (fs::path(bop.dataset) / "models").string()
                                                                  : a.required("models");
+    const net::Description encoder = a.has("encoder") ? train_loop::load_encoder(a) : net::Description{};
     model.objects = build_objects(models, co, cms);
     auto cfg = net::DpodNetConfig::from_preset(preset, static_cast<int>(model.objects.size()));
     cfg.width = w, cfg.height = h;
@@ -232,7 +233,7 @@ int run_train(const cli::Args& a) {
     cfg.head_width = static_cast<int>(head_width);
     if (a.has("encoder")) {
       if (a.has("preset")) throw cli::UsageError("--preset and --encoder exclude each other");
-      model.network = train_loop::network_on_encoder(a, cfg, static_cast<uint32_t>(seed));
+      model.network = train_loop::network_on_encoder(a, encoder, cfg, static_cast<uint32_t>(seed));
     } else {
       for (const char* k : {"taps", "freeze-through"})
         if (a.has(k)) throw cli::UsageError(std::string("--") + k + " needs --encoder");

@@ -246,18 +246,24 @@ class Loop {
 };
 
 
-// --encoder NET.dpod|MODEL.onnx [--taps S2,S4,S8,S16] [--freeze-through LAYER|auto|none]: the detector on an
-// imported encoder (runtime/encoder_net.h). An .onnx file is imported with its recorded convention (or
-// torchvision's default); a .dpod file is one `dpod import-onnx` wrote.
-inline net::Description network_on_encoder(const cli::Args& a, const net::DpodNetConfig& cfg, uint32_t seed) {
+// --encoder NET.dpod|MODEL.onnx: a .dpod file is one `dpod import-onnx` wrote; an .onnx file is imported and
+// must state its input convention in its metadata. Read before the slow preparation, so a bad file fails fast.
+inline net::Description load_encoder(const cli::Args& a) {
   const std::string path = a.str("encoder");
   const bool onnx = std::filesystem::path(path).extension() == ".onnx";
-  const net::Description enc = onnx ? net::import_onnx(path) : net::load(path);
+  net::Description enc = onnx ? net::import_onnx(path) : net::load(path);
   // An encoder fed the wrong normalisation still trains, silently worse: the convention must be stated.
   if (onnx && !enc.metadata.at("input").value("recorded", false))
     throw cli::UsageError(path + " does not record its input convention: import it first with dpod import-onnx " + path +
                           " --out NET.dpod [--mean M --std S] (the defaults are torchvision's ImageNet ones) and "
                           "pass --encoder NET.dpod");
+  return enc;
+}
+
+// [--taps S2,S4,S8,S16] [--freeze-through LAYER|auto|none]: the detector on the encoder (runtime/encoder_net.h).
+inline net::Description network_on_encoder(const cli::Args& a, const net::Description& enc,
+                                           const net::DpodNetConfig& cfg, uint32_t seed) {
+  const std::string path = a.str("encoder");
   net::EncoderNetConfig ec;
   ec.net = cfg;
   if (a.has("taps")) {
