@@ -133,8 +133,7 @@ std::vector<CpuTensor> CpuNetwork::forward(const CpuTensor& input) {
       cpu_conv2d_general(in(0), l.weights.at("weight"), bias, conv2d_params(l), out, col_);
     } else if (l.type == "clip") {
       out = in(0);
-      const float lo = p.contains("min") && !p.at("min").is_null() ? p.at("min").get<float>() : -INFINITY;
-      const float hi = p.contains("max") && !p.at("max").is_null() ? p.at("max").get<float>() : INFINITY;
+      const auto [lo, hi] = clip_bounds(l);
       for (auto& x : out.data) x = std::min(std::max(x, lo), hi);
     } else if (l.type == "scale_shift") {
       out = in(0);

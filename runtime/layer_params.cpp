@@ -1,6 +1,7 @@
 #include "runtime/layer_params.h"
 
 #include <array>
+#include <cmath>
 #include <utility>
 
 namespace dpod::net {
@@ -48,6 +49,13 @@ vk::ops::MaxPoolParams maxpool_params(const Layer& l) {
   mp.pad_top = pads[0], mp.pad_left = pads[1], mp.pad_bottom = pads[2], mp.pad_right = pads[3];
   mp.ceil_mode = p.value("ceil", false);
   return mp;
+}
+
+std::pair<float, float> clip_bounds(const Layer& l) {
+  auto bound = [&](const char* key, float open) {
+    return l.params.contains(key) && !l.params.at(key).is_null() ? l.params.at(key).get<float>() : open;
+  };
+  return {bound("min", -INFINITY), bound("max", INFINITY)};
 }
 
 vk::ops::AvgPoolParams avgpool_params(const Layer& l) {

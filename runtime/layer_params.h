@@ -13,5 +13,8 @@ vk::ops::Conv2dParams conv2d_params(const Layer& l);
 vk::ops::MaxPoolParams maxpool_params(const Layer& l);
 // avgpool: the max-pool fields (no dilation) and "count_include_pad".
 vk::ops::AvgPoolParams avgpool_params(const Layer& l);
+// clip: "min", "max" (absent or null: that side open, -inf / +inf).
+std::pair<float, float> clip_bounds(const Layer& l);
+inline bool is_relu6(const Layer& clip) { return clip_bounds(clip) == std::pair<float, float>{0.0f, 6.0f}; }
 
 }  // namespace dpod::net

@@ -27,12 +27,6 @@ const std::vector<float>& weight(const Layer& l, const char* key) {
   return it->second;
 }
 
-float clip_bound(const Layer& l, const char* key, float fallback) {
-  return l.params.contains(key) && !l.params.at(key).is_null() ? l.params.at(key).get<float>() : fallback;
-}
-bool is_relu6(const Layer& clip) {
-  return clip_bound(clip, "min", -INFINITY) == 0.0f && clip_bound(clip, "max", INFINITY) == 6.0f;
-}
 
 }  // namespace
 
@@ -192,7 +186,7 @@ void Network::build() {
             [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
       } else if (l.type == "clip") {
         step = make_step(
-            vk::ops::Clip(device_, clip_bound(l, "min", -INFINITY), clip_bound(l, "max", INFINITY)),
+            vk::ops::Clip(device_, clip_bounds(l).first, clip_bounds(l).second),
             [](auto&, const std::vector<Shape>& s) { return s[0]; },
             [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
       } else if (l.type == "scale_shift") {

@@ -143,8 +143,6 @@ struct Importer {
         if (t.double_data_size() != n) fail("tensor '" + t.name() + "' has the wrong number of values");
         for (int64_t i = 0; i < n; ++i) out[i] = static_cast<float>(t.double_data(i));
       }
-    } else {
-      fail("tensor '" + t.name() + "' is not float (data type " + std::to_string(t.data_type()) + ")");
     }
     return out;
   }

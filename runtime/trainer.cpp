@@ -324,8 +324,7 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
     } else if (l.type == "concat") {
       n.axis = p.value("axis", 1);
     } else if (l.type == "clip") {
-      auto bound = [&](const char* k, float f) { return p.contains(k) && !p.at(k).is_null() ? p.at(k).get<float>() : f; };
-      n.lo = bound("min", -INFINITY), n.hi = bound("max", INFINITY);
+      std::tie(n.lo, n.hi) = net::clip_bounds(l);
     } else if (l.type == "scale_shift") {
       // The input normalisation of an imported encoder: fixed, and only on the image (no gradient needed).
       if (n.inputs.size() != 1 || n.inputs[0] >= 0) throw std::runtime_error("scale_shift must read the image");
