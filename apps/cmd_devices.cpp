@@ -1,4 +1,5 @@
-// dpod devices: lists the Vulkan devices with their type, API version and the limits dpod relies on.
+// dpod devices: lists the Vulkan devices with their type, API version and the limits dpod relies on, and
+// which kernel family each gets (the subgroup kernels need one fixed subgroup size).
 #include <cstdio>
 
 #include "cli.h"
@@ -12,14 +13,16 @@ DPOD_COMMAND("devices", "", "List the Vulkan devices (pick one with --device IND
                  std::fprintf(stderr, "no Vulkan device found: install mesa-vulkan-drivers (lavapipe)\n");
                  return 1;
                }
-               std::printf("%-3s %-36s %-15s %-8s %-9s %-8s %-9s %-9s %-5s %s\n", "#", "name", "type", "api",
-                           "wg-inv", "shared", "ssbo-max", "dev-mem", "sgrp", "usable");
+               std::printf("%-3s %-36s %-15s %-8s %-9s %-8s %-9s %-9s %-5s %-9s %s\n", "#", "name", "type",
+                           "api", "wg-inv", "shared", "ssbo-max", "dev-mem", "sgrp", "kernels", "usable");
                for (const auto& d : devs) {
-                 std::printf("%-3u %-36s %-15s %-8s %-9u %-8s %-9s %-9s %-5u %s\n", d.index, d.name.c_str(),
-                             d.type.c_str(), d.api_string().c_str(), d.max_workgroup_invocations,
+                 std::printf("%-3u %-36s %-15s %-8s %-9u %-8s %-9s %-9s %-5u %-9s %s\n", d.index,
+                             d.name.c_str(), d.type.c_str(), d.api_string().c_str(),
+                             d.max_workgroup_invocations,
                              (std::to_string(d.max_shared_memory / 1024) + "K").c_str(),
                              (std::to_string(d.max_storage_buffer_range >> 20) + "M").c_str(),
                              (std::to_string(d.device_local_bytes >> 20) + "M").c_str(), d.subgroup_size,
+                             d.fixed_subgroup_kernels() ? "subgroup" : "plain",
                              d.usable ? "yes" : "no (needs Vulkan 1.1 + compute)");
                }
                return 0;

@@ -7,6 +7,7 @@
 
 #include "runtime/buffer.h"
 #include "runtime/pipeline.h"
+#include "runtime/validation.h"
 
 namespace dpod::vk {
 namespace {
@@ -42,7 +43,8 @@ int type_rank(VkPhysicalDeviceType t) {
   }
 }
 
-VkInstance create_instance() {
+// The instance, with the validation layer and its messenger when DPOD_VALIDATION asks for them.
+VkInstance create_instance(VkDebugUtilsMessengerEXT& messenger) {
   load_loader();
   uint32_t version = VK_API_VERSION_1_0;
   if (vkEnumerateInstanceVersion) vkEnumerateInstanceVersion(&version);
@@ -51,14 +53,27 @@ VkInstance create_instance() {
   app.pApplicationName = "dpod";
   app.pEngineName = "dpod";
   app.apiVersion = VK_API_VERSION_1_1;
+  ValidationRequest validation;
+  prepare_validation(validation);
   VkInstanceCreateInfo ci{VK_STRUCTURE_TYPE_INSTANCE_CREATE_INFO};
+  ci.pNext = validation.chain();
   ci.pApplicationInfo = &app;
+  ci.enabledLayerCount = static_cast<uint32_t>(validation.layers.size());
+  ci.ppEnabledLayerNames = validation.layers.data();
+  ci.enabledExtensionCount = static_cast<uint32_t>(validation.extensions.size());
+  ci.ppEnabledExtensionNames = validation.extensions.data();
   VkInstance instance = VK_NULL_HANDLE;
   VkResult r = vkCreateInstance(&ci, nullptr, &instance);
   if (r == VK_ERROR_INCOMPATIBLE_DRIVER)
     throw Error("no Vulkan driver found (VK_ERROR_INCOMPATIBLE_DRIVER): install mesa-vulkan-drivers for lavapipe");
   VK_CHECK(r);
   load_instance_functions(instance);
+  try {
+    messenger = create_messenger(instance);
+  } catch (...) {
+    vkDestroyInstance(instance, nullptr);
+    throw;
+  }
   return instance;
 }
 
@@ -83,12 +98,29 @@ int compute_queue_family(VkPhysicalDevice pd) {
   return -1;
 }
 
+bool has_device_extension(VkPhysicalDevice pd, const char* name) {
+  uint32_t n = 0;
+  if (vkEnumerateDeviceExtensionProperties(pd, nullptr, &n, nullptr) != VK_SUCCESS) return false;
+  std::vector<VkExtensionProperties> ext(n);
+  if (n && vkEnumerateDeviceExtensionProperties(pd, nullptr, &n, ext.data()) != VK_SUCCESS) return false;
+  for (const auto& e : ext)
+    if (std::string(e.extensionName) == name) return true;
+  return false;
+}
+
 DeviceInfo describe(VkPhysicalDevice pd, uint32_t index) {
   VkPhysicalDeviceSubgroupProperties sub{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SUBGROUP_PROPERTIES};
+  VkPhysicalDeviceSubgroupSizeControlPropertiesEXT size_control{
+      VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SUBGROUP_SIZE_CONTROL_PROPERTIES_EXT};
   VkPhysicalDeviceProperties2 p2{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
   p2.pNext = &sub;
   VkPhysicalDeviceProperties props{};
   vkGetPhysicalDeviceProperties(pd, &props);
+  // The range of subgroup sizes a compute shader may get: only where the driver can say (1.3 or the
+  // extension); elsewhere it stays unknown (0) and the subgroup kernels are not used.
+  const bool knows_sizes = props.apiVersion >= VK_API_VERSION_1_3 ||
+                           has_device_extension(pd, VK_EXT_SUBGROUP_SIZE_CONTROL_EXTENSION_NAME);
+  if (knows_sizes) sub.pNext = &size_control;
   if (props.apiVersion >= VK_API_VERSION_1_1 && vkGetPhysicalDeviceProperties2) {
     vkGetPhysicalDeviceProperties2(pd, &p2);
   }
@@ -108,6 +140,8 @@ DeviceInfo describe(VkPhysicalDevice pd, uint32_t index) {
   d.max_uniform_buffer_range = l.maxUniformBufferRange;
   d.max_push_constants = l.maxPushConstantsSize;
   d.subgroup_size = sub.subgroupSize;
+  if (knows_sizes)
+    d.subgroup_min = size_control.minSubgroupSize, d.subgroup_max = size_control.maxSubgroupSize;
   d.subgroup_shuffle = (sub.supportedStages & VK_SHADER_STAGE_COMPUTE_BIT) &&
                        (sub.supportedOperations & VK_SUBGROUP_FEATURE_SHUFFLE_BIT);
   VkPhysicalDeviceMemoryProperties mem{};
@@ -132,16 +166,25 @@ std::string DeviceInfo::api_string() const {
   return s.str();
 }
 
+bool DeviceInfo::fixed_subgroup_kernels() const {
+  const uint32_t s = subgroup_size;
+  const bool power_of_two = s >= 4 && s <= 64 && (s & (s - 1)) == 0;
+  return subgroup_shuffle && power_of_two && subgroup_min == s && subgroup_max == s;
+}
+
 std::vector<DeviceInfo> list_devices() {
-  VkInstance instance = create_instance();
+  VkDebugUtilsMessengerEXT messenger = VK_NULL_HANDLE;
+  VkInstance instance = create_instance(messenger);
   std::vector<DeviceInfo> out;
   try {
     auto devs = physical_devices(instance);
     for (uint32_t i = 0; i < devs.size(); ++i) out.push_back(describe(devs[i], i));
   } catch (...) {
+    destroy_messenger(instance, messenger);
     vkDestroyInstance(instance, nullptr);
     throw;
   }
+  destroy_messenger(instance, messenger);
   vkDestroyInstance(instance, nullptr);
   return out;
 }
@@ -152,7 +195,7 @@ Device::Device(const std::string& selector_in) {
     const char* env = std::getenv("DPOD_DEVICE");
     if (env) selector = env;
   }
-  instance_ = create_instance();
+  instance_ = create_instance(messenger_);
   try {
     auto devs = physical_devices(instance_);
     if (devs.empty()) throw Error("no Vulkan device found: install mesa-vulkan-drivers (lavapipe) or a GPU driver");
@@ -237,7 +280,9 @@ void Device::release() {
   if (fence_) vkDestroyFence(device_, fence_, nullptr);
   if (command_pool_) vkDestroyCommandPool(device_, command_pool_, nullptr);
   if (device_) vkDestroyDevice(device_, nullptr);
+  destroy_messenger(instance_, messenger_);
   if (instance_) vkDestroyInstance(instance_, nullptr);
+  messenger_ = VK_NULL_HANDLE;
   pipeline_cache_ = VK_NULL_HANDLE;
   fence_ = VK_NULL_HANDLE;
   command_pool_ = VK_NULL_HANDLE;
@@ -259,6 +304,10 @@ uint32_t Device::memory_type(uint32_t bits, VkMemoryPropertyFlags required, VkMe
 }
 
 VkMemoryPropertyFlags Device::memory_flags(uint32_t type) const { return memory_.memoryTypes[type].propertyFlags; }
+
+uint64_t Device::heap_bytes(uint32_t type) const {
+  return memory_.memoryHeaps[memory_.memoryTypes[type].heapIndex].size;
+}
 
 const ComputePipeline& Device::pipeline(const std::string& shader, uint32_t bindings, uint32_t push_bytes,
                                         const std::vector<uint32_t>& spec) {

@@ -28,9 +28,15 @@ struct DeviceInfo {
   uint32_t max_push_constants = 0;
   uint32_t subgroup_size = 0;
   bool subgroup_shuffle = false;  // compute shaders may use subgroupShuffle (GL_KHR_shader_subgroup_shuffle)
+  // The subgroup sizes a compute shader may run with (VK_EXT_subgroup_size_control); 0 where unknown.
+  uint32_t subgroup_min = 0, subgroup_max = 0;
   uint64_t device_local_bytes = 0;
   bool usable = false;  // Vulkan 1.1+ with a compute queue
   std::string api_string() const;
+  // Whether the subgroup kernels (conv2d_sg, gemm_sg, conv2d_grad_weight_sg) may run: they need shuffles and
+  // a subgroup of exactly subgroup_size lanes (a power of two, 4-64) in every dispatch. Devices that vary it
+  // (Intel, AMD's wave32/64) get the plain kernels until the pipelines ask for a size.
+  bool fixed_subgroup_kernels() const;
 };
 
 // Lists every physical device the loader reports (throws Error when there is no loader or no device).
@@ -59,6 +65,8 @@ class Device {
   // Index of a memory type allowed by type_bits with all `required` flags, preferring `preferred`.
   uint32_t memory_type(uint32_t type_bits, VkMemoryPropertyFlags required, VkMemoryPropertyFlags preferred) const;
   VkMemoryPropertyFlags memory_flags(uint32_t type) const;
+  // The size of the heap a memory type allocates from.
+  uint64_t heap_bytes(uint32_t type) const;
 
   // Cached compute pipeline for an embedded shader. Specialization constants 0..2 are the local size
   // (x, y, z); the rest are shader-specific; all are 32-bit.
@@ -76,6 +84,7 @@ class Device {
   void release();  // destroys the Vulkan handles; also used when the constructor fails half-way
 
   VkInstance instance_ = VK_NULL_HANDLE;
+  VkDebugUtilsMessengerEXT messenger_ = VK_NULL_HANDLE;  // DPOD_VALIDATION only
   VkPhysicalDevice physical_ = VK_NULL_HANDLE;
   VkDevice device_ = VK_NULL_HANDLE;
   VkQueue queue_ = VK_NULL_HANDLE;

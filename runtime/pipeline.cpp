@@ -1,5 +1,7 @@
 #include "runtime/pipeline.h"
 
+#include "runtime/validation.h"
+
 namespace dpod::vk {
 
 ComputePipeline::ComputePipeline(Device& dev, VkPipelineCache cache, const std::string& shader, uint32_t nb,
@@ -19,6 +21,7 @@ ComputePipeline::ComputePipeline(Device& dev, VkPipelineCache cache, const std::
     mci.codeSize = code.size() * 4;
     mci.pCode = code.data();
     VK_CHECK(vkCreateShaderModule(d, &mci, nullptr, &module));
+    name_object(d, VK_OBJECT_TYPE_SHADER_MODULE, reinterpret_cast<uint64_t>(module), shader);
 
     std::vector<VkDescriptorSetLayoutBinding> b(nb);
     for (uint32_t i = 0; i < nb; ++i) {
@@ -51,6 +54,7 @@ ComputePipeline::ComputePipeline(Device& dev, VkPipelineCache cache, const std::
     ci.stage.pSpecializationInfo = spec.empty() ? nullptr : &si;
     ci.layout = layout;
     VK_CHECK(vkCreateComputePipelines(d, cache, 1, &ci, nullptr, &pipeline));
+    name_object(d, VK_OBJECT_TYPE_PIPELINE, reinterpret_cast<uint64_t>(pipeline), shader);
   } catch (...) {
     release();
     throw;

@@ -164,3 +164,7 @@ DPOD_VK_FN(vkGetPhysicalDeviceExternalBufferProperties)
 DPOD_VK_FN(vkGetPhysicalDeviceExternalFenceProperties)
 DPOD_VK_FN(vkGetPhysicalDeviceExternalSemaphoreProperties)
 DPOD_VK_FN(vkGetDescriptorSetLayoutSupport)
+// VK_EXT_debug_utils (only with DPOD_VALIDATION: runtime/validation.cpp); null when the extension is off.
+DPOD_VK_FN(vkCreateDebugUtilsMessengerEXT)
+DPOD_VK_FN(vkDestroyDebugUtilsMessengerEXT)
+DPOD_VK_FN(vkSetDebugUtilsObjectNameEXT)

@@ -13,6 +13,7 @@ PACKAGES=(
   libgtest-dev googletest
   libonnx-testdata
   libonnx-dev libprotobuf-dev   # ONNX's C++ library: dpod import-onnx
+  vulkan-validationlayers   # the tests run under Khronos' validation layer (DPOD_VALIDATION)
   assimp-testmodels   # broken and valid glTF samples for the model-loader tests (optional)
 )
 

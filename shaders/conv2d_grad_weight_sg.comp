@@ -9,7 +9,7 @@
 #extension GL_KHR_shader_subgroup_shuffle : require
 #extension GL_KHR_shader_subgroup_vote : require
 layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
-layout(constant_id = 3) const int TM = 16;  // output channels per invocation, multiple of SG
+layout(constant_id = 3) const int TM = 16;  // output channels per invocation, a multiple of SG or below it
 layout(constant_id = 4) const int TN = 4;   // (c, ky, kx) columns per invocation
 layout(constant_id = 5) const int SG = 8;
 layout(std430, binding = 0) readonly buffer X { float x[]; };
@@ -19,7 +19,9 @@ layout(push_constant) uniform Params {
   int N, C, H, W, K, OH, OW, kh, kw, sh, sw, ph, pw, dh, dw_, groups, accumulate;
 } p;
 
-const int RPL = TM / SG;
+// Rows each lane loads per step; on subgroups wider than TM (32 or 64 lanes) one, and the lanes past TM
+// load a clamped row nobody reads.
+const int RPL = TM / SG > 0 ? TM / SG : 1;
 
 void main() {
   const int KHW = p.kh * p.kw, J = p.C * KHW;

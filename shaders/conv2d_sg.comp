@@ -11,7 +11,7 @@
 #extension GL_KHR_shader_subgroup_shuffle : require
 #extension GL_KHR_shader_subgroup_vote : require
 layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
-layout(constant_id = 3) const int OCB = 16;  // output channels per invocation, multiple of SG
+layout(constant_id = 3) const int OCB = 16;  // output channels per invocation, a multiple of SG or below it
 layout(constant_id = 4) const int PXB = 4;   // output pixels per invocation (along x)
 layout(constant_id = 5) const int KH = 3;
 layout(constant_id = 6) const int KW = 3;
@@ -38,8 +38,11 @@ layout(push_constant) uniform Params {
 } p;
 
 const int SEG = (PXB - 1) * SW + (KW - 1) * DW + 1;
-const int WPL = OCB / SG;
-const int WV = OCB / (4 * SG);  // vec4 weight loads per lane per tap (WVEC)
+// Weights each lane loads per tap; on subgroups wider than OCB (32 or 64 lanes) one, by the first OCB lanes.
+const int WPL = OCB / SG > 0 ? OCB / SG : 1;
+// vec4 weight loads per lane per tap (WVEC). At least 1 even where WVEC is off: an array of length 0 is
+// invalid SPIR-V once the constants are fixed, although the branch that uses it never runs.
+const int WV = OCB / (4 * SG) > 0 ? OCB / (4 * SG) : 1;
 
 void main() {
   int xblocks = (p.OW + PXB - 1) / PXB;
@@ -98,7 +101,10 @@ void main() {
           }
         } else {
           float wl[WPL];
-          for (int m = 0; m < WPL; ++m) wl[m] = w[tap + int(lane) + m * SG];
+          for (int m = 0; m < WPL; ++m) {
+            int o = int(lane) + m * SG;
+            wl[m] = o < OCB ? w[tap + o] : 0.0;
+          }
           for (int j = 0; j < OCB; ++j) {
             float wj = subgroupShuffle(wl[j / SG], uint(j % SG));
             for (int i = 0; i < PXB; ++i) acc[i][j] += seg[i * SW + kx * DW] * wj;

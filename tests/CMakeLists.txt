@@ -4,6 +4,40 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 set(DPOD_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "Read-only datasets beside the project")
 
+# Every test runs under Khronos' validation layer where it is installed (setup.sh installs it): with
+# DPOD_VALIDATION=fatal the first message aborts the test that caused it (runtime/validation.h).
+find_file(DPOD_VALIDATION_LAYER_JSON VkLayer_khronos_validation.json
+          PATHS /usr/share/vulkan/explicit_layer.d /usr/local/share/vulkan/explicit_layer.d NO_DEFAULT_PATH)
+if(DPOD_VALIDATION_LAYER_JSON)
+  set(DPOD_VALIDATION_DEFAULT ON)
+else()
+  set(DPOD_VALIDATION_DEFAULT OFF)
+endif()
+option(DPOD_TEST_VALIDATION "Run the tests under the Vulkan validation layer" ${DPOD_VALIDATION_DEFAULT})
+set(DPOD_TEST_ENV "DPOD_SHARED=${DPOD_SHARED_DIR}")
+if(DPOD_TEST_VALIDATION)
+  list(APPEND DPOD_TEST_ENV "DPOD_VALIDATION=fatal")
+else()
+  message(STATUS "tests run without the Vulkan validation layer (apt install vulkan-validationlayers)")
+endif()
+# The kernel families a GPU takes as well as lavapipe's own: the runtime and training suites run again with
+# the plain kernels (what devices without fixed-size subgroups get) and with lavapipe at 512 bits (subgroups
+# of 16 instead of 8). Each entry: a test-name prefix, then the extra environment.
+set(DPOD_KERNEL_CONFIGS "plain:|DPOD_CONV=plain,DPOD_TRAIN_PLAIN=1" "512bit:|LP_NATIVE_VECTOR_WIDTH=512")
+
+# gtest_discover_tests (CMake 3.25) splits a list-valued ENVIRONMENT into separate arguments, so the GoogleTest
+# executables get theirs as one variable, DPOD_TEST_ENV="A=1,B=2", which tests/test_env.cpp sets before main.
+string(FIND "${DPOD_SHARED_DIR}" "," DPOD_SHARED_COMMA)
+if(NOT DPOD_SHARED_COMMA EQUAL -1)
+  message(FATAL_ERROR "DPOD_SHARED_DIR must not contain a comma: ${DPOD_SHARED_DIR}")
+endif()
+function(dpod_discover TARGET PREFIX EXTRA_ENV)
+  set(ENV_LIST ${DPOD_TEST_ENV} ${EXTRA_ENV})
+  string(REPLACE ";" "," ENV_ARG "${ENV_LIST}")
+  gtest_discover_tests(${TARGET} TEST_PREFIX "${PREFIX}" DISCOVERY_TIMEOUT 60
+                       PROPERTIES ENVIRONMENT "DPOD_TEST_ENV=${ENV_ARG}" TIMEOUT 600)
+endfunction()
+
 file(GLOB DPOD_TEST_DIRS LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)
 foreach(DIR ${DPOD_TEST_DIRS})
   if(IS_DIRECTORY ${DIR})
@@ -11,7 +45,7 @@ foreach(DIR ${DPOD_TEST_DIRS})
     file(GLOB SOURCES CONFIGURE_DEPENDS ${DIR}/*.cpp)
     if(SOURCES)
       set(T dpod_tests_${MODULE})
-      add_executable(${T} ${SOURCES})
+      add_executable(${T} ${SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/test_env.cpp)
       target_include_directories(${T} PRIVATE ${CMAKE_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR})
       # Each module's tests link only that module (and what it needs), so one module's tests build alone.
       set(LIBS dpod_runtime)
@@ -26,8 +60,16 @@ foreach(DIR ${DPOD_TEST_DIRS})
       if(MODULE STREQUAL "runtime")
         target_link_libraries(${T} PRIVATE onnx)  # the ONNX import tests write their graphs with it
       endif()
-      gtest_discover_tests(${T} DISCOVERY_TIMEOUT 60
-        PROPERTIES ENVIRONMENT "DPOD_SHARED=${DPOD_SHARED_DIR}" TIMEOUT 600)
+      dpod_discover(${T} "" "")
+      if(MODULE STREQUAL "runtime" OR MODULE STREQUAL "apps")
+        foreach(CONFIG ${DPOD_KERNEL_CONFIGS})
+          string(REPLACE "|" ";" PARTS "${CONFIG}")
+          list(GET PARTS 0 PREFIX)
+          list(GET PARTS 1 EXTRA)
+          string(REPLACE "," ";" EXTRA "${EXTRA}")
+          dpod_discover(${T} "${PREFIX}" "${EXTRA}")
+        endforeach()
+      endif()
     endif()
   endif()
 endforeach()
@@ -169,3 +211,9 @@ add_test(NAME detect.FolderEndToEnd
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/detect_cli.sh $<TARGET_FILE:dpod> ${CMAKE_SOURCE_DIR}/assets/demo.dpod
                  ${CMAKE_SOURCE_DIR}/assets/demo-refiner.dpod ${CMAKE_SOURCE_DIR}/assets/objects
                  ${CMAKE_BINARY_DIR}/detect_cli)
+
+# The command-line tests above see the same environment as the GoogleTest ones (appended: some set more).
+get_directory_property(DPOD_CLI_TESTS TESTS)
+if(DPOD_CLI_TESTS)
+  set_property(TEST ${DPOD_CLI_TESTS} APPEND PROPERTY ENVIRONMENT ${DPOD_TEST_ENV})
+endif()

@@ -21,12 +21,11 @@ bool want_depthwise(const Conv2dParams& p) {
 }
 uint32_t activation(const Conv2dParams& p) { return p.relu6 ? 2u : (p.relu ? 1u : 0u); }
 
-// The subgroup variant pays off where per-lane loads are the bottleneck and the subgroup is narrow enough
-// that OCB = 16 channels are a whole number of subgroups; DPOD_CONV=plain forces the plain shader.
+// The subgroup variant pays off where per-lane loads are the bottleneck (lavapipe); it needs subgroups of one
+// fixed size (DeviceInfo::fixed_subgroup_kernels). DPOD_CONV=plain forces the plain shader.
 bool want_subgroup(const Device& d, int kg) {
   if (plain_forced()) return false;
-  uint32_t sg = d.info().subgroup_size;
-  return d.info().subgroup_shuffle && (sg == 4 || sg == 8 || sg == 16) && kg >= 8;
+  return d.info().fixed_subgroup_kernels() && kg >= 8;
 }
 }  // namespace
 

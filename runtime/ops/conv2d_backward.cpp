@@ -35,7 +35,7 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
       depthwise_grad_input_ = &device.pipeline("depthwise_grad_input.comp", 3, sizeof(Push),
                                                {64, 1, 1, uint32_t(p.kernel_h), uint32_t(p.kernel_w)});
     const uint32_t sg = device.info().subgroup_size;
-    if (p.groups == 1 && device.info().subgroup_shuffle && (sg == 4 || sg == 8 || sg == 16))
+    if (p.groups == 1 && device.info().fixed_subgroup_kernels())
       grad_weight_sg_ = &device.pipeline("conv2d_grad_weight_sg.comp", 3, sizeof(Push), {sg, 1, 1, 16, 4, sg});
   }
 }

@@ -12,12 +12,11 @@ struct GemmPush {
 constexpr uint32_t kTile = 4;
 constexpr uint32_t kSgRows = 16, kSgCols = 4;
 
-// As for convolution: the subgroup variant where shuffles exist and the subgroup divides 16 rows.
+// As for convolution: the subgroup variant where the device's subgroups have one fixed size.
 bool want_subgroup(const Device& d) {
   const char* env = std::getenv("DPOD_CONV");
   if (env && std::string(env) == "plain") return false;
-  uint32_t sg = d.info().subgroup_size;
-  return d.info().subgroup_shuffle && (sg == 4 || sg == 8 || sg == 16);
+  return d.info().fixed_subgroup_kernels();
 }
 }  // namespace
 

@@ -1,6 +1,9 @@
 // The device, buffers, tensors and sequences: selection errors, VK_CHECK's message, bounds checks.
 #include <gtest/gtest.h>
 
+#include <cstdlib>
+#include <string>
+
 #include "runtime/ops/elementwise.h"
 #include "runtime/sequence.h"
 #include "runtime/tensor.h"
@@ -15,6 +18,35 @@ TEST(Device, ListsAtLeastOneUsableDevice) {
   for (const auto& d : devs) usable = usable || d.usable;
   EXPECT_TRUE(usable);
   EXPECT_GE(test_device().info().api_version, static_cast<uint32_t>(VK_API_VERSION_1_1));
+}
+
+// lavapipe's subgroups have one fixed size (8 lanes at 256 bits, 16 at 512), so it runs the subgroup kernels
+// that GPUs with fixed subgroups (NVIDIA's 32, AMD's 64) run too; were the size query to fail, CI would
+// silently test only the plain kernels. A device that varies its subgroup size must not get them.
+TEST(Device, SubgroupKernelsNeedOneFixedSubgroupSize) {
+  const DeviceInfo& info = test_device().info();
+  if (info.name.find("llvmpipe") != std::string::npos) {
+    EXPECT_TRUE(info.fixed_subgroup_kernels())
+        << info.subgroup_size << " lanes, " << info.subgroup_min << "-" << info.subgroup_max;
+    // 16 lanes where ctest's 512bit: configuration (tests/test_env.cpp) asked for 512-bit vectors.
+    const char* width = std::getenv("LP_NATIVE_VECTOR_WIDTH");
+    EXPECT_EQ(info.subgroup_size, width && std::string(width) == "512" ? 16u : 8u);
+  }
+  DeviceInfo d = info;
+  d.subgroup_shuffle = true;
+  for (uint32_t s : {4u, 8u, 16u, 32u, 64u}) {
+    d.subgroup_size = d.subgroup_min = d.subgroup_max = s;
+    EXPECT_TRUE(d.fixed_subgroup_kernels()) << s;
+  }
+  d.subgroup_size = 32, d.subgroup_min = 8,
+  d.subgroup_max = 32;  // Intel: 8 to 32 lanes, chosen by the driver
+  EXPECT_FALSE(d.fixed_subgroup_kernels());
+  d.subgroup_min = d.subgroup_max = 0;  // the driver cannot say
+  EXPECT_FALSE(d.fixed_subgroup_kernels());
+  d.subgroup_size = d.subgroup_min = d.subgroup_max = 128;
+  EXPECT_FALSE(d.fixed_subgroup_kernels());
+  d.subgroup_size = d.subgroup_min = d.subgroup_max = 12;
+  EXPECT_FALSE(d.fixed_subgroup_kernels());
 }
 
 TEST(Device, BadSelectorsGiveClearErrors) {
