@@ -1,8 +1,22 @@
 #include "runtime/buffer.h"
 
+#include <string>
 #include <utility>
 
 namespace dpod::vk {
+namespace {
+std::string mib(uint64_t bytes) {
+  return std::to_string((bytes + (1 << 20) - 1) >> 20) + " MiB";
+}
+
+// One line a user can act on, instead of a VkResult from deep inside a layer.
+Error out_of_memory(uint64_t bytes, uint64_t heap, const std::string& why) {
+  Error e("out of device memory: a buffer of " + mib(bytes) + " " + why + " of " + mib(heap) +
+          " (use a smaller --batch or --size)");
+  e.result = VK_ERROR_OUT_OF_DEVICE_MEMORY;
+  return e;
+}
+}  // namespace
 
 Buffer::Buffer(Device& device, uint64_t bytes, BufferKind kind) : device_(&device), size_(bytes) {
   if (bytes == 0) bytes = 4;  // Vulkan forbids empty buffers; keep size() honest but allocate a word
@@ -28,7 +42,15 @@ Buffer::Buffer(Device& device, uint64_t bytes, BufferKind kind) : device_(&devic
       break;
   }
   VkDevice dev = device.handle();
-  VK_CHECK(vkCreateBuffer(dev, &ci, nullptr, &buffer_));
+  const bool storage = ci.usage & VK_BUFFER_USAGE_STORAGE_BUFFER_BIT;
+  if (storage && bytes > device.info().max_storage_buffer_range)
+    throw out_of_memory(bytes, device.info().max_storage_buffer_range,
+                        "exceeds the device's largest storage buffer");
+  const VkResult created = vkCreateBuffer(dev, &ci, nullptr, &buffer_);
+  if (created == VK_ERROR_OUT_OF_DEVICE_MEMORY || created == VK_ERROR_OUT_OF_HOST_MEMORY)
+    throw out_of_memory(bytes, device.info().device_local_bytes,
+                        std::string("cannot be made (") + result_name(created) + ") with a device memory");
+  VK_CHECK(created);
   try {
     VkMemoryRequirements req{};
     vkGetBufferMemoryRequirements(dev, buffer_, &req);
@@ -36,7 +58,13 @@ Buffer::Buffer(Device& device, uint64_t bytes, BufferKind kind) : device_(&devic
     VkMemoryAllocateInfo ai{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
     ai.allocationSize = req.size;
     ai.memoryTypeIndex = type;
-    VK_CHECK(vkAllocateMemory(dev, &ai, nullptr, &memory_));
+    // Larger than the heap is refused here: Vulkan leaves vkAllocateMemory's behaviour then undefined.
+    const uint64_t heap = device.heap_bytes(type);
+    if (req.size > heap) throw out_of_memory(req.size, heap, "exceeds the device's memory heap");
+    const VkResult r = vkAllocateMemory(dev, &ai, nullptr, &memory_);
+    if (r == VK_ERROR_OUT_OF_DEVICE_MEMORY || r == VK_ERROR_OUT_OF_HOST_MEMORY)
+      throw out_of_memory(req.size, heap, std::string("does not fit (") + result_name(r) + ")");
+    VK_CHECK(r);
     VK_CHECK(vkBindBufferMemory(dev, buffer_, memory_, 0));
     VkMemoryPropertyFlags f = device.memory_flags(type);
     if ((f & VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT) && (f & VK_MEMORY_PROPERTY_HOST_COHERENT_BIT))

@@ -76,6 +76,26 @@ TEST(Device, VkCheckNamesResultCallAndLocation) {
   }
 }
 
+// Far past the device's memory: one line that names the sizes (no VkResult from deep inside, no crash, and
+// no vkAllocateMemory past the heap, which Vulkan leaves undefined and the validation layer reports); the
+// device still works afterwards.
+TEST(Buffer, AllocationPastTheDeviceMemoryIsOneClearLine) {
+  for (BufferKind kind : {BufferKind::Device, BufferKind::Staging}) {
+    try {
+      Buffer b(test_device(), 1ull << 46, kind);
+      FAIL() << "a 64 TiB buffer was allocated";
+    } catch (const Error& e) {
+      const std::string m = e.what();
+      EXPECT_NE(m.find("out of device memory: a buffer of 67108864 MiB"), std::string::npos) << m;
+      EXPECT_EQ(m.find('\n'), std::string::npos) << m;
+      EXPECT_EQ(e.result, VK_ERROR_OUT_OF_DEVICE_MEMORY);
+    }
+  }
+  Tensor t(test_device(), Shape{3});
+  t.upload({1.f, 2.f, 3.f});
+  EXPECT_EQ(t.download(), (std::vector<float>{1.f, 2.f, 3.f}));
+}
+
 TEST(Tensor, RoundTripViewsAndBounds) {
   auto& dev = test_device();
   Tensor t(dev, {2, 3, 5, 7});
