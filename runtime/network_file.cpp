@@ -1,6 +1,9 @@
 #include "runtime/network_file.h"
 
+#include <unistd.h>
+
 #include <array>
+#include <cerrno>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -169,15 +172,21 @@ Description parse(const std::string& s, const std::string& what) {
 
 void save(const Description& d, const std::string& path) {
   std::string bytes = serialize(d);
+  // Written beside the old file, flushed to the disk, then renamed over it: a process killed at any moment
+  // (tests/kill_checkpoint.sh) or a power cut leaves either the old file or the new one, never a torn one.
   std::string tmp = path + ".tmp";
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    if (!f) throw std::runtime_error(path + ": cannot write");
-    f.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    f.flush();
-    if (!f) throw std::runtime_error(path + ": write failed (disk full?)");
+  FILE* f = std::fopen(tmp.c_str(), "wb");
+  if (!f) throw std::runtime_error(path + ": cannot write (" + std::strerror(errno) + ")");
+  const bool written = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size() && std::fflush(f) == 0 &&
+                       ::fsync(fileno(f)) == 0;
+  const int err = errno;
+  if (std::fclose(f) != 0 || !written) {
+    std::remove(tmp.c_str());
+    throw std::runtime_error(path + ": write failed (" + std::strerror(written ? errno : err) + ")");
   }
-  std::filesystem::rename(tmp, path);
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) throw std::runtime_error(path + ": could not replace it with " + tmp + ": " + ec.message());
 }
 
 Description load(const std::string& path) {

@@ -212,6 +212,11 @@ add_test(NAME detect.FolderEndToEnd
                  ${CMAKE_SOURCE_DIR}/assets/demo-refiner.dpod ${CMAKE_SOURCE_DIR}/assets/objects
                  ${CMAKE_BINARY_DIR}/detect_cli)
 
+# A training run killed with SIGKILL, also while it writes its checkpoint, leaves one that resumes.
+add_test(NAME train.KilledRunLeavesACheckpointThatResumes
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/kill_checkpoint.sh $<TARGET_FILE:dpod> ${CMAKE_SOURCE_DIR}/assets/objects
+                 ${CMAKE_BINARY_DIR}/kill_checkpoint)
+
 # The command-line tests above see the same environment as the GoogleTest ones (appended: some set more).
 get_directory_property(DPOD_CLI_TESTS TESTS)
 if(DPOD_CLI_TESTS)
