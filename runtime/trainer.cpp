@@ -480,6 +480,14 @@ std::vector<std::pair<std::string, double>> GraphTrainer::profile() const {
   return out;
 }
 
+std::map<std::string, std::map<std::string, std::vector<float>>> GraphTrainer::gradients() const {
+  std::map<std::string, std::map<std::string, std::vector<float>>> out;
+  for (const auto& n : impl_->nodes)
+    for (const auto& prm : n.params)
+      if (prm.grad) out[n.layer->name][prm.name] = prm.grad->download();
+  return out;
+}
+
 int GraphTrainer::steps_done() const {
   return impl_->adam.step();
 }

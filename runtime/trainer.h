@@ -51,6 +51,10 @@ class GraphTrainer {
   // Forward and losses only (no update), e.g. for validation.
   LossTerms evaluate();
 
+  // The gradient of the total loss with respect to every parameter, as the last step() computed it (before
+  // Adam's update): layer name -> parameter name ("weight", "bias", ...) -> values. For gradient checks.
+  std::map<std::string, std::map<std::string, std::vector<float>>> gradients() const;
+
   int steps_done() const;
   // The current weights (batch-norm running statistics included) as a Description for inference or saving;
   // with optimizer = true also Adam's moments and step count (for resuming).

@@ -2,6 +2,7 @@
 // exported checkpoint with optimizer state resumes to exactly the same next step.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "reference_ops.h"
@@ -180,4 +181,62 @@ TEST(Trainer, ObjectPixelHeadsRefuseBatchNorm) {
   train::GraphTrainer dense(dev, nb.description());
   dense.bind(b.image, b.mask, b.u, b.v);
   EXPECT_TRUE(std::isfinite(dense.step().total));
+}
+
+// The detector trainer's gradients end to end (issue 26: a broken batch-norm backward still let the loss
+// fall): every layer's backward, the three losses with their class weights, the batch norms in training
+// mode and the concatenations, against central differences of the total loss the same trainer reports.
+// Adam's learning rate is 0, so a step computes the loss and the gradients without changing the weights.
+// Checked: the two weights with the largest gradients in each of seven layers spread over the network.
+TEST(Trainer, GradientsMatchFiniteDifferencesEndToEnd) {
+  auto& dev = test_device();
+  Batch b(dev, 2, 32, 48);
+  vk::ops::AdamParams still;
+  still.lr = 0, still.weight_decay = 0;
+  const net::Description d = tiny_dpod();
+  auto loss_of = [&](const net::Description& desc) {
+    train::GraphTrainer t(dev, desc, {}, still);
+    t.bind(b.image, b.mask, b.u, b.v);
+    return static_cast<double>(t.step().total);
+  };
+  train::GraphTrainer t(dev, d, {}, still);
+  t.bind(b.image, b.mask, b.u, b.v);
+  t.step();
+  const auto grads = t.gradients();
+  std::vector<size_t> with_weights;
+  for (size_t i = 0; i < d.layers.size(); ++i)
+    if (d.layers[i].weights.count("weight")) with_weights.push_back(i);
+  ASSERT_GE(with_weights.size(), 7u);
+  int checked = 0;
+  double worst = 0;
+  for (int k = 0; k < 7; ++k) {
+    const net::Layer& layer = d.layers[with_weights[k * (with_weights.size() - 1) / 6]];
+    for (const auto& [pname, values] : layer.weights) {
+      ASSERT_TRUE(grads.count(layer.name) && grads.at(layer.name).count(pname)) << layer.name << "." << pname;
+      const std::vector<float>& g = grads.at(layer.name).at(pname);
+      ASSERT_EQ(g.size(), values.size()) << layer.name << "." << pname;
+      std::vector<size_t> order(g.size());
+      for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+      std::partial_sort(order.begin(), order.begin() + std::min<size_t>(2, order.size()), order.end(),
+                        [&](size_t x, size_t y) { return std::abs(g[x]) > std::abs(g[y]); });
+      for (size_t r = 0; r < std::min<size_t>(2, order.size()); ++r) {
+        const size_t i = order[r];
+        const float eps = 4e-3f;
+        net::Description plus = d, minus = d;
+        for (auto& l : plus.layers)
+          if (l.name == layer.name) l.weights[pname][i] += eps;
+        for (auto& l : minus.layers)
+          if (l.name == layer.name) l.weights[pname][i] -= eps;
+        const double fd = (loss_of(plus) - loss_of(minus)) / (2.0 * eps);
+        EXPECT_NEAR(g[i], fd, 0.08 * std::abs(fd) + 4e-4)
+            << layer.name << "." << pname << "[" << i << "] (" << layer.type << ")";
+        std::printf("%-16s %-7s %5zu  backward %+.5f  differences %+.5f\n", layer.name.c_str(), pname.c_str(),
+                    i, g[i], fd);
+        worst = std::max(worst, std::abs(g[i] - fd) / std::abs(fd));
+        ++checked;
+      }
+    }
+  }
+  EXPECT_GE(checked, 14);
+  std::printf("%d weights, worst relative difference %.4f\n", checked, worst);
 }
