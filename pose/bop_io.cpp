@@ -1,6 +1,7 @@
 #include "pose/bop_io.h"
 
 #include <charconv>
+#include <cmath>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -70,6 +71,15 @@ double parse_double(const std::string& s, const std::string& where) {
   const auto [end, ec] = std::from_chars(b, e, v);
   if (ec != std::errc() || end != e) throw std::runtime_error(where + ": \"" + s + "\" is not a number");
   return v;
+}
+
+// A scene, image or object id: a whole number from 0 to INT_MAX ("12", "12.0"); "1.5" or "1e30" is refused
+// rather than truncated (found by tests/fuzz/fuzz_results_csv: the conversion to int was undefined).
+int parse_id(const std::string& s, const char* what, const std::string& where) {
+  const double v = parse_double(s, where);
+  if (!(v >= 0 && v <= 2147483647.0) || v != std::floor(v))
+    throw std::runtime_error(where + ": " + what + " \"" + s + "\" is not a whole number from 0 to 2^31 - 1");
+  return static_cast<int>(v);
 }
 
 std::vector<double> parse_numbers(const std::string& s, size_t n, const std::string& where) {
@@ -233,9 +243,9 @@ std::vector<BopResult> parse_bop_results(const std::string& csv, const std::stri
     while (std::getline(ls, field, ',')) f.push_back(field);
     if (f.size() != 7) throw std::runtime_error(where + ": expected 7 comma-separated fields");
     BopResult r;
-    r.scene_id = int(parse_double(f[0], where));
-    r.im_id = int(parse_double(f[1], where));
-    r.obj_id = int(parse_double(f[2], where));
+    r.scene_id = parse_id(f[0], "scene_id", where);
+    r.im_id = parse_id(f[1], "im_id", where);
+    r.obj_id = parse_id(f[2], "obj_id", where);
     r.score = parse_double(f[3], where);
     const auto R = parse_numbers(f[4], 9, where);
     const auto t = parse_numbers(f[5], 3, where);

@@ -82,6 +82,17 @@ TEST(BopCsv, ReadsTheChallengeLayoutAndRejectsBrokenLines) {
   EXPECT_THROW(parse_bop_results("2,3,1,0.5,1 2 3 4 5 6 7 8 9,1 2 3\n"), std::runtime_error);  // 6 fields
   EXPECT_THROW(parse_bop_results("2,3,x,0.5,1 2 3 4 5 6 7 8 9,1 2 3,1\n"), std::runtime_error);
   EXPECT_THROW(read_bop_results("/nonexistent/results.csv"), std::runtime_error);
+  // Ids are whole numbers in int's range: "1.5" was truncated to 1 and "1e30" converted with undefined
+  // behaviour (found by tests/fuzz/fuzz_results_csv under UBSan).
+  EXPECT_EQ(parse_bop_results("2,3.0,1,0.5,1 2 3 4 5 6 7 8 9,1 2 3,1\n").at(0).im_id, 3);
+  for (const char* id : {"1.5", "1e30", "-1", "2147483648", "nan"}) {
+    try {
+      parse_bop_results(std::string("2,") + id + ",1,0.5,1 2 3 4 5 6 7 8 9,1 2 3,1\n", "r.csv");
+      ADD_FAILURE() << "im_id " << id << " was accepted";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find("r.csv:1: im_id"), std::string::npos) << e.what();
+    }
+  }
 }
 
 TEST(BopJson, ModelsInfoSymmetriesAndSceneFiles) {
