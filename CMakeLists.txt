@@ -15,6 +15,23 @@ if(DPOD_NATIVE)
   add_compile_options(-march=native)
 endif()
 add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-missing-field-initializers)
+# AddressSanitizer and UndefinedBehaviorSanitizer for the whole build (scripts/sanitize.sh runs the suite so).
+option(DPOD_SANITIZE "Build with -fsanitize=address,undefined" OFF)
+if(DPOD_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# libFuzzer targets of the loaders (tests/fuzz; scripts/fuzz.sh builds and runs them), with ASan and UBSan.
+option(DPOD_FUZZ "Build the loaders' libFuzzer targets instead of the tests (needs clang)" OFF)
+if(DPOD_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "DPOD_FUZZ needs clang: CC=clang CXX=clang++ cmake ... (Debian: apt install clang)")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 find_package(Vulkan REQUIRED)
 find_program(GLSLANG_VALIDATOR NAMES glslangValidator REQUIRED)
@@ -34,6 +51,8 @@ add_subdirectory(renderer)
 add_subdirectory(apps)
 
 include(CTest)
-if(BUILD_TESTING)
+if(DPOD_FUZZ)
+  add_subdirectory(tests/fuzz)
+elseif(BUILD_TESTING)
   add_subdirectory(tests)
 endif()

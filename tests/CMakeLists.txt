@@ -40,8 +40,8 @@ endfunction()
 
 file(GLOB DPOD_TEST_DIRS LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)
 foreach(DIR ${DPOD_TEST_DIRS})
-  if(IS_DIRECTORY ${DIR})
-    get_filename_component(MODULE ${DIR} NAME)
+  get_filename_component(MODULE ${DIR} NAME)
+  if(IS_DIRECTORY ${DIR} AND NOT MODULE STREQUAL "fuzz")
     file(GLOB SOURCES CONFIGURE_DEPENDS ${DIR}/*.cpp)
     if(SOURCES)
       set(T dpod_tests_${MODULE})
@@ -223,3 +223,6 @@ get_directory_property(DPOD_CLI_TESTS TESTS)
 if(DPOD_CLI_TESTS)
   set_property(TEST ${DPOD_CLI_TESTS} APPEND PROPERTY ENVIRONMENT ${DPOD_TEST_ENV})
 endif()
+
+# The loaders' fuzz targets, replayed over their committed corpus (tests/fuzz/CMakeLists.txt).
+add_subdirectory(fuzz)
