@@ -147,7 +147,7 @@ Eigen::Matrix4d node_matrix(const tinygltf::Node& n) {
 class Builder {
  public:
   Builder(const std::string& file, const tinygltf::Model& m, Mesh& out)
-      : file_(file), m_(m), r_(file, m), out_(out) {}
+      : m_(m), r_(file, m), out_(out) {}
 
   void node(int index, const Eigen::Matrix4d& parent, int depth) {
     if (index < 0 || size_t(index) >= m_.nodes.size())
@@ -273,9 +273,8 @@ class Builder {
   bool missing_normals_ = false;
 
  private:
-  const std::string& file_;
   const tinygltf::Model& m_;
-  Reader r_;
+  Reader r_;  // reads the accessors and names the file in its errors
   Mesh& out_;
   std::map<int, int> image_to_texture_;
 };

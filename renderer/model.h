@@ -10,12 +10,16 @@
 #include <string>
 #include <vector>
 
+#include "runtime/one_line.h"
+
 namespace dpod::render {
 
 class ModelError : public std::runtime_error {
  public:
+  // One printable line however the problem reads: parsers (tinygltf) join several errors with newlines, and
+  // names in the file may hold control characters (found by tests/fuzz/fuzz_gltf).
   ModelError(const std::string& file, const std::string& problem)
-      : std::runtime_error(file + ": " + problem), file_(file), problem_(problem) {}
+      : std::runtime_error(one_line(file + ": " + problem)), file_(file), problem_(problem) {}
   const std::string& file() const { return file_; }
   const std::string& problem() const { return problem_; }
 

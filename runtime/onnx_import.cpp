@@ -10,6 +10,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "runtime/one_line.h"
+
 namespace dpod::net {
 
 nlohmann::json InputConvention::to_json() const {
@@ -46,20 +48,13 @@ struct Importer {
   Description d;
   const onnx::NodeProto* node = nullptr;  // the node being converted (for errors)
 
-  // Names come from the file: control characters would break the one-line error.
-  static std::string printable(std::string s) {
-    for (char& c : s)
-      if (static_cast<unsigned char>(c) < 32 || c == 127) c = '?';
-    return s.size() > 300 ? s.substr(0, 300) + "..." : s;
-  }
-
   [[noreturn]] void fail(const std::string& msg) const {
     std::string where;
     if (node) {
       const std::string name = !node->name().empty() ? node->name() : node->output_size() ? node->output(0) : "?";
       where = ", node '" + name + "' (" + node->op_type() + ")";
     }
-    throw std::runtime_error(printable(what + where + ": " + msg));
+    throw std::runtime_error(what + where + ": " + msg);
   }
 
   const onnx::AttributeProto* attr(const std::string& name) const {
@@ -528,7 +523,13 @@ Description import_onnx_bytes(const std::string& bytes, const std::string& what,
   if (!model.has_graph() || model.graph().node_size() == 0)
     throw std::runtime_error(what + ": not an ONNX model, or a truncated one (no graph nodes)");
   Importer im{what, model, options, {}, {}, {}, {}, nullptr};
-  return im.run();
+  try {
+    return im.run();
+  } catch (const std::runtime_error& e) {
+    // Names come from the file: a control character in one must not break the one-line refusal (found by
+    // tests/fuzz/fuzz_onnx: an input named "\n\n\n").
+    throw std::runtime_error(one_line(e.what()));
+  }
 }
 
 Description import_onnx(const std::string& path, const OnnxImportOptions& options) {
