@@ -18,3 +18,6 @@ target_include_directories(dpod_renderer SYSTEM PRIVATE ${DPOD_TINYGLTF_INCLUDE}
 # no fused multiply-add contraction there, which -march=native would otherwise turn on where the CPU has FMA.
 set_source_files_properties(procedural_objects.cpp procedural_surface.cpp
   PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
+# Every file that includes tiny_gltf.h must agree: textures are decoded with OpenCV (gltf_reader.cpp's
+# decode_image), never with the stb_image tinygltf bundles (fuzzing found a heap overflow in it).
+target_compile_definitions(dpod_renderer PRIVATE TINYGLTF_NO_STB_IMAGE)

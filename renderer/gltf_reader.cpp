@@ -2,9 +2,10 @@
 // vertices of its mesh primitives, and converts metres (the glTF unit) to millimetres (dpod's unit).
 // tinygltf checks the JSON and the buffers' existence, but not every accessor range against its buffer: each
 // read here is bounds-checked so a corrupt file becomes a ModelError, never an out-of-bounds read.
-// This file holds the one TINYGLTF_IMPLEMENTATION (and the stb implementations it needs).
-#define TINYGLTF_IMPLEMENTATION
-#define STB_IMAGE_IMPLEMENTATION
+// This file holds the one TINYGLTF_IMPLEMENTATION. Textures are decoded with OpenCV (libpng, libjpeg), not
+// with the stb_image that tinygltf bundles: fuzzing found a heap-buffer-overflow in Debian's stb_image PNG
+// decoder on a corrupt embedded image (tests/fuzz/corpus/gltf/png-overflows-stb-image.glb).
+#define TINYGLTF_IMPLEMENTATION  // TINYGLTF_NO_STB_IMAGE: renderer/CMakeLists.txt
 #define STB_IMAGE_WRITE_IMPLEMENTATION
 #include <tiny_gltf.h>
 
@@ -12,6 +13,8 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "renderer/model.h"
 
@@ -19,6 +22,33 @@ namespace dpod::render {
 namespace {
 
 constexpr float kMetresToMm = 1000.f;
+
+// tinygltf's image callback: any format OpenCV reads, as 8-bit RGBA.
+bool decode_image(tinygltf::Image* image, const int index, std::string* err, std::string*, int, int,
+                  const unsigned char* bytes, int size, void*) {
+  cv::Mat m;
+  try {
+    if (size > 0)
+      m = cv::imdecode(cv::Mat(1, size, CV_8U, const_cast<unsigned char*>(bytes)), cv::IMREAD_UNCHANGED);
+  } catch (const cv::Exception&) {
+    m.release();
+  }
+  if (m.empty() || m.dims != 2 || (m.channels() != 1 && m.channels() != 3 && m.channels() != 4)) {
+    if (err) *err += "image " + std::to_string(index) + " cannot be decoded; ";
+    return false;
+  }
+  if (m.depth() == CV_16U) m.convertTo(m, CV_8U, 1.0 / 257);
+  if (m.depth() != CV_8U) m.convertTo(m, CV_8U);
+  static const int kToRgba[5] = {0, cv::COLOR_GRAY2RGBA, 0, cv::COLOR_BGR2RGBA, cv::COLOR_BGRA2RGBA};
+  cv::cvtColor(m, m, kToRgba[m.channels()]);
+  image->width = m.cols;
+  image->height = m.rows;
+  image->component = 4;
+  image->bits = 8;
+  image->pixel_type = TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE;
+  image->image.assign(m.data, m.data + m.total() * 4);
+  return true;
+}
 
 class Reader {
  public:
@@ -288,6 +318,7 @@ Mesh load_gltf(const std::string& path) {
     if (probe.tellg() == 0) throw ModelError(path, "the file is empty");
   }
   tinygltf::TinyGLTF loader;
+  loader.SetImageLoader(decode_image, nullptr);
   tinygltf::Model model;
   std::string err, warn;
   const bool binary =

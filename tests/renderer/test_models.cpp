@@ -188,6 +188,12 @@ TEST(Models, CorrespondenceGltfRoundTrip) {
     ASSERT_LT((back.positions[i] - cm.mesh.positions[i]).norm(), 1e-3);
   ASSERT_EQ(back.textures.size(), 1u);
   EXPECT_EQ(back.textures[0].cols, 256);
+  // The (u, v) code texture reads back in RGBA order, R = u and G = v (the PNG is decoded by OpenCV, which
+  // gives BGR: gltf_reader's decode_image converts).
+  ASSERT_EQ(back.textures[0].type(), CV_8UC4);
+  for (int v : {0, 17, 255})
+    for (int u : {0, 3, 200})
+      EXPECT_EQ(back.textures[0].at<cv::Vec4b>(v, u), cv::Vec4b(u, v, 0, 255)) << u << "," << v;
 }
 
 }  // namespace
