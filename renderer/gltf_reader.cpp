@@ -3,8 +3,8 @@
 // tinygltf checks the JSON and the buffers' existence, but not every accessor range against its buffer: each
 // read here is bounds-checked so a corrupt file becomes a ModelError, never an out-of-bounds read.
 // This file holds the one TINYGLTF_IMPLEMENTATION. Textures are decoded with OpenCV (libpng, libjpeg), not
-// with the stb_image that tinygltf bundles: fuzzing found a heap-buffer-overflow in Debian's stb_image PNG
-// decoder on a corrupt embedded image (tests/fuzz/corpus/gltf/png-overflows-stb-image.glb).
+// with the stb_image that tinygltf bundles, and only from bufferViews inside their buffer (decode_image;
+// tests/fuzz/corpus/gltf/image-view-past-its-buffer.glb).
 #define TINYGLTF_IMPLEMENTATION  // TINYGLTF_NO_STB_IMAGE: renderer/CMakeLists.txt
 #define STB_IMAGE_WRITE_IMPLEMENTATION
 #include <tiny_gltf.h>
@@ -23,9 +23,20 @@ namespace {
 
 constexpr float kMetresToMm = 1000.f;
 
-// tinygltf's image callback: any format OpenCV reads, as 8-bit RGBA.
+// tinygltf's image callback (user: the model being loaded): any format OpenCV reads, as 8-bit RGBA.
 bool decode_image(tinygltf::Image* image, const int index, std::string* err, std::string*, int, int,
-                  const unsigned char* bytes, int size, void*) {
+                  const unsigned char* bytes, int size, void* user) {
+  // tinygltf hands over a bufferView's bytes without checking the view against its buffer: a .glb whose
+  // view ran past the end made stb_image, then libpng, read past the heap buffer (found by fuzz_gltf).
+  if (image->bufferView >= 0) {
+    const auto& model = *static_cast<const tinygltf::Model*>(user);
+    const auto& view = model.bufferViews[size_t(image->bufferView)];  // both indices checked by tinygltf
+    const auto& data = model.buffers[size_t(view.buffer)].data;
+    if (view.byteOffset > data.size() || view.byteLength > data.size() - view.byteOffset) {
+      if (err) *err += "image " + std::to_string(index) + ": its bufferView lies outside its buffer; ";
+      return false;
+    }
+  }
   cv::Mat m;
   try {
     if (size > 0)
@@ -318,8 +329,8 @@ Mesh load_gltf(const std::string& path) {
     if (probe.tellg() == 0) throw ModelError(path, "the file is empty");
   }
   tinygltf::TinyGLTF loader;
-  loader.SetImageLoader(decode_image, nullptr);
   tinygltf::Model model;
+  loader.SetImageLoader(decode_image, &model);
   std::string err, warn;
   const bool binary =
       path.size() >= 4 && (path.substr(path.size() - 4) == ".glb" || path.substr(path.size() - 4) == ".GLB");
