@@ -1,6 +1,5 @@
 #include "runtime/validation.h"
 
-#include <atomic>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -11,13 +10,11 @@ namespace dpod::vk {
 namespace {
 
 constexpr const char* kLayer = "VK_LAYER_KHRONOS_validation";
-std::atomic<uint64_t> g_messages{0};
 
 VKAPI_ATTR VkBool32 VKAPI_CALL on_message(VkDebugUtilsMessageSeverityFlagBitsEXT severity,
                                           VkDebugUtilsMessageTypeFlagsEXT,
                                           const VkDebugUtilsMessengerCallbackDataEXT* data, void*) {
   const bool error = severity & VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT;
-  ++g_messages;
   std::fprintf(stderr, "dpod: Vulkan validation %s: %s\n", error ? "error" : "warning",
                data && data->pMessage ? data->pMessage : "(no message)");
   std::fflush(stderr);
@@ -76,10 +73,6 @@ VkDebugUtilsMessengerEXT create_messenger(VkInstance instance) {
 void destroy_messenger(VkInstance instance, VkDebugUtilsMessengerEXT messenger) {
   if (messenger && vkDestroyDebugUtilsMessengerEXT)
     vkDestroyDebugUtilsMessengerEXT(instance, messenger, nullptr);
-}
-
-uint64_t validation_message_count() {
-  return g_messages.load();
 }
 
 void name_object(VkDevice device, VkObjectType type, uint64_t handle, const std::string& name) {

@@ -32,8 +32,6 @@ void prepare_validation(ValidationRequest& request);
 VkDebugUtilsMessengerEXT create_messenger(VkInstance instance);
 void destroy_messenger(VkInstance instance, VkDebugUtilsMessengerEXT messenger);
 
-// Validation messages (errors and warnings) reported so far in this process.
-uint64_t validation_message_count();
 
 // Names a Vulkan object in validation messages (no-op without validation).
 void name_object(VkDevice device, VkObjectType type, uint64_t handle, const std::string& name);
