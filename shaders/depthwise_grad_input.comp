@@ -7,6 +7,12 @@
 layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
 layout(constant_id = 3) const int KH = 3;
 layout(constant_id = 4) const int KW = 3;
+// Strides and dilations as constants: the divisions by the stride below are then shifts or nothing, where a
+// division by a push constant costs a scalar integer division per lane on a CPU device.
+layout(constant_id = 5) const int SH = 1;
+layout(constant_id = 6) const int SW = 1;
+layout(constant_id = 7) const int DH = 1;
+layout(constant_id = 8) const int DW = 1;
 layout(std430, binding = 0) readonly buffer Dy { float dy[]; };
 layout(std430, binding = 1) readonly buffer Weight { float w[]; };
 layout(std430, binding = 2) buffer Dx { float dx[]; };
@@ -18,7 +24,7 @@ const int PB = 4;
 
 void main() {
   int xblocks = (p.W + PB - 1) / PB;
-  int pix = int(gl_GlobalInvocationID.x);
+  int pix = int(gl_GlobalInvocationID.x);  // workgroups sized to the map, as depthwise_conv.comp
   int iy = pix / xblocks, ix0 = (pix - iy * xblocks) * PB;
   int c = int(gl_GlobalInvocationID.y), n = int(gl_GlobalInvocationID.z);
   if (iy >= p.H || c >= p.C || n >= p.N) return;
@@ -28,16 +34,16 @@ void main() {
   for (int q = 0; q < PB; ++q) acc[q] = 0.0;
   int ybase = (n * p.C + c) * p.OH * p.OW;
   for (int ky = 0; ky < KH; ++ky) {
-    int ty = iy + p.ph - ky * p.dh;  // = oy * sh
-    if (ty < 0) break;               // ty only decreases with ky
-    int oy = ty / p.sh;
-    if (oy * p.sh != ty || oy >= p.OH) continue;
+    int ty = iy + p.ph - ky * DH;  // = oy * sh
+    if (ty < 0) break;             // ty only decreases with ky
+    int oy = ty / SH;
+    if (oy * SH != ty || oy >= p.OH) continue;
     for (int kx = 0; kx < KW; ++kx) {
       float wv = wk[ky * KW + kx];
       for (int q = 0; q < PB; ++q) {
-        int tx = ix0 + q + p.pw - kx * p.dw;  // = ox * sw
-        int ox = tx >= 0 ? tx / p.sw : -1;
-        if (ox >= 0 && ox * p.sw == tx && ox < p.OW) acc[q] += wv * dy[ybase + oy * p.OW + ox];
+        int tx = ix0 + q + p.pw - kx * DW;  // = ox * sw
+        int ox = tx >= 0 ? tx / SW : -1;
+        if (ox >= 0 && ox * SW == tx && ox < p.OW) acc[q] += wv * dy[ybase + oy * p.OW + ox];
       }
     }
   }

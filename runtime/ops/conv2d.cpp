@@ -91,8 +91,10 @@ Conv2d::Conv2d(Device& device, const Conv2dParams& p, const std::vector<float>& 
     pipeline_ = make(false);
     if (xvec_) pipeline_xvec_ = make(true);
   } else if (depthwise_) {
-    pipeline_ = &device.pipeline("depthwise_conv.comp", 4, sizeof(Push),
-                                 {64, 1, 1, u(pxb_), u(p.kernel_h), u(p.kernel_w), activation(p)});
+    // 8 outputs per invocation: measured with `dpod bench ops --only depthwise` on lavapipe (DPOD_PXB tunes).
+    pxb_ = 8;
+    if (const char* e = std::getenv("DPOD_PXB")) pxb_ = std::clamp(std::atoi(e), 1, 32);
+    pipeline_ = nullptr;  // chosen per input shape in record (its workgroup is shaped to the map)
   } else {
     pipeline_ = &device.pipeline("conv2d.comp", 4, sizeof(Push),
                                  {64, 1, 1, u(ocb_), u(pxb_), u(p.kernel_h), u(p.kernel_w), activation(p)});
@@ -168,8 +170,13 @@ void Conv2d::record(Sequence& seq, const Tensor& in, Tensor& out) const {
             has_bias_ ? 1 : 0};
   const int64_t pixels = o.h() * ((o.w() + pxb_ - 1) / pxb_);
   if (depthwise_) {
-    seq.dispatch(*pipeline_, {&in.buffer(), &weight_, &bias_, &out.buffer()}, &push, sizeof(push),
-                 groups_for(pixels, 64), static_cast<uint32_t>(p_.out_channels), static_cast<uint32_t>(o.n()));
+    const auto [lx, ly] = map_workgroup(pixels);
+    auto u = [](int v) { return static_cast<uint32_t>(v); };
+    const ComputePipeline& pl = in.device().pipeline(
+        "depthwise_conv.comp", 4, sizeof(Push),
+        {lx, ly, 1, u(pxb_), u(p_.kernel_h), u(p_.kernel_w), activation(p_), u(p_.stride_w), u(p_.dilation_w)});
+    seq.dispatch(pl, {&in.buffer(), &weight_, &bias_, &out.buffer()}, &push, sizeof(push), groups_for(pixels, lx),
+                 groups_for(p_.out_channels, ly), static_cast<uint32_t>(o.n()));
     return;
   }
   const uint32_t gy = static_cast<uint32_t>(p_.groups * ((kg + ocb_ - 1) / ocb_));

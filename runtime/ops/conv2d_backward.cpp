@@ -33,7 +33,14 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
     }
     if (p.depthwise())
       depthwise_grad_input_ = &device.pipeline("depthwise_grad_input.comp", 3, sizeof(Push),
-                                               {64, 1, 1, uint32_t(p.kernel_h), uint32_t(p.kernel_w)});
+                                               {64, 1, 1, uint32_t(p.kernel_h), uint32_t(p.kernel_w),
+                                                uint32_t(p.stride_h), uint32_t(p.stride_w), uint32_t(p.dilation_h),
+                                                uint32_t(p.dilation_w)});
+    // Its shared-memory tree holds KH x KW x 64 partial sums: up to 5x5 kernels (6.4 KB).
+    if (p.depthwise() && p.kernel_h * p.kernel_w <= 25)
+      depthwise_grad_weight_ = &device.pipeline(
+          "depthwise_grad_weight.comp", 3, sizeof(Push),
+          {64, 1, 1, uint32_t(p.kernel_h), uint32_t(p.kernel_w), uint32_t(p.stride_w), uint32_t(p.dilation_w)});
     const uint32_t sg = device.info().subgroup_size;
     if (p.groups == 1 && device.info().fixed_subgroup_kernels())
       grad_weight_sg_ = &device.pipeline("conv2d_grad_weight_sg.comp", 3, sizeof(Push), {sg, 1, 1, 16, 4, sg});
@@ -113,9 +120,15 @@ void Conv2dTrain::record_input_grad(Sequence& seq, const Tensor& dy, const Tenso
   Push ps = push(dx.shape(), accumulate ? 1 : 0);
   const Shape& s = dx.shape();
   if (depthwise_grad_input_) {
-    seq.dispatch(*depthwise_grad_input_, {&dy.buffer(), &w.buffer(), &dx.buffer()}, &ps, sizeof(ps),
-                 groups_for(s.h() * ((s.w() + 3) / 4), 64), static_cast<uint32_t>(s.c()),
-                 static_cast<uint32_t>(s.n()));
+    const int64_t pixels = s.h() * ((s.w() + 3) / 4);
+    const auto [lx, ly] = map_workgroup(pixels);
+    auto u = [](int v) { return static_cast<uint32_t>(v); };
+    const ComputePipeline& pl =
+        dx.device().pipeline("depthwise_grad_input.comp", 3, sizeof(Push),
+                             {lx, ly, 1, u(p_.kernel_h), u(p_.kernel_w), u(p_.stride_h), u(p_.stride_w),
+                              u(p_.dilation_h), u(p_.dilation_w)});
+    seq.dispatch(pl, {&dy.buffer(), &w.buffer(), &dx.buffer()}, &ps, sizeof(ps), groups_for(pixels, lx),
+                 groups_for(s.c(), ly), static_cast<uint32_t>(s.n()));
     return;
   }
   // shaders/conv2d_grad_input.comp: blocks of 4 channels (within a group) x 4 pixels of one stride phase.
@@ -133,6 +146,11 @@ void Conv2dTrain::record_weight_grad(Sequence& seq, const Tensor& x, const Tenso
   check_output(dy, output_shape(x.shape()), "Conv2dTrain weight grad (dy)");
   check_output(dw, weight_shape(), "Conv2dTrain weight grad");
   Push ps = push(x.shape(), accumulate ? 1 : 0);
+  if (depthwise_grad_weight_) {
+    seq.dispatch(*depthwise_grad_weight_, {&x.buffer(), &dy.buffer(), &dw.buffer()}, &ps, sizeof(ps), 1,
+                 static_cast<uint32_t>(p_.out_channels), 1);
+    return;
+  }
   if (grad_weight_sg_) {
     const int64_t cols = static_cast<int64_t>(p_.in_channels) * p_.kernel_h * p_.kernel_w;
     seq.dispatch(*grad_weight_sg_, {&x.buffer(), &dy.buffer(), &dw.buffer()}, &ps, sizeof(ps),

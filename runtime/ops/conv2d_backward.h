@@ -48,6 +48,7 @@ class Conv2dTrain {
   const ComputePipeline* grad_weight_;
   const ComputePipeline* grad_weight_sg_ = nullptr;  // shaders/conv2d_grad_weight_sg.comp (one group)
   const ComputePipeline* depthwise_grad_input_ = nullptr;  // shaders/depthwise_grad_input.comp
+  const ComputePipeline* depthwise_grad_weight_ = nullptr;  // shaders/depthwise_grad_weight.comp
 };
 
 // Records out[c] (+)= alpha * sum over n and the spatial axes of x[n, c, ...] (shaders/channel_sum.comp): the

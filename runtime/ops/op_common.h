@@ -3,6 +3,7 @@
 #pragma once
 #include <cstdint>
 #include <string>
+#include <utility>
 
 #include "runtime/sequence.h"
 #include "runtime/tensor.h"
@@ -14,6 +15,17 @@ constexpr uint32_t kLocal1D = 64;  // 8 lavapipe subgroups of 8; a fine default 
 inline uint32_t groups_for(int64_t total, uint32_t local = kLocal1D) {
   return static_cast<uint32_t>((total + local - 1) / local);
 }
+
+// A workgroup of kLocal1D invocations shaped to a (pixels x channels) grid: x covers the pixels of small
+// maps (a power of two up to kLocal1D), y the channels, so that no lanes idle on MobileNet's 20x15 maps.
+inline std::pair<uint32_t, uint32_t> map_workgroup(int64_t pixels) {
+  uint32_t lx = 1;
+  while (lx < kLocal1D && lx < pixels) lx *= 2;
+  return {lx, kLocal1D / lx};
+}
+
+// Invocations of a vec4 elementwise shader over `total` floats (shaders/vec4_elementwise.glsl).
+inline int64_t vec4_invocations(int64_t total) { return (total + 3) / 4; }
 
 inline int32_t to_i32(int64_t v, const char* what) {
   if (v > INT32_MAX || v < INT32_MIN) throw Error(std::string(what) + " exceeds 32-bit indexing");

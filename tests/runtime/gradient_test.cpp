@@ -67,6 +67,9 @@ TEST(GradConv2d, InputWeightAndBiasMatchFiniteDifferences) {
       {"2x5x9x11 depthwise k3 s1 p1", {2, 5, 9, 11, 5, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 5}},
       {"2x6x9x11 depthwise k3 s2 pads 0,0,1,1", {2, 6, 9, 11, 6, 3, 3, 2, 2, 0, 0, 1, 1, 1, 1, 6}},
       {"1x3x10x7 depthwise k3 s2 p2 d2", {1, 3, 10, 7, 3, 3, 3, 2, 2, 2, 2, 2, 2, 2, 2, 3}},
+      // Rows wide enough for the in-bounds segment paths of the depthwise forward and weight-gradient shaders.
+      {"2x3x5x37 depthwise k3 s1 p1", {2, 3, 5, 37, 3, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 3}},
+      {"1x4x6x41 depthwise k3 s2 pads 0,0,1,1", {1, 4, 6, 41, 4, 3, 3, 2, 2, 0, 0, 1, 1, 1, 1, 4}},
   };
   uint32_t seed = 10;
   for (const auto& c : cases) {
