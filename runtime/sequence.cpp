@@ -56,8 +56,15 @@ void Sequence::enable_timestamps(uint32_t max_dispatches) {
 
 std::vector<std::pair<std::string, double>> Sequence::timings() const {
   std::vector<std::pair<std::string, double>> out;
+  for (auto& t : timing_details()) out.emplace_back(std::move(t.label), t.ms);
+  return out;
+}
+
+std::vector<Sequence::Timing> Sequence::timing_details() const {
+  std::vector<Timing> out;
   if (host_timing_) {
-    for (size_t i = 0; i < labels_.size() && i < host_ms_.size(); ++i) out.emplace_back(labels_[i], host_ms_[i]);
+    for (size_t i = 0; i < labels_.size() && i < host_ms_.size(); ++i)
+      out.push_back({labels_[i], host_ms_[i], bytes_[i]});
     return out;
   }
   if (!queries_ || labels_.empty()) return out;
@@ -65,15 +72,17 @@ std::vector<std::pair<std::string, double>> Sequence::timings() const {
   VK_CHECK(vkGetQueryPoolResults(device_.handle(), queries_, 0, static_cast<uint32_t>(t.size()), t.size() * 8,
                                  t.data(), 8, VK_QUERY_RESULT_64_BIT | VK_QUERY_RESULT_WAIT_BIT));
   const double period_ms = device_.limits().timestampPeriod * 1e-6;
-  for (size_t i = 0; i < labels_.size(); ++i) out.emplace_back(labels_[i], (t[2 * i + 1] - t[2 * i]) * period_ms);
+  for (size_t i = 0; i < labels_.size(); ++i)
+    out.push_back({labels_[i], (t[2 * i + 1] - t[2 * i]) * period_ms, bytes_[i]});
   return out;
 }
 
-void Sequence::end_segment(const std::string& label) {
+void Sequence::end_segment(const std::string& label, uint64_t bytes) {
   if (!recording_) return;
   VK_CHECK(vkEndCommandBuffer(cmd_));
   segments_.push_back(cmd_);
   labels_.push_back(label);
+  bytes_.push_back(bytes);
   recording_ = false;
   cmd_ = allocate_command_buffer();
 }
@@ -129,7 +138,11 @@ void Sequence::dispatch(const ComputePipeline& p, const std::vector<const Buffer
                 std::to_string(gz) + " workgroups exceeds the device limit");
   const bool host_timed = host_timing_ && labels_.size() < max_queries_ / 2;
   const std::string label = scope_.empty() ? p.name : scope_ + ": " + p.name;
-  if (host_timed) end_segment("transfer");  // whatever was recorded since the last dispatch
+  if (host_timed) end_segment("transfer", 0);  // whatever was recorded since the last dispatch
+  uint64_t bound = 0;
+  for (size_t i = 0; i < buffers.size(); ++i)
+    if (buffers[i] && std::find(buffers.begin(), buffers.begin() + i, buffers[i]) == buffers.begin() + i)
+      bound += buffers[i]->size();
   begin_if_needed();
   const bool timed = queries_ && labels_.size() < max_queries_ / 2;
   if (timed) vkCmdWriteTimestamp(cmd_, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, queries_, 2 * labels_.size());
@@ -154,10 +167,11 @@ void Sequence::dispatch(const ComputePipeline& p, const std::vector<const Buffer
   if (timed) {
     vkCmdWriteTimestamp(cmd_, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT, queries_, 2 * labels_.size() + 1);
     labels_.push_back(label);
+    bytes_.push_back(bound);
   }
   barrier();
   ++dispatches_;
-  if (host_timed) end_segment(label);
+  if (host_timed) end_segment(label, bound);
 }
 
 void Sequence::dispatch_linear(const ComputePipeline& p, std::initializer_list<const Buffer*> buffers,
@@ -195,7 +209,7 @@ void Sequence::fill_zero(const Buffer& dst) {
 }
 
 void Sequence::submit() {
-  if (host_timing_ && !ended_) end_segment("transfer");
+  if (host_timing_ && !ended_) end_segment("transfer", 0);
   if (host_timing_) {
     ended_ = true;
     host_ms_.assign(segments_.size(), 0.0);
@@ -228,6 +242,7 @@ void Sequence::reset() {
   ended_ = false;
   dispatches_ = 0;
   labels_.clear();
+  bytes_.clear();
 }
 
 }  // namespace dpod::vk

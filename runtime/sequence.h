@@ -47,6 +47,14 @@ class Sequence {
   // "transfer".
   void enable_timestamps(uint32_t max_dispatches = 4096);
   std::vector<std::pair<std::string, double>> timings() const;
+  // The same, with the bytes of the buffers each dispatch bound (each buffer counted once, whole; 0 for
+  // "transfer"): for an elementwise layer what it reads and writes, for `dpod bench train`'s GB/s.
+  struct Timing {
+    std::string label;
+    double ms;
+    uint64_t bytes;
+  };
+  std::vector<Timing> timing_details() const;
   // Timed dispatches recorded from now on are labelled "scope: shader" (a layer name, say); "" for none.
   void set_scope(std::string scope) { scope_ = std::move(scope); }
   Device& device() const { return device_; }
@@ -60,7 +68,7 @@ class Sequence {
   std::vector<VkDescriptorPool> pools_;
   uint32_t sets_in_pool_ = 0;
   VkCommandBuffer allocate_command_buffer() const;
-  void end_segment(const std::string& label);  // host timing: closes the current command buffer
+  void end_segment(const std::string& label, uint64_t bytes);  // host timing: closes the command buffer
 
   VkQueryPool queries_ = VK_NULL_HANDLE;
   bool host_timing_ = false;
@@ -68,6 +76,7 @@ class Sequence {
   std::vector<double> host_ms_;
   uint32_t max_queries_ = 0;
   std::vector<std::string> labels_;
+  std::vector<uint64_t> bytes_;  // per labels_ entry
   std::string scope_;
   bool recording_ = false;
   bool ended_ = false;

@@ -44,8 +44,8 @@ struct GraphTrainer::Node : graph::Node {
   // Some parameter at or before this node trains: its output needs a gradient. Where nothing upstream
   // trains (a frozen encoder's first layers), the backward pass stops: those layers run forward only.
   bool requires_grad = false;
-  // A frozen convolution that runs forward only, with the ReLU or ReLU6 after it fused (shaders/conv2d*.comp):
-  // it writes the activation's output (node `fused_into`), which then records nothing.
+  // A convolution's forward with the ReLU or ReLU6 after it fused (shaders/conv2d*.comp, depthwise_conv.comp):
+  // it writes the activation's output (node `fused_into`), whose forward then records nothing.
   std::unique_ptr<ops::Conv2d> fused;
   int fused_into = -1;
   bool fused_away = false;
@@ -272,22 +272,33 @@ struct GraphTrainer::Impl {
     }
   }
 
-  // Frozen convolutions with nothing trainable before them need no backward, so a ReLU or ReLU6 that is the
-  // sole reader of one is fused into its forward (a pass over the activations saved: 9% of a training step
-  // on MobileNetV2's first layers).
-  void fuse_forward_only_activations() {
+  // A ReLU or ReLU6 that is the sole reader of a convolution is fused into the convolution's forward (a pass
+  // over the activations saved: 9% of a training step on MobileNetV2's first layers). The backward needs
+  // nothing the fusion drops: the activation's gradient reads the activation's own output, and the
+  // convolution's gradients read its input and the activation's input gradient.
+  void fuse_activations() {
     std::vector<int> readers(nodes.size(), 0);
     for (const auto& n : nodes)
       for (int src : n.inputs)
         if (src >= 0) ++readers[src];
     for (int h : heads) ++readers[h];
+    // The first convolution of a U/V head chain on selected pixels gathers its input in its forward (a
+    // chain that cannot run on selected pixels is refused by bind, with its reason).
+    std::vector<int> gathers;
+    if (lw.uv_pixels > 0)
+      for (int k = 1; k < 3; ++k) try {
+          gathers.push_back(selected_chain_start(k));
+        } catch (const std::runtime_error&) {
+        }
     for (size_t i = 0; i < nodes.size(); ++i) {
       Node& a = nodes[i];
       const std::string& t = a.layer->type;
       const bool relu6 = t == "clip" && a.lo == 0.0f && a.hi == 6.0f;
-      if ((t != "relu" && !relu6) || a.requires_grad || a.inputs.size() != 1 || a.inputs[0] < 0) continue;
+      if ((t != "relu" && !relu6) || a.inputs.size() != 1 || a.inputs[0] < 0) continue;
       Node& c = nodes[a.inputs[0]];
-      if (c.layer->type != "conv2d" || c.requires_grad || readers[a.inputs[0]] != 1 || c.gathered) continue;
+      if (c.layer->type != "conv2d" || readers[a.inputs[0]] != 1 ||
+          std::find(gathers.begin(), gathers.end(), a.inputs[0]) != gathers.end())
+        continue;
       ops::Conv2dParams p = c.conv->params();
       p.relu = !relu6, p.relu6 = relu6;
       c.fused = std::make_unique<ops::Conv2d>(dev, p, c.params.size() > 1);
@@ -350,7 +361,7 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
     n.requires_grad = !n.frozen && !n.params.empty();
     for (int src : n.inputs) n.requires_grad = n.requires_grad || (src >= 0 && m.nodes[src].requires_grad);
   }
-  m.fuse_forward_only_activations();
+  m.fuse_activations();
 }
 
 GraphTrainer::~GraphTrainer() = default;
@@ -477,6 +488,23 @@ std::vector<std::pair<std::string, double>> GraphTrainer::profile() const {
     for (const auto& [name, ms] : impl_->train_seq->timings()) by[name] += ms;
   std::vector<std::pair<std::string, double>> out(by.begin(), by.end());
   std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.second > b.second; });
+  return out;
+}
+
+std::vector<vk::Sequence::Timing> GraphTrainer::profile_details() const {
+  return impl_->train_seq ? impl_->train_seq->timing_details() : std::vector<vk::Sequence::Timing>{};
+}
+
+std::map<std::string, double> GraphTrainer::conv_flops() const {
+  std::map<std::string, double> out;
+  for (const auto& n : impl_->nodes) {
+    if (!n.conv || !n.out) continue;
+    const ops::Conv2dParams& p = n.conv->params();
+    const Shape& y = n.out->shape();
+    if (y.rank() != 4) continue;
+    out[n.layer->name] = 2.0 * double(y.n()) * y.c() * y.h() * y.w() * (p.in_channels / p.groups) * p.kernel_h *
+                         p.kernel_w;
+  }
   return out;
 }
 

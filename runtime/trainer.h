@@ -10,6 +10,7 @@
 
 #include "runtime/network_file.h"
 #include "runtime/ops/adam.h"
+#include "runtime/sequence.h"
 #include "runtime/tensor.h"
 
 namespace dpod::train {
@@ -64,6 +65,11 @@ class GraphTrainer {
   size_t parameter_count() const;
   // Device time of the last step per shader (requires profiling = true at bind), largest first.
   std::vector<std::pair<std::string, double>> profile() const;
+  // The same per dispatch, with the bytes each bound (Sequence::timing_details).
+  std::vector<vk::Sequence::Timing> profile_details() const;
+  // 2 x the multiply-adds of each convolution's forward at the bound batch (its input and weight
+  // gradients each do as many), by layer name: for GFLOP/s.
+  std::map<std::string, double> conv_flops() const;
   void set_profiling(bool on) { profiling_ = on; }
 
  private:

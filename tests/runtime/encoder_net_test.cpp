@@ -74,6 +74,32 @@ net::EncoderNetConfig config() {
   return c;
 }
 
+// A fixed batch: two boxes of two classes with linear u, v codes.
+struct FixedBatch {
+  static constexpr int N = 2, H = 32, W = 48;
+  vk::Tensor image, mask, u, v;
+  explicit FixedBatch(vk::Device& dev)
+      : image(dev, {N, 3, H, W}), mask(dev, {N, 1, H, W}), u(dev, {N, 1, H, W}), v(dev, {N, 1, H, W}) {
+    std::vector<float> img = ref::random_floats(image.numel(), 3, 0.2f, 0.8f), m(mask.numel()), uu(m.size()),
+                       vv(m.size());
+    for (int n = 0; n < N; ++n)
+      for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x) {
+          const int i = (n * H + y) * W + x, cls = x < 20 && y < 20 ? 1 : (x > 28 && y > 12 ? 2 : 0);
+          m[i] = float(cls), uu[i] = cls ? float(x * 5) : 0, vv[i] = cls ? float(y * 7) : 0;
+          if (cls)
+            for (int k = 0; k < 3; ++k) img[((n * 3 + k) * H + y) * W + x] = cls == 1 ? 0.9f : 0.1f;
+        }
+    image.upload(img), mask.upload(m), u.upload(uu), v.upload(vv);
+  }
+};
+
+std::vector<float>& weight_of(net::Description& d, const std::string& layer) {
+  for (auto& l : d.layers)
+    if (l.name == layer) return l.weights.at("weight");
+  throw std::runtime_error("no layer " + layer);
+}
+
 }  // namespace
 
 TEST(EncoderNet, TapsAreTheStageEndsAtEachStride) {
@@ -119,6 +145,46 @@ TEST(EncoderNet, AppliesTheEncodersInputConvention) {
   }
 }
 
+// The encoder's layers as the trainer runs them (convolutions with their ReLU6 fused into the forward,
+// depthwise convolutions with their own weight-gradient shader) against central differences of the loss.
+TEST(EncoderNet, GradientsThroughTheEncoderMatchFiniteDifferences) {
+  auto& dev = test_device();
+  const net::Description d = net::dpod_network_on_encoder(tiny_encoder(), config(), 5);
+  FixedBatch b(dev);
+  vk::ops::AdamParams still;
+  still.lr = 0, still.weight_decay = 0;
+  auto loss_of = [&](const net::Description& desc) {
+    train::GraphTrainer t(dev, desc, {}, still);
+    t.bind(b.image, b.mask, b.u, b.v);
+    return double(t.step().total);
+  };
+  train::GraphTrainer t(dev, d, {}, still);
+  t.bind(b.image, b.mask, b.u, b.v);
+  t.step();
+  const auto grads = t.gradients();
+  int checked = 0;
+  for (const std::string name : {"stem", "s4_dw", "s8_dw", "s8_expand", "s16_b_expand"}) {
+    ASSERT_TRUE(grads.count(name)) << name;
+    const std::vector<float>& g = grads.at(name).at("weight");
+    std::vector<size_t> order(g.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+    std::partial_sort(order.begin(), order.begin() + 2, order.end(),
+                      [&](size_t x, size_t y) { return std::abs(g[x]) > std::abs(g[y]); });
+    for (int r = 0; r < 2; ++r) {
+      const size_t i = order[r];
+      const float eps = 4e-3f;
+      net::Description plus = d, minus = d;
+      weight_of(plus, name)[i] += eps;
+      weight_of(minus, name)[i] -= eps;
+      const double fd = (loss_of(plus) - loss_of(minus)) / (2.0 * eps);
+      EXPECT_NEAR(g[i], fd, 0.08 * std::abs(fd) + 4e-4) << name << ".weight[" << i << "]";
+      std::printf("%-14s %4zu  backward %+.5f  differences %+.5f\n", name.c_str(), i, g[i], fd);
+      ++checked;
+    }
+  }
+  EXPECT_EQ(checked, 10);
+}
+
 TEST(EncoderNet, FrozenLayersStayAndTheRestLearns) {
   auto& dev = test_device();
   net::EncoderNetConfig c = config();
@@ -128,20 +194,8 @@ TEST(EncoderNet, FrozenLayersStayAndTheRestLearns) {
   ASSERT_FALSE(frozen.empty());
   EXPECT_EQ(frozen.back(), "s8_add");
   EXPECT_EQ(std::count(frozen.begin(), frozen.end(), "s16_dw"), 0);
-  // A fixed batch: two boxes of two classes with linear u, v codes.
-  const int N = 2, H = 32, W = 48;
-  vk::Tensor image(dev, {N, 3, H, W}), mask(dev, {N, 1, H, W}), u(dev, {N, 1, H, W}), v(dev, {N, 1, H, W});
-  std::vector<float> img = ref::random_floats(image.numel(), 3, 0.2f, 0.8f), m(mask.numel()), uu(m.size()),
-                     vv(m.size());
-  for (int n = 0; n < N; ++n)
-    for (int y = 0; y < H; ++y)
-      for (int x = 0; x < W; ++x) {
-        const int i = (n * H + y) * W + x, cls = x < 20 && y < 20 ? 1 : (x > 28 && y > 12 ? 2 : 0);
-        m[i] = float(cls), uu[i] = cls ? float(x * 5) : 0, vv[i] = cls ? float(y * 7) : 0;
-        if (cls)
-          for (int k = 0; k < 3; ++k) img[((n * 3 + k) * H + y) * W + x] = cls == 1 ? 0.9f : 0.1f;
-      }
-  image.upload(img), mask.upload(m), u.upload(uu), v.upload(vv);
+  FixedBatch b(dev);
+  vk::Tensor &image = b.image, &mask = b.mask, &u = b.u, &v = b.v;
   vk::ops::AdamParams adam;
   adam.lr = 1e-2f;
   train::GraphTrainer t(dev, d, {}, adam, frozen);
