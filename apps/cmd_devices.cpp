@@ -4,6 +4,7 @@
 
 #include "cli.h"
 #include "runtime/device.h"
+#include "runtime/vulkan_api.h"
 
 DPOD_COMMAND("devices", "", "List the Vulkan devices (pick one with --device INDEX|NAME or DPOD_DEVICE)",
              [](const dpod::cli::Args& a) {
@@ -25,5 +26,10 @@ DPOD_COMMAND("devices", "", "List the Vulkan devices (pick one with --device IND
                              d.fixed_subgroup_kernels() ? "subgroup" : "plain",
                              d.usable ? "yes" : "no (needs Vulkan 1.1 + compute)");
                }
+               for (const auto& d : devs)
+                 if (d.name.find("llvmpipe") != std::string::npos) {
+                   std::printf("\nlavapipe vector width: %s\n", dpod::vk::lavapipe_width_note().c_str());
+                   break;
+                 }
                return 0;
              });

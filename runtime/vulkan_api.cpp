@@ -2,6 +2,7 @@
 
 #include <dlfcn.h>
 
+#include <cstdlib>
 #include <mutex>
 
 #include "runtime/vk_check.h"
@@ -15,10 +16,39 @@ PFN_vkGetInstanceProcAddr vkGetInstanceProcAddr = nullptr;
 
 namespace dpod::vk {
 
+namespace {
+bool cpu_has_avx512() {
+#if defined(__x86_64__) || defined(__i386__)
+  return __builtin_cpu_supports("avx512f");
+#else
+  return false;
+#endif
+}
+bool width_chosen_by_dpod = false;
+}  // namespace
+
+const char* lavapipe_width_default(const char* user_value, bool avx512) {
+  if (user_value && *user_value) return "";
+  return avx512 ? "512" : "";
+}
+
+std::string lavapipe_width_note() {
+  const char* w = std::getenv("LP_NATIVE_VECTOR_WIDTH");
+  if (width_chosen_by_dpod) return std::string(w) + " bits (dpod's default on this AVX-512 CPU; LP_NATIVE_VECTOR_WIDTH=256 for lavapipe's own)";
+  if (w && *w) return std::string(w) + " bits (LP_NATIVE_VECTOR_WIDTH)";
+  return "lavapipe's default (no AVX-512 here)";
+}
+
 void load_loader() {
   static std::once_flag once;
   static std::string failure;
   std::call_once(once, [] {
+    // lavapipe reads the width when the loader opens it, so it must be set before dlopen.
+    const char* width = lavapipe_width_default(std::getenv("LP_NATIVE_VECTOR_WIDTH"), cpu_has_avx512());
+    if (*width) {
+      setenv("LP_NATIVE_VECTOR_WIDTH", width, 0);
+      width_chosen_by_dpod = true;
+    }
     void* lib = dlopen("libvulkan.so.1", RTLD_NOW | RTLD_LOCAL);
     if (!lib) lib = dlopen("libvulkan.so", RTLD_NOW | RTLD_LOCAL);
     if (!lib) {

@@ -21,9 +21,18 @@ else()
   message(STATUS "tests run without the Vulkan validation layer (apt install vulkan-validationlayers)")
 endif()
 # The kernel families a GPU takes as well as lavapipe's own: the runtime and training suites run again with
-# the plain kernels (what devices without fixed-size subgroups get) and with lavapipe at 512 bits (subgroups
-# of 16 instead of 8). Each entry: a test-name prefix, then the extra environment.
-set(DPOD_KERNEL_CONFIGS "plain:|DPOD_CONV=plain,DPOD_TRAIN_PLAIN=1" "512bit:|LP_NATIVE_VECTOR_WIDTH=512")
+# the plain kernels (what devices without fixed-size subgroups get) and with lavapipe at the width dpod does
+# not choose: dpod runs lavapipe at 512 bits (subgroups of 16) on an AVX-512 CPU and at 256 (8) elsewhere
+# (runtime/vulkan_api.h), so the other one is set here. Each entry: a test-name prefix, then the extra
+# environment.
+include(CheckCXXSourceRuns)
+check_cxx_source_runs("int main() { return __builtin_cpu_supports(\"avx512f\") ? 0 : 1; }" DPOD_CPU_AVX512)
+if(DPOD_CPU_AVX512)
+  set(DPOD_OTHER_WIDTH "256bit:|LP_NATIVE_VECTOR_WIDTH=256")
+else()
+  set(DPOD_OTHER_WIDTH "512bit:|LP_NATIVE_VECTOR_WIDTH=512")
+endif()
+set(DPOD_KERNEL_CONFIGS "plain:|DPOD_CONV=plain,DPOD_TRAIN_PLAIN=1" "${DPOD_OTHER_WIDTH}")
 
 # gtest_discover_tests (CMake 3.25) splits a list-valued ENVIRONMENT into separate arguments, so the GoogleTest
 # executables get theirs as one variable, DPOD_TEST_ENV="A=1,B=2", which tests/test_env.cpp sets before main.

@@ -6,6 +6,7 @@
 
 #include "runtime/ops/elementwise.h"
 #include "runtime/sequence.h"
+#include "runtime/vulkan_api.h"
 #include "runtime/tensor.h"
 #include "test_device.h"
 
@@ -23,12 +24,22 @@ TEST(Device, ListsAtLeastOneUsableDevice) {
 // lavapipe's subgroups have one fixed size (8 lanes at 256 bits, 16 at 512), so it runs the subgroup kernels
 // that GPUs with fixed subgroups (NVIDIA's 32, AMD's 64) run too; were the size query to fail, CI would
 // silently test only the plain kernels. A device that varies its subgroup size must not get them.
+// The width dpod asks lavapipe for: 512 bits on an AVX-512 CPU unless the user chose one.
+TEST(Device, LavapipeWidthDefaultsTo512BitsOnAvx512UnlessSet) {
+  EXPECT_STREQ(lavapipe_width_default(nullptr, true), "512");
+  EXPECT_STREQ(lavapipe_width_default("", true), "512");
+  EXPECT_STREQ(lavapipe_width_default(nullptr, false), "");
+  EXPECT_STREQ(lavapipe_width_default("256", true), "");
+  EXPECT_STREQ(lavapipe_width_default("512", false), "");
+}
+
 TEST(Device, SubgroupKernelsNeedOneFixedSubgroupSize) {
   const DeviceInfo& info = test_device().info();
   if (info.name.find("llvmpipe") != std::string::npos) {
     EXPECT_TRUE(info.fixed_subgroup_kernels())
         << info.subgroup_size << " lanes, " << info.subgroup_min << "-" << info.subgroup_max;
-    // 16 lanes where ctest's 512bit: configuration (tests/test_env.cpp) asked for 512-bit vectors.
+    // 16 lanes at 512-bit vectors (dpod's default on an AVX-512 CPU, or ctest's 512bit: configuration), 8 at
+    // 256 (ctest's 256bit:, or lavapipe's default elsewhere). The device is made, so the width is set.
     const char* width = std::getenv("LP_NATIVE_VECTOR_WIDTH");
     EXPECT_EQ(info.subgroup_size, width && std::string(width) == "512" ? 16u : 8u);
   }
