@@ -2,6 +2,7 @@
 // doing the same arithmetic in the same run (ratio = Eigen ms / dpod ms; > 1 means dpod is faster).
 #include <Eigen/Core>
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -11,6 +12,7 @@
 #include "runtime/cpu_baseline.h"
 #include "runtime/network.h"
 #include "runtime/ops/conv2d.h"
+#include "runtime/ops/elementwise.h"
 #include "runtime/ops/gemm.h"
 
 using namespace dpod;
@@ -151,9 +153,34 @@ Row bench_resnet(vk::Device& dev, int repeats) {
   return {"ResNet-18 forward 1x3x224x224", n.flops(xt.shape()), gpu, cpu, max_rel_diff(out, cy[0].data)};
 }
 
+// The memory-bound row: a ReLU over 20 M floats (80 MB in, 80 MB out: beyond every cache) on the device
+// against the CPU's memcpy of the same 80 MB (160 MB moved either way), in GB/s.
+void print_memory_bound(vk::Device& dev, int repeats) {
+  const int64_t n = 20'000'000;
+  const std::vector<float> x = randoms(size_t(n), 9);
+  vk::Tensor xt(dev, {n}), yt(dev, {n});
+  xt.upload(x);
+  vk::ops::Relu relu(dev);
+  vk::Sequence seq(dev);
+  relu.record(seq, xt, yt);
+  const double gpu = bench::median_ms([&] { seq.submit(); }, repeats);
+  const std::vector<float> y = yt.download();
+  size_t wrong = 0;
+  for (int64_t i = 0; i < n; ++i) wrong += y[size_t(i)] != std::max(x[size_t(i)], 0.0f);
+  std::vector<float> dst(static_cast<size_t>(n));
+  const double cpu = bench::median_ms([&] { std::memcpy(dst.data(), x.data(), size_t(n) * 4); }, repeats);
+  const double mb = 2.0 * n * 4 / 1e6;
+  bench::Table t{{"memory-bound case", "MB moved", "dpod ms", "dpod GB/s", "memcpy ms", "memcpy GB/s",
+                  "dpod / memcpy speed", "wrong values"}};
+  t.rows.push_back({"ReLU over 20 M floats (relu.comp)", bench::fmt(mb, 0), bench::fmt(gpu), bench::fmt(mb / gpu),
+                    bench::fmt(cpu), bench::fmt(mb / cpu), bench::fmt(cpu / gpu, 3), std::to_string(wrong)});
+  std::printf("\n");
+  t.print();
+}
+
 }  // namespace
 
-DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|depthwise|gemm|resnet|dpod-small|dpod-paper|model] [--model NET.dpod [--size WxH]] [--profile] [--json FILE]",
+DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|depthwise|gemm|resnet|dpod-small|dpod-paper|model|memory] [--model NET.dpod [--size WxH]] [--profile] [--json FILE]",
              "Layer and ResNet-18 speed on the Vulkan device against Eigen on the CPU",
              [](const cli::Args& a) {
                a.allow_only({"device", "repeats", "threads", "only", "json", "profile", "model", "size"});
@@ -207,7 +234,8 @@ DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv
                  j.push_back({{"case", r.name}, {"gflop", r.flops / 1e9}, {"dpod_ms", r.dpod_ms}, {"eigen_ms", r.cpu_ms},
                               {"ratio", r.cpu_ms / r.dpod_ms}, {"max_rel_diff", r.diff}});
                }
-               t.print();
+               if (!rows.empty()) t.print();
+               if (only.empty() || only == "memory") print_memory_bound(dev, repeats);
                if (a.has("profile")) print_profile(dev);
                if (a.has("json")) {
                  std::ofstream f(a.required("json"));

@@ -1,5 +1,7 @@
 #include "runtime/buffer.h"
 
+#include <algorithm>
+
 #include <string>
 #include <utility>
 
@@ -19,7 +21,9 @@ Error out_of_memory(uint64_t bytes, uint64_t heap, const std::string& why) {
 }  // namespace
 
 Buffer::Buffer(Device& device, uint64_t bytes, BufferKind kind) : device_(&device), size_(bytes) {
-  if (bytes == 0) bytes = 4;  // Vulkan forbids empty buffers; keep size() honest but allocate a word
+  // Vulkan forbids empty buffers, and the elementwise shaders read and write whole vec4s
+  // (shaders/vec4_elementwise.glsl): allocate whole 16-byte units, keeping size() honest.
+  bytes = std::max<uint64_t>(16, (bytes + 15) / 16 * 16);
   VkBufferCreateInfo ci{VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO};
   ci.size = bytes;
   ci.sharingMode = VK_SHARING_MODE_EXCLUSIVE;

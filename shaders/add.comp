@@ -1,7 +1,7 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
 // Elementwise a + b with NumPy broadcasting over up to 6 axes (strides of 0 on broadcast axes), optional
-// fused ReLU (the residual connection of a ResNet block). rank 0 marks equal shapes (plain elementwise).
+// fused ReLU (the residual connection of a ResNet block). Equal shapes go through add_vec4.comp.
 layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
 #include "linear_index.glsl"
 layout(std430, binding = 0) readonly buffer A { float a[]; };
@@ -17,11 +17,6 @@ layout(push_constant) uniform Params {
 void main() {
   int i = linear_index();
   if (i >= p.total) return;
-  if (p.rank == 0) {  // same shapes: no index arithmetic (integer division is slow on SIMD CPUs)
-    float r = a[i] + b[i];
-    y[i] = p.relu != 0 ? max(r, 0.0) : r;
-    return;
-  }
   int rem = i, ia = 0, ib = 0;
   for (int d = p.rank - 1; d >= 0; --d) {
     int c = rem % p.dims[d];

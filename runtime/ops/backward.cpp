@@ -17,7 +17,7 @@ void record_accumulate(Sequence& seq, const Tensor& src, Tensor& dst, bool accum
     float alpha;
   } p{to_i32(src.numel(), "Accumulate size"), accumulate ? 1 : 0, alpha};
   const auto& pl = src.device().pipeline("grad_accumulate.comp", 2, sizeof(p), {kLocal1D, 1, 1});
-  seq.dispatch_linear(pl, {&src.buffer(), &dst.buffer()}, &p, sizeof(p), p.total);
+  seq.dispatch_linear(pl, {&src.buffer(), &dst.buffer()}, &p, sizeof(p), vec4_invocations(p.total));
 }
 
 ReluBackward::ReluBackward(Device& device)
@@ -28,7 +28,7 @@ void ReluBackward::record(Sequence& seq, const Tensor& y, const Tensor& dy, Tens
   check_output(dy, y.shape(), "ReluBackward (dy)");
   check_output(dx, y.shape(), "ReluBackward (dx)");
   int32_t p[2] = {to_i32(y.numel(), "ReluBackward size"), accumulate ? 1 : 0};
-  seq.dispatch_linear(*pipeline_, {&y.buffer(), &dy.buffer(), &dx.buffer()}, p, sizeof(p), p[0]);
+  seq.dispatch_linear(*pipeline_, {&y.buffer(), &dy.buffer(), &dx.buffer()}, p, sizeof(p), vec4_invocations(p[0]));
 }
 
 ClipBackward::ClipBackward(Device& device, float lo, float hi)
@@ -41,7 +41,8 @@ void ClipBackward::record(Sequence& seq, const Tensor& y, const Tensor& dy, Tens
     int32_t total, accumulate;
     float lo, hi;
   } push{to_i32(y.numel(), "ClipBackward size"), accumulate ? 1 : 0, lo_, hi_};
-  seq.dispatch_linear(*pipeline_, {&y.buffer(), &dy.buffer(), &dx.buffer()}, &push, sizeof(push), push.total);
+  seq.dispatch_linear(*pipeline_, {&y.buffer(), &dy.buffer(), &dx.buffer()}, &push, sizeof(push),
+                      vec4_invocations(push.total));
 }
 
 namespace {

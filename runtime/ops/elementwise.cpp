@@ -9,7 +9,7 @@ Relu::Relu(Device& device) : pipeline_(&device.pipeline("relu.comp", 2, 4, {kLoc
 void Relu::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   check_output(out, in.shape(), "Relu");
   int32_t total = to_i32(in.numel(), "Relu size");
-  seq.dispatch_linear(*pipeline_, {&in.buffer(), &out.buffer()}, &total, 4, total);
+  seq.dispatch_linear(*pipeline_, {&in.buffer(), &out.buffer()}, &total, 4, vec4_invocations(total));
 }
 
 Clip::Clip(Device& device, float lo, float hi)
@@ -23,7 +23,8 @@ void Clip::record(Sequence& seq, const Tensor& in, Tensor& out) const {
     int32_t total;
     float lo, hi;
   } push{to_i32(in.numel(), "Clip size"), lo_, hi_};
-  seq.dispatch_linear(*pipeline_, {&in.buffer(), &out.buffer()}, &push, sizeof(push), push.total);
+  seq.dispatch_linear(*pipeline_, {&in.buffer(), &out.buffer()}, &push, sizeof(push),
+                      vec4_invocations(push.total));
 }
 
 namespace {
@@ -36,7 +37,9 @@ struct AddPush {
 }  // namespace
 
 Add::Add(Device& device, bool relu)
-    : relu_(relu), pipeline_(&device.pipeline("add.comp", 3, sizeof(AddPush), {kLocal1D, 1, 1})) {}
+    : relu_(relu),
+      pipeline_(&device.pipeline("add.comp", 3, sizeof(AddPush), {kLocal1D, 1, 1})),
+      same_shape_(&device.pipeline("add_vec4.comp", 3, 8, {kLocal1D, 1, 1})) {}
 
 Shape Add::output_shape(const Shape& a, const Shape& b) {
   size_t rank = std::max(a.rank(), b.rank());
@@ -75,7 +78,12 @@ void Add::record(Sequence& seq, const Tensor& a, const Tensor& b, Tensor& out) c
   for (size_t i = 0; i < o.rank(); ++i) p.dims[i] = static_cast<int32_t>(o.dims[i]);
   strides(a.shape(), p.astride);
   strides(b.shape(), p.bstride);
-  if (a.numel() == o.numel() && b.numel() == o.numel()) p.rank = 0;  // no broadcasting: the fast path
+  if (a.numel() == o.numel() && b.numel() == o.numel()) {  // no broadcasting: vec4s, no index arithmetic
+    const int32_t push[2] = {p.total, p.relu};
+    seq.dispatch_linear(*same_shape_, {&a.buffer(), &b.buffer(), &out.buffer()}, push, sizeof(push),
+                        vec4_invocations(p.total));
+    return;
+  }
   seq.dispatch_linear(*pipeline_, {&a.buffer(), &b.buffer(), &out.buffer()}, &p, sizeof(p), p.total);
 }
 

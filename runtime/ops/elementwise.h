@@ -38,7 +38,8 @@ class Add {
 
  private:
   bool relu_;
-  const ComputePipeline* pipeline_;
+  const ComputePipeline* pipeline_;    // shaders/add.comp (broadcasting)
+  const ComputePipeline* same_shape_;  // shaders/add_vec4.comp
 };
 
 class BatchNorm {

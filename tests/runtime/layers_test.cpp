@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include "reference_ops.h"
+#include "runtime/ops/backward.h"
 #include "runtime/ops/conv2d.h"
 #include "runtime/ops/elementwise.h"
 #include "runtime/ops/gemm.h"
@@ -63,6 +64,11 @@ INSTANTIATE_TEST_SUITE_P(
                       ConvCase{{1, 7, 9, 11, 33, 1, 1}, false, false},
                       ConvCase{{2, 3, 23, 21, 13, 7, 7, 2, 2, 3, 3, 3, 3}, true, true},
                       ConvCase{{1, 12, 15, 13, 12, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 12}, true, false},  // depthwise
+                      // Depthwise rows wide enough for depthwise_conv.comp's in-bounds segment path, with
+                      // stride 2 and MobileNet's asymmetric pads, and dilation 2 with a stride along x only.
+                      ConvCase{{2, 5, 9, 43, 5, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 5}, true, true},
+                      ConvCase{{1, 7, 17, 45, 7, 3, 3, 2, 2, 0, 0, 1, 1, 1, 1, 7}, false, false},
+                      ConvCase{{1, 4, 12, 40, 4, 3, 3, 1, 2, 2, 2, 2, 2, 2, 2, 4}, true, false},
                       ConvCase{{1, 6, 11, 10, 9, 3, 2, 1, 2, 0, 1, 2, 0, 1, 1, 3}, false, false},   // groups, asym
                       ConvCase{{3, 64, 9, 7, 67, 3, 3, 1, 1, 1, 1, 1, 1}, true, false},
                       // 1x1 with W % 4 == 0: the vector-load path of conv2d_sg; 40 = one full + one partial block
@@ -141,6 +147,50 @@ TEST(Layers, ConcatAddReluAvgPoolMatchReference) {
   EXPECT_LE(ref::bound_ratio(st.download(), sum_ref, 1e-6, 1e-6), 1.0);
   EXPECT_LE(ref::bound_ratio(bt2.download(), bc_ref, 1e-6, 1e-6), 1.0);
   EXPECT_LE(ref::bound_ratio(gt.download(), gap_ref, 1e-5, 1e-6), 1.0);
+}
+
+// The elementwise shaders work on whole vec4s (shaders/vec4_elementwise.glsl): sizes that end part-way
+// through a vec4, a single float, and the accumulating gradients, each against the same arithmetic on the CPU.
+TEST(Layers, ElementwiseOpsOverVec4sMatchTheCpuAtEverySize) {
+  Device& dev = test_device();
+  for (const int64_t n : {1, 3, 5, 8, 4097}) {
+    SCOPED_TRACE(n);
+    auto x = ref::random_floats(size_t(n), 40, -8, 8), b = ref::random_floats(size_t(n), 41, -3, 3),
+         g = ref::random_floats(size_t(n), 42), acc0 = ref::random_floats(size_t(n), 43);
+    Tensor xt = make(dev, {n}, x), bt = make(dev, {n}, b), gt = make(dev, {n}, g);
+    Tensor relu(dev, {n}), clip(dev, {n}), sum(dev, {n}), sum_relu(dev, {n});
+    Tensor drelu = make(dev, {n}, acc0), dclip = make(dev, {n}, acc0), dacc = make(dev, {n}, acc0);
+    Tensor inplace = make(dev, {n}, x);
+    Sequence seq(dev);
+    ops::Relu(dev).record(seq, xt, relu);
+    ops::Relu(dev).record(seq, inplace, inplace);
+    ops::Clip(dev, 0.0f, 6.0f).record(seq, xt, clip);
+    ops::Add(dev).record(seq, xt, bt, sum);
+    ops::Add(dev, true).record(seq, xt, bt, sum_relu);
+    ops::ReluBackward(dev).record(seq, relu, gt, drelu, true);
+    ops::ClipBackward(dev, 0.0f, 6.0f).record(seq, clip, gt, dclip, true);
+    ops::record_accumulate(seq, gt, dacc, true, 0.5f);
+    seq.submit();
+    std::vector<float> want_relu(n), want_clip(n), want_sum(n), want_sum_relu(n), want_drelu(n), want_dclip(n),
+        want_dacc(n);
+    for (int64_t i = 0; i < n; ++i) {
+      want_relu[i] = std::max(x[i], 0.0f);
+      want_clip[i] = std::min(std::max(x[i], 0.0f), 6.0f);
+      want_sum[i] = x[i] + b[i];
+      want_sum_relu[i] = std::max(x[i] + b[i], 0.0f);
+      want_drelu[i] = acc0[i] + (want_relu[i] > 0 ? g[i] : 0.0f);
+      want_dclip[i] = acc0[i] + (want_clip[i] > 0 && want_clip[i] < 6 ? g[i] : 0.0f);
+      want_dacc[i] = acc0[i] + 0.5f * g[i];
+    }
+    EXPECT_EQ(relu.download(), want_relu);
+    EXPECT_EQ(inplace.download(), want_relu);
+    EXPECT_EQ(clip.download(), want_clip);
+    EXPECT_EQ(sum.download(), want_sum);
+    EXPECT_EQ(sum_relu.download(), want_sum_relu);
+    EXPECT_EQ(drelu.download(), want_drelu);
+    EXPECT_EQ(dclip.download(), want_dclip);
+    EXPECT_EQ(dacc.download(), want_dacc);
+  }
 }
 
 TEST(Layers, BatchNormAndReluMatchReference) {
