@@ -33,9 +33,13 @@ for t in "${targets[@]}"; do
   done
   dirs=()
   for s in "${seeds[@]}"; do [ -d "$s" ] && dirs+=("$s"); done
+  # Inputs up to 256 KB, but 16 KB for PLY and BOP scene files: LM-O's seeds are megabytes, and parsing
+  # their 256 KB prefixes ran 55 inputs per second; the short prefixes keep the header and first records.
+  maxlen=262144
+  case $t in ply | bop_scene) maxlen=16384 ;; esac
   echo "== $t: $secs s"
   ASAN_OPTIONS=detect_leaks=1 ./build-fuzz/tests/fuzz/fuzz_$t "$work" "${dirs[@]}" -max_total_time="$secs" \
-    -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=1024 -max_len=262144 -artifact_prefix="$crashes/" \
+    -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=1024 -max_len=$maxlen -artifact_prefix="$crashes/" \
     -print_final_stats=1 > "build-fuzz/$t.log" 2>&1
   rc=$?
   grep -E "^(#[0-9]+.*DONE|stat::number_of_executed_units|stat::average_exec_per_sec|stat::peak_rss_mb|SUMMARY|==[0-9]+==ERROR|Test unit written)" "build-fuzz/$t.log"
