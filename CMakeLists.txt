@@ -39,6 +39,7 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
+find_package(ZLIB REQUIRED)  # CRC-32 of the network file
 find_package(OpenMP)
 # ONNX's own C++ library reads ONNX models (runtime/onnx_import); it needs protobuf's CMake targets first.
 find_package(Protobuf REQUIRED)

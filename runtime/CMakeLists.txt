@@ -7,7 +7,7 @@ target_include_directories(dpod_runtime PUBLIC ${CMAKE_SOURCE_DIR})
 target_compile_definitions(dpod_runtime PUBLIC VK_NO_PROTOTYPES)
 target_link_libraries(dpod_runtime PUBLIC Vulkan::Headers dpod_shaders nlohmann_json::nlohmann_json
                       Threads::Threads Eigen3::Eigen ${CMAKE_DL_LIBS})
-target_link_libraries(dpod_runtime PRIVATE onnx)
+target_link_libraries(dpod_runtime PRIVATE onnx ZLIB::ZLIB)
 if(OpenMP_CXX_FOUND)
   target_link_libraries(dpod_runtime PUBLIC OpenMP::OpenMP_CXX)  # Eigen's multithreaded GEMM (CPU baseline)
 endif()

@@ -1,5 +1,7 @@
 #include "runtime/network_file.h"
 
+#include <zlib.h>
+
 #include <unistd.h>
 
 #include <array>
@@ -58,20 +60,9 @@ std::vector<std::string> copy_matching_weights(Description& dst, const Descripti
   return kept;
 }
 
+// zlib's CRC-32 (the same polynomial and conventions as PNG and gzip); crc32_z takes 64-bit lengths.
 uint32_t crc32(const void* data, size_t bytes, uint32_t crc) {
-  static const std::array<uint32_t, 256> table = [] {
-    std::array<uint32_t, 256> t{};
-    for (uint32_t i = 0; i < 256; ++i) {
-      uint32_t c = i;
-      for (int k = 0; k < 8; ++k) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-      t[i] = c;
-    }
-    return t;
-  }();
-  crc = ~crc;
-  const auto* p = static_cast<const uint8_t*>(data);
-  for (size_t i = 0; i < bytes; ++i) crc = table[(crc ^ p[i]) & 0xff] ^ (crc >> 8);
-  return ~crc;
+  return static_cast<uint32_t>(::crc32_z(crc, static_cast<const Bytef*>(data), bytes));
 }
 
 std::string serialize(const Description& d) {

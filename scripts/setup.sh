@@ -10,6 +10,7 @@ PACKAGES=(
   libvulkan-dev mesa-vulkan-drivers vulkan-tools glslang-tools
   libglm-dev libtinygltf-dev nlohmann-json3-dev libstb-dev
   libopencv-dev libeigen3-dev
+  zlib1g-dev   # CRC-32 of the network file
   libgtest-dev googletest
   libonnx-testdata
   libonnx-dev libprotobuf-dev   # ONNX's C++ library: dpod import-onnx

@@ -11,6 +11,7 @@
 #include "reference_ops.h"
 #include "runtime/architectures.h"
 #include "runtime/network.h"
+#include "runtime/network_file.h"
 #include "test_device.h"
 
 using namespace dpod;
@@ -145,6 +146,15 @@ TEST(Network, FileRoundTripAndCorruption) {
   future[8] = 99;
   expect_error(future, "version 99");
   std::filesystem::remove(path);
+}
+
+// The file's checksum is the standard CRC-32 (zlib's): the check value of "123456789", and a running CRC
+// over two pieces equals the CRC of the whole.
+TEST(Network, FileChecksumIsTheStandardCrc32) {
+  const std::string s = "123456789";
+  EXPECT_EQ(net::crc32(s.data(), s.size()), 0xCBF43926u);
+  EXPECT_EQ(net::crc32(s.data() + 4, 5, net::crc32(s.data(), 4)), 0xCBF43926u);
+  EXPECT_EQ(net::crc32(nullptr, 0), 0u);
 }
 
 TEST(Network, ShapeMismatchNamesTheLayerAndShapes) {
