@@ -22,6 +22,7 @@
 #include "runtime/encoder_net.h"
 #include "runtime/onnx_import.h"
 #include "runtime/trainer.h"
+#include "train_loop.h"
 
 using namespace dpod;
 
@@ -84,13 +85,7 @@ struct Batches {  // synthetic batches of the bundled objects at the benchmark's
   }
   double fill(vk::Device& dev, int B, vk::Tensor& image, vk::Tensor& mask, vk::Tensor& u, vk::Tensor& v) {
     const auto t0 = std::chrono::steady_clock::now();
-    render::SynthBatch b = gen->next_batch(B);
-    vk::Sequence copy(dev);
-    copy.copy(b.image.buffer(), image.buffer(), b.image.numel() * 4);
-    copy.copy(b.mask.buffer(), mask.buffer(), b.mask.numel() * 4);
-    copy.copy(b.u.buffer(), u.buffer(), b.u.numel() * 4);
-    copy.copy(b.v.buffer(), v.buffer(), b.v.numel() * 4);
-    copy.submit();
+    train_loop::copy_synth_batch(dev, gen->next_batch(B), image, mask, u, v);
     return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   }
 };

@@ -341,13 +341,7 @@ int run_train(const cli::Args& a) {
     auto ta = clock::now();
     if (n_real < B) {  // synthetic slices first
       render::SyntheticGenerator gen(dev, renderer, synth, sc, step_seed(seed, step), distractors);
-      render::SynthBatch b = gen.next_batch(B - n_real);
-      vk::Sequence copy(dev);
-      copy.copy(b.image.buffer(), image.buffer(), b.image.numel() * 4);
-      copy.copy(b.mask.buffer(), mask.buffer(), b.mask.numel() * 4);
-      copy.copy(b.u.buffer(), u.buffer(), b.u.numel() * 4);
-      copy.copy(b.v.buffer(), v.buffer(), b.v.numel() * 4);
-      copy.submit();
+      train_loop::copy_synth_batch(dev, gen.next_batch(B - n_real), image, mask, u, v);
     }
     if (real) {  // its own stream per step, so that --resume draws the same images
       std::mt19937_64 rng(step_seed(seed ^ 0x7265616C696D6773ull, step));

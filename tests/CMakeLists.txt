@@ -110,8 +110,13 @@ add_test(NAME demo.BundledModelRuns COMMAND dpod demo --scenes 2 --seed 11 --out
 add_test(NAME demo.BundledDetectorAndRefinerAccuracy COMMAND dpod demo --scenes 40 --min-correct 85
          --out ${CMAKE_BINARY_DIR}/demo_40.png)
 add_test(NAME bench.RuntimeTable COMMAND dpod bench --scenes 3 --cpu-repeats 1)
+# The training-step table runs to its end and names the costliest dispatches with a rate (small preset,
+# small images: its speed is not asserted, only that the table is whole).
+add_test(NAME bench.TrainTable
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh ok "enc_[a-z0-9_]+ backward +\\| conv2d[a-z_]*\\.comp +\\| [0-9.]+ +\\| [0-9.]+ GFLOP/s"
+                 $<TARGET_FILE:dpod> bench train --preset small --steps 1 --size 96x64 --top 40)
 set_tests_properties(demo.OracleMapsGiveCorrectPoses demo.NetworkMaskWithTrueUv demo.BundledModelRuns
-                     demo.BundledDetectorAndRefinerAccuracy bench.RuntimeTable PROPERTIES
+                     demo.BundledDetectorAndRefinerAccuracy bench.RuntimeTable bench.TrainTable PROPERTIES
                      WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} TIMEOUT 300)
 # Settings that fix the network, its tables or its data layout are refused on --resume (they used to be
 # ignored silently), before any checkpoint is read.
