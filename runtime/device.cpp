@@ -332,6 +332,15 @@ void Device::submit_and_wait(VkCommandBuffer cmd) {
   VkResult r = vkWaitForFences(device_, 1, &fence_, VK_TRUE, 600ull * 1000 * 1000 * 1000);
   if (r == VK_TIMEOUT) throw Error("the Vulkan device did not finish a submission within 600 s");
   VK_CHECK(r);
+  // Test hook: DPOD_FAULT_DEVICE_LOST_AFTER=N makes every submission after the N-th report a lost device
+  // (the work itself completed), to test that a run ends with one line and keeps its checkpoint.
+  static const long lost_after = [] {
+    const char* e = std::getenv("DPOD_FAULT_DEVICE_LOST_AFTER");
+    return e ? std::atol(e) : -1L;
+  }();
+  if (lost_after >= 0 && ++submissions_ > lost_after)
+    throw Error(VK_ERROR_DEVICE_LOST, "vkWaitForFences (injected: DPOD_FAULT_DEVICE_LOST_AFTER)", __FILE__,
+                __LINE__);
 }
 
 void Device::run_now(const std::function<void(VkCommandBuffer)>& record) {

@@ -98,6 +98,7 @@ class Device {
   std::map<std::string, std::unique_ptr<ComputePipeline>> pipelines_;
   std::unique_ptr<Buffer> staging_;
   std::mutex submit_mutex_;
+  long submissions_ = 0;  // for the DPOD_FAULT_DEVICE_LOST_AFTER test hook
 };
 
 }  // namespace dpod::vk

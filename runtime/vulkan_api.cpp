@@ -112,9 +112,19 @@ const char* result_name(VkResult r) {
   }
 }
 
+namespace {
+std::string error_message(VkResult r, const char* call, const char* file, int line) {
+  const std::string where = std::string(result_name(r)) + " from " + call + " at " + file + ":" + std::to_string(line);
+  // What a user can do about a lost device, since every later call on it fails too.
+  if (r == VK_ERROR_DEVICE_LOST)
+    return "the Vulkan device was lost (" + where +
+           "): a driver reset or a GPU fault; run again (a training run continues from its last checkpoint "
+           "with --resume)";
+  return where;
+}
+}  // namespace
+
 Error::Error(VkResult r, const char* call, const char* file, int line)
-    : std::runtime_error(std::string(result_name(r)) + " from " + call + " at " + file + ":" +
-                         std::to_string(line)),
-      result(r) {}
+    : std::runtime_error(error_message(r, call, file, line)), result(r) {}
 
 }  // namespace dpod::vk

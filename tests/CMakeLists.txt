@@ -231,6 +231,10 @@ add_test(NAME detect.FolderEndToEnd
 add_test(NAME train.KilledRunLeavesACheckpointThatResumes
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/kill_checkpoint.sh $<TARGET_FILE:dpod> ${CMAKE_SOURCE_DIR}/assets/objects
                  ${CMAKE_BINARY_DIR}/kill_checkpoint)
+# A lost device (test hook DPOD_FAULT_DEVICE_LOST_AFTER) ends a run with one line; its checkpoint resumes.
+add_test(NAME train.LostDeviceEndsWithOneLineAndResumes
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/device_lost.sh $<TARGET_FILE:dpod> ${CMAKE_SOURCE_DIR}/assets/objects
+                 ${CMAKE_BINARY_DIR}/device_lost)
 
 # The command-line tests above see the same environment as the GoogleTest ones (appended: some set more).
 get_directory_property(DPOD_CLI_TESTS TESTS)
