@@ -5,11 +5,9 @@
 # Usage: device_lost.sh DPOD OBJECTS_DIR WORKDIR
 set -euo pipefail
 dpod=$1 objects=$2 work=$3
-rm -rf "$work"
-mkdir -p "$work"
 out=$work/lost.dpod
-"$dpod" train --models "$objects" --size 64x48 --width 4 --head-width 8 --batch 1 --steps 2 --out "$out" \
-  > "$work/first.log" 2>&1 || { cat "$work/first.log"; echo "FAIL: the first run"; exit 1; }
+source "$(dirname "$0")/tiny_run.sh"
+tiny_run "$dpod" "$objects" "$work" "$out"
 rc=0
 DPOD_FAULT_DEVICE_LOST_AFTER=${DPOD_LOST_AFTER:-400} "$dpod" train --out "$out" --resume --steps 1000000 \
   --checkpoint-minutes 0.00001 > "$work/lost.out" 2> "$work/lost.err" || rc=$?

@@ -5,11 +5,9 @@
 # Usage: kill_checkpoint.sh DPOD OBJECTS_DIR WORKDIR
 set -euo pipefail
 dpod=$1 objects=$2 work=$3
-rm -rf "$work"
-mkdir -p "$work"
 out=$work/killed.dpod
-"$dpod" train --models "$objects" --size 64x48 --width 4 --head-width 8 --batch 1 --steps 2 --out "$out" \
-  > "$work/first.log" 2>&1 || { cat "$work/first.log"; echo "FAIL: the first run"; exit 1; }
+source "$(dirname "$0")/tiny_run.sh"
+tiny_run "$dpod" "$objects" "$work" "$out"
 for i in 1 2 3 4; do
   log=$work/run$i.log
   "$dpod" train --out "$out" --resume --steps 1000000 --checkpoint-minutes 0.00001 > "$log" 2>&1 &
