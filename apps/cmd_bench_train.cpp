@@ -39,8 +39,8 @@ double memcpy_gbps() {
 }
 
 bool compute_shader(const std::string& shader) {
-  return (shader.rfind("conv2d", 0) == 0 && shader != "conv2d_pack.comp") || shader.rfind("depthwise", 0) == 0 ||
-         shader.rfind("gemm", 0) == 0;
+  return (shader.rfind("conv2d", 0) == 0 && shader != "conv2d_pack.comp") ||
+         shader.rfind("depthwise", 0) == 0 || shader.rfind("gemm", 0) == 0;
 }
 
 struct Dispatch {  // one profiled dispatch, or the sum of those of one (layer, direction, shader)
@@ -80,8 +80,8 @@ struct Batches {  // synthetic batches of the bundled objects at the benchmark's
       : renderer(dev) {
     render::SynthConfig sc = render::training_synth_config(demo);
     sc.width = W, sc.height = H;
-    gen = std::make_unique<render::SyntheticGenerator>(dev, renderer,
-                                                       render::synth_objects_of(renderer, demo, objects), sc, 1);
+    gen = std::make_unique<render::SyntheticGenerator>(
+        dev, renderer, render::synth_objects_of(renderer, demo, objects), sc, 1);
   }
   double fill(vk::Device& dev, int B, vk::Tensor& image, vk::Tensor& mask, vk::Tensor& u, vk::Tensor& v) {
     const auto t0 = std::chrono::steady_clock::now();
@@ -90,8 +90,8 @@ struct Batches {  // synthetic batches of the bundled objects at the benchmark's
   }
 };
 
-Result bench_network(vk::Device& dev, const std::string& name, const net::Description& d, Batches& data, int B,
-                     int H, int W, int steps, int uv_pixels) {
+Result bench_network(vk::Device& dev, const std::string& name, const net::Description& d, Batches& data,
+                     int B, int H, int W, int steps, int uv_pixels) {
   Result r;
   r.name = name;
   train::LossWeights lw;
@@ -127,15 +127,16 @@ Result bench_network(vk::Device& dev, const std::string& name, const net::Descri
     Dispatch& x = by[layer + "\n" + shader];
     x.layer = layer, x.shader = shader, x.ms += tm.ms, x.bytes += double(tm.bytes);
     x.compute = compute_shader(shader);
-    const std::string base = layer.size() > 9 && phase_of(layer, shader) == "backward"
-                                 ? layer.substr(0, layer.size() - 9)
-                                 : layer;
+    const std::string base =
+        layer.size() > 9 && phase_of(layer, shader) == "backward" ? layer.substr(0, layer.size() - 9) : layer;
     if (x.compute && flops.count(base)) x.flops += flops.at(base);
   }
   for (auto& [k, x] : by) {
     (x.compute ? r.compute_ms : r.memory_ms) += x.ms;
-    if (x.compute) r.compute_flops += x.flops;
-    else r.memory_bytes += x.bytes;
+    if (x.compute)
+      r.compute_flops += x.flops;
+    else
+      r.memory_bytes += x.bytes;
     r.top.push_back(x);
   }
   std::sort(r.top.begin(), r.top.end(), [](const Dispatch& a, const Dispatch& b) { return a.ms > b.ms; });
@@ -144,8 +145,8 @@ Result bench_network(vk::Device& dev, const std::string& name, const net::Descri
 
 std::string rate(const Dispatch& x, double memcpy) {
   if (x.compute) return x.flops > 0 ? bench::fmt(x.flops / x.ms / 1e6, 1) + " GFLOP/s" : "-";
-  return bench::fmt(x.bytes / x.ms / 1e6, 2) + " GB/s (" + bench::fmt(100.0 * x.bytes / x.ms / 1e6 / memcpy, 0) +
-         "% of memcpy)";
+  return bench::fmt(x.bytes / x.ms / 1e6, 2) + " GB/s (" +
+         bench::fmt(100.0 * x.bytes / x.ms / 1e6 / memcpy, 0) + "% of memcpy)";
 }
 
 void print(const std::vector<Result>& rs, int B, double memcpy, int top) {
@@ -162,9 +163,10 @@ void print(const std::vector<Result>& rs, int B, double memcpy, int top) {
   t.print();
   std::printf("(phases: profiled ms per step, each dispatch timed alone; memcpy here: %.1f GB/s)\n", memcpy);
   for (const auto& r : rs) {
-    std::printf("\n%s: the %d most expensive dispatches (of %.0f ms profiled: %.0f ms in convolutions, %.0f ms "
-                "memory-bound)\n",
-                r.name.c_str(), top, r.compute_ms + r.memory_ms, r.compute_ms, r.memory_ms);
+    std::printf(
+        "\n%s: the %d most expensive dispatches (of %.0f ms profiled: %.0f ms in convolutions, %.0f ms "
+        "memory-bound)\n",
+        r.name.c_str(), top, r.compute_ms + r.memory_ms, r.compute_ms, r.memory_ms);
     bench::Table l{{"layer", "shader", "ms", "rate"}};
     for (size_t i = 0; i < r.top.size() && int(i) < top; ++i)
       l.rows.push_back({r.top[i].layer, r.top[i].shader, bench::fmt(r.top[i].ms, 2), rate(r.top[i], memcpy)});
@@ -173,8 +175,8 @@ void print(const std::vector<Result>& rs, int B, double memcpy, int top) {
 }
 
 net::Description encoder_network(const std::string& path, int classes, int H, int W) {
-  net::Description enc = std::filesystem::path(path).extension() == ".onnx" ? net::import_onnx(path)
-                                                                           : net::load(path);
+  net::Description enc =
+      std::filesystem::path(path).extension() == ".onnx" ? net::import_onnx(path) : net::load(path);
   net::EncoderNetConfig ec;
   ec.net = net::DpodNetConfig::from_preset("small", classes - 1);
   ec.net.width = W, ec.net.height = H, ec.net.head_width = 64;
@@ -186,30 +188,35 @@ int run_bench_train(const cli::Args& a) {
   const std::string which = a.str("preset", "all");
   if (which != "all" && which != "small" && which != "paper" && which != "encoder")
     throw cli::UsageError("--preset is small, paper, encoder or all");
-  const int steps = int(a.integer("steps", 3)), B = int(a.integer("batch", 4)), top = int(a.integer("top", 10));
-  if (steps < 1 || steps > 1000 || B < 1 || B > 256 || top < 1) throw cli::UsageError("--steps 1..1000, --batch 1..256, --top >= 1");
+  const int steps = int(a.integer("steps", 3)), B = int(a.integer("batch", 4)),
+            top = int(a.integer("top", 10));
+  if (steps < 1 || steps > 1000 || B < 1 || B > 256 || top < 1)
+    throw cli::UsageError("--steps 1..1000, --batch 1..256, --top >= 1");
   int W = 320, H = 240;
-  if (a.has("size") && (std::sscanf(a.str("size").c_str(), "%dx%d", &W, &H) != 2 || W < 32 || H < 32 ||
-                        W % 16 || H % 16))
+  if (a.has("size") &&
+      (std::sscanf(a.str("size").c_str(), "%dx%d", &W, &H) != 2 || W < 32 || H < 32 || W % 16 || H % 16))
     throw cli::UsageError("--size expects WxH, multiples of 16, at least 32x32");
   // The U/V heads' pixels per batch: dpod train's default (half the head pixels) unless given.
   const int64_t uv_pixels = a.integer("uv-pixels", int64_t(B) * (H / 2) * (W / 2) / 2);
-  if (uv_pixels < 0 || uv_pixels > 100000000) throw cli::UsageError("--uv-pixels expects 0..1e8 (0: every head pixel)");
+  if (uv_pixels < 0 || uv_pixels > 100000000)
+    throw cli::UsageError("--uv-pixels expects 0..1e8 (0: every head pixel)");
   const std::filesystem::path assets = demo::find_assets();
   const render::DetectorModel demo_model = render::load_model_file((assets / "demo.dpod").string());
   const int classes = int(demo_model.objects.size()) + 1;
   std::string encoder = a.str("encoder", kSharedEncoder);
   const bool want_encoder = which == "all" || which == "encoder";
   if (want_encoder && !std::filesystem::is_regular_file(encoder)) {
-    if (a.has("encoder") || which == "encoder") throw cli::UsageError("--encoder " + encoder + ": no such file");
+    if (a.has("encoder") || which == "encoder")
+      throw cli::UsageError("--encoder " + encoder + ": no such file");
     std::printf("(no encoder row: %s is absent; pass --encoder NET.dpod|MODEL.onnx)\n", encoder.c_str());
     encoder.clear();
   }
   vk::Device dev(a.str("device"));
   const double memcpy = memcpy_gbps();
-  std::printf("device: %s; batch %d at %dx%d, U/V heads on %lld pixels, %d objects (the bundled demo's); median "
-              "of %d steps after a warm-up\n\n",
-              dev.info().name.c_str(), B, W, H, static_cast<long long>(uv_pixels), classes - 1, steps);
+  std::printf(
+      "device: %s; batch %d at %dx%d, U/V heads on %lld pixels, %d objects (the bundled demo's); median "
+      "of %d steps after a warm-up\n\n",
+      dev.info().name.c_str(), B, W, H, static_cast<long long>(uv_pixels), classes - 1, steps);
   Batches data(dev, W, H, demo_model, (assets / "objects").string());
   std::vector<Result> rs;
   for (const std::string preset : {"small", "paper"}) {
@@ -220,13 +227,18 @@ int run_bench_train(const cli::Args& a) {
   }
   if (want_encoder && !encoder.empty())
     rs.push_back(bench_network(dev, "encoder (" + std::filesystem::path(encoder).filename().string() + ")",
-                               encoder_network(encoder, classes, H, W), data, B, H, W, steps, int(uv_pixels)));
+                               encoder_network(encoder, classes, H, W), data, B, H, W, steps,
+                               int(uv_pixels)));
   print(rs, B, memcpy, top);
   if (a.has("json")) {
     nlohmann::json j = nlohmann::json::array();
     for (const auto& r : rs)
-      j.push_back({{"network", r.name}, {"images_per_s", B * 1e3 / (r.step_ms + r.data_ms)}, {"step_ms", r.step_ms},
-                   {"data_ms", r.data_ms}, {"split_ms", r.split}, {"compute_ms", r.compute_ms},
+      j.push_back({{"network", r.name},
+                   {"images_per_s", B * 1e3 / (r.step_ms + r.data_ms)},
+                   {"step_ms", r.step_ms},
+                   {"data_ms", r.data_ms},
+                   {"split_ms", r.split},
+                   {"compute_ms", r.compute_ms},
                    {"memory_ms", r.memory_ms}});
     std::ofstream f(a.required("json"));
     f << nlohmann::json{{"device", dev.info().name}, {"memcpy_gbps", memcpy}, {"rows", j}}.dump(2) << "\n";
@@ -236,9 +248,10 @@ int run_bench_train(const cli::Args& a) {
 
 }  // namespace
 
-DPOD_COMMAND("bench train",
-             "[--preset small|paper|encoder|all] [--encoder NET.dpod|MODEL.onnx] [--batch 4] [--size 320x240] "
-             "[--uv-pixels M] [--steps 3] [--top 10] [--device D] [--json FILE]",
-             "Training-step speed of each network: images/s, ms per phase, the costliest dispatches as GFLOP/s "
-             "or GB/s against memcpy",
-             run_bench_train);
+DPOD_COMMAND(
+    "bench train",
+    "[--preset small|paper|encoder|all] [--encoder NET.dpod|MODEL.onnx] [--batch 4] [--size 320x240] "
+    "[--uv-pixels M] [--steps 3] [--top 10] [--device D] [--json FILE]",
+    "Training-step speed of each network: images/s, ms per phase, the costliest dispatches as GFLOP/s "
+    "or GB/s against memcpy",
+    run_bench_train);
