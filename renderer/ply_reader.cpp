@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <bit>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -14,6 +15,13 @@
 
 namespace dpod::render {
 namespace {
+
+// A number as the file wrote it ("7", "2.5", "nan"), without casting what may not fit an integer.
+std::string shortest(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.17g", v);
+  return b;
+}
 
 enum class Type { Int8, UInt8, Int16, UInt16, Int32, UInt32, Float32, Float64 };
 
@@ -258,16 +266,17 @@ Mesh load_ply(const std::string& path) {
           continue;
         }
         double cnt = body.read(p.count_type, e.name + " " + std::to_string(i));
-        if (cnt < 0 || cnt > 1e6)
+        // A float count type can hold NaN or a fraction (fuzzing found NaN cast to int here).
+        if (!(cnt >= 0 && cnt <= 1e6) || cnt != std::floor(cnt))
           throw ModelError(path, e.name + " " + std::to_string(i) + " has a bad list size");
         poly.clear();
         for (int j = 0; j < int(cnt); ++j) {
           double v = body.read(p.type, e.name + " " + std::to_string(i) + " of " + std::to_string(e.count));
           if (is_face && int(k) == iidx) {
-            if (v < 0 || v >= double(mesh.positions.size()) || v != std::floor(v))
-              throw ModelError(path, "face " + std::to_string(i) + " references vertex " +
-                                         std::to_string(static_cast<long long>(v)) + " but there are only " +
-                                         std::to_string(mesh.positions.size()) + " vertices");
+            if (!(v >= 0 && v < double(mesh.positions.size())) || v != std::floor(v))
+              throw ModelError(path, "face " + std::to_string(i) + " references vertex " + shortest(v) +
+                                         " but there are only " + std::to_string(mesh.positions.size()) +
+                                         " vertices");
             poly.push_back(uint32_t(v));
           }
         }

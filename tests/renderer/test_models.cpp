@@ -91,6 +91,13 @@ TEST(Models, BrokenPlyFiles) {
                                         "3 0 1 2\n3 0 2 3\n"),
                "vertex 2 has a non-finite coordinate");
   expect_error(temp_file("garbage.ply", kHeader + "0 0 0 1 1 x\n"), "expected a number in vertex 0");
+  // List counts and indices of a float type (fuzzing found a NaN count cast to int: undefined behaviour).
+  const std::string float_lists = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                                  "property float z\nelement face 1\nproperty list float float vertex_indices\n"
+                                  "end_header\n0 0 0\n1 0 0\n0 1 0\n";
+  expect_error(temp_file("nan_count.ply", float_lists + "nan 0 1 2\n"), "face 0 has a bad list size");
+  expect_error(temp_file("half_count.ply", float_lists + "2.5 0 1 2\n"), "face 0 has a bad list size");
+  expect_error(temp_file("nan_index.ply", float_lists + "3 0 nan 2\n"), "face 0 references vertex nan");
   expect_error(temp_file("noface.ply",
                          "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
                          "property float z\nend_header\n0 0 0\n"),
