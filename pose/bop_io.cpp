@@ -22,13 +22,19 @@ json load(const std::string& path) {
   }
 }
 
+// A key as JSON writes it, quoted and with control characters escaped, so a refusal naming it stays one line
+// (fuzzing found a key with a newline).
+std::string quoted(const std::string& key) {
+  return json(key).dump(-1, ' ', false, json::error_handler_t::replace);
+}
+
 // Runs `fn` and re-throws JSON type / key errors with the file and the entry they came from.
 template <typename Fn>
 auto in_entry(const std::string& path, const std::string& key, Fn&& fn) {
   try {
     return fn();
   } catch (const json::exception& e) {
-    throw std::runtime_error(path + ", entry \"" + key + "\": " + e.what());
+    throw std::runtime_error(path + ", entry " + quoted(key) + ": " + e.what());
   }
 }
 
@@ -36,7 +42,7 @@ int to_id(const std::string& path, const std::string& key) {
   int v = 0;
   const auto [end, ec] = std::from_chars(key.data(), key.data() + key.size(), v);
   if (ec != std::errc() || end != key.data() + key.size())
-    throw std::runtime_error(path + ": key \"" + key + "\" is not an integer id");
+    throw std::runtime_error(path + ": key " + quoted(key) + " is not an integer id");
   return v;
 }
 

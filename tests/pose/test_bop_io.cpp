@@ -126,6 +126,16 @@ TEST(BopJson, ModelsInfoSymmetriesAndSceneFiles) {
   EXPECT_THROW(read_scene_gt((d / "bad_gt.json").string()), std::runtime_error);
   write_file(d / "bad_key.json", R"({"three": []})");
   EXPECT_THROW(read_scene_gt((d / "bad_key.json").string()), std::runtime_error);
+  // A key with a line break is named escaped: the refusal stays one line (fuzzing found two).
+  write_file(d / "newline_key.json", R"({"3\n4": []})");
+  try {
+    read_scene_gt((d / "newline_key.json").string());
+    ADD_FAILURE() << "a key with a line break was read as an id";
+  } catch (const std::runtime_error& e) {
+    const std::string what = e.what();
+    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
+    EXPECT_NE(what.find("key \"3\\n4\" is not an integer id"), std::string::npos) << what;
+  }
   EXPECT_THROW(read_models_info((d / "missing.json").string()), std::runtime_error);
   fs::remove_all(d);
 }
