@@ -1,6 +1,8 @@
 #include "pose/bop_io.h"
 
 #include <charconv>
+#include <climits>
+#include <cstdint>
 #include <cmath>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -28,12 +30,27 @@ std::string quoted(const std::string& key) {
   return json(key).dump(-1, ' ', false, json::error_handler_t::replace);
 }
 
+// An integer field: a JSON integer, or a float holding a whole number that fits an int. nlohmann's get<int>()
+// casts any float, and a float past int's range is undefined behaviour (fuzzing found 2e56 in a bbox).
+int int_of(const json& j) {
+  if (j.is_number_integer() || j.is_number_unsigned()) {
+    const auto v = j.get<int64_t>();
+    if (v >= INT32_MIN && v <= INT32_MAX) return int(v);
+  } else if (j.is_number_float()) {
+    const double v = j.get<double>();
+    if (v >= INT32_MIN && v <= INT32_MAX && v == std::floor(v)) return int(v);
+  }
+  throw std::runtime_error("expected an integer, got " + j.dump(-1, ' ', false, json::error_handler_t::replace));
+}
+
 // Runs `fn` and re-throws JSON type / key errors with the file and the entry they came from.
 template <typename Fn>
 auto in_entry(const std::string& path, const std::string& key, Fn&& fn) {
   try {
     return fn();
   } catch (const json::exception& e) {
+    throw std::runtime_error(path + ", entry " + quoted(key) + ": " + e.what());
+  } catch (const std::runtime_error& e) {  // int_of, vec, and the checks of the entry's values
     throw std::runtime_error(path + ", entry " + quoted(key) + ": " + e.what());
   }
 }
@@ -136,7 +153,7 @@ std::map<int, std::vector<GtPose>> read_scene_gt(const std::string& path) {
     in_entry(path, key, [&, &list = list] {
       for (const auto& j : list)
         poses.push_back(
-            {j.at("obj_id").get<int>(), mat3_rowmajor(j.at("cam_R_m2c")), vec<3>(j.at("cam_t_m2c"))});
+            {int_of(j.at("obj_id")), mat3_rowmajor(j.at("cam_R_m2c")), vec<3>(j.at("cam_t_m2c"))});
       return 0;
     });
   }
@@ -152,12 +169,12 @@ std::map<int, std::vector<GtInfo>> read_scene_gt_info(const std::string& path) {
       for (const auto& j : list) {
         GtInfo g;
         for (int i = 0; i < 4; ++i) {
-          g.bbox_obj[i] = j.at("bbox_obj").at(i).get<int>();
-          g.bbox_visib[i] = j.at("bbox_visib").at(i).get<int>();
+          g.bbox_obj[i] = int_of(j.at("bbox_obj").at(i));
+          g.bbox_visib[i] = int_of(j.at("bbox_visib").at(i));
         }
-        g.px_count_all = j.value("px_count_all", 0);
-        g.px_count_valid = j.value("px_count_valid", 0);
-        g.px_count_visib = j.value("px_count_visib", 0);
+        g.px_count_all = j.contains("px_count_all") ? int_of(j.at("px_count_all")) : 0;
+        g.px_count_valid = j.contains("px_count_valid") ? int_of(j.at("px_count_valid")) : 0;
+        g.px_count_visib = j.contains("px_count_visib") ? int_of(j.at("px_count_visib")) : 0;
         g.visib_fract = j.value("visib_fract", 0.0);
         infos.push_back(g);
       }
@@ -189,8 +206,8 @@ CameraInfo read_camera(const std::string& path) {
     CameraInfo c;
     c.K << j.at("fx").get<double>(), 0, j.at("cx").get<double>(), 0, j.at("fy").get<double>(),
         j.at("cy").get<double>(), 0, 0, 1;
-    c.width = j.at("width").get<int>();
-    c.height = j.at("height").get<int>();
+    c.width = int_of(j.at("width"));
+    c.height = int_of(j.at("height"));
     c.depth_scale = j.value("depth_scale", 1.0);
     if (!(c.K(0, 0) > 0) || !(c.K(1, 1) > 0) || c.width <= 0 || c.height <= 0)
       throw std::runtime_error("fx, fy, width and height must be positive");
@@ -204,8 +221,8 @@ std::vector<TestTarget> read_test_targets(const std::string& path) {
   std::vector<TestTarget> out;
   for (size_t i = 0; i < j.size(); ++i)
     out.push_back(in_entry(path, std::to_string(i), [&] {
-      return TestTarget{j[i].at("scene_id").get<int>(), j[i].at("im_id").get<int>(),
-                        j[i].at("obj_id").get<int>(), j[i].at("inst_count").get<int>()};
+      return TestTarget{int_of(j[i].at("scene_id")), int_of(j[i].at("im_id")),
+                        int_of(j[i].at("obj_id")), int_of(j[i].at("inst_count"))};
     }));
   return out;
 }

@@ -126,6 +126,14 @@ TEST(BopJson, ModelsInfoSymmetriesAndSceneFiles) {
   EXPECT_THROW(read_scene_gt((d / "bad_gt.json").string()), std::runtime_error);
   write_file(d / "bad_key.json", R"({"three": []})");
   EXPECT_THROW(read_scene_gt((d / "bad_key.json").string()), std::runtime_error);
+  // An integer field holding a float past int's range is refused, not cast (fuzzing: undefined behaviour).
+  write_file(d / "huge_bbox.json", R"({"0": [{"bbox_obj": [1, 2, 3, 4], "bbox_visib": [1, 2, 2.04e56, 4]}]})");
+  try {
+    read_scene_gt_info((d / "huge_bbox.json").string());
+    ADD_FAILURE() << "a bbox of 2.04e56 was read";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("expected an integer, got 2.04e+56"), std::string::npos) << e.what();
+  }
   // A key with a line break is named escaped: the refusal stays one line (fuzzing found two).
   write_file(d / "newline_key.json", R"({"3\n4": []})");
   try {
