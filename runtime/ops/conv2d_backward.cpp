@@ -31,11 +31,8 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
       t.pad_left = ew - p.pad_left, t.pad_right = ew - p.pad_right;
       fast_input_grad_ = std::make_unique<Conv2d>(device, t, false);
     }
-    if (p.depthwise())
-      depthwise_grad_input_ = &device.pipeline("depthwise_grad_input.comp", 3, sizeof(Push),
-                                               {64, 1, 1, uint32_t(p.kernel_h), uint32_t(p.kernel_w),
-                                                uint32_t(p.stride_h), uint32_t(p.stride_w), uint32_t(p.dilation_h),
-                                                uint32_t(p.dilation_w)});
+    // Its pipeline is chosen in record_input_grad, its workgroup shaped to the map.
+    depthwise_grad_input_ = p.depthwise();
     // Its shared-memory tree holds KH x KW x 64 partial sums: up to 5x5 kernels (6.4 KB).
     if (p.depthwise() && p.kernel_h * p.kernel_w <= 25)
       depthwise_grad_weight_ = &device.pipeline(

@@ -47,7 +47,7 @@ class Conv2dTrain {
   const ComputePipeline* grad_input_;
   const ComputePipeline* grad_weight_;
   const ComputePipeline* grad_weight_sg_ = nullptr;  // shaders/conv2d_grad_weight_sg.comp (one group)
-  const ComputePipeline* depthwise_grad_input_ = nullptr;  // shaders/depthwise_grad_input.comp
+  bool depthwise_grad_input_ = false;  // shaders/depthwise_grad_input.comp
   const ComputePipeline* depthwise_grad_weight_ = nullptr;  // shaders/depthwise_grad_weight.comp
 };
 
