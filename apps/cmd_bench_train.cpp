@@ -14,6 +14,7 @@
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "bench_util.h"
 #include "cli.h"
@@ -174,17 +175,17 @@ void print(const std::vector<Result>& rs, int B, double memcpy, int top) {
   }
 }
 
-net::Description encoder_network(const std::string& path, int classes, int H, int W) {
+net::Description encoder_network(const std::string& path, int classes, int H, int W, int width_base) {
   net::Description enc =
       std::filesystem::path(path).extension() == ".onnx" ? net::import_onnx(path) : net::load(path);
   net::EncoderNetConfig ec;
   ec.net = net::DpodNetConfig::from_preset("small", classes - 1);
-  ec.net.width = W, ec.net.height = H, ec.net.head_width = 64;
+  ec.net.width = W, ec.net.height = H, ec.net.head_width = 64, ec.net.width_base = width_base;
   return net::dpod_network_on_encoder(enc, ec, 1);
 }
 
 int run_bench_train(const cli::Args& a) {
-  a.allow_only({"preset", "encoder", "steps", "batch", "size", "uv-pixels", "device", "top", "json"});
+  a.allow_only({"preset", "encoder", "steps", "batch", "size", "uv-pixels", "width", "device", "top", "json"});
   const std::string which = a.str("preset", "all");
   if (which != "all" && which != "small" && which != "paper" && which != "encoder")
     throw cli::UsageError("--preset is small, paper, encoder or all");
@@ -200,6 +201,15 @@ int run_bench_train(const cli::Args& a) {
   const int64_t uv_pixels = a.integer("uv-pixels", int64_t(B) * (H / 2) * (W / 2) / 2);
   if (uv_pixels < 0 || uv_pixels > 100000000)
     throw cli::UsageError("--uv-pixels expects 0..1e8 (0: every head pixel)");
+  // --width 16,32: one row per decoder width (dpod train --width; 0 is the preset's own).
+  std::vector<int> widths;
+  std::stringstream list(a.str("width", "0"));
+  for (std::string w; std::getline(list, w, ',');) {
+    char* end = nullptr;
+    const long v = std::strtol(w.c_str(), &end, 10);
+    if (w.empty() || *end || v < 0 || v > 1024) throw cli::UsageError("--width expects a list of 0..1024");
+    widths.push_back(int(v));
+  }
   const std::filesystem::path assets = demo::find_assets();
   const render::DetectorModel demo_model = render::load_model_file((assets / "demo.dpod").string());
   const int classes = int(demo_model.objects.size()) + 1;
@@ -219,16 +229,23 @@ int run_bench_train(const cli::Args& a) {
       dev.info().name.c_str(), B, W, H, static_cast<long long>(uv_pixels), classes - 1, steps);
   Batches data(dev, W, H, demo_model, (assets / "objects").string());
   std::vector<Result> rs;
+  auto row_name = [&](std::string name, int width) {
+    return widths.size() > 1 || width ? name + " width " + std::to_string(width) : name;
+  };
   for (const std::string preset : {"small", "paper"}) {
     if (which != "all" && which != preset) continue;
-    auto cfg = net::DpodNetConfig::from_preset(preset, classes - 1);
-    cfg.width = W, cfg.height = H, cfg.head_width = 64;
-    rs.push_back(bench_network(dev, preset, net::dpod_network(cfg, 1), data, B, H, W, steps, int(uv_pixels)));
+    for (const int width : widths) {
+      auto cfg = net::DpodNetConfig::from_preset(preset, classes - 1);
+      cfg.width = W, cfg.height = H, cfg.head_width = 64, cfg.width_base = width;
+      rs.push_back(bench_network(dev, row_name(preset, width), net::dpod_network(cfg, 1), data, B, H, W, steps,
+                                 int(uv_pixels)));
+    }
   }
   if (want_encoder && !encoder.empty())
-    rs.push_back(bench_network(dev, "encoder (" + std::filesystem::path(encoder).filename().string() + ")",
-                               encoder_network(encoder, classes, H, W), data, B, H, W, steps,
-                               int(uv_pixels)));
+    for (const int width : widths)
+      rs.push_back(bench_network(
+          dev, row_name("encoder (" + std::filesystem::path(encoder).filename().string() + ")", width),
+          encoder_network(encoder, classes, H, W, width), data, B, H, W, steps, int(uv_pixels)));
   print(rs, B, memcpy, top);
   if (a.has("json")) {
     nlohmann::json j = nlohmann::json::array();
@@ -251,7 +268,7 @@ int run_bench_train(const cli::Args& a) {
 DPOD_COMMAND(
     "bench train",
     "[--preset small|paper|encoder|all] [--encoder NET.dpod|MODEL.onnx] [--batch 4] [--size 320x240] "
-    "[--uv-pixels M] [--steps 3] [--top 10] [--device D] [--json FILE]",
+    "[--uv-pixels M] [--width W[,W...]] [--steps 3] [--top 10] [--device D] [--json FILE]",
     "Training-step speed of each network: images/s, ms per phase, the costliest dispatches as GFLOP/s "
     "or GB/s against memcpy",
     run_bench_train);

@@ -113,7 +113,7 @@ Pose look_at(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, const Ei
 // ---- Device resources ------------------------------------------------------------------------------------
 
 GpuMesh::~GpuMesh() {
-  if (pool_) vkDestroyDescriptorPool(device_.handle(), pool_, nullptr);
+  if (pool_ && !device_.hung()) vkDestroyDescriptorPool(device_.handle(), pool_, nullptr);
 }
 
 struct Renderer::Targets {
@@ -141,7 +141,9 @@ struct Renderer::Targets {
     // rgb, ids and corr words, one region each, for the unpack shader.
     packed = std::make_unique<vk::Buffer>(d, uint64_t(w) * h * 4 * 3, vk::BufferKind::Device);
   }
-  ~Targets() { vkDestroyFramebuffer(device.handle(), framebuffer, nullptr); }
+  ~Targets() {
+    if (!device.hung()) vkDestroyFramebuffer(device.handle(), framebuffer, nullptr);
+  }
   vk::Device& device;
   int width, height;
   std::unique_ptr<GpuImage> color[kColorCount];
@@ -290,6 +292,7 @@ Renderer::~Renderer() {
 }
 
 void Renderer::release() {
+  if (device_.hung()) return;
   VkDevice d = device_.handle();
   vkDeviceWaitIdle(d);
   targets_.clear();

@@ -51,6 +51,7 @@ GpuImage::~GpuImage() {
 }
 
 void GpuImage::release() {
+  if (device_.hung()) return;  // the device may still be using it (Device::hung)
   VkDevice d = device_.handle();
   if (view_) vkDestroyImageView(d, view_, nullptr);
   if (image_) vkDestroyImage(d, image_, nullptr);

@@ -82,7 +82,7 @@ Buffer::Buffer(Device& device, uint64_t bytes, BufferKind kind) : device_(&devic
 Buffer::~Buffer() { release(); }
 
 void Buffer::release() {
-  if (!device_) return;
+  if (!device_ || device_->hung()) return;
   VkDevice dev = device_->handle();
   if (mapped_) vkUnmapMemory(dev, memory_);
   if (buffer_) vkDestroyBuffer(dev, buffer_, nullptr);

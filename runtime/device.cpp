@@ -1,7 +1,9 @@
 #include "runtime/device.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cctype>
+#include <cstdio>
 #include <cstdlib>
 #include <sstream>
 
@@ -273,6 +275,7 @@ Device::Device(const std::string& selector_in) {
 Device::~Device() { release(); }
 
 void Device::release() {
+  if (hung_) return;  // see hung()
   if (device_) vkDeviceWaitIdle(device_);
   staging_.reset();
   pipelines_.clear();
@@ -321,6 +324,46 @@ const ComputePipeline& Device::pipeline(const std::string& shader, uint32_t bind
   return ref;
 }
 
+namespace {
+
+// The wait limit in seconds: 600, or DPOD_FENCE_TIMEOUT_S (a positive number; tests use a short one).
+double fence_timeout_s() {
+  static const double limit = [] {
+    const char* e = std::getenv("DPOD_FENCE_TIMEOUT_S");
+    char* end = nullptr;
+    const double v = e ? std::strtod(e, &end) : 0.0;
+    return e && *e && !*end && v > 0 && v < 1e7 ? v : 600.0;
+  }();
+  return limit;
+}
+
+}  // namespace
+
+// A finite wait, so that a hung GPU gives an error instead of hanging the program forever. It waits in
+// slices of a tenth of the limit and counts only the slices that returned about on time: a slice that took
+// far longer than asked means the process was stopped or the machine suspended (a training run paused with
+// SIGSTOP for 18 minutes used to end with a timeout, and then a crash as its buffers were freed under
+// lavapipe's feet).
+VkResult Device::wait_counting_only_running_time(VkDevice device, VkFence fence, bool& hung) {
+  using clock = std::chrono::steady_clock;
+  const double limit = fence_timeout_s(), slice = std::clamp(limit / 10, 1e-3, 10.0);
+  double waited = 0;
+  for (;;) {
+    const auto t0 = clock::now();
+    const VkResult r = vkWaitForFences(device, 1, &fence, VK_TRUE, uint64_t(slice * 1e9));
+    if (r != VK_TIMEOUT) return r;
+    const double took = std::chrono::duration<double>(clock::now() - t0).count();
+    if (took < 1.5 * slice + 0.05) waited += took;
+    if (waited >= limit) {
+      hung = true;
+      char seconds[32];
+      std::snprintf(seconds, sizeof seconds, "%g", limit);
+      throw Error(std::string("the Vulkan device did not finish a submission within ") + seconds +
+                  " s (a hung device, or work far too large for it)");
+    }
+  }
+}
+
 void Device::submit_and_wait(VkCommandBuffer cmd) {
   std::lock_guard<std::mutex> lock(submit_mutex_);
   VkSubmitInfo si{VK_STRUCTURE_TYPE_SUBMIT_INFO};
@@ -328,10 +371,7 @@ void Device::submit_and_wait(VkCommandBuffer cmd) {
   si.pCommandBuffers = &cmd;
   VK_CHECK(vkResetFences(device_, 1, &fence_));
   VK_CHECK(vkQueueSubmit(queue_, 1, &si, fence_));
-  // A finite wait: a hung GPU gives an error instead of hanging the program forever.
-  VkResult r = vkWaitForFences(device_, 1, &fence_, VK_TRUE, 600ull * 1000 * 1000 * 1000);
-  if (r == VK_TIMEOUT) throw Error("the Vulkan device did not finish a submission within 600 s");
-  VK_CHECK(r);
+  VK_CHECK(wait_counting_only_running_time(device_, fence_, hung_));
   // Test hook: DPOD_FAULT_DEVICE_LOST_AFTER=N makes every submission after the N-th report a lost device
   // (the work itself completed), to test that a run ends with one line and keeps its checkpoint.
   static const long lost_after = [] {
@@ -358,7 +398,7 @@ void Device::run_now(const std::function<void(VkCommandBuffer)>& record) {
     VK_CHECK(vkEndCommandBuffer(cmd));
     submit_and_wait(cmd);
   } catch (...) {
-    vkFreeCommandBuffers(device_, command_pool_, 1, &cmd);
+    if (!hung_) vkFreeCommandBuffers(device_, command_pool_, 1, &cmd);
     throw;
   }
   vkFreeCommandBuffers(device_, command_pool_, 1, &cmd);

@@ -75,13 +75,20 @@ class Device {
 
   // Records commands with `record`, submits them and waits (used for uploads and one-off work).
   void run_now(const std::function<void(VkCommandBuffer)>& record);
-  // Submits a recorded command buffer and waits for it to finish.
+  // Submits a recorded command buffer and waits for it to finish. The wait gives up after 600 s of waiting
+  // (DPOD_FENCE_TIMEOUT_S sets another limit, for tests) with an error; time the process spends stopped
+  // (SIGSTOP, Ctrl-Z, a suspended machine) does not count.
   void submit_and_wait(VkCommandBuffer cmd);
+  // After a submission that did not finish in time: the device may still be using every buffer, pipeline
+  // and command buffer, so the RAII wrappers leak their handles instead of destroying them (destroying
+  // memory in use crashes the driver; the program is about to report the error and end anyway).
+  bool hung() const { return hung_; }
   // A host-visible staging buffer of at least `bytes`, reused across calls (grown, never shrunk).
   Buffer& staging(uint64_t bytes);
 
  private:
   void release();  // destroys the Vulkan handles; also used when the constructor fails half-way
+  static VkResult wait_counting_only_running_time(VkDevice device, VkFence fence, bool& hung);
 
   VkInstance instance_ = VK_NULL_HANDLE;
   VkDebugUtilsMessengerEXT messenger_ = VK_NULL_HANDLE;  // DPOD_VALIDATION only
@@ -99,6 +106,7 @@ class Device {
   std::unique_ptr<Buffer> staging_;
   std::mutex submit_mutex_;
   long submissions_ = 0;  // for the DPOD_FAULT_DEVICE_LOST_AFTER test hook
+  bool hung_ = false;
 };
 
 }  // namespace dpod::vk

@@ -64,6 +64,7 @@ ComputePipeline::ComputePipeline(Device& dev, VkPipelineCache cache, const std::
 ComputePipeline::~ComputePipeline() { release(); }
 
 void ComputePipeline::release() {
+  if (device.hung()) return;
   VkDevice d = device.handle();
   if (pipeline) vkDestroyPipeline(d, pipeline, nullptr);
   if (layout) vkDestroyPipelineLayout(d, layout, nullptr);

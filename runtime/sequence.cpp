@@ -22,6 +22,7 @@ VkCommandBuffer Sequence::allocate_command_buffer() const {
 Sequence::Sequence(Device& device) : device_(device) { cmd_ = allocate_command_buffer(); }
 
 Sequence::~Sequence() {
+  if (device_.hung()) return;  // the device may still be reading the command buffers
   if (!segments_.empty())
     vkFreeCommandBuffers(device_.handle(), device_.command_pool(), uint32_t(segments_.size()), segments_.data());
   if (queries_) vkDestroyQueryPool(device_.handle(), queries_, nullptr);

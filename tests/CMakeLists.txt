@@ -236,6 +236,11 @@ add_test(NAME train.LostDeviceEndsWithOneLineAndResumes
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/device_lost.sh $<TARGET_FILE:dpod> ${CMAKE_SOURCE_DIR}/assets/objects
                  ${CMAKE_BINARY_DIR}/device_lost)
 
+# A run paused (SIGSTOP) past the fence-wait limit trains on; work past it ends the run with one line, no crash.
+add_test(NAME train.PausedRunTrainsOnAndASlowDeviceEndsWithOneLine
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/device_wait.sh $<TARGET_FILE:dpod> ${CMAKE_SOURCE_DIR}/assets/objects
+                 ${CMAKE_BINARY_DIR}/device_wait)
+
 # The command-line tests above see the same environment as the GoogleTest ones (appended: some set more).
 get_directory_property(DPOD_CLI_TESTS TESTS)
 if(DPOD_CLI_TESTS)
