@@ -49,6 +49,7 @@ add_subdirectory(shaders)
 add_subdirectory(runtime)
 add_subdirectory(pose)
 add_subdirectory(renderer)
+add_subdirectory(pipeline)
 add_subdirectory(apps)
 
 include(CTest)

@@ -49,7 +49,7 @@ inline bool on_off(const Args& a, const std::string& name) {
   if (v != "on" && v != "off") throw UsageError("--" + name + " expects on or off, got '" + v + "'");
   return v == "on";
 }
-// --probe on|off: the refiner's bias probe (renderer/bias_probe.h).
+// --probe on|off: the refiner's bias probe (pipeline/bias_probe.h).
 inline bool refiner_probe(const Args& a) {
   return on_off(a, "probe");
 }

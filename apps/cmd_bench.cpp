@@ -12,7 +12,7 @@
 #include "bench_util.h"
 #include "cli.h"
 #include "demo_scenes.h"
-#include "renderer/detector.h"
+#include "pipeline/detector.h"
 #include "runtime/cpu_baseline.h"
 
 using namespace dpod;

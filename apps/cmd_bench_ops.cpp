@@ -8,7 +8,7 @@
 
 #include "bench_util.h"
 #include "cli.h"
-#include "runtime/architectures.h"
+#include "pipeline/architectures.h"
 #include "runtime/cpu_baseline.h"
 #include "runtime/network.h"
 #include "runtime/ops/conv2d.h"

@@ -19,10 +19,10 @@
 #include "bench_util.h"
 #include "cli.h"
 #include "demo_scenes.h"
-#include "runtime/architectures.h"
-#include "runtime/encoder_net.h"
+#include "pipeline/architectures.h"
+#include "pipeline/encoder_net.h"
 #include "runtime/onnx_import.h"
-#include "runtime/trainer.h"
+#include "pipeline/trainer.h"
 #include "train_loop.h"
 
 using namespace dpod;

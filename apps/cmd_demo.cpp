@@ -15,10 +15,10 @@
 #include "cli.h"
 #include "demo_scenes.h"
 #include "pose/metrics.h"
-#include "renderer/corr_eval.h"
-#include "renderer/detector.h"
-#include "renderer/refiner.h"
-#include "renderer/synthetic.h"
+#include "pipeline/corr_eval.h"
+#include "pipeline/detector.h"
+#include "pipeline/refiner.h"
+#include "pipeline/synthetic.h"
 
 using namespace dpod;
 namespace fs = std::filesystem;

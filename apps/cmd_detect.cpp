@@ -1,4 +1,4 @@
-// dpod detect: the trained detector on images (renderer/detector.h): network forward on the device, argmax
+// dpod detect: the trained detector on images (pipeline/detector.h): network forward on the device, argmax
 // of the heads, decoding into instances and RANSAC-PnP. Prints per image and instance the pose (BOP
 // convention: model to camera, mm) and the confidence (RANSAC inlier ratio), and the stage times. --json
 // writes the same; --out writes per image an overlay (projected 3D boxes: detections blue, ground truth
@@ -14,8 +14,8 @@
 
 #include "cli.h"
 #include "pose/bop_io.h"
-#include "renderer/detector.h"
-#include "renderer/refiner.h"
+#include "pipeline/detector.h"
+#include "pipeline/refiner.h"
 
 using namespace dpod;
 namespace fs = std::filesystem;

@@ -2,8 +2,8 @@
 // 2D-3D correspondences, the pose block (RANSAC-PnP) turns them into poses, and the poses are scored per
 // object: ADD(-S) below 10% of the diameter (ADD-S for the objects models_info marks symmetric), median
 // rotation / translation errors, PnP time. --oracle takes the correspondences from renders of the GT poses
-// (renderer/bop_eval.h), optionally degraded by pixel noise and outliers: the ceiling for a perfect network.
-// --model takes them from the trained detector (renderer/detector.h): per image the network's mask and
+// (pipeline/bop_eval.h), optionally degraded by pixel noise and outliers: the ceiling for a perfect network.
+// --model takes them from the trained detector (pipeline/detector.h): per image the network's mask and
 // (u, v) maps are decoded into regions, each gets a RANSAC-PnP pose, and each GT instance is given the
 // correspondences of the most confident region of its object in that image (none: not found); the pose
 // block then scores them as it does the oracle's (its RANSAC-PnP on those correspondences gives the
@@ -11,7 +11,7 @@
 // --model also gives the paper's detection and correspondence figures: detection AP (pose/detection_ap.h)
 // of every detection (score = inlier ratio, the region's box) against the GT instances' bbox_visib from
 // scene_gt_info.json, and the 3D error of the correspondences each GT instance was given against the exact
-// surface points of a render of the GT poses at the network's input size (renderer/corr_eval.h, the
+// surface points of a render of the GT poses at the network's input size (pipeline/corr_eval.h, the
 // render eval-corr makes), looked up at the correspondences' own head pixels. A detector trained on this
 // dataset's first N images (dpod train --dataset --images N) is evaluated on the images after them unless
 // --images / --skip-images choose, as eval-corr and eval-refiner do.
@@ -32,9 +32,9 @@
 #include "pose/detection_ap.h"
 #include "pose/metrics.h"
 #include "pose/oracle_eval.h"
-#include "renderer/bop_eval.h"
-#include "renderer/detector.h"
-#include "renderer/refiner_train.h"
+#include "pipeline/bop_eval.h"
+#include "pipeline/detector.h"
+#include "pipeline/refiner_train.h"
 #include "train_loop.h"
 
 using namespace dpod;

@@ -1,6 +1,6 @@
 // dpod eval-corr: how good a trained network's masks and correspondences are, per object (the DPOD paper's
 // correspondence table): mask IoU, detection rate and the 3D correspondence error in mm, at the heads'
-// resolution (definitions in renderer/corr_eval.h). On held-out synthetic images (the training generator's
+// resolution (definitions in pipeline/corr_eval.h). On held-out synthetic images (the training generator's
 // settings with a seed training never used) or on a BOP dataset (GT from renders of the GT poses).
 #include <chrono>
 #include <cstdio>
@@ -9,8 +9,8 @@
 
 #include "cli.h"
 #include "renderer/bop_scene.h"
-#include "renderer/corr_eval.h"
-#include "renderer/detector.h"
+#include "pipeline/corr_eval.h"
+#include "pipeline/detector.h"
 #include "train_loop.h"
 
 using namespace dpod;

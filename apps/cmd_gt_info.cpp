@@ -11,7 +11,7 @@
 
 #include "cli.h"
 #include "pose/bop_io.h"
-#include "renderer/bop_eval.h"
+#include "pipeline/bop_eval.h"
 #include "renderer/bop_scene.h"
 #include "train_loop.h"
 

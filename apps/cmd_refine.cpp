@@ -12,7 +12,7 @@
 #include "bench_util.h"
 #include "cli.h"
 #include "pose/bop_io.h"
-#include "renderer/refiner_train.h"
+#include "pipeline/refiner_train.h"
 #include "train_loop.h"
 
 using namespace dpod;

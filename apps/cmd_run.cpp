@@ -1,5 +1,5 @@
 // dpod run: any dpod network file (an imported ONNX classifier, say) over images: centre crop, bilinear
-// resize, the recorded input convention (renderer/image_input.h), then the K largest values of the first
+// resize, the recorded input convention (pipeline/image_input.h), then the K largest values of the first
 // output per image, as "INDEX VALUE" lines under the file name.
 #include <algorithm>
 #include <cstdio>
@@ -7,7 +7,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "cli.h"
-#include "renderer/image_input.h"
+#include "pipeline/image_input.h"
 #include "runtime/device.h"
 #include "runtime/network.h"
 

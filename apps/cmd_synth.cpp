@@ -10,7 +10,7 @@
 
 #include "bench_util.h"
 #include "cli.h"
-#include "renderer/synthetic.h"
+#include "pipeline/synthetic.h"
 
 namespace fs = std::filesystem;
 using namespace dpod;

@@ -2,7 +2,7 @@
 // models alone. Progress line with loss terms, images/s and time left; checkpoints (network, optimizer
 // state, step) written atomically every few minutes, at the end and at Ctrl-C; --resume continues exactly
 // where the checkpoint stopped: the data of step k comes from a generator seeded with (seed, k). With
-// --dataset, part of each batch are real BOP images (renderer/detector_bop_data.h).
+// --dataset, part of each batch are real BOP images (pipeline/detector_bop_data.h).
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -15,12 +15,12 @@
 
 #include "cli.h"
 #include "pose/bop_io.h"
-#include "renderer/corr_eval.h"
-#include "renderer/detector_bop_data.h"
-#include "renderer/detector_model.h"
-#include "renderer/synthetic.h"
-#include "runtime/architectures.h"
-#include "runtime/trainer.h"
+#include "pipeline/corr_eval.h"
+#include "pipeline/detector_bop_data.h"
+#include "pipeline/detector_model.h"
+#include "pipeline/synthetic.h"
+#include "pipeline/architectures.h"
+#include "pipeline/trainer.h"
 #include "train_loop.h"
 
 using namespace dpod;

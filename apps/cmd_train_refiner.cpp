@@ -1,4 +1,4 @@
-// dpod train-refiner: trains the DPOD refiner (renderer/refiner_train.h) on synthetic images of the CAD
+// dpod train-refiner: trains the DPOD refiner (pipeline/refiner_train.h) on synthetic images of the CAD
 // models, or on the real images of a BOP dataset (--dataset): the initial pose of each crop drawn around the
 // true one (--rot-noise degrees, --trans-noise x the distance), loss L1 ADD(-S) over up to --points model
 // points. As dpod train: a progress line, checkpoints (MODEL.ckpt: weights, running statistics, Adam state,
@@ -8,7 +8,7 @@
 #include <filesystem>
 
 #include "cli.h"
-#include "renderer/refiner_train.h"
+#include "pipeline/refiner_train.h"
 #include "train_loop.h"
 
 using namespace dpod;

@@ -12,10 +12,10 @@
 #include <vector>
 
 #include "pose/bop_io.h"
-#include "renderer/corr_eval.h"
-#include "renderer/detector.h"
-#include "renderer/refiner.h"
-#include "renderer/synthetic.h"
+#include "pipeline/corr_eval.h"
+#include "pipeline/detector.h"
+#include "pipeline/refiner.h"
+#include "pipeline/synthetic.h"
 
 namespace dpod::demo {
 

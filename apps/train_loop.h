@@ -18,9 +18,9 @@
 #include <vector>
 
 #include "cli.h"
-#include "renderer/refiner_bop_data.h"
-#include "renderer/synthetic.h"
-#include "runtime/encoder_net.h"
+#include "pipeline/refiner_bop_data.h"
+#include "pipeline/synthetic.h"
+#include "pipeline/encoder_net.h"
 #include "runtime/network_file.h"
 #include "runtime/onnx_import.h"
 
@@ -272,7 +272,7 @@ inline net::Description load_encoder(const cli::Args& a) {
   return enc;
 }
 
-// [--taps S2,S4,S8,S16] [--freeze-through LAYER|auto|none]: the detector on the encoder (runtime/encoder_net.h).
+// [--taps S2,S4,S8,S16] [--freeze-through LAYER|auto|none]: the detector on the encoder (pipeline/encoder_net.h).
 inline net::Description network_on_encoder(const cli::Args& a, const net::Description& enc,
                                            const net::DpodNetConfig& cfg, uint32_t seed) {
   const std::string path = a.str("encoder");

@@ -1,7 +1,7 @@
 // The refiner's pose geometry on the host, in double precision: the crop a pose estimate defines, how the
 // network's seven outputs turn the estimate into a refined pose, the training loss (L1 ADD, or ADD-S for
 // symmetric objects) with its exact gradient w.r.t. those outputs, and the training prior that perturbs
-// a true pose into an initial estimate. The network itself runs on the device (runtime/refiner_net.h).
+// a true pose into an initial estimate. The network itself runs on the device (pipeline/refiner_net.h).
 //
 // Parametrisation (all outputs 0 = the input pose, exactly):
 //   rotation, RotationCorrection::kCentreDelta (refiners trained since this was added):
@@ -13,7 +13,7 @@
 //             estimate's unit quaternion (w, x, y, z) with w >= 0, i.e. the absolute orientation corrected
 //             in quaternion space. The outputs a misalignment asks for depend on q0 bilinearly; the bundled
 //             demo refiner, which has it, leaves the rotation where it was (so did a delta head on pooled
-//             features: the head needs the spatial input too, runtime/refiner_net.h);
+//             features: the head needs the spatial input too, pipeline/refiner_net.h);
 //   depth:    Z = Z0 exp(dz), Z0 the depth of the object's centre (model-frame point `centre`);
 //   x-y:      the centre's projection moves by (dx, dy) crop sides, c = c0 + side (dx, dy);
 //   the refined centre X = Z K^-1 (c, 1) and t = X - R centre (the object turns about its centre).

@@ -1,4 +1,5 @@
-# dpod_renderer: models, correspondence textures and the headless Vulkan renderer.
+# dpod_renderer: meshes (PLY, glTF, the procedural demo objects), correspondence models, the headless Vulkan
+# rasterizer and BOP ground-truth info. Depends on dpod_runtime and dpod_pose only.
 file(GLOB DPOD_RENDERER_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 if(NOT DPOD_RENDERER_SOURCES)
   # Until the renderer has sources: an empty library so the rest links.

@@ -4,9 +4,14 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <filesystem>
 #include <numeric>
+#include <regex>
+#include <sstream>
 
 namespace dpod::render {
+
+namespace fs = std::filesystem;
 
 void Mesh::compute_normals() {
   normals.assign(positions.size(), Eigen::Vector3f::Zero());
@@ -103,6 +108,40 @@ Mesh load_model(const std::string& path) {
   if (ext == "ply") return load_ply(path);
   if (ext == "gltf" || ext == "glb") return load_gltf(path);
   throw ModelError(path, "unknown model format '." + ext + "' (expected .ply, .gltf or .glb)");
+}
+
+std::vector<ModelSource> list_model_sources(const std::string& arg) {
+  std::vector<std::string> files;
+  if (fs::is_directory(arg)) {
+    for (const auto& e : fs::directory_iterator(arg)) {
+      std::string ext = e.path().extension().string();
+      std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
+      if (e.is_regular_file() && (ext == ".ply" || ext == ".gltf" || ext == ".glb")) files.push_back(e.path().string());
+    }
+    std::sort(files.begin(), files.end());
+    if (files.empty()) throw std::runtime_error(arg + ": no .ply, .gltf or .glb models in this folder");
+  } else {
+    std::stringstream ss(arg);
+    std::string f;
+    while (std::getline(ss, f, ','))
+      if (!f.empty()) files.push_back(f);
+  }
+  std::vector<ModelSource> out;
+  const std::regex bop("obj_0*([0-9]+)");
+  for (size_t i = 0; i < files.size(); ++i) {
+    if (!fs::exists(files[i])) throw std::runtime_error(files[i] + ": no such model file");
+    ModelSource s{files[i], fs::path(files[i]).stem().string(), static_cast<int>(i + 1)};
+    std::smatch m;
+    if (std::regex_match(s.name, m, bop)) s.obj_id = std::stoi(m[1]);
+    out.push_back(s);
+  }
+  for (size_t i = 0; i < out.size(); ++i)
+    for (size_t j = i + 1; j < out.size(); ++j)
+      if (out[i].obj_id == out[j].obj_id)
+        throw std::runtime_error("two models have object id " + std::to_string(out[i].obj_id) + ": " + out[i].path +
+                                 " and " + out[j].path);
+  if (out.size() > 254) throw std::runtime_error("at most 254 objects per model");
+  return out;
 }
 
 }  // namespace dpod::render

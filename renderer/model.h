@@ -82,4 +82,13 @@ void save_gltf(const Mesh& mesh, const std::string& path);
 // (tens of thousands of vertices) take milliseconds.
 float max_pairwise_distance(const std::vector<Eigen::Vector3f>& points);
 
+// CAD models named on the command line: a folder (every .ply/.gltf/.glb, sorted; BOP's models_info.json in
+// it gives diameters and symmetries) or a comma-separated list of files. obj_id from BOP names
+// (obj_000005.ply -> 5), else the position in the list (1-based); class ids are 1..N in that order.
+struct ModelSource {
+  std::string path, name;
+  int obj_id = 0;
+};
+std::vector<ModelSource> list_model_sources(const std::string& arg);
+
 }  // namespace dpod::render

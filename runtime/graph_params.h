@@ -1,4 +1,4 @@
-// Internal to runtime/trainer.cpp and runtime/refiner_net.cpp: what train::GraphTrainer and train::PoseGraph
+// Internal to pipeline/trainer.cpp and pipeline/refiner_net.cpp: what train::GraphTrainer and train::PoseGraph
 // share about a layer's trainable state. A node holds the layer's parameters with their gradients, batch-norm
 // running statistics and the trainable ops of conv2d, batchnorm, maxpool and fc layers; the functions below
 // set these up from a Description's layer, count the parameters, and write the state into a Description

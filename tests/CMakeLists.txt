@@ -1,4 +1,5 @@
-# One GoogleTest executable per module folder (tests/runtime, tests/pose, tests/renderer, ...).
+# One GoogleTest executable per module folder (tests/runtime, tests/pose, tests/renderer, tests/pipeline,
+# tests/apps); tests/support holds the helpers they share (headers only: no executable).
 # Tests that need ../shared read DPOD_SHARED and skip with a stated reason when it is absent.
 find_package(GTest REQUIRED)
 include(GoogleTest)
@@ -40,12 +41,17 @@ string(FIND "${DPOD_SHARED_DIR}" "," DPOD_SHARED_COMMA)
 if(NOT DPOD_SHARED_COMMA EQUAL -1)
   message(FATAL_ERROR "DPOD_SHARED_DIR must not contain a comma: ${DPOD_SHARED_DIR}")
 endif()
-function(dpod_discover TARGET PREFIX EXTRA_ENV)
+function(dpod_discover TARGET PREFIX EXTRA_ENV FILTER)
   set(ENV_LIST ${DPOD_TEST_ENV} ${EXTRA_ENV})
   string(REPLACE ";" "," ENV_ARG "${ENV_LIST}")
-  gtest_discover_tests(${TARGET} TEST_PREFIX "${PREFIX}" DISCOVERY_TIMEOUT 60
+  gtest_discover_tests(${TARGET} TEST_PREFIX "${PREFIX}" TEST_FILTER "${FILTER}" DISCOVERY_TIMEOUT 60
                        PROPERTIES ENVIRONMENT "DPOD_TEST_ENV=${ENV_ARG}" TIMEOUT 600)
 endfunction()
+# The suites the kernel configurations repeat: the runtime's and apps' whole, and of the pipeline's the
+# training engine (the trainers and networks; not the detector, refiner and data tests above them).
+set(DPOD_KERNEL_FILTER_runtime "*")
+set(DPOD_KERNEL_FILTER_apps "*")
+set(DPOD_KERNEL_FILTER_pipeline "Trainer.*:TrainTinyNetwork.*:EncoderNet.*:RefinerNet.*:Architectures.*")
 
 file(GLOB DPOD_TEST_DIRS LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)
 foreach(DIR ${DPOD_TEST_DIRS})
@@ -63,20 +69,20 @@ foreach(DIR ${DPOD_TEST_DIRS})
       elseif(MODULE STREQUAL "renderer")
         set(LIBS dpod_renderer dpod_pose)
       elseif(NOT MODULE STREQUAL "runtime")
-        set(LIBS dpod_runtime dpod_pose dpod_renderer)
+        set(LIBS dpod_pipeline dpod_renderer dpod_pose dpod_runtime)
       endif()
       target_link_libraries(${T} PRIVATE ${LIBS} GTest::gtest GTest::gtest_main)
       if(MODULE STREQUAL "runtime")
         target_link_libraries(${T} PRIVATE onnx)  # the ONNX import tests write their graphs with it
       endif()
-      dpod_discover(${T} "" "")
-      if(MODULE STREQUAL "runtime" OR MODULE STREQUAL "apps")
+      dpod_discover(${T} "" "" "*")
+      if(DEFINED DPOD_KERNEL_FILTER_${MODULE})
         foreach(CONFIG ${DPOD_KERNEL_CONFIGS})
           string(REPLACE "|" ";" PARTS "${CONFIG}")
           list(GET PARTS 0 PREFIX)
           list(GET PARTS 1 EXTRA)
           string(REPLACE "," ";" EXTRA "${EXTRA}")
-          dpod_discover(${T} "${PREFIX}" "${EXTRA}")
+          dpod_discover(${T} "${PREFIX}" "${EXTRA}" "${DPOD_KERNEL_FILTER_${MODULE}}")
         endforeach()
       endif()
     endif()
@@ -240,6 +246,9 @@ add_test(NAME train.LostDeviceEndsWithOneLineAndResumes
 add_test(NAME train.PausedRunTrainsOnAndASlowDeviceEndsWithOneLine
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/device_wait.sh $<TARGET_FILE:dpod> ${CMAKE_SOURCE_DIR}/assets/objects
                  ${CMAKE_BINARY_DIR}/device_wait)
+
+# The dependency rule: no module includes one above it (docs/ARCHITECTURE.md).
+add_test(NAME layout.NoUpwardIncludes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/check_layers.sh ${CMAKE_SOURCE_DIR})
 
 # The command-line tests above see the same environment as the GoogleTest ones (appended: some set more).
 get_directory_property(DPOD_CLI_TESTS TESTS)

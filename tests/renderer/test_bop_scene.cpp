@@ -6,7 +6,7 @@
 
 #include "pose/bop_io.h"
 #include "renderer/bop_scene.h"
-#include "test_meshes.h"
+#include "support/test_meshes.h"
 
 namespace fs = std::filesystem;
 

@@ -9,7 +9,7 @@
 #include "renderer/bop_scene.h"
 #include "renderer/correspondence.h"
 #include "renderer/renderer.h"
-#include "test_meshes.h"
+#include "support/test_meshes.h"
 
 namespace dpod::render {
 namespace {

@@ -7,7 +7,7 @@
 
 #include "renderer/correspondence.h"
 #include "renderer/model.h"
-#include "test_meshes.h"
+#include "support/test_meshes.h"
 
 namespace fs = std::filesystem;
 

@@ -11,10 +11,10 @@
 #include <tuple>
 
 #include "pose/bop_io.h"
-#include "renderer/detector_model.h"
+#include "renderer/model.h"
 #include "renderer/procedural_objects.h"
 #include "renderer/renderer.h"
-#include "test_meshes.h"
+#include "support/test_meshes.h"
 
 namespace dpod::render {
 namespace {

@@ -11,7 +11,7 @@
 
 #include "renderer/renderer.h"
 #include "runtime/device.h"
-#include "test_meshes.h"
+#include "support/test_meshes.h"
 
 namespace dpod::render {
 namespace {

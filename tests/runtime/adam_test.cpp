@@ -6,9 +6,9 @@
 #include <cmath>
 #include <cstdio>
 
-#include "reference_ops.h"
+#include "support/reference_ops.h"
 #include "runtime/ops/adam.h"
-#include "test_device.h"
+#include "support/test_device.h"
 
 using namespace dpod::vk;
 

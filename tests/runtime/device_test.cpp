@@ -8,7 +8,7 @@
 #include "runtime/sequence.h"
 #include "runtime/vulkan_api.h"
 #include "runtime/tensor.h"
-#include "test_device.h"
+#include "support/test_device.h"
 
 using namespace dpod::vk;
 

@@ -10,14 +10,14 @@
 #include <cstdio>
 #include <string>
 
-#include "grad_check.h"
-#include "reference_ops.h"
+#include "support/grad_check.h"
+#include "support/reference_ops.h"
 #include "runtime/ops/backward.h"
 #include "runtime/ops/batchnorm_train.h"
 #include "runtime/ops/conv2d_backward.h"
 #include "runtime/ops/elementwise.h"
 #include "runtime/ops/tensor_ops.h"
-#include "test_device.h"
+#include "support/test_device.h"
 
 using namespace dpod::vk;
 using grad::Vec;

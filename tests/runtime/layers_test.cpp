@@ -3,14 +3,14 @@
 // (convolution, GEMM; fp32 sums of up to ~1000 terms of magnitude <= 1), 1e-6 for exact layers.
 #include <gtest/gtest.h>
 
-#include "reference_ops.h"
+#include "support/reference_ops.h"
 #include "runtime/ops/backward.h"
 #include "runtime/ops/conv2d.h"
 #include "runtime/ops/elementwise.h"
 #include "runtime/ops/gemm.h"
 #include "runtime/ops/pooling.h"
 #include "runtime/ops/tensor_ops.h"
-#include "test_device.h"
+#include "support/test_device.h"
 
 using namespace dpod::vk;
 

@@ -9,11 +9,11 @@
 #include <filesystem>
 #include <string>
 
-#include "grad_check.h"
-#include "reference_ops.h"
+#include "support/grad_check.h"
+#include "support/reference_ops.h"
 #include "runtime/onnx_proto.h"
 #include "runtime/ops/loss.h"
-#include "test_device.h"
+#include "support/test_device.h"
 
 namespace fs = std::filesystem;
 using namespace dpod::vk;

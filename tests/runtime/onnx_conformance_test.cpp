@@ -17,7 +17,7 @@
 #include "runtime/ops/gemm.h"
 #include "runtime/ops/pooling.h"
 #include "runtime/ops/tensor_ops.h"
-#include "test_device.h"
+#include "support/test_device.h"
 
 namespace fs = std::filesystem;
 using namespace dpod::vk;

@@ -4,10 +4,10 @@
 #include <gtest/gtest.h>
 #include <onnx/onnx_pb.h>
 
-#include "reference_ops.h"
+#include "support/reference_ops.h"
 #include "runtime/network.h"
 #include "runtime/onnx_import.h"
-#include "test_device.h"
+#include "support/test_device.h"
 
 using namespace dpod;
 

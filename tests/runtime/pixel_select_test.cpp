@@ -4,10 +4,10 @@
 
 #include <random>
 
-#include "reference_ops.h"
+#include "support/reference_ops.h"
 #include "runtime/ops/loss.h"
 #include "runtime/ops/pixel_select.h"
-#include "test_device.h"
+#include "support/test_device.h"
 
 using namespace dpod;
 

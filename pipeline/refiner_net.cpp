@@ -1,0 +1,424 @@
+#include "pipeline/refiner_net.h"
+
+#include <cmath>
+#include <map>
+#include <random>
+#include <stdexcept>
+
+#include "pipeline/architectures.h"
+#include "runtime/graph_params.h"
+#include "runtime/layer_params.h"
+#include "runtime/ops/backward.h"
+#include "runtime/ops/batchnorm_train.h"
+#include "runtime/ops/conv2d_backward.h"
+#include "runtime/ops/elementwise.h"
+#include "runtime/ops/pooling.h"
+#include "runtime/ops/tensor_ops.h"
+
+namespace dpod::net {
+
+nlohmann::json RefinerNetConfig::to_json() const {
+  return {{"crop", crop},
+          {"width_base", width_base},
+          {"hidden", hidden},
+          {"rotation", rotation},
+          {"rotation_input", rotation_input}};
+}
+
+RefinerNetConfig RefinerNetConfig::from_json(const nlohmann::json& j) {
+  RefinerNetConfig c;
+  c.crop = j.value("crop", c.crop);
+  c.width_base = j.value("width_base", c.width_base);
+  c.hidden = j.value("hidden", c.hidden);
+  // Files from before these keys existed had the absolute correction from pooled features.
+  c.rotation = j.value("rotation", std::string("absolute"));
+  c.rotation_input = j.value("rotation_input", std::string("pooled"));
+  return c;
+}
+
+Description refiner_network(const RefinerNetConfig& c, uint32_t seed) {
+  if (c.crop < 32 || c.crop % 16 || c.width_base < 4 || c.hidden < 4)
+    throw std::runtime_error(
+        "refiner network: crop must be a multiple of 16 and >= 32, width >= 4, hidden >= 4");
+  if (c.rotation != "delta" && c.rotation != "absolute")
+    throw std::runtime_error("refiner network: rotation must be delta or absolute, not '" + c.rotation + "'");
+  const bool spatial = c.rotation_input == "spatial";
+  if (!spatial && c.rotation_input != "pooled")
+    throw std::runtime_error("refiner network: rotation_input must be spatial or pooled, not '" +
+                             c.rotation_input + "'");
+  if (spatial && c.crop % 32)
+    throw std::runtime_error(
+        "refiner network: the spatial rotation input needs a crop that is a multiple of 32 (or the pooled "
+        "input)");
+  const int w = c.width_base, H = c.hidden, F = 2 * w;
+  Builder b("dpod-refiner");
+  b.description().metadata = {{"architecture", "dpod-refiner"}, {"config", c.to_json()}};
+  auto image = b.input("image", {-1, 3, c.crop, c.crop});
+  auto render = b.input("render", {-1, 3, c.crop, c.crop});
+  auto q0 = b.input("q0", {-1, 4});
+  auto p0 = b.input("p0", {-1, 2});
+  // The first layers of the ResNet-like backbone, one copy per input (they see different images: a
+  // photo with background and lighting, and a clean rendering).
+  auto branch = [&](const std::string& x, const std::string& p) {
+    auto y = conv_bn(b, x, 3, w, 7, 2, 3, true, seed, p + "_conv1");
+    y = b.maxpool(y, 3, 2, 1, p + "_pool");
+    y = basic_block(b, y, w, w, 1, seed, p + "_l1_0");
+    return basic_block(b, y, w, w, 1, seed, p + "_l1_1");
+  };
+  auto fi = branch(image, "img"), fr = branch(render, "ren");
+  Layer sub{"diff", "sub", {fi, fr}, nlohmann::json::object(), {}};
+  b.description().layers.push_back(sub);
+  const auto map = basic_block(b, "diff", w, F, 2, seed, "trunk_l2_0");  // F x crop/8 x crop/8
+  const auto f = b.global_avgpool(map, "gap");
+
+  std::mt19937 rng(seed);
+  // The spatial rotation input: the map max-pooled to 4 x 4 (kernel and stride crop / 32) and a 1x1
+  // convolution to F/2 channels, the layout of the misalignment kept. No weight depends on the crop size,
+  // so --init still moves a refiner between crop sizes. Made after rng, so that the pooled variant's
+  // weights stay as they were.
+  const int k = c.crop / 32, spatial_n = F / 2 * 16;
+  std::string rot_map;
+  if (spatial) {
+    rot_map = k > 1 ? b.maxpool(map, k, k, 0, "rot_pool") : map;
+    rot_map = conv_bn(b, rot_map, F, F / 2, 1, 1, 0, true, seed, "rot_map");
+  }
+  auto he = [&](int in, int out) {
+    std::normal_distribution<float> d(0.0f, std::sqrt(2.0f / static_cast<float>(in)));
+    std::vector<float> v(static_cast<size_t>(in) * out);
+    for (auto& x : v) x = d(rng);
+    return v;
+  };
+  // Two fully connected layers; the pass-through inputs are concatenated to both. The last layer starts
+  // at zero, so every correction is exactly 0 before training.
+  auto head = [&](const std::string& name, const std::string& features, int features_n,
+                  const std::vector<std::string>& extra, int extra_n, int out) {
+    std::vector<std::string> in1{features};
+    in1.insert(in1.end(), extra.begin(), extra.end());
+    auto x = extra.empty() ? features : b.concat(in1, name + "_in1");
+    const int n1 = features_n + extra_n;
+    x = b.relu(b.fc(x, n1, H, he(n1, H), std::vector<float>(H, 0.0f), name + "_fc1"), name + "_relu");
+    std::vector<std::string> in2{x};
+    in2.insert(in2.end(), extra.begin(), extra.end());
+    if (!extra.empty()) x = b.concat(in2, name + "_in2");
+    return b.fc(x, H + extra_n, out, std::vector<float>(static_cast<size_t>(H + extra_n) * out, 0.0f),
+                std::vector<float>(out, 0.0f), name);
+  };
+  auto rot = spatial ? head("rot", rot_map, spatial_n, {q0}, 4, 4) : head("rot", f, F, {q0}, 4, 4);
+  auto z = head("z", f, F, {}, 0, 1);
+  auto xy = head("xy", f, F, {p0, z}, 3, 2);
+  b.output(rot);
+  b.output(z);
+  b.output(xy);
+  return b.description();
+}
+
+}  // namespace dpod::net
+
+namespace dpod::train {
+using vk::Sequence;
+using vk::Shape;
+using vk::Tensor;
+namespace ops = vk::ops;
+
+namespace {
+struct NormPush {  // shaders/batchnorm.comp, as BatchNorm's
+  int32_t total, C, HW;
+  float eps;
+};
+}  // namespace
+
+struct PoseGraph::Impl {
+  struct Node : graph::Node {  // inputs: node indices, input layers included
+    Shape input_shape;         // input layers: the shape without the batch
+  };
+
+  vk::Device& dev;
+  net::Description desc;
+  std::vector<Node> nodes;
+  std::vector<int> outputs;
+  ops::Adam adam;
+  ops::Relu relu;
+  ops::ReluBackward relu_back;
+  ops::Add add;
+  ops::AddBackward add_back;
+  ops::GlobalAvgPool gap;
+  ops::GlobalAvgPoolBackward gap_back;
+  const vk::ComputePipeline* bn_infer;
+  std::unique_ptr<Sequence> train_fwd, infer_fwd, backward;
+
+  Impl(vk::Device& d, const net::Description& description, ops::AdamParams ap)
+      : dev(d),
+        desc(description),
+        adam(d, ap),
+        relu(d),
+        relu_back(d),
+        add(d),
+        add_back(d),
+        gap(d),
+        gap_back(d),
+        bn_infer(&d.pipeline("batchnorm.comp", 6, sizeof(NormPush), {ops::kLocal1D, 1, 1})) {}
+
+  const Tensor& in(const Node& n, size_t k) const { return *nodes[n.inputs[k]].out; }
+
+  // Concatenations of pooled features (N x C x 1 x 1) with pose vectors (N x k) are taken as N x total.
+  static Tensor flat(const Tensor& t) {
+    return t.view(Shape{t.shape().dims[0], t.numel() / t.shape().dims[0]});
+  }
+
+  void record_forward(Sequence& s, bool training) {
+    for (auto& n : nodes) {
+      const std::string& t = n.layer->type;
+      if (t == "input") continue;
+      Tensor& y = *n.out;
+      const Tensor& x = in(n, 0);
+      if (t == "conv2d") {
+        n.conv->record_forward(s, x, *n.param("weight"), n.param("bias"), y);
+      } else if (t == "batchnorm") {
+        if (training) {
+          n.bn->record_forward(s, x, *n.param("scale"), *n.param("bias"), *n.running_mean, *n.running_var, y,
+                               true);
+        } else {
+          const Shape& xs = x.shape();
+          NormPush p{ops::to_i32(xs.numel(), "size"), static_cast<int32_t>(xs.dims[1]),
+                     static_cast<int32_t>(xs.numel() / (xs.dims[0] * xs.dims[1])),
+                     n.layer->params.value("eps", 1e-5f)};
+          s.dispatch_linear(*bn_infer,
+                            {&x.buffer(), &n.param("scale")->buffer(), &n.param("bias")->buffer(),
+                             &n.running_mean->buffer(), &n.running_var->buffer(), &y.buffer()},
+                            &p, sizeof(p), p.total);
+        }
+      } else if (t == "relu") {
+        relu.record(s, x, y);
+      } else if (t == "maxpool") {
+        n.pool->record_forward(s, x, y);
+      } else if (t == "add") {
+        add.record(s, x, in(n, 1), y);
+      } else if (t == "sub") {
+        ops::record_accumulate(s, x, y, false, 1.0f);
+        ops::record_accumulate(s, in(n, 1), y, true, -1.0f);
+      } else if (t == "global_avgpool") {
+        gap.record(s, x, y);
+      } else if (t == "concat") {
+        std::vector<Tensor> views;
+        for (size_t k = 0; k < n.inputs.size(); ++k) views.push_back(flat(in(n, k)));
+        std::vector<const Tensor*> xs;
+        for (auto& v : views) xs.push_back(&v);
+        Tensor yv = flat(y);
+        ops::Concat(dev, 1).record(s, xs, yv);
+      } else if (t == "fc") {
+        n.fc->record_forward(s, x, *n.param("weight"), n.param("bias"), y);
+      }
+    }
+  }
+
+  template <typename F>
+  void into_input(Node& n, size_t k, F&& record) {
+    Node& m = nodes[n.inputs[k]];
+    if (m.layer->type == "input") return;  // inputs need no gradient
+    record(*m.grad, m.grad_written);
+    m.grad_written = true;
+  }
+
+  void record_backward(Sequence& s) {
+    for (auto& n : nodes) n.grad_written = false;
+    for (int o : outputs) nodes[o].grad_written = true;  // the caller's gradients
+    for (int i = static_cast<int>(nodes.size()) - 1; i >= 0; --i) {
+      Node& n = nodes[i];
+      const std::string& t = n.layer->type;
+      if (!n.grad_written || t == "input") continue;
+      const Tensor& dy = *n.grad;
+      const Tensor& x = in(n, 0);
+      if (t == "conv2d") {
+        Tensor* w = n.param("weight");
+        n.conv->record_weight_grad(s, x, dy, *n.params[0].grad);
+        if (n.params.size() > 1) n.conv->record_bias_grad(s, dy, *n.params[1].grad);
+        into_input(n, 0, [&](Tensor& dx, bool acc) { n.conv->record_input_grad(s, dy, *w, dx, acc); });
+      } else if (t == "batchnorm") {
+        into_input(n, 0, [&](Tensor& dx, bool acc) {
+          Tensor& target = acc ? *n.scratch : dx;  // dgamma, dbeta are overwritten even when dx adds
+          n.bn->record_backward(s, x, dy, *n.param("scale"), target, *n.params[0].grad, *n.params[1].grad,
+                                false);
+          if (acc) ops::record_accumulate(s, target, dx, true);
+        });
+      } else if (t == "relu") {
+        into_input(n, 0, [&](Tensor& dx, bool acc) { relu_back.record(s, *n.out, dy, dx, acc); });
+      } else if (t == "maxpool") {
+        into_input(n, 0, [&](Tensor& dx, bool acc) { n.pool->record_backward(s, dy, dx, acc); });
+      } else if (t == "add" || t == "sub") {
+        for (size_t k = 0; k < 2; ++k) {
+          const float sign = (t == "sub" && k == 1) ? -1.0f : 1.0f;
+          into_input(n, k, [&](Tensor& dx, bool acc) { ops::record_accumulate(s, dy, dx, acc, sign); });
+        }
+      } else if (t == "global_avgpool") {
+        into_input(n, 0, [&](Tensor& dx, bool acc) { gap_back.record(s, dy, dx, acc); });
+      } else if (t == "concat") {
+        std::vector<Tensor> views;
+        std::vector<Tensor*> dxs;
+        std::vector<bool> acc;
+        views.reserve(n.inputs.size());
+        for (int src : n.inputs) {
+          Node& m = nodes[src];
+          if (m.layer->type == "input") {
+            // ConcatBackward needs every slice's target: an input's gradient is written and never read.
+            views.push_back(flat(*m.grad));
+            dxs.push_back(&views.back());
+            acc.push_back(false);
+            continue;
+          }
+          views.push_back(flat(*m.grad));
+          dxs.push_back(&views.back());
+          acc.push_back(m.grad_written);
+          m.grad_written = true;
+        }
+        ops::ConcatBackward(dev, 1).record(s, flat(dy), dxs, acc);
+      } else if (t == "fc") {
+        Tensor* w = n.param("weight");
+        Tensor* db = n.params.size() > 1 ? n.params[1].grad.get() : nullptr;
+        n.fc->record_backward(s, x, dy, *w, nullptr, n.params[0].grad.get(), db, false);
+        into_input(n, 0, [&](Tensor& dx, bool acc) {
+          n.fc->record_backward(s, x, dy, *w, &dx, nullptr, nullptr, acc);
+        });
+      }
+    }
+  }
+};
+
+PoseGraph::PoseGraph(vk::Device& dev, const net::Description& d, ops::AdamParams ap)
+    : impl_(std::make_unique<Impl>(dev, d, ap)) {
+  Impl& m = *impl_;
+  std::map<std::string, int> index;  // every layer has a node, input layers too
+  graph::add_nodes(m.desc.layers, 0, index, m.nodes, "pose graph", [&](const net::Layer& l, Impl::Node& n) {
+    const auto& p = l.params;
+    if (l.type == "input") {
+      auto dims = p.at("shape").get<std::vector<int64_t>>();
+      if (dims.empty() || dims[0] != -1) throw std::runtime_error("the batch dimension must be -1");
+      n.input_shape = Shape(std::vector<int64_t>(dims.begin() + 1, dims.end()));
+    } else if (graph::init_trainable(dev, l, n)) {  // conv2d, batchnorm, maxpool, fc
+    } else if (l.type == "concat") {
+      if (p.value("axis", 1) != 1) throw std::runtime_error("only axis 1");
+    } else if (l.type != "relu" && l.type != "add" && l.type != "sub" && l.type != "global_avgpool") {
+      throw std::runtime_error("layer type '" + l.type + "' is not supported");
+    }
+  });
+  for (const auto& o : m.desc.outputs) {
+    auto it = index.find(o);
+    if (it == index.end()) throw std::runtime_error("pose graph: output '" + o + "' is not a layer");
+    m.outputs.push_back(it->second);
+  }
+  for (auto& n : m.nodes)
+    for (auto& prm : n.params) m.adam.add(*prm.value, *prm.grad);
+}
+
+PoseGraph::~PoseGraph() = default;
+
+void PoseGraph::bind(int batch) {
+  if (batch < 1) throw std::runtime_error("pose graph: batch must be >= 1");
+  if (batch == batch_) return;
+  Impl& m = *impl_;
+  const int64_t N = batch;
+  for (auto& n : m.nodes) {
+    auto x = [&](size_t k) { return m.nodes[n.inputs[k]].out->shape(); };
+    const std::string& t = n.layer->type;
+    Shape s;
+    try {
+      if (t == "input") {
+        std::vector<int64_t> d{N};
+        d.insert(d.end(), n.input_shape.dims.begin(), n.input_shape.dims.end());
+        s = Shape(d);
+      } else if (t == "conv2d") {
+        s = n.conv->output_shape(x(0));
+      } else if (t == "maxpool") {
+        s = n.pool->output_shape(x(0));
+      } else if (t == "global_avgpool") {
+        s = ops::GlobalAvgPool::output_shape(x(0));
+      } else if (t == "fc") {
+        s = n.fc->output_shape(x(0));
+      } else if (t == "concat") {
+        int64_t c = 0;
+        for (size_t k = 0; k < n.inputs.size(); ++k) c += x(k).numel() / N;
+        s = Shape{N, c};
+      } else if (t == "add" || t == "sub") {
+        if (x(0) != x(1)) throw std::runtime_error("inputs " + x(0).str() + " and " + x(1).str() + " differ");
+        s = x(0);
+      } else {
+        s = x(0);
+      }
+    } catch (const std::exception& e) {
+      throw std::runtime_error("pose graph: layer '" + n.layer->name + "': " + e.what());
+    }
+    n.out = std::make_unique<Tensor>(m.dev, s);
+    n.grad = std::make_unique<Tensor>(m.dev, s);
+    if (t == "batchnorm") n.scratch = std::make_unique<Tensor>(m.dev, x(0));
+  }
+  batch_ = batch;
+  m.train_fwd = std::make_unique<Sequence>(m.dev);
+  m.record_forward(*m.train_fwd, true);
+  m.infer_fwd = std::make_unique<Sequence>(m.dev);
+  m.record_forward(*m.infer_fwd, false);
+  m.backward = std::make_unique<Sequence>(m.dev);
+  m.record_backward(*m.backward);
+  m.adam.record(*m.backward);
+}
+
+Tensor& PoseGraph::input(const std::string& name) {
+  if (!batch_) throw std::runtime_error("pose graph: bind() before input()");
+  for (auto& n : impl_->nodes)
+    if (n.layer->type == "input" && n.layer->name == name) return *n.out;
+  throw std::runtime_error("pose graph: no input '" + name + "'");
+}
+
+const Tensor& PoseGraph::output(size_t k) const {
+  return *impl_->nodes[impl_->outputs.at(k)].out;
+}
+Tensor& PoseGraph::output_grad(size_t k) {
+  return *impl_->nodes[impl_->outputs.at(k)].grad;
+}
+size_t PoseGraph::output_count() const {
+  return impl_->outputs.size();
+}
+
+void PoseGraph::forward(bool training) {
+  if (!batch_) throw std::runtime_error("pose graph: bind() before forward()");
+  (training ? impl_->train_fwd : impl_->infer_fwd)->submit();
+}
+
+void PoseGraph::backward_update() {
+  if (!batch_) throw std::runtime_error("pose graph: bind() before backward_update()");
+  impl_->adam.next_step();
+  impl_->backward->submit();
+}
+
+vk::Tensor* PoseGraph::parameter(const std::string& layer, const std::string& name) {
+  for (auto& n : impl_->nodes)
+    if (n.layer->name == layer)
+      for (auto& p : n.params)
+        if (p.name == name) return p.value.get();
+  return nullptr;
+}
+
+const vk::Tensor* PoseGraph::gradient(const std::string& layer, const std::string& name) const {
+  for (const auto& n : impl_->nodes)
+    if (n.layer->name == layer)
+      for (const auto& p : n.params)
+        if (p.name == name) return p.grad.get();
+  return nullptr;
+}
+
+int PoseGraph::steps_done() const {
+  return impl_->adam.step();
+}
+
+size_t PoseGraph::parameter_count() const {
+  return graph::count_parameters(impl_->nodes);
+}
+
+// nodes[i] is layer i: input layers have nodes too.
+net::Description PoseGraph::export_description(bool optimizer) const {
+  return graph::export_weights_and_adam(impl_->nodes, 0, impl_->desc, impl_->adam, optimizer);
+}
+
+void PoseGraph::restore_optimizer(const net::Description& d) {
+  graph::restore_adam(impl_->nodes, 0, impl_->desc, d, impl_->adam);
+}
+
+}  // namespace dpod::train
