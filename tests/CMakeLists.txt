@@ -250,6 +250,11 @@ add_test(NAME train.PausedRunTrainsOnAndASlowDeviceEndsWithOneLine
 # The dependency rule: no module includes one above it (docs/ARCHITECTURE.md).
 add_test(NAME layout.NoUpwardIncludes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/check_layers.sh ${CMAKE_SOURCE_DIR})
 
+# The weights policy: the only binaries in git are the shipped models, run checkpoints and fuzz inputs.
+add_test(NAME layout.OnlyShippedWeightsAreBinary
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/check_binaries.sh ${CMAKE_SOURCE_DIR})
+set_tests_properties(layout.OnlyShippedWeightsAreBinary PROPERTIES SKIP_RETURN_CODE 77)
+
 # The command-line tests above see the same environment as the GoogleTest ones (appended: some set more).
 get_directory_property(DPOD_CLI_TESTS TESTS)
 if(DPOD_CLI_TESTS)
