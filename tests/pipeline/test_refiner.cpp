@@ -260,12 +260,12 @@ TEST(Refiner, ShippedSpatialRefinerTurnsTheRotation) {
   // degrees (one iteration).
   namespace fs = std::filesystem;
   const fs::path assets = fs::path(__FILE__).parent_path() / ".." / ".." / "assets";
-  if (!fs::exists(assets / "demo-refiner-spatial.dpod.ckpt"))
+  if (!fs::exists(assets / "demo-refiner-spatial.dpod"))
     GTEST_SKIP() << "no " << assets << " (source tree not beside the test)";
   auto& dev = test::device();
   Renderer renderer(dev);
   std::vector<double> change;
-  for (const char* file : {"demo-refiner.dpod", "demo-refiner-spatial.dpod.ckpt"}) {
+  for (const char* file : {"demo-refiner.dpod", "demo-refiner-spatial.dpod"}) {
     const RefinerModel model = load_refiner_model((assets / file).string());
     const auto meshes = load_refiner_meshes(model);
     Refiner refiner(dev, renderer, model, meshes);
