@@ -120,13 +120,6 @@ using vk::Shape;
 using vk::Tensor;
 namespace ops = vk::ops;
 
-namespace {
-struct NormPush {  // shaders/batchnorm.comp, as BatchNorm's
-  int32_t total, C, HW;
-  float eps;
-};
-}  // namespace
-
 struct PoseGraph::Impl {
   struct Node : graph::Node {  // inputs: node indices, input layers included
     Shape input_shape;         // input layers: the shape without the batch
@@ -143,7 +136,6 @@ struct PoseGraph::Impl {
   ops::AddBackward add_back;
   ops::GlobalAvgPool gap;
   ops::GlobalAvgPoolBackward gap_back;
-  const vk::ComputePipeline* bn_infer;
   std::unique_ptr<Sequence> train_fwd, infer_fwd, backward;
 
   Impl(vk::Device& d, const net::Description& description, ops::AdamParams ap)
@@ -155,8 +147,7 @@ struct PoseGraph::Impl {
         add(d),
         add_back(d),
         gap(d),
-        gap_back(d),
-        bn_infer(&d.pipeline("batchnorm.comp", 6, sizeof(NormPush), {ops::kLocal1D, 1, 1})) {}
+        gap_back(d) {}
 
   const Tensor& in(const Node& n, size_t k) const { return *nodes[n.inputs[k]].out; }
 
@@ -178,14 +169,8 @@ struct PoseGraph::Impl {
           n.bn->record_forward(s, x, *n.param("scale"), *n.param("bias"), *n.running_mean, *n.running_var, y,
                                true);
         } else {
-          const Shape& xs = x.shape();
-          NormPush p{ops::to_i32(xs.numel(), "size"), static_cast<int32_t>(xs.dims[1]),
-                     static_cast<int32_t>(xs.numel() / (xs.dims[0] * xs.dims[1])),
-                     n.layer->params.value("eps", 1e-5f)};
-          s.dispatch_linear(*bn_infer,
-                            {&x.buffer(), &n.param("scale")->buffer(), &n.param("bias")->buffer(),
-                             &n.running_mean->buffer(), &n.running_var->buffer(), &y.buffer()},
-                            &p, sizeof(p), p.total);
+          n.bn->record_inference(s, x, *n.param("scale"), *n.param("bias"), *n.running_mean, *n.running_var, y,
+                                 n.layer->params.value("eps", 1e-5f));
         }
       } else if (t == "relu") {
         relu.record(s, x, y);

@@ -10,8 +10,8 @@ struct StatsPush {
   int32_t N, C, HW, update_running;
   float momentum;
 };
-struct NormPush {  // as BatchNorm's (shaders/batchnorm.comp)
-  int32_t total, C, HW;
+struct NormPush {  // as BatchNorm's (shaders/batchnorm.comp), dispatched (HW, C, N)
+  int32_t N, C, HW;
   float eps;
 };
 struct GradPush {
@@ -66,10 +66,22 @@ void BatchNormTrain::record_forward(Sequence& seq, const Tensor& x, const Tensor
   seq.dispatch(*stats_,
                {&x.buffer(), &mean_.buffer(), &var_.buffer(), &running_mean.buffer(), &running_var.buffer()},
                &sp, sizeof(sp), 1, static_cast<uint32_t>(channels_), 1);
-  NormPush np{to_i32(s.numel(), "size"), channels_, sp.HW, eps_};
-  seq.dispatch_linear(*normalize_,
-                      {&x.buffer(), &gamma.buffer(), &beta.buffer(), &mean_.buffer(), &var_.buffer(), &y.buffer()},
-                      &np, sizeof(np), np.total);
+  NormPush np{sp.N, channels_, sp.HW, eps_};
+  seq.dispatch(*normalize_,
+               {&x.buffer(), &gamma.buffer(), &beta.buffer(), &mean_.buffer(), &var_.buffer(), &y.buffer()}, &np,
+               sizeof(np), groups_for(np.HW), static_cast<uint32_t>(channels_), static_cast<uint32_t>(np.N));
+}
+
+void BatchNormTrain::record_inference(Sequence& seq, const Tensor& x, const Tensor& gamma, const Tensor& beta,
+                                      const Tensor& running_mean, const Tensor& running_var, Tensor& y,
+                                      float eps) const {
+  check_input(x, "input");
+  check_output(y, x.shape(), "BatchNormTrain");
+  NormPush np{to_i32(x.shape().dims[0], "N"), channels_, to_i32(spatial(x.shape()), "HW"), eps};
+  seq.dispatch(*normalize_,
+               {&x.buffer(), &gamma.buffer(), &beta.buffer(), &running_mean.buffer(), &running_var.buffer(),
+                &y.buffer()},
+               &np, sizeof(np), groups_for(np.HW), static_cast<uint32_t>(channels_), static_cast<uint32_t>(np.N));
 }
 
 void BatchNormTrain::record_backward(Sequence& seq, const Tensor& x, const Tensor& dy, const Tensor& gamma,

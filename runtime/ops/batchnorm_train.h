@@ -23,6 +23,9 @@ class BatchNormTrain {
                       Tensor& running_mean, Tensor& running_var, Tensor& y, bool update_running = true) const;
   // Needs the x of the last recorded forward (its statistics are in the object). dx, dgamma and dbeta are
   // overwritten, or added to when accumulate is true.
+  // Evaluation mode: y normalized by the running statistics (as the inference BatchNorm, the same shader).
+  void record_inference(Sequence& seq, const Tensor& x, const Tensor& gamma, const Tensor& beta,
+                        const Tensor& running_mean, const Tensor& running_var, Tensor& y, float eps) const;
   void record_backward(Sequence& seq, const Tensor& x, const Tensor& dy, const Tensor& gamma, Tensor& dx,
                        Tensor& dgamma, Tensor& dbeta, bool accumulate = false) const;
 

@@ -88,8 +88,8 @@ void Add::record(Sequence& seq, const Tensor& a, const Tensor& b, Tensor& out) c
 }
 
 namespace {
-struct BnPush {
-  int32_t total, C, HW;
+struct BnPush {  // shaders/batchnorm.comp, dispatched (HW, C, N)
+  int32_t N, C, HW;
   float eps;
 };
 }  // namespace
@@ -119,9 +119,10 @@ void BatchNorm::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   check_output(out, s, "BatchNorm");
   int64_t hw = 1;
   for (size_t i = 2; i < s.rank(); ++i) hw *= s.dims[i];
-  BnPush p{to_i32(s.numel(), "BatchNorm size"), channels_, to_i32(hw, "HW"), epsilon_};
-  seq.dispatch_linear(*pipeline_, {&in.buffer(), &scale_, &bias_, &mean_, &var_, &out.buffer()}, &p, sizeof(p),
-                      p.total);
+  to_i32(s.numel(), "BatchNorm size");
+  BnPush p{to_i32(s.dims[0], "N"), channels_, to_i32(hw, "HW"), epsilon_};
+  seq.dispatch(*pipeline_, {&in.buffer(), &scale_, &bias_, &mean_, &var_, &out.buffer()}, &p, sizeof(p),
+               groups_for(hw), static_cast<uint32_t>(channels_), static_cast<uint32_t>(p.N));
 }
 
 }  // namespace dpod::vk::ops
