@@ -11,16 +11,17 @@ out=$work/wait.dpod
 source "$(dirname "$0")/tiny_run.sh"
 tiny_run "$dpod" "$objects" "$work" "$out"
 
-# 1. Paused three times for 1.5 s with a 0.5 s limit: each pause most likely lands in a fence wait (the
-# 160x128 steps spend most of their time in them).
-DPOD_FENCE_TIMEOUT_S=0.5 "$dpod" train --models "$objects" --size 160x128 --width 8 --head-width 8 --batch 2 \
+# 1. Paused three times for 4 s with a 3 s limit: each pause most likely lands in a fence wait (the 160x128
+# steps spend most of their time in them). The limit leaves room for a loaded machine (ctest -j2 beside a
+# training run: at 0.5 s a step's own submission once counted past it).
+DPOD_FENCE_TIMEOUT_S=3 "$dpod" train --models "$objects" --size 160x128 --width 8 --head-width 8 --batch 2 \
   --steps 1000000 --checkpoint-minutes 1000 --out "$work/paused.dpod" > "$work/paused.out" 2> "$work/paused.err" &
 pid=$!
 sleep 4
 paused_fail() { cat "$work/paused.err"; echo "FAIL: the run ended during the pauses"; exit 1; }
 for i in 1 2 3; do
   kill -STOP $pid 2> /dev/null || paused_fail
-  sleep 1.5
+  sleep 4
   kill -CONT $pid; sleep 0.7
 done
 kill -INT $pid 2> /dev/null || paused_fail
@@ -40,4 +41,4 @@ cat "$work/slow.err"
 [ "$(wc -l < "$work/slow.err")" -eq 1 ] || { echo "FAIL: expected one line on stderr"; exit 1; }
 grep -q "did not finish a submission within" "$work/slow.err" ||
   { echo "FAIL: the line does not say the device did not finish"; exit 1; }
-echo "ok: a run paused 3 x 1.5 s under a 0.5 s limit trained on; a 1 ms limit ended a run with one line (exit $rc)"
+echo "ok: a run paused 3 x 4 s under a 3 s limit trained on; a 1 ms limit ended a run with one line (exit $rc)"
