@@ -66,10 +66,7 @@ void BatchNormTrain::record_forward(Sequence& seq, const Tensor& x, const Tensor
   seq.dispatch(*stats_,
                {&x.buffer(), &mean_.buffer(), &var_.buffer(), &running_mean.buffer(), &running_var.buffer()},
                &sp, sizeof(sp), 1, static_cast<uint32_t>(channels_), 1);
-  NormPush np{sp.N, channels_, sp.HW, eps_};
-  seq.dispatch(*normalize_,
-               {&x.buffer(), &gamma.buffer(), &beta.buffer(), &mean_.buffer(), &var_.buffer(), &y.buffer()}, &np,
-               sizeof(np), groups_for(np.HW), static_cast<uint32_t>(channels_), static_cast<uint32_t>(np.N));
+  record_inference(seq, x, gamma, beta, mean_, var_, y, eps_);  // normalized by the batch statistics
 }
 
 void BatchNormTrain::record_inference(Sequence& seq, const Tensor& x, const Tensor& gamma, const Tensor& beta,
