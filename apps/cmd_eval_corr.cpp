@@ -47,7 +47,8 @@ int run_eval_corr(const cli::Args& a) {
   if (bop && !fs::is_directory(dataset)) throw std::runtime_error("dataset folder not found: " + dataset);
 
   render::DetectorModel model = render::load_model_file(model_path);
-  const auto [W, H] = render::training_input_size(model);
+  // Photographs go in at the detector's input size, synthetic images at the training size.
+  const auto [W, H] = bop ? render::detector_input_size(model) : render::training_input_size(model);
   const nlohmann::json& training = model.network.metadata["training"];
   const uint64_t train_seed = training.value("seed", uint64_t(1));
 

@@ -51,6 +51,11 @@ render::SynthConfig config_from(const cli::Args& a) {
   const std::string size = a.str("size", "320x240");
   if (std::sscanf(size.c_str(), "%dx%d", &c.width, &c.height) != 2 || c.width <= 0 || c.height <= 0)
     throw cli::UsageError("--size wants WxH, got " + size);
+  if (a.has("view-scale")) {
+    const double s = a.number("view-scale", 1);
+    if (!(s >= 0.25 && s <= 8)) throw cli::UsageError("--view-scale expects 0.25..8");
+    c.K = render::linemod_window_K(c.width, c.height, s);
+  }
   c.backgrounds = a.str("backgrounds");
   c.min_objects = int(a.integer("min-objects", c.min_objects));
   c.max_objects = int(a.integer("max-objects", c.max_objects));
@@ -88,7 +93,7 @@ struct Setup {
 const std::vector<std::string> kCommonOptions = {
     "models",     "size",   "backgrounds", "min-objects", "max-objects", "min-distance", "max-distance",
     "projection", "device", "seed",        "batch",       "shapes",      "distractors",
-    "occluders",  "max-occluders", "scale-jitter", "hue", "blur", "motion-blur"};
+    "occluders",  "max-occluders", "scale-jitter", "hue", "blur", "motion-blur", "view-scale"};
 
 }  // namespace
 
@@ -96,7 +101,7 @@ DPOD_COMMAND("synth",
              "--models DIR|FILES --out DIR [--count N] [--seed S] [--size WxH] [--backgrounds DIR] "
              "[--batch B] [--min-objects N] [--max-objects N] [--min-distance MM] [--max-distance MM] "
              "[--distractors N] [--occluders DIR [--max-occluders 3]] [--scale-jitter S] [--hue H] [--blur P] "
-             "[--motion-blur P] [--projection P] [--device D]",
+             "[--motion-blur P] [--view-scale S] [--projection P] [--device D]",
              "Write synthetic training samples (image, mask, uv PNGs) and print the generator's images/s",
              [](const cli::Args& a) {
                std::vector<std::string> known = kCommonOptions;

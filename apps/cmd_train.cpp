@@ -102,7 +102,10 @@ constexpr Changeable kChangeable[] = {{"lr", "lr", 3e-4},
                                       {"scale-jitter", "scale_jitter", 0.0},
                                       {"hue", "hue", 0.0},
                                       {"blur", "blur", 0.0},
-                                      {"motion-blur", "motion_blur", 0.0}};
+                                      {"motion-blur", "motion_blur", 0.0},
+                                      // Training images as --size windows of views this many times larger
+                                      // (objects that many times larger; detect runs at size x scale).
+                                      {"view-scale", "view_scale", 1.0}};
 // The value of a changeable setting as given (or its default); a fraction where a whole number is expected
 // is refused rather than truncated.
 nlohmann::json changeable_value(const cli::Args& a, const Changeable& s) {
@@ -117,7 +120,14 @@ nlohmann::json changeable_value(const cli::Args& a, const Changeable& s) {
 std::string changeable_flags() {
   std::string flags;
   for (const auto& s : kChangeable) flags += (flags.empty() ? "--" : ", --") + std::string(s.flag);
-  return flags;
+  return flags + ", --distance";
+}
+
+// --view-scale S: size x S must be a size the network takes (multiples of 16).
+void check_view_scale(int W, int H, double s) {
+  if (!(s >= 0.25 && s <= 8) || std::fmod(W * s, 16) != 0 || std::fmod(H * s, 16) != 0)
+    throw cli::UsageError("--view-scale expects 0.25..8 with size x scale a multiple of 16 (e.g. 2 for " +
+                          std::to_string(W) + "x" + std::to_string(H) + "), got " + nlohmann::json(s).dump());
 }
 
 int run_train(const cli::Args& a) {
@@ -157,7 +167,8 @@ int run_train(const cli::Args& a) {
                 "scale-jitter",
                 "hue",
                 "blur",
-                "motion-blur"});
+                "motion-blur",
+                "view-scale"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -168,7 +179,7 @@ int run_train(const cli::Args& a) {
   // Settings that fix the network, its tables or its data layout.
   train_loop::refuse_on_resume(
       a,
-      {"models", "preset", "size", "batch", "width", "head-width", "distance", "projection", "backgrounds",
+      {"models", "preset", "size", "batch", "width", "head-width", "projection", "backgrounds",
        "init", "dataset", "split", "images", "skip-images", "jitter", "real-fraction", "encoder", "taps",
        "freeze-through", "occluders"},
       changeable_flags());
@@ -193,6 +204,12 @@ int run_train(const cli::Args& a) {
         training[std::string(s.key) + "_changes"].push_back({{"step", start}, {"from", from}, {"to", to}});
         training[s.key] = to;
       }
+    if (a.has("distance")) {  // e.g. to the working range of the camera the model is for
+      const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance"));
+      training["distance_changes"].push_back(
+          {{"step", start}, {"from", training.value("distance", nlohmann::json())}, {"to", {dmin, dmax}}});
+      training["distance"] = {dmin, dmax};
+    }
     // The same (deterministic) construction as the first run, so the renders match the stored tables.
     render::CorrespondenceOptions co;
     co.projection = render::parse_projection(training.value("projection", std::string("auto")));
@@ -201,6 +218,7 @@ int run_train(const cli::Args& a) {
     std::printf("resuming %s at step %lld\n", ckpt_path.c_str(), static_cast<long long>(start));
   } else {
     auto [w, h] = parse_size(a.str("size", "320x240"));  // options first: fail before the slow part
+    check_view_scale(w, h, a.number("view-scale", 1));
     const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance", "450:1100"));
     const std::string preset = a.str("preset", "small");
     if (preset != "small" && preset != "paper")
@@ -266,6 +284,10 @@ int run_train(const cli::Args& a) {
     throw cli::UsageError("--distractors expects 0..64 per image");
   const int W = training["size"][0].get<int>(), H = training["size"][1].get<int>();
   const int B = training["batch"].get<int>();
+  const double view_scale = training.value("view_scale", 1.0);
+  check_view_scale(W, H, view_scale);
+  if (view_scale != 1 && training.contains("bop"))
+    throw cli::UsageError("--view-scale is for synthetic images only, not with --dataset");
   // The U/V heads on at most this many object pixels per batch (train::LossWeights::uv_pixels); the
   // default, half the batch's head pixels (the heads run at half resolution), drops none in the demo's
   // scenes and halves the heads' cost; sparse scenes (LM-O) can take far fewer.
@@ -382,11 +404,12 @@ DPOD_COMMAND(
     "[--dataset DIR [--split test] [--images N] [--skip-images N] [--real-fraction F] [--jitter on|off]] "
     "[--encoder NET.dpod|MODEL.onnx [--taps S2,S4,S8,S16] [--freeze-through LAYER|auto|none]] "
     "[--occluders DIR [--max-occluders 3]] [--scale-jitter S] [--hue H] [--blur P] [--motion-blur P] "
-    "[--resume] [--checkpoint-minutes M] "
+    "[--view-scale S] [--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models; with --dataset, a fraction "
     "(default 0.5) of every batch are real images of a BOP dataset with targets rendered from their GT poses "
     "(--models then defaults to DIR/models; --images / --skip-images choose the images per scene as dpod "
     "eval "
-    "does, so eval --skip-images N holds out what --images N trained on)",
+    "does, so eval --skip-images N holds out what --images N trained on); --view-scale 2 trains on --size "
+    "windows of views twice as large, and detect then runs the network at twice --size",
     run_train);

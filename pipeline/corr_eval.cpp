@@ -144,11 +144,25 @@ std::pair<int, int> training_input_size(const DetectorModel& model) {
   return {md["training"]["size"][0].get<int>(), md["training"]["size"][1].get<int>()};
 }
 
+double training_view_scale(const DetectorModel& model) {
+  const auto& md = model.network.metadata;
+  const double s = md.contains("training") ? md["training"].value("view_scale", 1.0) : 1.0;
+  if (!(s >= 0.25 && s <= 8)) throw std::runtime_error("the model's view_scale is out of 0.25..8");
+  return s;
+}
+
+std::pair<int, int> detector_input_size(const DetectorModel& model) {
+  const auto [w, h] = training_input_size(model);
+  const double s = training_view_scale(model);
+  return {int(std::lround(w * s)), int(std::lround(h * s))};
+}
+
 SynthConfig training_synth_config(const DetectorModel& model) {
   const auto [w, h] = training_input_size(model);
   const auto& t = model.network.metadata["training"];
   SynthConfig sc;
   sc.width = w, sc.height = h;
+  if (const double s = training_view_scale(model); s != 1) sc.K = linemod_window_K(w, h, s);
   sc.backgrounds = t.value("backgrounds", std::string());
   sc.max_objects = std::min<int>(t.value("objects_per_image", 4), int(model.objects.size()));
   sc.max_distractors = t.value("distractors", 0);
@@ -266,7 +280,7 @@ CorrReport eval_corr_bop(vk::Device& device, Renderer& renderer, const DetectorM
                          ModelCache& models, const std::vector<EvalImage>& images,
                          const CorrProgress& progress) {
   check_objects(model);
-  const auto [W, H] = training_input_size(model);
+  const auto [W, H] = detector_input_size(model);
   HeadPredictor predictor(device, model.network);
   const int stride = predictor.stride(W, H);
   std::map<int, int> class_of;  // obj_id -> class id

@@ -120,6 +120,13 @@ std::vector<SynthObject> synth_objects_of(Renderer& renderer, const DetectorMode
                                           std::vector<CorrespondenceModel>* models = nullptr);
 // The input size the network was trained at (metadata "training" size).
 std::pair<int, int> training_input_size(const DetectorModel& model);
+// Metadata "training" view_scale (default 1): the training images were size-sized windows of views
+// view_scale times larger (LineMOD's K scaled to the view), so objects appeared that many times larger than
+// in a photograph resized to the training size.
+double training_view_scale(const DetectorModel& model);
+// The size a photograph is resized to for the network: the training size times its view scale (so the
+// objects appear at the size they were trained at; the network is fully convolutional).
+std::pair<int, int> detector_input_size(const DetectorModel& model);
 
 // Held-out synthetic images: `images` images of a SyntheticGenerator(config, seed) over `objects` (one per
 // model object, in the same order, made from the same correspondence models as the tables).

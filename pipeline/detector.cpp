@@ -28,7 +28,7 @@ const DetectedInstance* DetectionResult::best(int obj_id) const {
 Detector::Detector(vk::Device& device, const DetectorModel& model, DetectorOptions options)
     : model_(model), options_(options) {
   if (model.objects.empty()) throw std::runtime_error("detector: the model has no objects");
-  std::tie(width_, height_) = training_input_size(model);
+  std::tie(width_, height_) = detector_input_size(model);
   predictor_ = std::make_unique<HeadPredictor>(device, model.network, options_.sparse_heads);
   stride_ = predictor_->stride(width_, height_);
   input_ = std::make_unique<vk::Tensor>(device, vk::Shape{1, 3, height_, width_});

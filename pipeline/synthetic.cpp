@@ -65,6 +65,15 @@ std::vector<SynthObject> make_distractors(Renderer& renderer, int count, uint32_
   return out;
 }
 
+Eigen::Matrix3d linemod_window_K(int width, int height, double view_scale) {
+  const double vw = width * view_scale, vh = height * view_scale;
+  Eigen::Matrix3d K = Camera().K();  // LineMOD's, for 640x480: scaled as SyntheticGenerator does
+  K.row(0) *= vw / 640.0;
+  K.row(1) *= vh / 480.0;
+  K(0, 2) -= (vw - width) / 2, K(1, 2) -= (vh - height) / 2;  // the window at the view's centre
+  return K;
+}
+
 SyntheticGenerator::SyntheticGenerator(vk::Device& device, Renderer& renderer,
                                        std::vector<SynthObject> objects, SynthConfig config, uint64_t seed,
                                        std::vector<SynthObject> distractors)
@@ -102,17 +111,7 @@ SyntheticGenerator::SyntheticGenerator(vk::Device& device, Renderer& renderer,
                                   " has no correspondence (upload the correspondence model's mesh)");
     if (o.class_id == 0) o.class_id = uint16_t(i + 1);
   }
-  if (c.K) {
-    camera_ = Camera::from_K(*c.K, c.width, c.height);
-  } else {
-    // LineMOD's K is for 640x480: scale focal lengths and principal point to the requested size.
-    Camera lm;
-    const double sx = c.width / 640.0, sy = c.height / 480.0;
-    Eigen::Matrix3d K = lm.K();
-    K.row(0) *= sx;
-    K.row(1) *= sy;
-    camera_ = Camera::from_K(K, c.width, c.height);
-  }
+  camera_ = Camera::from_K(c.K ? *c.K : linemod_window_K(c.width, c.height, 1), c.width, c.height);
   camera_.near_mm = 10.f;
   camera_.far_mm = std::max(10000.f, 4 * c.max_distance);
   if (!c.backgrounds.empty()) {

@@ -39,6 +39,10 @@ SynthObject make_synth_object(Renderer& renderer, const CorrespondenceModel& mod
 // (build_distractors), uploaded, class 0.
 std::vector<SynthObject> make_distractors(Renderer& renderer, int count = 16, uint32_t seed = 0xD157AC7u);
 
+// LineMOD's K (640x480) scaled to a view view_scale times width x height, for the window of width x height
+// at the view's centre (SynthConfig::K): objects appear view_scale times larger than with the default K.
+Eigen::Matrix3d linemod_window_K(int width, int height, double view_scale);
+
 struct SynthConfig {
   int width = 320, height = 240;
   // Camera intrinsics; nullopt = LineMOD's K (640x480) scaled to width x height, so the field of view and

@@ -37,6 +37,36 @@ TEST(CorrEval, TrainingSettingsGiveTheGeneratorConfig) {
   EXPECT_THROW(training_input_size(bare), std::runtime_error);
 }
 
+// view_scale 2: the training images are the centre windows of views twice the size, so a point projects
+// to its pixel in LineMOD's K scaled to the larger view, less the window's offset; the renders show the
+// objects about twice as large (four times the mask pixels), and the detector runs at twice the size.
+TEST(CorrEval, ViewScaleTrainsOnWindowsOfALargerView) {
+  Fixture fx;
+  DetectorModel scaled = fx.model;
+  scaled.network.metadata["training"]["view_scale"] = 2.0;
+  EXPECT_EQ(detector_input_size(fx.model), std::make_pair(96, 64));
+  EXPECT_EQ(detector_input_size(scaled), std::make_pair(192, 128));
+  SynthConfig sc = training_synth_config(scaled);
+  ASSERT_TRUE(sc.K.has_value());
+  EXPECT_FALSE(fx.config.K.has_value());
+  const Eigen::Vector3d X(31.0, -17.0, 640.0);  // mm, camera frame
+  const Camera lm;  // LineMOD's 640x480 intrinsics, scaled by hand to the 192x128 view
+  const double u_view = lm.fx * 192 / 640 * X.x() / X.z() + lm.cx * 192 / 640;
+  const double v_view = lm.fy * 128 / 480 * X.y() / X.z() + lm.cy * 128 / 480;
+  const Eigen::Vector3d p = *sc.K * X;
+  EXPECT_NEAR(p.x() / p.z(), u_view - 48, 1e-9);
+  EXPECT_NEAR(p.y() / p.z(), v_view - 32, 1e-9);
+
+  sc.min_distance = fx.config.min_distance, sc.max_distance = fx.config.max_distance;
+  double pixels[2] = {0, 0};
+  for (int k = 0; k < 2; ++k) {
+    SyntheticGenerator gen(device(), fx.renderer, fx.synth, k ? sc : fx.config, 5);
+    for (float m : gen.next_batch(8).mask.download()) pixels[k] += m > 0;
+  }
+  EXPECT_GT(pixels[0], 0);
+  EXPECT_GT(pixels[1], 2.5 * pixels[0]) << pixels[0] << " mask pixels at scale 1, " << pixels[1] << " at 2";
+}
+
 // Ground truth as the prediction: the metric itself, independent of any training.
 TEST(CorrEval, PerfectPredictorScoresPerfectly) {
   Fixture fx;
