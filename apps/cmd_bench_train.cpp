@@ -19,11 +19,11 @@
 #include "bench_util.h"
 #include "cli.h"
 #include "demo_scenes.h"
+#include "pipeline/detector_training.h"
 #include "pipeline/architectures.h"
 #include "pipeline/encoder_net.h"
 #include "runtime/onnx_import.h"
 #include "pipeline/trainer.h"
-#include "train_loop.h"
 
 using namespace dpod;
 
@@ -86,7 +86,7 @@ struct Batches {  // synthetic batches of the bundled objects at the benchmark's
   }
   double fill(vk::Device& dev, int B, vk::Tensor& image, vk::Tensor& mask, vk::Tensor& u, vk::Tensor& v) {
     const auto t0 = std::chrono::steady_clock::now();
-    train_loop::copy_synth_batch(dev, gen->next_batch(B), image, mask, u, v);
+    render::copy_synth_batch(dev, gen->next_batch(B), image, mask, u, v);
     return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   }
 };

@@ -17,6 +17,7 @@
 #include "pose/bop_io.h"
 #include "pipeline/corr_eval.h"
 #include "pipeline/detector_bop_data.h"
+#include "pipeline/detector_training.h"
 #include "pipeline/detector_model.h"
 #include "pipeline/synthetic.h"
 #include "pipeline/architectures.h"
@@ -27,13 +28,6 @@ using namespace dpod;
 namespace fs = std::filesystem;
 
 namespace {
-
-uint64_t step_seed(uint64_t seed, int64_t step) {
-  uint64_t z = seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(step) + 0x632BE59BD9B4E019ull;
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  return z ^ (z >> 31);
-}
 
 std::pair<int, int> parse_size(const std::string& s) {
   int w = 0, h = 0;
@@ -78,38 +72,37 @@ std::vector<render::ModelObject> build_objects(const std::string& models,
   return objs;
 }
 
-// Settings that may change on --resume (each change is recorded with its step), with their defaults.
+// Settings that may change on --resume (each change is recorded with its step); their defaults are
+// DetectorTrainingSettings'.
 struct Changeable {
   const char* flag;
   const char* key;
-  double fallback;
   bool integer = false;  // a whole number, stored as one
 };
-// uv_pixels: -1 (a new run's default) becomes half the batch's head pixels, recorded as that number.
-constexpr Changeable kChangeable[] = {{"lr", "lr", 3e-4},
-                                      {"uv-sigma", "uv_sigma", 0.0},
-                                      {"head-lr-scale", "head_lr_scale", 1.0},
-                                      {"uv-pixels", "uv_pixels", -1.0, true},
+constexpr Changeable kChangeable[] = {{"lr", "lr"},
+                                      {"uv-sigma", "uv_sigma"},
+                                      {"head-lr-scale", "head_lr_scale"},
+                                      {"uv-pixels", "uv_pixels", true},
                                       // More objects per image on resume: e.g. all of LM-O's 8, as in its
                                       // test images, once the first phase has learnt the masks.
-                                      {"objects-per-image", "objects_per_image", 4.0, true},
+                                      {"objects-per-image", "objects_per_image", true},
                                       // Distractor shapes per image (SynthConfig::max_distractors), e.g.
                                       // to fine-tune a detector that takes real clutter for objects.
-                                      {"distractors", "distractors", 0.0, true},
+                                      {"distractors", "distractors", true},
                                       // Real occluders per image from --occluders (SynthConfig::max_occluders).
-                                      {"max-occluders", "max_occluders", 3.0, true},
+                                      {"max-occluders", "max_occluders", true},
                                       // Whole-image augmentations (SynthConfig): off unless given.
-                                      {"scale-jitter", "scale_jitter", 0.0},
-                                      {"hue", "hue", 0.0},
-                                      {"blur", "blur", 0.0},
-                                      {"motion-blur", "motion_blur", 0.0},
+                                      {"scale-jitter", "scale_jitter"},
+                                      {"hue", "hue"},
+                                      {"blur", "blur"},
+                                      {"motion-blur", "motion_blur"},
                                       // Training images as --size windows of views this many times larger
                                       // (objects that many times larger; detect runs at size x scale).
-                                      {"view-scale", "view_scale", 1.0}};
-// The value of a changeable setting as given (or its default); a fraction where a whole number is expected
-// is refused rather than truncated.
+                                      {"view-scale", "view_scale"}};
+// The value of a changeable setting as given; a fraction where a whole number is expected is refused
+// rather than truncated.
 nlohmann::json changeable_value(const cli::Args& a, const Changeable& s) {
-  const double value = a.number(s.flag, s.fallback);
+  const double value = a.number(s.flag, 0);
   if (!s.integer) return value;
   if (value != std::floor(value) || std::abs(value) > 1e15)
     throw cli::UsageError(std::string("--") + s.flag + " expects a whole number");
@@ -123,52 +116,121 @@ std::string changeable_flags() {
   return flags + ", --distance";
 }
 
-// --view-scale S: size x S must be a size the network takes (multiples of 16).
-void check_view_scale(int W, int H, double s) {
-  if (!(s >= 0.25 && s <= 8) || std::fmod(W * s, 16) != 0 || std::fmod(H * s, 16) != 0)
-    throw cli::UsageError("--view-scale expects 0.25..8 with size x scale a multiple of 16 (e.g. 2 for " +
-                          std::to_string(W) + "x" + std::to_string(H) + "), got " + nlohmann::json(s).dump());
+// The settings' range checks (DetectorTrainingSettings::resolve) as usage errors.
+void check_settings(const nlohmann::json& training) {
+  try {
+    render::DetectorTrainingSettings::from_json(training).resolve();
+  } catch (const std::invalid_argument& e) {
+    throw cli::UsageError(e.what());
+  }
+}
+
+// --resume: the checkpoint, with the changeable settings given applied and each change recorded with the
+// step it took effect ("lr_changes": ...); `cms` rebuilt as the first run built them.
+render::DetectorModel resume_model(const cli::Args& a, const std::string& ckpt_path, uint64_t& seed,
+                                   std::vector<render::CorrespondenceModel>& cms) {
+  render::DetectorModel model = render::load_detector_model(ckpt_path);
+  nlohmann::json& training = model.network.metadata.at("training");
+  const int64_t start = train_loop::resume_step(a, training, seed);
+  if (!training.contains("uv_pixels")) training["uv_pixels"] = 0;  // before the option: dense U/V heads
+  const nlohmann::json defaults = render::DetectorTrainingSettings{}.to_json();
+  for (const auto& s : kChangeable)
+    if (a.has(s.flag)) {
+      const nlohmann::json from = training.value(s.key, defaults[s.key]);
+      const nlohmann::json to = changeable_value(a, s);
+      training[std::string(s.key) + "_changes"].push_back({{"step", start}, {"from", from}, {"to", to}});
+      training[s.key] = to;
+    }
+  if (a.has("distance")) {  // e.g. to the working range of the camera the model is for
+    const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance"));
+    training["distance_changes"].push_back(
+        {{"step", start}, {"from", training.value("distance", defaults["distance"])}, {"to", {dmin, dmax}}});
+    training["distance"] = {dmin, dmax};
+  }
+  check_settings(training);
+  // The same (deterministic) construction as the first run, so the renders match the stored tables.
+  render::CorrespondenceOptions co;
+  co.projection = render::parse_projection(training.value("projection", std::string("auto")));
+  for (const auto& o : model.objects)
+    cms.push_back(render::make_correspondence_model(render::load_model(o.source), co));
+  std::printf("resuming %s at step %lld\n", ckpt_path.c_str(), static_cast<long long>(start));
+  return model;
+}
+
+// A new run: the settings from the flags (checked before the slow part), the objects built from the CAD
+// models, the network from its preset or on an imported encoder, --init's weights copied in.
+render::DetectorModel new_model(const cli::Args& a, int batch, uint64_t seed,
+                                std::vector<render::CorrespondenceModel>& cms) {
+  auto [w, h] = parse_size(a.str("size", "320x240"));
+  const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance", "450:1100"));
+  const std::string preset = a.str("preset", "small");
+  if (preset != "small" && preset != "paper")
+    throw cli::UsageError("--preset is small or paper, got '" + preset + "'");
+  const render::BopTrainingSource bop = train_loop::bop_source(a, false);
+  const double real_fraction = a.number("real-fraction", 0.5);
+  if (!bop.enabled() && a.has("real-fraction")) throw cli::UsageError("--real-fraction needs --dataset");
+  if (!(real_fraction > 0 && real_fraction <= 1)) throw cli::UsageError("--real-fraction in (0, 1]");
+  const std::string rf = a.has("real-fraction") ? a.str("real-fraction") : "0.5 (the default)";
+  if (bop.enabled() && std::lround(real_fraction * batch) < 1)
+    throw cli::UsageError("--real-fraction " + rf + " of --batch " + std::to_string(batch) +
+                          " gives no real image per step");
+  if (bop.enabled() && std::lround(real_fraction * batch) == batch)  // no synthetic image is made
+    for (const char* k : {"backgrounds", "objects-per-image", "distance", "distractors"})
+      if (a.has(k))
+        throw cli::UsageError(std::string("--") + k + " is for synthetic images, and --real-fraction " + rf +
+                              " leaves none");
+  const int64_t head_width = a.integer("head-width", 0);
+  if (head_width < 0 || head_width > 4096) throw cli::UsageError("--head-width expects 0..4096 (0: none)");
+  if (a.has("encoder") && a.has("preset")) throw cli::UsageError("--preset and --encoder exclude each other");
+  if (!a.has("encoder"))
+    for (const char* k : {"taps", "freeze-through"})
+      if (a.has(k)) throw cli::UsageError(std::string("--") + k + " needs --encoder");
+  nlohmann::json training = {{"seed", seed},
+                             {"batch", batch},
+                             {"preset", preset},
+                             {"size", {w, h}},
+                             {"backgrounds", a.str("backgrounds")},
+                             {"occluders", a.str("occluders")},
+                             {"projection", a.str("projection", "auto")},
+                             {"distance", {dmin, dmax}},
+                             {"step", 0}};
+  if (bop.enabled()) training["bop"] = bop.to_json(), training["real_fraction"] = real_fraction;
+  if (a.has("encoder")) training["encoder"] = a.str("encoder");
+  for (const auto& s : kChangeable)
+    if (a.has(s.flag)) training[s.key] = changeable_value(a, s);
+  check_settings(training);  // options first: fail before the slow part
+
+  render::DetectorModel model;
+  render::CorrespondenceOptions co;
+  co.projection = render::parse_projection(a.str("projection", "auto"));
+  // With --dataset the objects default to the dataset's models.
+  const std::string models = bop.enabled() && !a.has("models") ? (fs::path(bop.dataset) / "models").string()
+                                                               : a.required("models");
+  const net::Description encoder = a.has("encoder") ? train_loop::load_encoder(a) : net::Description{};
+  model.objects = build_objects(models, co, cms);
+  auto cfg = net::DpodNetConfig::from_preset(preset, static_cast<int>(model.objects.size()));
+  cfg.width = w, cfg.height = h;
+  cfg.width_base = static_cast<int>(a.integer("width", 0));
+  cfg.head_width = static_cast<int>(head_width);
+  model.network = a.has("encoder") ? train_loop::network_on_encoder(a, encoder, cfg, static_cast<uint32_t>(seed))
+                                   : net::dpod_network(cfg, static_cast<uint32_t>(seed));
+  training["preset"] = model.network.metadata.value("preset", cfg.preset);
+  if (a.has("init")) {  // fine-tuning: start from another detector's weights (e.g. one for other objects)
+    const std::string from = a.str("init");
+    training["init"] = train_loop::init_from(model.network, render::load_detector_model(from).network, from);
+  }
+  model.network.metadata["training"] = training;
+  return model;
 }
 
 int run_train(const cli::Args& a) {
-  a.allow_only({"models",
-                "out",
-                "preset",
-                "backgrounds",
-                "steps",
-                "batch",
-                "seed",
-                "resume",
-                "size",
-                "lr",
-                "checkpoint-minutes",
-                "device",
-                "projection",
-                "objects-per-image",
-                "width",
-                "distance",
-                "uv-sigma",
-                "head-lr-scale",
-                "uv-pixels",
-                "init",
-                "head-width",
-                "dataset",
-                "split",
-                "images",
-                "skip-images",
-                "jitter",
-                "real-fraction",
-                "distractors",
-                "encoder",
-                "taps",
-                "freeze-through",
-                "occluders",
-                "max-occluders",
-                "scale-jitter",
-                "hue",
-                "blur",
-                "motion-blur",
-                "view-scale"});
+  a.allow_only({"models",     "out",        "preset",         "backgrounds",  "steps",       "batch",
+                "seed",       "resume",     "size",           "lr",           "checkpoint-minutes",
+                "device",     "projection", "objects-per-image", "width",     "distance",    "uv-sigma",
+                "head-lr-scale", "uv-pixels", "init",         "head-width",   "dataset",     "split",
+                "images",     "skip-images", "jitter",        "real-fraction", "distractors", "encoder",
+                "taps",       "freeze-through", "occluders",  "max-occluders", "scale-jitter", "hue",
+                "blur",       "motion-blur", "view-scale"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));
@@ -179,8 +241,8 @@ int run_train(const cli::Args& a) {
   // Settings that fix the network, its tables or its data layout.
   train_loop::refuse_on_resume(
       a,
-      {"models", "preset", "size", "batch", "width", "head-width", "projection", "backgrounds",
-       "init", "dataset", "split", "images", "skip-images", "jitter", "real-fraction", "encoder", "taps",
+      {"models", "preset", "size", "batch", "width", "head-width", "projection", "backgrounds", "init",
+       "dataset", "split", "images", "skip-images", "jitter", "real-fraction", "encoder", "taps",
        "freeze-through", "occluders"},
       changeable_flags());
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
@@ -188,206 +250,43 @@ int run_train(const cli::Args& a) {
   vk::Device dev(a.str("device"));
   render::Renderer renderer(dev);
   std::vector<render::CorrespondenceModel> cms;
-  render::DetectorModel model;
-  nlohmann::json training;
-  int64_t start = 0;
-  if (resume) {
-    model = render::load_detector_model(ckpt_path);
-    training = model.network.metadata.at("training");
-    start = train_loop::resume_step(a, training, seed);
-    if (!training.contains("uv_pixels")) training["uv_pixels"] = 0;  // before the option: dense U/V heads
-    // A deliberate change of schedule or loss, recorded with the step it took effect ("lr_changes": ...).
-    for (const auto& s : kChangeable)
-      if (a.has(s.flag)) {
-        nlohmann::json from = training.value(s.key, nlohmann::json(s.fallback));
-        const nlohmann::json to = changeable_value(a, s);
-        training[std::string(s.key) + "_changes"].push_back({{"step", start}, {"from", from}, {"to", to}});
-        training[s.key] = to;
-      }
-    if (a.has("distance")) {  // e.g. to the working range of the camera the model is for
-      const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance"));
-      training["distance_changes"].push_back(
-          {{"step", start}, {"from", training.value("distance", nlohmann::json())}, {"to", {dmin, dmax}}});
-      training["distance"] = {dmin, dmax};
-    }
-    // The same (deterministic) construction as the first run, so the renders match the stored tables.
-    render::CorrespondenceOptions co;
-    co.projection = render::parse_projection(training.value("projection", std::string("auto")));
-    for (const auto& o : model.objects)
-      cms.push_back(render::make_correspondence_model(render::load_model(o.source), co));
-    std::printf("resuming %s at step %lld\n", ckpt_path.c_str(), static_cast<long long>(start));
-  } else {
-    auto [w, h] = parse_size(a.str("size", "320x240"));  // options first: fail before the slow part
-    check_view_scale(w, h, a.number("view-scale", 1));
-    const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance", "450:1100"));
-    const std::string preset = a.str("preset", "small");
-    if (preset != "small" && preset != "paper")
-      throw cli::UsageError("--preset is small or paper, got '" + preset + "'");
-    render::CorrespondenceOptions co;
-    co.projection = render::parse_projection(a.str("projection", "auto"));
-    const render::BopTrainingSource bop = train_loop::bop_source(a, false);
-    const double real_fraction = a.number("real-fraction", 0.5);
-    if (!bop.enabled() && a.has("real-fraction")) throw cli::UsageError("--real-fraction needs --dataset");
-    if (!(real_fraction > 0 && real_fraction <= 1)) throw cli::UsageError("--real-fraction in (0, 1]");
-    const std::string rf = a.has("real-fraction") ? a.str("real-fraction") : "0.5 (the default)";
-    if (bop.enabled() && std::lround(real_fraction * batch) < 1)
-      throw cli::UsageError("--real-fraction " + rf + " of --batch " + std::to_string(batch) +
-                            " gives no real image per step");
-    if (bop.enabled() && std::lround(real_fraction * batch) == batch)  // no synthetic image is made
-      for (const char* k : {"backgrounds", "objects-per-image", "distance", "distractors"})
-        if (a.has(k))
-          throw cli::UsageError(std::string("--") + k + " is for synthetic images, and --real-fraction " +
-                                rf + " leaves none");
-    // With --dataset the objects default to the dataset's models.
-    const std::string models = bop.enabled() && !a.has("models") ? (fs::path(bop.dataset) / "models").string()
-                                                                 : a.required("models");
-    const net::Description encoder = a.has("encoder") ? train_loop::load_encoder(a) : net::Description{};
-    model.objects = build_objects(models, co, cms);
-    auto cfg = net::DpodNetConfig::from_preset(preset, static_cast<int>(model.objects.size()));
-    cfg.width = w, cfg.height = h;
-    cfg.width_base = static_cast<int>(a.integer("width", 0));
-    const int64_t head_width = a.integer("head-width", 0);
-    if (head_width < 0 || head_width > 4096) throw cli::UsageError("--head-width expects 0..4096 (0: none)");
-    cfg.head_width = static_cast<int>(head_width);
-    if (a.has("encoder")) {
-      if (a.has("preset")) throw cli::UsageError("--preset and --encoder exclude each other");
-      model.network = train_loop::network_on_encoder(a, encoder, cfg, static_cast<uint32_t>(seed));
-    } else {
-      for (const char* k : {"taps", "freeze-through"})
-        if (a.has(k)) throw cli::UsageError(std::string("--") + k + " needs --encoder");
-      model.network = net::dpod_network(cfg, static_cast<uint32_t>(seed));
-    }
-    training = {{"seed", seed},
-                {"batch", batch},
-                {"preset", model.network.metadata.value("preset", cfg.preset)},
-                {"size", {w, h}},
-                {"backgrounds", a.str("backgrounds")},
-                {"occluders", a.str("occluders")},
-                {"projection", a.str("projection", "auto")},
-                {"distance", {dmin, dmax}},
-                {"step", 0}};
-    if (bop.enabled()) training["bop"] = bop.to_json(), training["real_fraction"] = real_fraction;
-    if (a.has("encoder")) training["encoder"] = a.str("encoder");
-    for (const auto& s : kChangeable) training[s.key] = changeable_value(a, s);
-    if (a.has("init")) {  // fine-tuning: start from another detector's weights (e.g. one for other objects)
-      const std::string from = a.str("init");
-      training["init"] =
-          train_loop::init_from(model.network, render::load_detector_model(from).network, from);
-    }
-  }
-  training["steps"] = steps;
-  const double per_image = training.value("objects_per_image", 4.0);
-  if (!(per_image >= 1 && per_image <= 255 && per_image == std::floor(per_image)))
-    throw cli::UsageError("--objects-per-image expects a whole number in 1..255");
-  const int64_t max_distractors = training.value("distractors", int64_t(0));
-  if (max_distractors < 0 || max_distractors > 64)
-    throw cli::UsageError("--distractors expects 0..64 per image");
-  const int W = training["size"][0].get<int>(), H = training["size"][1].get<int>();
-  const int B = training["batch"].get<int>();
-  const double view_scale = training.value("view_scale", 1.0);
-  check_view_scale(W, H, view_scale);
-  if (view_scale != 1 && training.contains("bop"))
-    throw cli::UsageError("--view-scale is for synthetic images only, not with --dataset");
-  // The U/V heads on at most this many object pixels per batch (train::LossWeights::uv_pixels); the
-  // default, half the batch's head pixels (the heads run at half resolution), drops none in the demo's
-  // scenes and halves the heads' cost; sparse scenes (LM-O) can take far fewer.
-  if (training["uv_pixels"].get<double>() < 0) training["uv_pixels"] = int64_t(B) * (H / 2) * (W / 2) / 2;
-  const double uv_pixels = training["uv_pixels"].get<double>();
-  if (!(uv_pixels >= 0 && uv_pixels <= 1e8 && uv_pixels == std::floor(uv_pixels)))
-    throw cli::UsageError("--uv-pixels expects a whole number >= 0 (0: every head pixel)");
-  training["uv_pixels"] = int64_t(uv_pixels);
-
-  std::vector<render::SynthObject> synth;
-  for (size_t i = 0; i < cms.size(); ++i)
-    synth.push_back(
-        render::make_synth_object(renderer, cms[i], static_cast<uint16_t>(model.objects[i].class_id)));
-  model.network.metadata["training"] = training;
-  const render::SynthConfig sc = render::training_synth_config(model);  // the one eval-corr and demo use
-  const std::vector<render::SynthObject> distractors =
-      sc.max_distractors > 0 ? render::make_distractors(renderer) : std::vector<render::SynthObject>{};
-  // Real images (--dataset): the last round(real_fraction x B) slices of every batch, the rest synthetic.
-  const render::BopTrainingSource bop =
-      render::BopTrainingSource::from_json(training.value("bop", nlohmann::json()));
-  std::unique_ptr<render::BopDetectorData> real;
-  int n_real = 0;
-  if (bop.enabled()) {
-    std::vector<int> obj_ids;
-    for (const auto& o : model.objects) obj_ids.push_back(o.obj_id);
-    real = std::make_unique<render::BopDetectorData>(renderer, bop, synth, obj_ids, W, H);
-    n_real = static_cast<int>(std::lround(training.value("real_fraction", 0.5) * B));
-    std::printf("real images: %s (%s), %zu images with %zu instances of the objects%s; %d of %d per batch\n",
-                bop.dataset.c_str(), bop.split.c_str(), real->images().size(), real->instance_count(),
-                bop.jitter ? ", jittered" : "", n_real, B);
-  }
-
-  vk::ops::AdamParams adam;
-  adam.lr = training.value("lr", 3e-4f);
-  train::LossWeights lw;
-  lw.uv_sigma = training.value("uv_sigma", 0.0f);
-  lw.uv_pixels = static_cast<int>(uv_pixels);
-  if (!(lw.uv_sigma >= 0 && lw.uv_sigma <= 64)) throw cli::UsageError("--uv-sigma expects 0..64 classes");
-  // The classifier heads (the network's outputs) may learn faster than the rest (--head-lr-scale).
-  const float head_scale = training.value("head_lr_scale", 1.0f);
-  if (!(head_scale > 0 && head_scale <= 1000)) throw cli::UsageError("--head-lr-scale expects (0, 1000]");
-  std::map<std::string, float> lr_scales;
-  for (const auto& o : model.network.outputs) lr_scales[o] = head_scale;
-  train::GraphTrainer trainer(dev, model.network, lw, adam, net::frozen_layers(model.network), lr_scales);
+  render::DetectorModel model =
+      resume ? resume_model(a, ckpt_path, seed, cms) : new_model(a, batch, seed, cms);
+  model.network.metadata["training"]["steps"] = steps;
   const bool profile = std::getenv("DPOD_PROFILE") != nullptr;  // per-shader device time of the first steps
-  trainer.set_profiling(profile);
-  if (resume) trainer.restore_optimizer(model.network);
-  vk::Tensor image(dev, {B, 3, H, W}), mask(dev, {B, 1, H, W}), u(dev, {B, 1, H, W}), v(dev, {B, 1, H, W});
-  trainer.bind(image, mask, u, v);
+  render::DetectorTraining run(dev, renderer, model, cms, resume, profile);
+  const render::DetectorTrainingSettings& st = run.settings();
+  if (const render::BopDetectorData* real = run.real_data())
+    std::printf("real images: %s (%s), %zu images with %zu instances of the objects%s; %d of %d per batch\n",
+                st.bop.dataset.c_str(), st.bop.split.c_str(), real->images().size(), real->instance_count(),
+                st.bop.jitter ? ", jittered" : "", run.real_per_batch(), st.batch);
   std::printf("%s: %zu objects, preset %s, %dx%d, batch %d, %zu parameters, device %s\n", out.c_str(),
-              model.objects.size(), training["preset"].get<std::string>().c_str(), W, H, B,
-              trainer.parameter_count(), dev.info().name.c_str());
+              model.objects.size(), st.preset.c_str(), st.width, st.height, st.batch,
+              run.trainer().parameter_count(), dev.info().name.c_str());
 
   auto save = [&](int64_t step, bool final_model) {
-    training["step"] = step;
-    render::DetectorModel m = model;
-    m.network = trainer.export_description(true);
-    m.network.metadata["training"] = training;
-    render::save_detector_model(m, ckpt_path);
-    if (final_model) {
-      m.network = trainer.export_description(false);
-      m.network.metadata["training"] = training;
-      render::save_detector_model(m, out);
-    }
+    render::save_detector_model(run.snapshot(step, true), ckpt_path);
+    if (final_model) render::save_detector_model(run.snapshot(step, false), out);
   };
-
-  using clock = train_loop::Loop::clock;
-  train_loop::Loop loop(start, steps, ckpt_minutes);
+  train_loop::Loop loop(st.step, steps, ckpt_minutes);
   double data_s = 0, step_s = 0;
   train::LossTerms ema{};
-  int64_t step = start;
+  int64_t step = st.step;
   for (; loop.running(step); ++step) {
-    auto ta = clock::now();
-    if (n_real < B) {  // synthetic slices first
-      render::SyntheticGenerator gen(dev, renderer, synth, sc, step_seed(seed, step), distractors);
-      train_loop::copy_synth_batch(dev, gen.next_batch(B - n_real), image, mask, u, v);
-    }
-    if (real) {  // its own stream per step, so that --resume draws the same images
-      std::mt19937_64 rng(step_seed(seed ^ 0x7265616C696D6773ull, step));
-      real->fill(n_real, B - n_real, image, mask, u, v, rng);
-    }
-    auto tb = clock::now();
-    train::LossTerms l = trainer.step();
-    auto tc = clock::now();
-    if (profile && step < start + 2) {
+    const render::DetectorTraining::StepResult r = run.run_step(step);
+    if (profile && step < st.step + 2) {
       std::printf("\n");
-      for (const auto& [name, ms] : trainer.profile()) std::printf("  %-48s %9.2f ms\n", name.c_str(), ms);
+      for (const auto& [name, ms] : run.trainer().profile()) std::printf("  %-48s %9.2f ms\n", name.c_str(), ms);
     }
-    if (!std::isfinite(l.total))
-      throw std::runtime_error("the loss became " + std::to_string(l.total) + " at step " +
-                               std::to_string(step));
-    data_s += std::chrono::duration<double>(tb - ta).count();
-    step_s += std::chrono::duration<double>(tc - tb).count();
-    const float k = step == start ? 1.0f : 0.05f;
+    data_s += r.data_s, step_s += r.step_s;
+    const float k = step == st.step ? 1.0f : 0.05f;
+    const train::LossTerms& l = r.loss;
     ema.mask += k * (l.mask - ema.mask), ema.u += k * (l.u - ema.u), ema.v += k * (l.v - ema.v);
     ema.total += k * (l.total - ema.total);
-    const auto p = loop.tick(step, tc);
+    const auto p = loop.tick(step);
     std::printf("\rstep %lld/%lld  loss %.3f (mask %.3f u %.3f v %.3f)  %.2f img/s (data %.0f%%)  left %s   ",
                 static_cast<long long>(step + 1), static_cast<long long>(steps), ema.total, ema.mask, ema.u,
-                ema.v, B / p.per_step, 100.0 * data_s / (data_s + step_s), p.left.c_str());
+                ema.v, st.batch / p.per_step, 100.0 * data_s / (data_s + step_s), p.left.c_str());
     std::fflush(stdout);
     loop.checkpoint_if_due([&] { save(step + 1, false); });
   }

@@ -32,17 +32,6 @@ inline void on_stop_signal(int) {
 }
 
 // "h:mm:ss", rounded to the second.
-// A synthetic batch into the first slices of the trainer's bound batch tensors (image, mask, u, v).
-inline void copy_synth_batch(vk::Device& dev, const render::SynthBatch& b, vk::Tensor& image, vk::Tensor& mask,
-                             vk::Tensor& u, vk::Tensor& v) {
-  vk::Sequence copy(dev);
-  copy.copy(b.image.buffer(), image.buffer(), b.image.numel() * 4);
-  copy.copy(b.mask.buffer(), mask.buffer(), b.mask.numel() * 4);
-  copy.copy(b.u.buffer(), u.buffer(), b.u.numel() * 4);
-  copy.copy(b.v.buffer(), v.buffer(), b.v.numel() * 4);
-  copy.submit();
-}
-
 inline std::string hms(double seconds) {
   int s = static_cast<int>(seconds + 0.5);
   char b[32];

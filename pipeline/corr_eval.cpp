@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
+#include "pipeline/detector_training.h"
 #include "runtime/network.h"
 #include "runtime/ops/tensor_ops.h"
 #include "runtime/sequence.h"
@@ -146,37 +147,21 @@ std::pair<int, int> training_input_size(const DetectorModel& model) {
 
 double training_view_scale(const DetectorModel& model) {
   const auto& md = model.network.metadata;
-  const double s = md.contains("training") ? md["training"].value("view_scale", 1.0) : 1.0;
-  if (!(s >= 0.25 && s <= 8)) throw std::runtime_error("the model's view_scale is out of 0.25..8");
-  return s;
+  if (!md.contains("training")) return 1;
+  return DetectorTrainingSettings::from_json(md["training"]).view_scale;
 }
 
 std::pair<int, int> detector_input_size(const DetectorModel& model) {
   const auto [w, h] = training_input_size(model);
   const double s = training_view_scale(model);
+  if (!(s >= 0.25 && s <= 8)) throw std::runtime_error("the model's view_scale is out of 0.25..8");
   return {int(std::lround(w * s)), int(std::lround(h * s))};
 }
 
 SynthConfig training_synth_config(const DetectorModel& model) {
-  const auto [w, h] = training_input_size(model);
-  const auto& t = model.network.metadata["training"];
-  SynthConfig sc;
-  sc.width = w, sc.height = h;
-  if (const double s = training_view_scale(model); s != 1) sc.K = linemod_window_K(w, h, s);
-  sc.backgrounds = t.value("backgrounds", std::string());
-  sc.max_objects = std::min<int>(t.value("objects_per_image", 4), int(model.objects.size()));
-  sc.max_distractors = t.value("distractors", 0);
-  sc.occluders = t.value("occluders", std::string());
-  sc.max_occluders = sc.occluders.empty() ? 0 : t.value("max_occluders", 0);
-  sc.scale_jitter = t.value("scale_jitter", 0.0f);
-  sc.hue = t.value("hue", 0.0f);
-  sc.blur = t.value("blur", 0.0f);
-  sc.motion_blur = t.value("motion_blur", 0.0f);
-  if (t.contains("distance")) {  // older models: the generator's default range
-    sc.min_distance = t["distance"][0].get<float>();
-    sc.max_distance = t["distance"][1].get<float>();
-  }
-  return sc;
+  training_input_size(model);  // the model has training settings
+  return DetectorTrainingSettings::from_json(model.network.metadata["training"])
+      .synth_config(int(model.objects.size()));
 }
 
 std::vector<SynthObject> synth_objects_of(Renderer& renderer, const DetectorModel& model,
