@@ -158,6 +158,16 @@ std::pair<int, int> detector_input_size(const DetectorModel& model) {
   return {int(std::lround(w * s)), int(std::lround(h * s))};
 }
 
+net::Description detector_network(const DetectorModel& model) {
+  net::Description d = model.network;
+  const auto [w, h] = detector_input_size(model);
+  if (!d.layers.empty() && d.layers[0].type == "input" && d.layers[0].params.contains("shape")) {
+    auto& shape = d.layers[0].params["shape"];
+    if (shape.size() == 4) shape[2] = h, shape[3] = w;
+  }
+  return d;
+}
+
 SynthConfig training_synth_config(const DetectorModel& model) {
   training_input_size(model);  // the model has training settings
   return DetectorTrainingSettings::from_json(model.network.metadata["training"])
@@ -266,7 +276,7 @@ CorrReport eval_corr_bop(vk::Device& device, Renderer& renderer, const DetectorM
                          const CorrProgress& progress) {
   check_objects(model);
   const auto [W, H] = detector_input_size(model);
-  HeadPredictor predictor(device, model.network);
+  HeadPredictor predictor(device, detector_network(model));
   const int stride = predictor.stride(W, H);
   std::map<int, int> class_of;  // obj_id -> class id
   for (const auto& o : model.objects) class_of[o.obj_id] = o.class_id;

@@ -127,6 +127,9 @@ double training_view_scale(const DetectorModel& model);
 // The size a photograph is resized to for the network: the training size times its view scale (so the
 // objects appear at the size they were trained at; the network is fully convolutional).
 std::pair<int, int> detector_input_size(const DetectorModel& model);
+// The model's network for photographs: its input layer takes detector_input_size (the training size
+// times the view scale) instead of the training size.
+net::Description detector_network(const DetectorModel& model);
 
 // Held-out synthetic images: `images` images of a SyntheticGenerator(config, seed) over `objects` (one per
 // model object, in the same order, made from the same correspondence models as the tables).

@@ -29,7 +29,7 @@ Detector::Detector(vk::Device& device, const DetectorModel& model, DetectorOptio
     : model_(model), options_(options) {
   if (model.objects.empty()) throw std::runtime_error("detector: the model has no objects");
   std::tie(width_, height_) = detector_input_size(model);
-  predictor_ = std::make_unique<HeadPredictor>(device, model.network, options_.sparse_heads);
+  predictor_ = std::make_unique<HeadPredictor>(device, detector_network(model), options_.sparse_heads);
   stride_ = predictor_->stride(width_, height_);
   input_ = std::make_unique<vk::Tensor>(device, vk::Shape{1, 3, height_, width_});
   for (const auto& o : model.objects) {

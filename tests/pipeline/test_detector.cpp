@@ -91,6 +91,26 @@ TEST(Detector, UntrainedNetworkGivesAWellFormedResult) {
   EXPECT_THROW(det.detect(cv::Mat::zeros(64, 96, CV_8UC1), b.camera.K()), std::invalid_argument);
 }
 
+// A model trained with view_scale 2 runs its network at twice the training size (its input layer
+// recorded the training size): the maps are of the larger input, and a photograph of that size is not
+// resized.
+TEST(Detector, ViewScaleRunsTheNetworkAtTheLargerSize) {
+  Fixture fx;
+  fx.model.network.metadata["training"]["view_scale"] = 2.0;
+  ASSERT_EQ(fx.model.network.layers[0].params["shape"][3], 192);  // the network file records 192x128
+  Detector det(device(), fx.model);
+  EXPECT_EQ(det.input_width(), 384);
+  EXPECT_EQ(det.input_height(), 256);
+  SyntheticGenerator gen(device(), fx.renderer, fx.synth, fx.config, 5);
+  const SynthBatch b = gen.next_batch(1);
+  cv::Mat big;
+  cv::resize(to_bgr(b), big, cv::Size(384, 256));
+  const DetectionResult r = det.detect(big, scale_intrinsics(b.camera.K(), 2, 2));
+  expect_well_formed(r, det);
+  EXPECT_EQ(r.maps.cls.size(), cv::Size(192, 128));
+  EXPECT_DOUBLE_EQ(r.scale_x, 1);
+}
+
 // Ground-truth maps, sampled as the training labels are, in place of the network's output.
 TEST(Detector, PerfectMapsGiveCorrectPoses) {
   Fixture fx;
