@@ -34,6 +34,7 @@
 #include "pose/oracle_eval.h"
 #include "pipeline/bop_eval.h"
 #include "pipeline/detector.h"
+#include "pipeline/detector_eval.h"
 #include "pipeline/refiner_train.h"
 #include "train_loop.h"
 
@@ -41,25 +42,15 @@ using namespace dpod;
 
 namespace {
 
-// What --model gathers per image besides the correspondences: boxes for the AP and, per object, the
-// correspondence errors of the GT instances.
-struct DetectorFigures {
-  std::vector<pose::GtBox> gt_boxes;
-  std::vector<pose::ScoredBox> detections;
-  std::map<int, render::CorrespondenceCheck> corr;  // by obj_id
-};
-
 struct Source {
   std::string description;  // for the output
   std::string table_header;  // names the correspondences above the ADD table
   std::unique_ptr<render::Renderer> renderer;
-  std::unique_ptr<render::ModelCache> models;
+  std::unique_ptr<render::ModelCache> models;  // --oracle: the correspondence models
   render::CorrespondenceSource correspondences;
-  // --model only: the detector and its stage times summed over the images.
+  // --model only: the detector, its figures and stage times.
   std::unique_ptr<render::DetectorModel> model;
-  std::unique_ptr<render::Detector> detector;
-  std::shared_ptr<render::StageTimes> times = std::make_shared<render::StageTimes>();
-  std::shared_ptr<DetectorFigures> figures = std::make_shared<DetectorFigures>();
+  std::unique_ptr<render::DetectorEvalSource> detector;
 };
 
 render::CorrespondenceOptions correspondence_options(const cli::Args& a) {
@@ -91,8 +82,7 @@ void check_source_options(const cli::Args& a) {
   correspondence_options(a);
 }
 
-// The detector as a source: per GT instance the correspondences of its object's most confident region.
-// Every image is also rendered at the GT poses (meshes from DATASET/models) for the correspondence errors.
+// The detector as a source (pipeline/detector_eval.h); the RANSAC threshold in head pixels unless given.
 Source detector_source(const cli::Args& a, vk::Device& dev, const std::string& dataset,
                        const pose::RansacPnpOptions& ransac) {
   Source s;
@@ -101,105 +91,13 @@ Source detector_source(const cli::Args& a, vk::Device& dev, const std::string& d
   render::DetectorOptions opt;
   opt.ransac = ransac;
   if (!a.has("threshold")) opt.threshold_head_px = 1;  // as eval's own PnP below
-  s.detector = std::make_unique<render::Detector>(dev, *s.model, opt);
-  s.description = "detector " + path + " (input " + std::to_string(s.detector->input_width()) + "x" +
-                  std::to_string(s.detector->input_height()) + ")";
+  s.detector = std::make_unique<render::DetectorEvalSource>(dev, *s.model, dataset + "/models", opt);
+  const render::Detector& det = s.detector->detector();
+  s.description = "detector " + path + " (input " + std::to_string(det.input_width()) + "x" +
+                  std::to_string(det.input_height()) + ")";
   s.table_header = "detector correspondences (most confident region per object and image)";
-  s.renderer = std::make_unique<render::Renderer>(dev);
-  s.models = std::make_unique<render::ModelCache>(*s.renderer, dataset + "/models");
-  std::map<int, int> class_of;  // obj_id -> class id; other objects only occlude in the GT render
-  for (const auto& o : s.model->objects) class_of[o.obj_id] = o.class_id;
-  render::Detector* det = s.detector.get();
-  render::Renderer* renderer = s.renderer.get();
-  render::ModelCache* models = s.models.get();
-  std::shared_ptr<render::StageTimes> times = s.times;
-  std::shared_ptr<DetectorFigures> fig = s.figures;
-  s.correspondences = [=](const render::EvalImage& im) {
-    const cv::Mat bgr = cv::imread(im.rgb_path, cv::IMREAD_COLOR);
-    if (bgr.empty()) throw std::runtime_error("cannot read image " + im.rgb_path);
-    const render::DetectionResult r = det->detect(bgr, im.K);
-    times->upload += r.times.upload, times->network += r.times.network;
-    times->decode += r.times.decode, times->pnp += r.times.pnp;
-    const int image = im.scene_id * 1000000 + im.im_id;
-    for (const auto& d : r.instances)
-      fig->detections.push_back({image, d.pose.obj_id, d.pose.bbox, d.pose.confidence});
-    // GT boxes of the objects the model knows; instances not evaluated (too little visible, not a target)
-    // are ignored boxes, so finding them is no false positive.
-    for (size_t i = 0; i < im.gts.size(); ++i)
-      if (class_of.count(im.gts[i].obj_id))
-        fig->gt_boxes.push_back({image, im.gts[i].obj_id, im.bbox_visib[i], !im.evaluated[i]});
-    std::vector<pose::Correspondences> out(im.gts.size());
-    std::vector<const render::DetectedInstance*> given(im.gts.size(), nullptr);
-    for (size_t i = 0; i < im.gts.size(); ++i)
-      if (im.evaluated[i])
-        if ((given[i] = r.best(im.gts[i].obj_id))) out[i] = given[i]->correspondences;
-    if (std::none_of(given.begin(), given.end(), [](auto* g) { return g != nullptr; })) return out;
-    const int W = det->input_width(), H = det->input_height();
-    const Eigen::Matrix3d K = render::scale_intrinsics(im.K, r.scale_x, r.scale_y);
-    std::vector<render::Object> objs;
-    for (size_t k = 0; k < im.gts.size(); ++k) {
-      const auto c = class_of.find(im.gts[k].obj_id);
-      objs.push_back({models->gpu(im.gts[k].obj_id), im.gts[k].R, im.gts[k].t,
-                      uint16_t(c == class_of.end() ? 0 : c->second), uint16_t(k + 1)});
-    }
-    const render::GtMaps gt =
-        render::render_gt_maps(*renderer, render::Camera::from_K(K, W, H), objs, det->stride());
-    for (size_t i = 0; i < im.gts.size(); ++i)
-      if (given[i])
-        render::check_correspondences(gt, int(i + 1), given[i]->correspondences, r.scale_x, r.scale_y,
-                                      det->stride(), fig->corr[im.gts[i].obj_id]);
-    return out;
-  };
+  s.correspondences = s.detector->source();
   return s;
-}
-
-// The paper's detector table: detection AP and the correspondence error per object, and a mean line (AP:
-// mean over the objects; errors: pooled over all correspondences). The errors go into `json`, which is
-// pose::detection_ap_json(ap) (objects in the same order).
-std::string detector_table(const pose::DetectionApReport& ap,
-                           const std::map<int, render::CorrespondenceCheck>& corr, nlohmann::json& json) {
-  std::string out =
-      "detector: AP at box IoU >= 0.5 against scene_gt_info's bbox_visib (score = inlier ratio, greedy by\n"
-      "score, VOC all-point); correspondence error (mm) of each GT instance's correspondences against the\n"
-      "GT render's exact surface points at their pixels; off: correspondences on another instance or none\n";
-  char line[256];
-  std::snprintf(line, sizeof line, "%8s %8s %6s %5s %5s %7s %9s %9s %9s %9s %8s\n", "object", "GT boxes",
-                "dets", "TP", "FP", "AP", "corrs", "err mean", "median", "std", "off");
-  out += line;
-  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
-  auto row = [&](const std::string& name, const pose::ObjectAp& o, const std::vector<double>& errors,
-                 int64_t off) {
-    const pose::ErrorStats e = pose::error_stats(errors);
-    const double nan = std::numeric_limits<double>::quiet_NaN();
-    const double mean = e.count ? e.mean : nan, median = e.count ? e.median : nan, sd = e.count ? e.std : nan;
-    std::snprintf(line, sizeof line, "%8s %8d %6d %5d %5d %6.1f%% %9zu %9.2f %9.2f %9.2f %8lld\n",
-                  name.c_str(), o.gts, o.detections, o.true_positives, o.false_positives, 100 * o.ap, e.count,
-                  mean, median, sd, static_cast<long long>(off));
-    out += line;
-    return nlohmann::json{{"count", e.count},
-                          {"mean", num(mean)},
-                          {"median", num(median)},
-                          {"std", num(sd)},
-                          {"off_instance", off}};
-  };
-  static const render::CorrespondenceCheck none;
-  std::vector<double> all_errors;
-  int64_t all_off = 0;
-  pose::ObjectAp total;
-  total.ap = ap.mean_ap;
-  for (size_t i = 0; i < ap.objects.size(); ++i) {
-    const pose::ObjectAp& o = ap.objects[i];
-    const auto c = corr.find(o.obj_id);
-    const render::CorrespondenceCheck& k = c == corr.end() ? none : c->second;
-    all_errors.insert(all_errors.end(), k.errors.begin(), k.errors.end());
-    all_off += k.off_instance;
-    total.gts += o.gts, total.detections += o.detections;
-    total.true_positives += o.true_positives, total.false_positives += o.false_positives;
-    json["objects"][i]["correspondence_error_mm"] =
-        row(std::to_string(o.obj_id), o, k.errors, k.off_instance);
-  }
-  json["correspondence_error_mm"] = row("mean", total, all_errors, all_off);
-  return out;
 }
 
 Source make_source(const cli::Args& a, vk::Device& dev, const std::string& dataset,
@@ -314,37 +212,28 @@ DPOD_COMMAND(
                     .value("bop", nlohmann::json())),
             dataset, sel.split, "detector", sel.skip_images, sel.max_images, sel.min_visib);
       }
-      std::vector<render::EvalImage> images;
-      for (int s : scenes) {
-        auto list = render::load_eval_images(dataset, s, sel);
-        images.insert(images.end(), std::make_move_iterator(list.begin()),
-                      std::make_move_iterator(list.end()));
-      }
+      const std::vector<render::EvalImage> images = render::load_eval_set(dataset, scenes, sel);
       if (images.empty()) throw std::runtime_error(dataset + ": no GT instance passes the selection");
-      std::set<int> obj_ids;
-      for (const auto& im : images)
-        for (size_t i = 0; i < im.gts.size(); ++i)
-          if (im.evaluated[i]) obj_ids.insert(im.gts[i].obj_id);
+      const std::set<int> obj_ids = render::evaluated_objects(images);
       const auto eval_models = render::load_eval_models(dataset, obj_ids);
 
       if (!source) source.emplace(make_source(a, dev, dataset, options.ransac));
       // The detector's correspondences are only as fine as its heads' grid: one head pixel by default.
       if (source->detector && !a.has("threshold"))
-        options.ransac.threshold_px = std::max(
-            options.noise_px, source->detector->head_pixel_px({images.front().width, images.front().height}));
-      std::vector<pose::OracleInstance> instances;
-      std::vector<size_t> instance_image;  // for the refiner: the image of each instance
+        options.ransac.threshold_px =
+            std::max(options.noise_px,
+                     source->detector->detector().head_pixel_px({images.front().width, images.front().height}));
       const auto t0 = std::chrono::steady_clock::now();
-      for (size_t k = 0; k < images.size(); ++k) {
-        auto more = render::eval_instances(images[k], source->correspondences(images[k]));
-        instances.insert(instances.end(), std::make_move_iterator(more.begin()),
-                         std::make_move_iterator(more.end()));
-        instance_image.resize(instances.size(), k);
-        const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-        std::fprintf(stderr, "\reval: scene %d image %d, %zu/%zu images, %zu instances, %.1f s",
-                     images[k].scene_id, images[k].im_id, k + 1, images.size(), instances.size(), s);
-        std::fflush(stderr);
-      }
+      const render::EvalInstances collected =
+          render::collect_eval_instances(images, source->correspondences, [&](size_t done, size_t n) {
+            const render::EvalImage& im = images[done - 1];
+            const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+            std::fprintf(stderr, "\reval: scene %d image %d, %zu/%zu images, %zu instances, %.1f s",
+                         im.scene_id, im.im_id, done, images.size(), n, s);
+            std::fflush(stderr);
+          });
+      const std::vector<pose::OracleInstance>& instances = collected.instances;
+      const std::vector<size_t>& instance_image = collected.image_of;
       std::fprintf(stderr, "\neval: RANSAC-PnP on %zu instances ...\n", instances.size());
       const pose::OracleReport report = pose::run_oracle_eval(instances, eval_models, options);
 
@@ -368,11 +257,11 @@ DPOD_COMMAND(
       std::fputs(pose::format_oracle_table(report, source->table_header).c_str(), stdout);
       nlohmann::json detector_json;
       if (source->detector) {
-        const DetectorFigures& f = *source->figures;
+        const render::DetectorEvalFigures& f = source->detector->figures();
         const pose::DetectionApReport ap = pose::detection_ap(f.gt_boxes, f.detections);
         detector_json = pose::detection_ap_json(ap);
         detector_json["gt_box"] = "bbox_visib";
-        std::fputs(detector_table(ap, f.corr, detector_json).c_str(), stdout);
+        std::fputs(render::format_detector_table(ap, f.corr, detector_json).c_str(), stdout);
       }
       std::vector<pose::OracleReport> refined;
       if (refine > 0) {
@@ -404,7 +293,7 @@ DPOD_COMMAND(
       }
       nlohmann::json sweep = nlohmann::json::array();
       if (source->detector) {
-        const render::StageTimes& t = *source->times;
+        const render::StageTimes& t = source->detector->figures().times;
         const double n = double(images.size());
         std::printf(
             "detector, mean per image: upload %.1f ms, network %.1f ms, decode %.1f ms, PnP %.1f ms "
@@ -439,7 +328,7 @@ DPOD_COMMAND(
           j["refined"].push_back(pose::oracle_report_json(refined[k], false));
         if (source->detector) {
           j["detector"] = detector_json;
-          const render::StageTimes& t = *source->times;
+          const render::StageTimes& t = source->detector->figures().times;
           const double n = double(images.size());
           j["detector_ms_per_image"] = {{"upload", t.upload / n},
                                         {"network", t.network / n},

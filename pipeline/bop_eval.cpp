@@ -170,4 +170,35 @@ std::vector<pose::OracleInstance> eval_instances(const EvalImage& image,
   return out;
 }
 
+std::vector<EvalImage> load_eval_set(const std::string& dataset, const std::vector<int>& scenes,
+                                     const EvalSelection& selection) {
+  std::vector<EvalImage> images;
+  for (int s : scenes) {
+    auto list = load_eval_images(dataset, s, selection);
+    images.insert(images.end(), std::make_move_iterator(list.begin()), std::make_move_iterator(list.end()));
+  }
+  return images;
+}
+
+std::set<int> evaluated_objects(const std::vector<EvalImage>& images) {
+  std::set<int> ids;
+  for (const auto& im : images)
+    for (size_t i = 0; i < im.gts.size(); ++i)
+      if (im.evaluated[i]) ids.insert(im.gts[i].obj_id);
+  return ids;
+}
+
+EvalInstances collect_eval_instances(const std::vector<EvalImage>& images, const CorrespondenceSource& source,
+                                     const std::function<void(size_t, size_t)>& progress) {
+  EvalInstances out;
+  for (size_t k = 0; k < images.size(); ++k) {
+    auto more = eval_instances(images[k], source(images[k]));
+    out.instances.insert(out.instances.end(), std::make_move_iterator(more.begin()),
+                         std::make_move_iterator(more.end()));
+    out.image_of.resize(out.instances.size(), k);
+    if (progress) progress(k + 1, out.instances.size());
+  }
+  return out;
+}
+
 }  // namespace dpod::render

@@ -89,4 +89,19 @@ CorrespondenceSource oracle_source(Renderer& renderer, ModelCache& models, Oracl
 std::vector<pose::OracleInstance> eval_instances(const EvalImage& image,
                                                  std::vector<pose::Correspondences> correspondences);
 
+// The selected images of the given scenes (load_eval_images per scene, in order).
+std::vector<EvalImage> load_eval_set(const std::string& dataset, const std::vector<int>& scenes,
+                                     const EvalSelection& selection);
+// The obj_ids of the evaluated instances.
+std::set<int> evaluated_objects(const std::vector<EvalImage>& images);
+
+// `source` over every image: the evaluated instances with their correspondences, in image order, and per
+// instance the index of its image (into `images`). progress(images done, instances so far) after each.
+struct EvalInstances {
+  std::vector<pose::OracleInstance> instances;
+  std::vector<size_t> image_of;
+};
+EvalInstances collect_eval_instances(const std::vector<EvalImage>& images, const CorrespondenceSource& source,
+                                     const std::function<void(size_t, size_t)>& progress = {});
+
 }  // namespace dpod::render

@@ -106,6 +106,22 @@ TEST(Models, BrokenPlyFiles) {
   expect_error(temp_file("model.obj", "v 0 0 0\n"), "unknown model format");
 }
 
+// Headers that claim more elements than the data holds are refused, not read on into the next element or
+// allocated: assimp 5.2.5 read the face lines as vertices here, and for 2e9 vertices allocated ~22 GB until
+// the OOM killer ended it (docs/RESULTS.md, PLY: our reader or assimp).
+TEST(Models, PlyHeaderCountsBeyondTheData) {
+  std::string nine = kHeader;
+  nine.replace(nine.find("vertex 4"), 8, "vertex 9");
+  expect_error(temp_file("claims9.ply", nine + kVertices + "3 0 1 2\n3 0 2 3\n"), "truncated in vertex 5 of 9");
+  const std::string h =
+      "ply\nformat binary_little_endian 1.0\nelement vertex 2000000000\nproperty float x\nproperty float y\n"
+      "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n";
+  std::string body(3 * 3 * sizeof(float), '\0');
+  body.push_back(3);
+  body.append(3 * sizeof(int32_t), '\0');
+  expect_error(temp_file("claims2e9.ply", h + body), "element 'vertex' count exceeds the file size");
+}
+
 // A minimal glTF: one triangle, its buffer as a base64 data URI, a node translating by 1 m along x.
 std::string gltf(const std::string& node, const std::vector<float>& pos, const std::vector<uint16_t>& idx,
                  int index_count) {
