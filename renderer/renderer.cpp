@@ -42,14 +42,12 @@ struct UnpackPush {
   float scale;
 };
 
-VkShaderModule make_module(VkDevice d, const char* name) {
+void make_module(VkDevice d, const char* name, vk::UniqueShaderModule& m) {
   auto code = shaders::spirv(name);
   VkShaderModuleCreateInfo ci{VK_STRUCTURE_TYPE_SHADER_MODULE_CREATE_INFO};
   ci.codeSize = code.size() * 4;
   ci.pCode = code.data();
-  VkShaderModule m = VK_NULL_HANDLE;
-  VK_CHECK(vkCreateShaderModule(d, &ci, nullptr, &m));
-  return m;
+  VK_CHECK(vkCreateShaderModule(d, &ci, nullptr, m.out()));
 }
 
 }  // namespace
@@ -112,9 +110,7 @@ Pose look_at(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, const Ei
 
 // ---- Device resources ------------------------------------------------------------------------------------
 
-GpuMesh::~GpuMesh() {
-  if (pool_ && !device_.hung()) vkDestroyDescriptorPool(device_.handle(), pool_, nullptr);
-}
+GpuMesh::~GpuMesh() = default;
 
 struct Renderer::Targets {
   Targets(vk::Device& d, VkRenderPass pass, VkFormat depth_format, int w, int h)
@@ -134,31 +130,39 @@ struct Renderer::Targets {
     fci.attachmentCount = kColorCount + 1;
     fci.pAttachments = views;
     fci.width = w, fci.height = h, fci.layers = 1;
-    VK_CHECK(vkCreateFramebuffer(d.handle(), &fci, nullptr, &framebuffer));
+    VK_CHECK(vkCreateFramebuffer(d.handle(), &fci, nullptr, framebuffer.out()));
     uint64_t offset = 0;
     for (int i = 0; i < kColorCount; ++i) host_offset[i] = offset, offset += uint64_t(w) * h * kTexelBytes[i];
     host = std::make_unique<vk::Buffer>(d, offset, vk::BufferKind::Staging);
     // rgb, ids and corr words, one region each, for the unpack shader.
     packed = std::make_unique<vk::Buffer>(d, uint64_t(w) * h * 4 * 3, vk::BufferKind::Device);
   }
-  ~Targets() {
-    if (!device.hung()) vkDestroyFramebuffer(device.handle(), framebuffer, nullptr);
-  }
   vk::Device& device;
   int width, height;
   std::unique_ptr<GpuImage> color[kColorCount];
   std::unique_ptr<GpuImage> depth;
-  VkFramebuffer framebuffer = VK_NULL_HANDLE;
+  vk::UniqueFramebuffer framebuffer{device};  // destroyed before the images
   uint64_t host_offset[kColorCount];
   std::unique_ptr<vk::Buffer> host, packed;
 };
 
-Renderer::Renderer(vk::Device& device) : device_(device) {
+Renderer::Renderer(vk::Device& device)
+    : device_(device),
+      render_pass_(device),
+      frame_layout_(device),
+      texture_layout_(device),
+      pipeline_layout_(device),
+      pipeline_(device),
+      vert_(device),
+      frag_(device),
+      sampler_(device),
+      frame_pool_(device),
+      queries_(device) {
   VkDevice d = device.handle();
   if (device.limits().maxColorAttachments < kColorCount)
     throw vk::Error("the renderer needs " + std::to_string(kColorCount) + " colour attachments; device '" +
                     device.info().name + "' allows " + std::to_string(device.limits().maxColorAttachments));
-  try {
+  {  // a throw below destroys what was made (vk_handle.h)
     // Depth format: D32 when the device can, else the mandatory 24-bit one.
     depth_format_ = VK_FORMAT_UNDEFINED;
     for (VkFormat f : {VK_FORMAT_D32_SFLOAT, VK_FORMAT_X8_D24_UNORM_PACK32, VK_FORMAT_D24_UNORM_S8_UINT}) {
@@ -215,18 +219,18 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
     rci.pSubpasses = &sub;
     rci.dependencyCount = 2;
     rci.pDependencies = deps;
-    VK_CHECK(vkCreateRenderPass(d, &rci, nullptr, &render_pass_));
+    VK_CHECK(vkCreateRenderPass(d, &rci, nullptr, render_pass_.out()));
 
     VkDescriptorSetLayoutBinding fb{0, VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, 1, VK_SHADER_STAGE_FRAGMENT_BIT,
                                     nullptr};
     VkDescriptorSetLayoutCreateInfo lci{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO};
     lci.bindingCount = 1;
     lci.pBindings = &fb;
-    VK_CHECK(vkCreateDescriptorSetLayout(d, &lci, nullptr, &frame_layout_));
+    VK_CHECK(vkCreateDescriptorSetLayout(d, &lci, nullptr, frame_layout_.out()));
     VkDescriptorSetLayoutBinding tb{0, VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER, 1,
                                     VK_SHADER_STAGE_FRAGMENT_BIT, nullptr};
     lci.pBindings = &tb;
-    VK_CHECK(vkCreateDescriptorSetLayout(d, &lci, nullptr, &texture_layout_));
+    VK_CHECK(vkCreateDescriptorSetLayout(d, &lci, nullptr, texture_layout_.out()));
     VkDescriptorSetLayout sets[2] = {frame_layout_, texture_layout_};
     VkPushConstantRange range{VK_SHADER_STAGE_VERTEX_BIT | VK_SHADER_STAGE_FRAGMENT_BIT, 0, sizeof(DrawPush)};
     VkPipelineLayoutCreateInfo plci{VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO};
@@ -234,14 +238,14 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
     plci.pSetLayouts = sets;
     plci.pushConstantRangeCount = 1;
     plci.pPushConstantRanges = &range;
-    VK_CHECK(vkCreatePipelineLayout(d, &plci, nullptr, &pipeline_layout_));
+    VK_CHECK(vkCreatePipelineLayout(d, &plci, nullptr, pipeline_layout_.out()));
     create_pipeline();
 
     VkSamplerCreateInfo sci{VK_STRUCTURE_TYPE_SAMPLER_CREATE_INFO};
     sci.magFilter = sci.minFilter = VK_FILTER_LINEAR;
     sci.addressModeU = sci.addressModeV = sci.addressModeW = VK_SAMPLER_ADDRESS_MODE_REPEAT;
     sci.maxLod = 0;
-    VK_CHECK(vkCreateSampler(d, &sci, nullptr, &sampler_));
+    VK_CHECK(vkCreateSampler(d, &sci, nullptr, sampler_.out()));
 
     frame_shading_ = std::make_unique<vk::Buffer>(device, sizeof(FrameShading), vk::BufferKind::Device);
     VkDescriptorPoolSize ps{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, 1};
@@ -249,11 +253,11 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
     pci.maxSets = 1;
     pci.poolSizeCount = 1;
     pci.pPoolSizes = &ps;
-    VK_CHECK(vkCreateDescriptorPool(d, &pci, nullptr, &frame_pool_));
+    VK_CHECK(vkCreateDescriptorPool(d, &pci, nullptr, frame_pool_.out()));
     VkDescriptorSetAllocateInfo ai{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO};
     ai.descriptorPool = frame_pool_;
     ai.descriptorSetCount = 1;
-    ai.pSetLayouts = &frame_layout_;
+    ai.pSetLayouts = frame_layout_.ptr();
     VK_CHECK(vkAllocateDescriptorSets(d, &ai, &frame_set_));
     VkDescriptorBufferInfo bi{frame_shading_->handle(), 0, sizeof(FrameShading)};
     VkWriteDescriptorSet w{VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET};
@@ -278,46 +282,22 @@ Renderer::Renderer(vk::Device& device) : device_(device) {
       VkQueryPoolCreateInfo qci{VK_STRUCTURE_TYPE_QUERY_POOL_CREATE_INFO};
       qci.queryType = VK_QUERY_TYPE_TIMESTAMP;
       qci.queryCount = 3;
-      VK_CHECK(vkCreateQueryPool(d, &qci, nullptr, &queries_));
+      VK_CHECK(vkCreateQueryPool(d, &qci, nullptr, queries_.out()));
       timestamp_ns_ = device.limits().timestampPeriod;
     }
-  } catch (...) {
-    release();  // a throwing constructor runs no destructor: free what was created so far
-    throw;
   }
 }
 
 Renderer::~Renderer() {
-  release();
-}
-
-void Renderer::release() {
-  if (device_.hung()) return;
-  VkDevice d = device_.handle();
-  vkDeviceWaitIdle(d);
-  targets_.clear();
-  white_.reset();
-  frame_shading_.reset();
-  if (queries_) vkDestroyQueryPool(d, queries_, nullptr);
-  if (frame_pool_) vkDestroyDescriptorPool(d, frame_pool_, nullptr);
-  if (sampler_) vkDestroySampler(d, sampler_, nullptr);
-  if (pipeline_) vkDestroyPipeline(d, pipeline_, nullptr);
-  if (vert_) vkDestroyShaderModule(d, vert_, nullptr);
-  if (frag_) vkDestroyShaderModule(d, frag_, nullptr);
-  if (pipeline_layout_) vkDestroyPipelineLayout(d, pipeline_layout_, nullptr);
-  if (texture_layout_) vkDestroyDescriptorSetLayout(d, texture_layout_, nullptr);
-  if (frame_layout_) vkDestroyDescriptorSetLayout(d, frame_layout_, nullptr);
-  if (render_pass_) vkDestroyRenderPass(d, render_pass_, nullptr);
-  queries_ = VK_NULL_HANDLE, frame_pool_ = VK_NULL_HANDLE, sampler_ = VK_NULL_HANDLE,
-  pipeline_ = VK_NULL_HANDLE;
-  vert_ = frag_ = VK_NULL_HANDLE, pipeline_layout_ = VK_NULL_HANDLE, render_pass_ = VK_NULL_HANDLE;
-  texture_layout_ = frame_layout_ = VK_NULL_HANDLE;
+  if (device_.hung()) return;  // the device may still be using everything (Device::hung): leak it
+  vkDeviceWaitIdle(device_.handle());
+  // The members go in reverse order: targets, white, frame buffer, then the handles (vk_handle.h).
 }
 
 void Renderer::create_pipeline() {
   VkDevice d = device_.handle();
-  vert_ = make_module(d, "render_mesh.vert");
-  frag_ = make_module(d, "render_mesh.frag");
+  make_module(d, "render_mesh.vert", vert_);
+  make_module(d, "render_mesh.frag", frag_);
   VkPipelineShaderStageCreateInfo stages[2]{};
   stages[0] = {VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO,
                nullptr,
@@ -384,7 +364,7 @@ void Renderer::create_pipeline() {
   gci.pDynamicState = &dy;
   gci.layout = pipeline_layout_;
   gci.renderPass = render_pass_;
-  VK_CHECK(vkCreateGraphicsPipelines(d, VK_NULL_HANDLE, 1, &gci, nullptr, &pipeline_));
+  VK_CHECK(vkCreateGraphicsPipelines(d, VK_NULL_HANDLE, 1, &gci, nullptr, pipeline_.out()));
 }
 
 Renderer::Targets& Renderer::targets(int width, int height) {
@@ -435,12 +415,12 @@ std::shared_ptr<GpuMesh> Renderer::upload(const Mesh& mesh) {
   pci.maxSets = uint32_t(mesh.parts.size());
   pci.poolSizeCount = 1;
   pci.pPoolSizes = &ps;
-  VK_CHECK(vkCreateDescriptorPool(d, &pci, nullptr, &g->pool_));
+  VK_CHECK(vkCreateDescriptorPool(d, &pci, nullptr, g->pool_.out()));
   for (const auto& p : mesh.parts) {
     VkDescriptorSetAllocateInfo ai{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO};
     ai.descriptorPool = g->pool_;
     ai.descriptorSetCount = 1;
-    ai.pSetLayouts = &texture_layout_;
+    ai.pSetLayouts = texture_layout_.ptr();
     VkDescriptorSet set = VK_NULL_HANDLE;
     VK_CHECK(vkAllocateDescriptorSets(d, &ai, &set));
     const GpuImage& img = p.texture >= 0 ? *g->textures_[p.texture] : *white_;

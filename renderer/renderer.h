@@ -29,6 +29,7 @@
 
 #include "renderer/model.h"
 #include "renderer/vk_image.h"
+#include "runtime/vk_handle.h"
 #include "runtime/buffer.h"
 #include "runtime/tensor.h"
 
@@ -82,7 +83,7 @@ class GpuMesh {
 
  private:
   friend class Renderer;
-  explicit GpuMesh(vk::Device& d) : device_(d) {}
+  explicit GpuMesh(vk::Device& d) : device_(d), pool_(d) {}
   vk::Device& device_;
   std::unique_ptr<vk::Buffer> vertices_, indices_;
   std::vector<std::unique_ptr<GpuImage>> textures_;
@@ -92,7 +93,7 @@ class GpuMesh {
     bool textured;
   };
   std::vector<Part> parts_;
-  VkDescriptorPool pool_ = VK_NULL_HANDLE;
+  vk::UniqueDescriptorPool pool_;
   uint32_t index_count_ = 0;
   bool has_corr_ = false, wrap_u_ = false;
 };
@@ -144,19 +145,19 @@ class Renderer {
   struct Targets;
   Targets& targets(int width, int height);
   void create_pipeline();
-  void release();  // destroys the handles (idempotent); shared by the destructor and a failed constructor
 
   vk::Device& device_;
   VkFormat depth_format_ = VK_FORMAT_D32_SFLOAT;
-  VkRenderPass render_pass_ = VK_NULL_HANDLE;
-  VkDescriptorSetLayout frame_layout_ = VK_NULL_HANDLE, texture_layout_ = VK_NULL_HANDLE;
-  VkPipelineLayout pipeline_layout_ = VK_NULL_HANDLE;
-  VkPipeline pipeline_ = VK_NULL_HANDLE;
-  VkShaderModule vert_ = VK_NULL_HANDLE, frag_ = VK_NULL_HANDLE;
-  VkSampler sampler_ = VK_NULL_HANDLE;
-  VkDescriptorPool frame_pool_ = VK_NULL_HANDLE;
-  VkDescriptorSet frame_set_ = VK_NULL_HANDLE;
-  VkQueryPool queries_ = VK_NULL_HANDLE;
+  // Handles (vk_handle.h) destroyed in reverse order, after the members below them.
+  vk::UniqueRenderPass render_pass_;
+  vk::UniqueSetLayout frame_layout_, texture_layout_;
+  vk::UniquePipelineLayout pipeline_layout_;
+  vk::UniquePipeline pipeline_;
+  vk::UniqueShaderModule vert_, frag_;
+  vk::UniqueSampler sampler_;
+  vk::UniqueDescriptorPool frame_pool_;
+  VkDescriptorSet frame_set_ = VK_NULL_HANDLE;  // freed with frame_pool_
+  vk::UniqueQueryPool queries_;
   double timestamp_ns_ = 0;  // ns per tick; 0 = no timestamps
   std::unique_ptr<vk::Buffer> frame_shading_;
   std::unique_ptr<GpuImage> white_;  // bound for untextured parts

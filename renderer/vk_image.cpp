@@ -8,13 +8,14 @@ namespace dpod::render {
 
 GpuImage::GpuImage(vk::Device& device, uint32_t width, uint32_t height, VkFormat format,
                    VkImageUsageFlags usage, VkImageAspectFlags aspect)
-    : device_(device), format_(format), width_(width), height_(height), aspect_(aspect) {
+    : device_(device), memory_(device), image_(device), view_(device), format_(format), width_(width),
+      height_(height), aspect_(aspect) {
   const auto& lim = device.limits();
   if (width == 0 || height == 0 || width > lim.maxImageDimension2D || height > lim.maxImageDimension2D)
     throw vk::Error("image size " + std::to_string(width) + "x" + std::to_string(height) +
                     " is outside the device's limit of " + std::to_string(lim.maxImageDimension2D));
   VkDevice d = device.handle();
-  try {
+  {  // a throw below destroys what was made (vk_handle.h)
     VkImageCreateInfo ci{VK_STRUCTURE_TYPE_IMAGE_CREATE_INFO};
     ci.imageType = VK_IMAGE_TYPE_2D;
     ci.format = format;
@@ -26,39 +27,21 @@ GpuImage::GpuImage(vk::Device& device, uint32_t width, uint32_t height, VkFormat
     ci.usage = usage;
     ci.sharingMode = VK_SHARING_MODE_EXCLUSIVE;
     ci.initialLayout = VK_IMAGE_LAYOUT_UNDEFINED;
-    VK_CHECK(vkCreateImage(d, &ci, nullptr, &image_));
+    VK_CHECK(vkCreateImage(d, &ci, nullptr, image_.out()));
     VkMemoryRequirements req{};
     vkGetImageMemoryRequirements(d, image_, &req);
     VkMemoryAllocateInfo ai{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
     ai.allocationSize = req.size;
     ai.memoryTypeIndex = device.memory_type(req.memoryTypeBits, 0, VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT);
-    VK_CHECK(vkAllocateMemory(d, &ai, nullptr, &memory_));
+    VK_CHECK(vkAllocateMemory(d, &ai, nullptr, memory_.out()));
     VK_CHECK(vkBindImageMemory(d, image_, memory_, 0));
     VkImageViewCreateInfo vci{VK_STRUCTURE_TYPE_IMAGE_VIEW_CREATE_INFO};
     vci.image = image_;
     vci.viewType = VK_IMAGE_VIEW_TYPE_2D;
     vci.format = format;
     vci.subresourceRange = {aspect, 0, 1, 0, 1};
-    VK_CHECK(vkCreateImageView(d, &vci, nullptr, &view_));
-  } catch (...) {
-    release();
-    throw;
+    VK_CHECK(vkCreateImageView(d, &vci, nullptr, view_.out()));
   }
-}
-
-GpuImage::~GpuImage() {
-  release();
-}
-
-void GpuImage::release() {
-  if (device_.hung()) return;  // the device may still be using it (Device::hung)
-  VkDevice d = device_.handle();
-  if (view_) vkDestroyImageView(d, view_, nullptr);
-  if (image_) vkDestroyImage(d, image_, nullptr);
-  if (memory_) vkFreeMemory(d, memory_, nullptr);
-  view_ = VK_NULL_HANDLE;
-  image_ = VK_NULL_HANDLE;
-  memory_ = VK_NULL_HANDLE;
 }
 
 void transition(VkCommandBuffer cmd, VkImage image, VkImageAspectFlags aspect, VkImageLayout from,

@@ -2,6 +2,7 @@
 #pragma once
 #include <cstdint>
 
+#include "runtime/vk_handle.h"
 #include "runtime/device.h"
 
 namespace dpod::render {
@@ -10,12 +11,11 @@ class GpuImage {
  public:
   GpuImage(vk::Device& device, uint32_t width, uint32_t height, VkFormat format, VkImageUsageFlags usage,
            VkImageAspectFlags aspect);
-  ~GpuImage();
   GpuImage(const GpuImage&) = delete;
   GpuImage& operator=(const GpuImage&) = delete;
 
-  VkImage image() const { return image_; }
-  VkImageView view() const { return view_; }
+  VkImage image() const { return image_.get(); }
+  VkImageView view() const { return view_.get(); }
   VkFormat format() const { return format_; }
   uint32_t width() const { return width_; }
   uint32_t height() const { return height_; }
@@ -25,11 +25,11 @@ class GpuImage {
   void upload(const void* data, uint64_t bytes);
 
  private:
-  void release();
   vk::Device& device_;
-  VkImage image_ = VK_NULL_HANDLE;
-  VkDeviceMemory memory_ = VK_NULL_HANDLE;
-  VkImageView view_ = VK_NULL_HANDLE;
+  // Destroyed in reverse order: the view, the image, its memory.
+  vk::UniqueMemory memory_;
+  vk::UniqueImage image_;
+  vk::UniqueImageView view_;
   VkFormat format_;
   uint32_t width_, height_;
   VkImageAspectFlags aspect_;

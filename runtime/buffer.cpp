@@ -50,12 +50,14 @@ Buffer::Buffer(Device& device, uint64_t bytes, BufferKind kind) : device_(&devic
   if (storage && bytes > device.info().max_storage_buffer_range)
     throw out_of_memory(bytes, device.info().max_storage_buffer_range,
                         "exceeds the device's largest storage buffer");
-  const VkResult created = vkCreateBuffer(dev, &ci, nullptr, &buffer_);
+  buffer_ = UniqueBuffer(device);
+  memory_ = UniqueMemory(device);
+  const VkResult created = vkCreateBuffer(dev, &ci, nullptr, buffer_.out());
   if (created == VK_ERROR_OUT_OF_DEVICE_MEMORY || created == VK_ERROR_OUT_OF_HOST_MEMORY)
     throw out_of_memory(bytes, device.info().device_local_bytes,
                         std::string("cannot be made (") + result_name(created) + ") with a device memory");
   VK_CHECK(created);
-  try {
+  {  // a throw below frees what was made (vk_handle.h)
     VkMemoryRequirements req{};
     vkGetBufferMemoryRequirements(dev, buffer_, &req);
     uint32_t type = device.memory_type(req.memoryTypeBits, required, preferred);
@@ -65,7 +67,7 @@ Buffer::Buffer(Device& device, uint64_t bytes, BufferKind kind) : device_(&devic
     // Larger than the heap is refused here: Vulkan leaves vkAllocateMemory's behaviour then undefined.
     const uint64_t heap = device.heap_bytes(type);
     if (req.size > heap) throw out_of_memory(req.size, heap, "exceeds the device's memory heap");
-    const VkResult r = vkAllocateMemory(dev, &ai, nullptr, &memory_);
+    const VkResult r = vkAllocateMemory(dev, &ai, nullptr, memory_.out());
     if (r == VK_ERROR_OUT_OF_DEVICE_MEMORY || r == VK_ERROR_OUT_OF_HOST_MEMORY)
       throw out_of_memory(req.size, heap, std::string("does not fit (") + result_name(r) + ")");
     VK_CHECK(r);
@@ -73,40 +75,23 @@ Buffer::Buffer(Device& device, uint64_t bytes, BufferKind kind) : device_(&devic
     VkMemoryPropertyFlags f = device.memory_flags(type);
     if ((f & VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT) && (f & VK_MEMORY_PROPERTY_HOST_COHERENT_BIT))
       VK_CHECK(vkMapMemory(dev, memory_, 0, VK_WHOLE_SIZE, 0, &mapped_));
-  } catch (...) {
-    release();
-    throw;
   }
 }
 
-Buffer::~Buffer() { release(); }
-
-void Buffer::release() {
-  if (!device_ || device_->hung()) return;
-  VkDevice dev = device_->handle();
-  if (mapped_) vkUnmapMemory(dev, memory_);
-  if (buffer_) vkDestroyBuffer(dev, buffer_, nullptr);
-  if (memory_) vkFreeMemory(dev, memory_, nullptr);
-  mapped_ = nullptr;
-  buffer_ = VK_NULL_HANDLE;
-  memory_ = VK_NULL_HANDLE;
-}
-
 Buffer::Buffer(Buffer&& o) noexcept
-    : device_(o.device_), buffer_(o.buffer_), memory_(o.memory_), size_(o.size_), mapped_(o.mapped_) {
-  o.buffer_ = VK_NULL_HANDLE;
-  o.memory_ = VK_NULL_HANDLE;
-  o.mapped_ = nullptr;
-}
+    : device_(o.device_),
+      memory_(std::move(o.memory_)),
+      buffer_(std::move(o.buffer_)),
+      size_(o.size_),
+      mapped_(std::exchange(o.mapped_, nullptr)) {}
 
 Buffer& Buffer::operator=(Buffer&& o) noexcept {
   if (this != &o) {
-    release();
+    buffer_ = std::move(o.buffer_);  // the old buffer goes before its memory
+    memory_ = std::move(o.memory_);
     device_ = o.device_;
-    buffer_ = std::exchange(o.buffer_, VK_NULL_HANDLE);
-    memory_ = std::exchange(o.memory_, VK_NULL_HANDLE);
-    mapped_ = std::exchange(o.mapped_, nullptr);
     size_ = o.size_;
+    mapped_ = std::exchange(o.mapped_, nullptr);
   }
   return *this;
 }

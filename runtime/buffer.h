@@ -6,6 +6,7 @@
 #include <cstring>
 
 #include "runtime/device.h"
+#include "runtime/vk_handle.h"
 
 namespace dpod::vk {
 
@@ -18,13 +19,10 @@ enum class BufferKind {
 class Buffer {
  public:
   Buffer(Device& device, uint64_t bytes, BufferKind kind = BufferKind::Device);
-  ~Buffer();
   Buffer(Buffer&& other) noexcept;
   Buffer& operator=(Buffer&& other) noexcept;
-  Buffer(const Buffer&) = delete;
-  Buffer& operator=(const Buffer&) = delete;
 
-  VkBuffer handle() const { return buffer_; }
+  VkBuffer handle() const { return buffer_.get(); }
   uint64_t size() const { return size_; }
   Device& device() const { return *device_; }
   // Host pointer when the memory is host-visible, else nullptr.
@@ -36,10 +34,9 @@ class Buffer {
   void fill_zero();
 
  private:
-  void release();
   Device* device_ = nullptr;
-  VkBuffer buffer_ = VK_NULL_HANDLE;
-  VkDeviceMemory memory_ = VK_NULL_HANDLE;
+  UniqueMemory memory_;  // freed after the buffer (declared first); freeing it also unmaps it
+  UniqueBuffer buffer_;
   uint64_t size_ = 0;
   void* mapped_ = nullptr;
 };

@@ -6,7 +6,8 @@ namespace dpod::vk {
 
 ComputePipeline::ComputePipeline(Device& dev, VkPipelineCache cache, const std::string& shader, uint32_t nb,
                                  uint32_t pb, const std::vector<uint32_t>& spec)
-    : device(dev), name(shader), bindings(nb), push_bytes(pb) {
+    : device(dev), name(shader), bindings(nb), push_bytes(pb), module(dev), set_layout(dev), layout(dev),
+      pipeline(dev) {
   if (pb > dev.info().max_push_constants)
     throw Error(shader + ": " + std::to_string(pb) + " bytes of push constants exceed the device's " +
                 std::to_string(dev.info().max_push_constants));
@@ -15,13 +16,13 @@ ComputePipeline::ComputePipeline(Device& dev, VkPipelineCache cache, const std::
   if (invocations > dev.info().max_workgroup_invocations)
     throw Error(shader + ": workgroup of " + std::to_string(invocations) + " invocations exceeds the device limit");
   VkDevice d = dev.handle();
-  try {
+  {  // a throw below destroys what was made (vk_handle.h)
     auto code = shaders::spirv(shader);
     VkShaderModuleCreateInfo mci{VK_STRUCTURE_TYPE_SHADER_MODULE_CREATE_INFO};
     mci.codeSize = code.size() * 4;
     mci.pCode = code.data();
-    VK_CHECK(vkCreateShaderModule(d, &mci, nullptr, &module));
-    name_object(d, VK_OBJECT_TYPE_SHADER_MODULE, reinterpret_cast<uint64_t>(module), shader);
+    VK_CHECK(vkCreateShaderModule(d, &mci, nullptr, module.out()));
+    name_object(d, VK_OBJECT_TYPE_SHADER_MODULE, reinterpret_cast<uint64_t>(module.get()), shader);
 
     std::vector<VkDescriptorSetLayoutBinding> b(nb);
     for (uint32_t i = 0; i < nb; ++i) {
@@ -33,15 +34,15 @@ ComputePipeline::ComputePipeline(Device& dev, VkPipelineCache cache, const std::
     VkDescriptorSetLayoutCreateInfo lci{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO};
     lci.bindingCount = nb;
     lci.pBindings = b.data();
-    VK_CHECK(vkCreateDescriptorSetLayout(d, &lci, nullptr, &set_layout));
+    VK_CHECK(vkCreateDescriptorSetLayout(d, &lci, nullptr, set_layout.out()));
 
     VkPushConstantRange range{VK_SHADER_STAGE_COMPUTE_BIT, 0, pb};
     VkPipelineLayoutCreateInfo plci{VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO};
     plci.setLayoutCount = 1;
-    plci.pSetLayouts = &set_layout;
+    plci.pSetLayouts = set_layout.ptr();
     plci.pushConstantRangeCount = pb ? 1 : 0;
     plci.pPushConstantRanges = pb ? &range : nullptr;
-    VK_CHECK(vkCreatePipelineLayout(d, &plci, nullptr, &layout));
+    VK_CHECK(vkCreatePipelineLayout(d, &plci, nullptr, layout.out()));
 
     std::vector<VkSpecializationMapEntry> entries(spec.size());
     for (uint32_t i = 0; i < spec.size(); ++i) entries[i] = {i, i * 4, 4};
@@ -53,27 +54,9 @@ ComputePipeline::ComputePipeline(Device& dev, VkPipelineCache cache, const std::
     ci.stage.pName = "main";
     ci.stage.pSpecializationInfo = spec.empty() ? nullptr : &si;
     ci.layout = layout;
-    VK_CHECK(vkCreateComputePipelines(d, cache, 1, &ci, nullptr, &pipeline));
-    name_object(d, VK_OBJECT_TYPE_PIPELINE, reinterpret_cast<uint64_t>(pipeline), shader);
-  } catch (...) {
-    release();
-    throw;
+    VK_CHECK(vkCreateComputePipelines(d, cache, 1, &ci, nullptr, pipeline.out()));
+    name_object(d, VK_OBJECT_TYPE_PIPELINE, reinterpret_cast<uint64_t>(pipeline.get()), shader);
   }
-}
-
-ComputePipeline::~ComputePipeline() { release(); }
-
-void ComputePipeline::release() {
-  if (device.hung()) return;
-  VkDevice d = device.handle();
-  if (pipeline) vkDestroyPipeline(d, pipeline, nullptr);
-  if (layout) vkDestroyPipelineLayout(d, layout, nullptr);
-  if (set_layout) vkDestroyDescriptorSetLayout(d, set_layout, nullptr);
-  if (module) vkDestroyShaderModule(d, module, nullptr);
-  pipeline = VK_NULL_HANDLE;
-  layout = VK_NULL_HANDLE;
-  set_layout = VK_NULL_HANDLE;
-  module = VK_NULL_HANDLE;
 }
 
 }  // namespace dpod::vk
