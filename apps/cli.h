@@ -23,12 +23,19 @@ class Args {
   long integer(const std::string& key, long fallback) const;
   double number(const std::string& key, double fallback) const;
   const std::vector<std::string>& positional() const { return positional_; }
-  // Throws UsageError naming any --key that is not in `known` (catches typos such as --ransac-iter).
-  void allow_only(const std::vector<std::string>& known) const;
+  // The command's options: `known` take a value, `flags` take none, those of `known` also in
+  // `optional_value` may go without one ("--oracle" or "--oracle uv"). Parses the arguments again with CLI11
+  // knowing which is which (so a flag never takes the positional argument after it as its value) and
+  // throws UsageError naming any --key that is not declared (catches typos such as --ransac-iter).
+  void allow_only(const std::vector<std::string>& known, const std::vector<std::string>& flags = {},
+                  const std::vector<std::string>& optional_value = {}) const;
 
  private:
-  std::map<std::string, std::string> options_;
-  std::vector<std::string> positional_;
+  std::vector<std::string> raw_;
+  // Filled by the constructor's first reading, replaced by allow_only()'s (a const call: every command
+  // takes its Args by const reference and declares its options first).
+  mutable std::map<std::string, std::string> options_;
+  mutable std::vector<std::string> positional_;
 };
 
 struct UsageError : std::runtime_error {

@@ -183,7 +183,7 @@ void print_memory_bound(vk::Device& dev, int repeats) {
 DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|depthwise|gemm|resnet|dpod-small|dpod-paper|model|memory] [--model NET.dpod [--size WxH]] [--profile] [--json FILE]",
              "Layer and ResNet-18 speed on the Vulkan device against Eigen on the CPU",
              [](const cli::Args& a) {
-               a.allow_only({"device", "repeats", "threads", "only", "json", "profile", "model", "size"});
+               a.allow_only({"device", "repeats", "threads", "only", "json", "model", "size"}, {"profile"});
                const int repeats = static_cast<int>(a.integer("repeats", 5));
                const int threads = static_cast<int>(a.integer("threads", 2));
                if (repeats < 1 || threads < 1) throw cli::UsageError("--repeats and --threads must be >= 1");

@@ -41,8 +41,9 @@ struct Row {
 constexpr int kBundledRefineIterations = 10;
 
 int run_demo(const cli::Args& a) {
-  a.allow_only({"scenes", "seed", "out", "model", "objects", "device", "ransac-iters", "threshold", "quiet",
-                "min-correct", "refine", "refiner", "oracle", "probe", "rot-refit"});
+  a.allow_only({"scenes", "seed", "out", "model", "objects", "device", "ransac-iters", "threshold",
+                "min-correct", "refine", "refiner", "oracle", "probe", "rot-refit"},
+               {"quiet"}, {"oracle"});
   const long scenes = a.integer("scenes", 5);
   if (scenes < 1 || scenes > 10000) throw cli::UsageError("--scenes expects 1..10000");
   const fs::path assets = a.has("model") ? fs::path() : demo::find_assets();

@@ -161,11 +161,10 @@ DPOD_COMMAND(
     "whose table leaves the least surface area on other layers; layered cells keep the largest layer); "
     "--refine N refines the found poses with a trained refiner and compares 0..N iterations",
     [](const cli::Args& a) {
-      a.allow_only({"dataset",    "oracle",       "model",     "ransac-sweep", "scene",       "noise",
-                    "outliers",   "ransac-iters", "threshold", "min-visib",    "targets",     "points",
-                    "projection", "centre",       "layer",     "images",       "skip-images", "seed",
-                    "json",       "csv",          "device",    "refine",       "refiner",     "probe",
-                    "rot-refit",  "split"});
+      a.allow_only({"dataset", "model", "scene", "noise", "outliers", "ransac-iters", "threshold", "min-visib",
+                    "targets", "points", "projection", "centre", "layer", "images", "skip-images", "seed",
+                    "json", "csv", "device", "refine", "refiner", "probe", "rot-refit", "split"},
+                   {"oracle", "ransac-sweep"});
       const int refine = int(a.integer("refine", 0));
       if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
       if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");

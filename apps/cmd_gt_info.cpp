@@ -48,7 +48,7 @@ DPOD_COMMAND(
     "[--device D]",
     "Render BOP's scene_gt_info.json (and masks) from the GT poses and compare with the dataset's",
     [](const cli::Args& a) {
-      a.allow_only({"dataset", "split", "scene", "out", "masks", "pixel-centres", "device"});
+      a.allow_only({"dataset", "split", "scene", "out", "pixel-centres", "device"}, {"masks"});
       const std::string dataset = a.required("dataset");
       const std::string split = train_loop::split_option(a);
       const int scene = int(a.integer("scene", -1) >= 0 ? a.integer("scene", -1)

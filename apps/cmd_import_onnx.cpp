@@ -30,7 +30,7 @@ std::array<float, 3> three_numbers(const cli::Args& a, const std::string& key) {
 }
 
 int run_import(const cli::Args& a) {
-  a.allow_only({"out", "mean", "std", "bgr", "size"});
+  a.allow_only({"out", "mean", "std", "size"}, {"bgr"});
   if (a.positional().size() != 1)
     throw cli::UsageError("give one ONNX file: dpod import-onnx MODEL.onnx --out NET.dpod");
   const std::string out = a.required("out");

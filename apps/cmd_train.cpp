@@ -225,12 +225,13 @@ render::DetectorModel new_model(const cli::Args& a, int batch, uint64_t seed,
 
 int run_train(const cli::Args& a) {
   a.allow_only({"models",     "out",        "preset",         "backgrounds",  "steps",       "batch",
-                "seed",       "resume",     "size",           "lr",           "checkpoint-minutes",
+                "seed",       "size",           "lr",           "checkpoint-minutes",
                 "device",     "projection", "objects-per-image", "width",     "distance",    "uv-sigma",
                 "head-lr-scale", "uv-pixels", "init",         "head-width",   "dataset",     "split",
                 "images",     "skip-images", "jitter",        "real-fraction", "distractors", "encoder",
                 "taps",       "freeze-through", "occluders",  "max-occluders", "scale-jitter", "hue",
-                "blur",       "motion-blur", "view-scale"});
+                "blur",       "motion-blur", "view-scale"},
+               {"resume"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   const int batch = static_cast<int>(a.integer("batch", 4));

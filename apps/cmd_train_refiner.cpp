@@ -30,7 +30,7 @@ std::vector<render::Mesh> load_meshes(const render::RefinerModel& m) {
 
 int run_train_refiner(const cli::Args& a) {
   a.allow_only({"models",      "out",         "steps",
-                "batch",       "seed",        "resume",
+                "batch",       "seed",
                 "rot-noise",   "trans-noise", "crop",
                 "width",       "hidden",      "lr",
                 "size",        "backgrounds", "objects-per-image",
@@ -38,7 +38,8 @@ int run_train_refiner(const cli::Args& a) {
                 "distance",    "init",        "checkpoint-minutes",
                 "device",      "rotation",    "rotation-input",
                 "dataset",     "split",       "images",
-                "skip-images", "min-visib",   "jitter"});
+                "skip-images", "min-visib",   "jitter"},
+               {"resume"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));

@@ -11,6 +11,7 @@ PACKAGES=(
   libglm-dev libtinygltf-dev nlohmann-json3-dev libstb-dev
   libopencv-dev libeigen3-dev
   zlib1g-dev   # CRC-32 of the network file
+  libcli11-dev   # the command line's argument parser
   libgtest-dev googletest
   libonnx-testdata
   libonnx-dev libprotobuf-dev   # ONNX's C++ library: dpod import-onnx

@@ -72,6 +72,9 @@ foreach(DIR ${DPOD_TEST_DIRS})
         set(LIBS dpod_pipeline dpod_renderer dpod_pose dpod_runtime)
       endif()
       target_link_libraries(${T} PRIVATE ${LIBS} GTest::gtest GTest::gtest_main)
+      if(MODULE STREQUAL "apps")
+        target_link_libraries(${T} PRIVATE dpod_cli)  # the argument parser's tests
+      endif()
       if(MODULE STREQUAL "runtime")
         target_link_libraries(${T} PRIVATE onnx)  # the ONNX import tests write their graphs with it
       endif()
