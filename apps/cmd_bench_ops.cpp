@@ -59,10 +59,11 @@ Row bench_conv(vk::Device& dev, const std::string& name, int C, int K, int k, in
 }
 
 // A depthwise 3x3 convolution (MobileNetV2's stride-2 expansion width) through its own shader and through the
-// generic convolution (DPOD_DEPTHWISE=generic), each against Eigen's direct loop.
-Row bench_depthwise(vk::Device& dev, bool own_shader, int C, int H, int W, int repeats) {
+// generic convolution (DPOD_DEPTHWISE=generic), each against Eigen's direct loop; stride 1 or 2 (as
+// MobileNetV2's expanded_conv_1 at a 320x240 input).
+Row bench_depthwise(vk::Device& dev, bool own_shader, int C, int H, int W, int stride, int repeats) {
   if (!own_shader) setenv("DPOD_DEPTHWISE", "generic", 1);
-  vk::ops::Conv2dParams p{C, C, 3, 3, 1, 1, 1, 1, 1, 1};
+  vk::ops::Conv2dParams p{C, C, 3, 3, stride, stride, 1, 1, 1, 1};
   p.groups = C;
   auto x = randoms(size_t(C) * H * W, 1), w = randoms(size_t(C) * 9, 2);
   std::vector<float> b(C, 0.1f);
@@ -76,7 +77,7 @@ Row bench_depthwise(vk::Device& dev, bool own_shader, int C, int H, int W, int r
   const double gpu = bench::median_ms([&] { seq.submit(); }, repeats);
   net::Description d;
   d.layers.push_back({"x", "input", {}, {{"shape", {1, C, H, W}}}, {}});
-  d.layers.push_back({"dw", "conv2d", {"x"}, {{"in", C}, {"out", C}, {"kernel", 3}, {"pad", {1, 1, 1, 1}}, {"groups", C}}, {}});
+  d.layers.push_back({"dw", "conv2d", {"x"}, {{"in", C}, {"out", C}, {"kernel", 3}, {"stride", stride}, {"pad", {1, 1, 1, 1}}, {"groups", C}}, {}});
   d.layers.back().weights = {{"weight", w}, {"bias", b}};
   d.outputs = {"dw"};
   net::CpuNetwork cpu_net(d);
@@ -84,7 +85,8 @@ Row bench_depthwise(vk::Device& dev, bool own_shader, int C, int H, int W, int r
   std::vector<net::CpuTensor> cy;
   const double cpu = bench::median_ms([&] { cy = cpu_net.forward(cx); }, repeats);
   const std::string name = std::string("depthwise 3x3 ") + std::to_string(C) + "ch @" + std::to_string(W) + "x" +
-                           std::to_string(H) + (own_shader ? " (depthwise_conv)" : " (generic conv2d)");
+                           std::to_string(H) + (stride > 1 ? " stride " + std::to_string(stride) : "") +
+                           (own_shader ? " (depthwise_conv)" : " (generic conv2d)");
   return {name, conv.flops(xt.shape()), gpu, cpu, max_rel_diff(yt.download(), cy.back().data)};
 }
 
@@ -199,7 +201,9 @@ DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv
                if (only.empty() || only == "conv1")
                  rows.push_back(bench_conv(dev, "conv 1x1 64->256 @320x240", 64, 256, 1, 240, 320, repeats));
                if (only.empty() || only == "depthwise")
-                 for (bool own : {true, false}) rows.push_back(bench_depthwise(dev, own, 96, 120, 160, repeats));
+                 for (int stride : {1, 2})
+                   for (bool own : {true, false})
+                     rows.push_back(bench_depthwise(dev, own, 96, 120, 160, stride, repeats));
                if (only.empty() || only == "gemm") rows.push_back(bench_gemm(dev, 1024, repeats));
                if (only.empty() || only == "resnet") rows.push_back(bench_resnet(dev, repeats));
                for (const std::string preset : {"small", "paper"}) {
