@@ -269,6 +269,9 @@ int run_train(const cli::Args& a) {
     render::save_detector_model(run.snapshot(step, true), ckpt_path);
     if (final_model) render::save_detector_model(run.snapshot(step, false), out);
   };
+  if (st.step >= steps)
+    std::printf("the checkpoint is at step %lld, --steps %lld: no training, the model is written from it\n",
+                static_cast<long long>(st.step), static_cast<long long>(steps));
   train_loop::Loop loop(st.step, steps, ckpt_minutes);
   double data_s = 0, step_s = 0;
   train::LossTerms ema{};
