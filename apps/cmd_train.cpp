@@ -1,17 +1,16 @@
 // dpod train: trains the DPOD correspondence network on the Vulkan device from synthetic renders of the CAD
-// models alone. Progress line with loss terms, images/s and time left; checkpoints (network, optimizer
-// state, step) written atomically every few minutes, at the end and at Ctrl-C; --resume continues exactly
-// where the checkpoint stopped: the data of step k comes from a generator seeded with (seed, k). With
-// --dataset, part of each batch are real BOP images (pipeline/detector_bop_data.h).
+// models alone. The flags become the model's training settings and the steps run in
+// pipeline/detector_training (the data of step k comes from a generator seeded with (seed, k), so --resume
+// continues exactly where the checkpoint stopped; with --dataset part of each batch are real BOP images).
+// Here: the progress line with loss terms, images/s and time left, and checkpoints (network, optimizer
+// state, step) written atomically every few minutes, at the end and at Ctrl-C.
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <map>
 #include <memory>
-#include <random>
 
 #include "cli.h"
 #include "pose/bop_io.h"
