@@ -30,7 +30,8 @@ void write_text(const std::string& path, const std::string& text) {
 
 int run_eval_corr(const cli::Args& a) {
   a.allow_only({"model", "synthetic", "seed", "dataset", "split", "scene", "images", "skip-images",
-                "min-visib", "json", "device", "batch", "distractors"});
+                "min-visib", "json", "device", "batch", "distractors"},
+               {}, {"synthetic"});
   const std::string model_path = a.required("model");
   const bool synthetic = a.has("synthetic"), bop = a.has("dataset");
   if (synthetic == bop) throw cli::UsageError("give either --synthetic N or --dataset DIR");
@@ -41,7 +42,8 @@ int run_eval_corr(const cli::Args& a) {
     throw cli::UsageError("--seed and --distractors go with --synthetic");
   const std::string json_path = a.str("json");
   if (a.has("json") && json_path.empty()) throw cli::UsageError("--json expects a file name");
-  const long n_synth = synthetic ? a.integer("synthetic", 100) : 0;
+  // --synthetic alone: 100 images.
+  const long n_synth = !synthetic ? 0 : a.str("synthetic").empty() ? 100 : a.integer("synthetic", 100);
   if (synthetic && n_synth < 1) throw cli::UsageError("--synthetic expects a number of images >= 1");
   const std::string dataset = a.str("dataset");
   if (bop && !fs::is_directory(dataset)) throw std::runtime_error("dataset folder not found: " + dataset);
@@ -135,7 +137,7 @@ int run_eval_corr(const cli::Args& a) {
 }  // namespace
 
 DPOD_COMMAND("eval-corr",
-             "--model MODEL (--synthetic N [--seed S] [--distractors N] | --dataset DIR [--split test] "
+             "--model MODEL (--synthetic [N] [--seed S] [--distractors N] | --dataset DIR [--split test] "
              "[--scene N] [--images K] "
              "[--skip-images K] "
              "[--min-visib 0.1]) [--batch B] [--json FILE] [--device D]",
