@@ -1,5 +1,7 @@
 #include "pipeline/refiner_train.h"
 
+#include "pipeline/detector_training.h"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -58,10 +60,7 @@ void RefinerTrainConfig::validate() const {
 }
 
 uint64_t refiner_step_seed(uint64_t seed, int64_t step) {
-  uint64_t z = seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(step) + 0x632BE59BD9B4E019ull;
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  return z ^ (z >> 31);
+  return training_step_seed(seed, step);  // the detector's hash: one place for both trainers
 }
 
 namespace {
