@@ -16,6 +16,7 @@ PACKAGES=(
   libonnx-testdata
   libonnx-dev libprotobuf-dev   # ONNX's C++ library: dpod import-onnx
   vulkan-validationlayers   # the tests run under Khronos' validation layer (DPOD_VALIDATION)
+  pybind11-dev python3-dev python3-numpy python3-pytest   # the Python module (import dpod) and its tests
   assimp-testmodels   # broken and valid glTF samples for the model-loader tests (optional)
 )
 

@@ -66,6 +66,8 @@ foreach(DIR ${DPOD_TEST_DIRS})
       set(LIBS dpod_runtime)
       if(MODULE STREQUAL "pose")
         set(LIBS dpod_pose)
+      elseif(MODULE STREQUAL "api")
+        set(LIBS dpod_lib)  # the public API alone, as a user's program links it
       elseif(MODULE STREQUAL "renderer")
         set(LIBS dpod_renderer dpod_pose)
       elseif(NOT MODULE STREQUAL "runtime")
@@ -257,6 +259,31 @@ add_test(NAME layout.NoUpwardIncludes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/c
 add_test(NAME layout.OnlyShippedWeightsAreBinary
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/check_binaries.sh ${CMAKE_SOURCE_DIR})
 set_tests_properties(layout.OnlyShippedWeightsAreBinary PROPERTIES SKIP_RETURN_CODE 77)
+
+# The public API as a user gets it: installed (cmake --install) into a fresh prefix, examples/ configured
+# against it with find_package(dpod) and built, and examples/detect run on a synthetic image: it prints the
+# poses dpod detect gives for the image.
+add_test(NAME api.InstalledExampleDetectsLikeTheCommandLine
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_example.sh ${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR}
+                 ${CMAKE_BINARY_DIR}/install_example)
+set_tests_properties(api.InstalledExampleDetectsLikeTheCommandLine PROPERTIES TIMEOUT 600)
+
+# The Python module (python/tests, pytest): one ctest per test function, so ctest's summary counts them.
+# render_maps renders through renderer/ directly, for the byte-for-byte comparison with dpod.Renderer.
+add_executable(render_maps render_maps.cpp)
+target_link_libraries(render_maps PRIVATE dpod_renderer)
+set_target_properties(render_maps PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+if(DPOD_PYTHON)
+  file(STRINGS ${CMAKE_SOURCE_DIR}/python/tests/test_dpod.py DPOD_PY_TESTS REGEX "^def test_")
+  foreach(LINE ${DPOD_PY_TESTS})
+    string(REGEX REPLACE "^def (test_[a-z0-9_]+).*" "\\1" NAME "${LINE}")
+    add_test(NAME python.${NAME}
+             COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
+                     ${CMAKE_SOURCE_DIR}/python/tests/test_dpod.py::${NAME})
+    set_tests_properties(python.${NAME} PROPERTIES TIMEOUT 600 ENVIRONMENT
+                         "PYTHONPATH=${CMAKE_BINARY_DIR}/python;DPOD_SOURCE_DIR=${CMAKE_SOURCE_DIR};DPOD_BUILD_DIR=${CMAKE_BINARY_DIR}")
+  endforeach()
+endif()
 
 # The command-line tests above see the same environment as the GoogleTest ones (appended: some set more).
 get_directory_property(DPOD_CLI_TESTS TESTS)

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The dependency rule of docs/ARCHITECTURE.md: a module includes only itself and the modules below it.
-#   runtime, pose  <-  renderer  <-  pipeline  <-  apps
+#   runtime, pose  <-  renderer  <-  pipeline  <-  apps, api (the public C++ API)  <-  python
+# python/ sees the public header (dpod/) only, as a user's program does.
 # Prints every include that points up (or sideways between runtime and pose) and fails if there is one.
 # Usage: check_layers.sh SOURCE_DIR
 set -euo pipefail
@@ -11,9 +12,11 @@ declare -A allowed=(
   [renderer]="renderer runtime pose"
   [pipeline]="pipeline renderer pose runtime"
   [apps]="apps pipeline renderer pose runtime"
+  [api]="dpod pipeline renderer pose runtime"
+  [python]="dpod"
 )
 bad=0 checked=0
-for module in runtime pose renderer pipeline apps; do
+for module in runtime pose renderer pipeline apps api python; do
   while IFS=: read -r file line target; do
     checked=$((checked + 1))
     case " ${allowed[$module]} " in

@@ -18,7 +18,7 @@ cat "$work/lost.err"
 grep -q "the Vulkan device was lost" "$work/lost.err" || { echo "FAIL: the line does not say the device was lost"; exit 1; }
 grep -q "step [0-9]*/1000000" "$work/lost.out" || { echo "FAIL: no step ran before the device was lost"; exit 1; }
 # The checkpoint written before the loss loads and trains on: --steps beyond it by 2.
-step=$("$dpod" train --out "$out" --resume --steps 1 2>&1 | grep -o "at step [0-9]*" | grep -o "[0-9]*")
+step=$("$dpod" train --out "$out" --resume --steps 1 2>&1 | sed -n "s/^resuming .* at step \([0-9]*\)$/\1/p")
 [ "${step:-0}" -gt 2 ] || { echo "FAIL: the checkpoint is at step ${step:-?}, not past the first run's 2"; exit 1; }
 "$dpod" train --out "$out" --resume --steps $((step + 2)) > "$work/resumed.log" 2>&1 ||
   { cat "$work/resumed.log"; echo "FAIL: the run does not resume after the lost device"; exit 1; }
