@@ -13,9 +13,10 @@
 #include <opencv2/imgproc.hpp>
 
 #include "cli.h"
-#include "pose/bop_io.h"
+#include "detect_video.h"
 #include "pipeline/detector.h"
 #include "pipeline/refiner.h"
+#include "pose/bop_io.h"
 
 using namespace dpod;
 namespace fs = std::filesystem;
@@ -106,12 +107,18 @@ nlohmann::json pose_json(const pose::Detection& d, const render::ModelObject* o)
 }
 
 int run_detect(const cli::Args& a) {
-  a.allow_only({"model", "image", "camera", "out", "json", "ransac-iters", "threshold", "min-region",
-                "device", "refine", "refiner", "models", "probe", "rot-refit"});
+  a.allow_only({"model", "image", "video", "camera", "out", "json", "ransac-iters", "threshold", "min-region",
+                "device", "refine", "refiner", "models", "probe", "rot-refit", "track", "track-confidence",
+                "max-frames"},
+               {"track"});
   const int refine = int(a.integer("refine", 0));
   if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
   if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
-  const std::string model_path = a.required("model"), image_arg = a.required("image");
+  const bool video = a.has("video");
+  if (video == a.has("image")) throw cli::UsageError("give one of --image FILE|DIR and --video FILE|DEVICE");
+  if (a.has("track") && !video) throw cli::UsageError("--track is for --video");
+  if (a.has("track") && refine == 0) throw cli::UsageError("--track needs --refine N --refiner MODEL");
+  const std::string model_path = a.required("model"), image_arg = video ? "" : a.required("image");
   const std::string camera_path = a.required("camera");
   const std::string out_dir = a.str("out"), json_path = a.str("json");
   if (a.has("out") && out_dir.empty()) throw cli::UsageError("--out expects a folder");
@@ -125,11 +132,11 @@ int run_detect(const cli::Args& a) {
   if (!(opt.ransac.threshold_px > 0)) throw cli::UsageError("--threshold must be > 0");
   if (opt.min_region_px < 1) throw cli::UsageError("--min-region must be >= 1");
 
-  const std::vector<fs::path> images = list_images(image_arg);
+  const std::vector<fs::path> images = video ? std::vector<fs::path>{} : list_images(image_arg);
   if (!fs::is_regular_file(camera_path)) throw std::runtime_error("camera file not found: " + camera_path);
   const pose::CameraInfo camera = pose::read_camera(camera_path);
   const render::DetectorModel model = render::load_model_file(model_path);
-  if (!out_dir.empty()) fs::create_directories(out_dir);
+  if (!out_dir.empty() && !video) fs::create_directories(out_dir);
 
   vk::Device dev(a.str("device"));
   render::Detector det(dev, model, opt);
@@ -144,6 +151,18 @@ int run_detect(const cli::Args& a) {
                                                 render::load_refiner_meshes(*refiner_model, a.str("models")));
     refiner->set_bias_probe(cli::refiner_probe(a));
     refiner->set_rotation_refit(cli::rotation_refit(a));
+  }
+  if (video) {
+    detect_video::Setup s{a.required("video"), camera, camera_path, json_path, out_dir, det, refiner.get(),
+                          refiner_model.get()};
+    s.track.track = a.has("track");
+    s.track.iterations = refine;
+    s.track.min_confidence = a.number("track-confidence", s.track.min_confidence);
+    if (!(s.track.min_confidence >= 0 && s.track.min_confidence <= 1))
+      throw cli::UsageError("--track-confidence expects 0..1");
+    s.max_frames = a.integer("max-frames", 0);
+    if (s.max_frames < 0) throw cli::UsageError("--max-frames expects N >= 0");
+    return detect_video::run(s);
   }
   const double threshold =
       a.has("threshold") ? opt.ransac.threshold_px : det.head_pixel_px({camera.width, camera.height});
@@ -186,12 +205,15 @@ int run_detect(const cli::Args& a) {
         path.string().c_str(), r.instances.size(), r.regions, t.upload, t.network, t.decode, t.pnp);
     if (refiner) std::printf(", refine (%d it.) %.1f ms", refine, refine_ms);
     std::printf("\n");
-    nlohmann::json ij = {
-        {"image", path.string()},
-        {"im_id", image_id(path)},
-        {"times_ms",
-         {{"upload", t.upload}, {"network", t.network}, {"decode", t.decode}, {"pnp", t.pnp}, {"refine", refine_ms}}},
-        {"detections", nlohmann::json::array()}};
+    nlohmann::json ij = {{"image", path.string()},
+                         {"im_id", image_id(path)},
+                         {"times_ms",
+                          {{"upload", t.upload},
+                           {"network", t.network},
+                           {"decode", t.decode},
+                           {"pnp", t.pnp},
+                           {"refine", refine_ms}}},
+                         {"detections", nlohmann::json::array()}};
     for (const auto& d : r.instances) {
       const pose::Detection& p = d.pose;
       const render::ModelObject* o = model.by_class(p.class_id);
@@ -241,7 +263,8 @@ int run_detect(const cli::Args& a) {
 
 DPOD_COMMAND(
     "detect",
-    "--model MODEL --image FILE|DIR --camera camera.json [--out DIR] [--json FILE] [--ransac-iters N] "
+    "--model MODEL --image FILE|DIR | --video FILE|DEVICE [--track] [--max-frames N] --camera camera.json "
+    "[--out DIR|VIDEO.mp4] [--json FILE] [--ransac-iters N] "
     "[--threshold PX] [--min-region PX] [--refine N --refiner MODEL [--models DIR] [--probe on|off] "
     "[--rot-refit on|off]] "
     "[--device D]",
@@ -249,5 +272,8 @@ DPOD_COMMAND(
     "inlier ratio); --out writes overlays with the projected 3D boxes (blue; green: ground truth from "
     "a scene_gt.json beside the image folder) next to the ID mask and the (u, v) maps; --refine N refines "
     "each pose with a trained refiner (N iterations); --threshold (RANSAC inlier reprojection error in "
-    "the image's pixels) defaults to one pixel of the network's heads",
+    "the image's pixels) defaults to one pixel of the network's heads; --video reads frames with OpenCV "
+    "(a file, a camera index or /dev/videoN) and writes one JSON line per frame, --out an overlay video, "
+    "and --track starts each frame's refiner from the previous frame's pose (confidence >= "
+    "--track-confidence, default 0.3)",
     run_detect);

@@ -273,6 +273,15 @@ set_tests_properties(api.InstalledExampleDetectsLikeTheCommandLine PROPERTIES TI
 add_executable(render_maps render_maps.cpp)
 target_link_libraries(render_maps PRIVATE dpod_renderer)
 set_target_properties(render_maps PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+# dpod detect --video on a video of the demo objects moving along a known trajectory (tests/render_video.cpp
+# renders it and scores the runs): per-frame ADD with and without --track, and the overlay video.
+add_executable(render_video render_video.cpp)
+target_link_libraries(render_video PRIVATE dpod_renderer opencv_videoio)
+set_target_properties(render_video PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+add_test(NAME detect.VideoWithAndWithoutTracking
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/video_track.sh $<TARGET_FILE:dpod> $<TARGET_FILE:render_video>
+                 ${CMAKE_SOURCE_DIR}/assets ${CMAKE_BINARY_DIR}/video_track)
+set_tests_properties(detect.VideoWithAndWithoutTracking PROPERTIES TIMEOUT 900)
 if(DPOD_PYTHON)
   file(STRINGS ${CMAKE_SOURCE_DIR}/python/tests/test_dpod.py DPOD_PY_TESTS REGEX "^def test_")
   foreach(LINE ${DPOD_PY_TESTS})
