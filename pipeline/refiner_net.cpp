@@ -6,7 +6,7 @@
 #include <stdexcept>
 
 #include "pipeline/architectures.h"
-#include "runtime/graph_params.h"
+#include "runtime/graph_layers.h"
 #include "runtime/layer_params.h"
 #include "runtime/ops/backward.h"
 #include "runtime/ops/batchnorm_train.h"
@@ -120,7 +120,7 @@ using vk::Shape;
 using vk::Tensor;
 namespace ops = vk::ops;
 
-struct PoseGraph::Impl {
+struct PoseGraph::Impl : graph::GraphView {
   struct Node : graph::Node {  // inputs: node indices, input layers included
     Shape input_shape;         // input layers: the shape without the batch
   };
@@ -130,78 +130,37 @@ struct PoseGraph::Impl {
   std::vector<Node> nodes;
   std::vector<int> outputs;
   ops::Adam adam;
-  ops::Relu relu;
-  ops::ReluBackward relu_back;
-  ops::Add add;
-  ops::AddBackward add_back;
-  ops::GlobalAvgPool gap;
-  ops::GlobalAvgPoolBackward gap_back;
   std::unique_ptr<Sequence> train_fwd, infer_fwd, backward;
 
   Impl(vk::Device& d, const net::Description& description, ops::AdamParams ap)
-      : dev(d),
-        desc(description),
-        adam(d, ap),
-        relu(d),
-        relu_back(d),
-        add(d),
-        add_back(d),
-        gap(d),
-        gap_back(d) {}
+      : dev(d), desc(description), adam(d, ap) {}
 
-  const Tensor& in(const Node& n, size_t k) const { return *nodes[n.inputs[k]].out; }
-
-  // Concatenations of pooled features (N x C x 1 x 1) with pose vectors (N x k) are taken as N x total.
-  static Tensor flat(const Tensor& t) {
-    return t.view(Shape{t.shape().dims[0], t.numel() / t.shape().dims[0]});
-  }
-
-  void record_forward(Sequence& s, bool training) {
-    for (auto& n : nodes) {
-      const std::string& t = n.layer->type;
-      if (t == "input") continue;
-      Tensor& y = *n.out;
-      const Tensor& x = in(n, 0);
-      if (t == "conv2d") {
-        n.conv->record_forward(s, x, *n.param("weight"), n.param("bias"), y);
-      } else if (t == "batchnorm") {
-        if (training) {
-          n.bn->record_forward(s, x, *n.param("scale"), *n.param("bias"), *n.running_mean, *n.running_var, y,
-                               true);
-        } else {
-          n.bn->record_inference(s, x, *n.param("scale"), *n.param("bias"), *n.running_mean, *n.running_var, y,
-                                 n.layer->params.value("eps", 1e-5f));
-        }
-      } else if (t == "relu") {
-        relu.record(s, x, y);
-      } else if (t == "maxpool") {
-        n.pool->record_forward(s, x, y);
-      } else if (t == "add") {
-        add.record(s, x, in(n, 1), y);
-      } else if (t == "sub") {
-        ops::record_accumulate(s, x, y, false, 1.0f);
-        ops::record_accumulate(s, in(n, 1), y, true, -1.0f);
-      } else if (t == "global_avgpool") {
-        gap.record(s, x, y);
-      } else if (t == "concat") {
-        std::vector<Tensor> views;
-        for (size_t k = 0; k < n.inputs.size(); ++k) views.push_back(flat(in(n, k)));
-        std::vector<const Tensor*> xs;
-        for (auto& v : views) xs.push_back(&v);
-        Tensor yv = flat(y);
-        ops::Concat(dev, 1).record(s, xs, yv);
-      } else if (t == "fc") {
-        n.fc->record_forward(s, x, *n.param("weight"), n.param("bias"), y);
-      }
-    }
-  }
-
-  template <typename F>
-  void into_input(Node& n, size_t k, F&& record) {
+  // graph::GraphView: every input is a node (graph inputs too); they need no gradient; nothing is frozen.
+  vk::Device& device() const override { return dev; }
+  const Tensor& input(const graph::Node& n, size_t k) const override { return *nodes[n.inputs[k]].out; }
+  void into_input(Sequence&, graph::Node& n, size_t k,
+                  const std::function<void(Tensor&, bool)>& record) override {
     Node& m = nodes[n.inputs[k]];
-    if (m.layer->type == "input") return;  // inputs need no gradient
+    if (m.layer->type == "input") return;
     record(*m.grad, m.grad_written);
     m.grad_written = true;
+  }
+  std::vector<graph::InputGrad> input_grads(graph::Node& n) override {
+    std::vector<graph::InputGrad> out;
+    for (int src : n.inputs) {
+      Node& m = nodes[src];
+      // Concatenation writes every slice: a graph input's gradient is written and never read.
+      const bool is_input = m.layer->type == "input";
+      out.push_back({m.grad->view(m.grad->shape()), !is_input && m.grad_written, true});
+      if (!is_input) m.grad_written = true;
+    }
+    return out;
+  }
+  bool trains(const graph::Node&) const override { return true; }
+
+  void record_forward(Sequence& s, bool training) {
+    for (auto& n : nodes)
+      if (n.layer->type != "input") graph::layer_kind(n.layer->type).forward(*this, s, n, {training, true});
   }
 
   void record_backward(Sequence& s) {
@@ -209,61 +168,7 @@ struct PoseGraph::Impl {
     for (int o : outputs) nodes[o].grad_written = true;  // the caller's gradients
     for (int i = static_cast<int>(nodes.size()) - 1; i >= 0; --i) {
       Node& n = nodes[i];
-      const std::string& t = n.layer->type;
-      if (!n.grad_written || t == "input") continue;
-      const Tensor& dy = *n.grad;
-      const Tensor& x = in(n, 0);
-      if (t == "conv2d") {
-        Tensor* w = n.param("weight");
-        n.conv->record_weight_grad(s, x, dy, *n.params[0].grad);
-        if (n.params.size() > 1) n.conv->record_bias_grad(s, dy, *n.params[1].grad);
-        into_input(n, 0, [&](Tensor& dx, bool acc) { n.conv->record_input_grad(s, dy, *w, dx, acc); });
-      } else if (t == "batchnorm") {
-        into_input(n, 0, [&](Tensor& dx, bool acc) {
-          Tensor& target = acc ? *n.scratch : dx;  // dgamma, dbeta are overwritten even when dx adds
-          n.bn->record_backward(s, x, dy, *n.param("scale"), target, *n.params[0].grad, *n.params[1].grad,
-                                false);
-          if (acc) ops::record_accumulate(s, target, dx, true);
-        });
-      } else if (t == "relu") {
-        into_input(n, 0, [&](Tensor& dx, bool acc) { relu_back.record(s, *n.out, dy, dx, acc); });
-      } else if (t == "maxpool") {
-        into_input(n, 0, [&](Tensor& dx, bool acc) { n.pool->record_backward(s, dy, dx, acc); });
-      } else if (t == "add" || t == "sub") {
-        for (size_t k = 0; k < 2; ++k) {
-          const float sign = (t == "sub" && k == 1) ? -1.0f : 1.0f;
-          into_input(n, k, [&](Tensor& dx, bool acc) { ops::record_accumulate(s, dy, dx, acc, sign); });
-        }
-      } else if (t == "global_avgpool") {
-        into_input(n, 0, [&](Tensor& dx, bool acc) { gap_back.record(s, dy, dx, acc); });
-      } else if (t == "concat") {
-        std::vector<Tensor> views;
-        std::vector<Tensor*> dxs;
-        std::vector<bool> acc;
-        views.reserve(n.inputs.size());
-        for (int src : n.inputs) {
-          Node& m = nodes[src];
-          if (m.layer->type == "input") {
-            // ConcatBackward needs every slice's target: an input's gradient is written and never read.
-            views.push_back(flat(*m.grad));
-            dxs.push_back(&views.back());
-            acc.push_back(false);
-            continue;
-          }
-          views.push_back(flat(*m.grad));
-          dxs.push_back(&views.back());
-          acc.push_back(m.grad_written);
-          m.grad_written = true;
-        }
-        ops::ConcatBackward(dev, 1).record(s, flat(dy), dxs, acc);
-      } else if (t == "fc") {
-        Tensor* w = n.param("weight");
-        Tensor* db = n.params.size() > 1 ? n.params[1].grad.get() : nullptr;
-        n.fc->record_backward(s, x, dy, *w, nullptr, n.params[0].grad.get(), db, false);
-        into_input(n, 0, [&](Tensor& dx, bool acc) {
-          n.fc->record_backward(s, x, dy, *w, &dx, nullptr, nullptr, acc);
-        });
-      }
+      if (n.grad_written && n.layer->type != "input") graph::layer_kind(n.layer->type).backward(*this, s, n);
     }
   }
 };
@@ -278,11 +183,8 @@ PoseGraph::PoseGraph(vk::Device& dev, const net::Description& d, ops::AdamParams
       auto dims = p.at("shape").get<std::vector<int64_t>>();
       if (dims.empty() || dims[0] != -1) throw std::runtime_error("the batch dimension must be -1");
       n.input_shape = Shape(std::vector<int64_t>(dims.begin() + 1, dims.end()));
-    } else if (graph::init_trainable(dev, l, n)) {  // conv2d, batchnorm, maxpool, fc
-    } else if (l.type == "concat") {
-      if (p.value("axis", 1) != 1) throw std::runtime_error("only axis 1");
-    } else if (l.type != "relu" && l.type != "add" && l.type != "sub" && l.type != "global_avgpool") {
-      throw std::runtime_error("layer type '" + l.type + "' is not supported");
+    } else {
+      graph::layer_kind(l.type).init(dev, l, n);
     }
   });
   for (const auto& o : m.desc.outputs) {
@@ -310,23 +212,10 @@ void PoseGraph::bind(int batch) {
         std::vector<int64_t> d{N};
         d.insert(d.end(), n.input_shape.dims.begin(), n.input_shape.dims.end());
         s = Shape(d);
-      } else if (t == "conv2d") {
-        s = n.conv->output_shape(x(0));
-      } else if (t == "maxpool") {
-        s = n.pool->output_shape(x(0));
-      } else if (t == "global_avgpool") {
-        s = ops::GlobalAvgPool::output_shape(x(0));
-      } else if (t == "fc") {
-        s = n.fc->output_shape(x(0));
-      } else if (t == "concat") {
-        int64_t c = 0;
-        for (size_t k = 0; k < n.inputs.size(); ++k) c += x(k).numel() / N;
-        s = Shape{N, c};
-      } else if (t == "add" || t == "sub") {
-        if (x(0) != x(1)) throw std::runtime_error("inputs " + x(0).str() + " and " + x(1).str() + " differ");
-        s = x(0);
       } else {
-        s = x(0);
+        std::vector<Shape> ins;
+        for (size_t k = 0; k < n.inputs.size(); ++k) ins.push_back(x(k));
+        s = graph::layer_kind(t).output_shape(m.dev, n, ins);
       }
     } catch (const std::exception& e) {
       throw std::runtime_error("pose graph: layer '" + n.layer->name + "': " + e.what());

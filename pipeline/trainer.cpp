@@ -5,7 +5,7 @@
 #include <map>
 #include <stdexcept>
 
-#include "runtime/graph_params.h"
+#include "runtime/graph_layers.h"
 #include "runtime/layer_params.h"
 #include "runtime/ops/backward.h"
 #include "runtime/ops/batchnorm_train.h"
@@ -36,16 +36,13 @@ bool matches(const std::string& name, const std::vector<std::string>& patterns) 
 
 // One layer (graph::Node; its inputs: -1 is the image) and what only this graph's layers need.
 struct GraphTrainer::Node : graph::Node {
-  float scale = 2.0f;
-  int axis = 1;
-  float lo = 0, hi = 0;                        // clip
-  std::unique_ptr<ops::BatchNorm> scale_shift;  // scale_shift: y = x * scale + shift (on the image only)
   bool frozen = false;
   // Some parameter at or before this node trains: its output needs a gradient. Where nothing upstream
   // trains (a frozen encoder's first layers), the backward pass stops: those layers run forward only.
   bool requires_grad = false;
-  // A convolution's forward with the ReLU or ReLU6 after it fused (shaders/conv2d*.comp, depthwise_conv.comp):
-  // it writes the activation's output (node `fused_into`), whose forward then records nothing.
+  // A convolution's forward with the ReLU or ReLU6 after it fused (shaders/conv2d*.comp,
+  // depthwise_conv.comp): it writes the activation's output (node `fused_into`), whose forward then records
+  // nothing.
   std::unique_ptr<ops::Conv2d> fused;
   int fused_into = -1;
   bool fused_away = false;
@@ -54,19 +51,13 @@ struct GraphTrainer::Node : graph::Node {
   std::unique_ptr<Tensor> gathered, gathered_grad;
 };
 
-struct GraphTrainer::Impl {
+struct GraphTrainer::Impl : graph::GraphView {
   vk::Device& dev;
   net::Description desc;
   LossWeights lw;
   std::vector<Node> nodes;
   std::vector<int> heads;  // node indices of mask, u, v
   ops::Adam adam;
-  ops::Relu relu;
-  ops::ReluBackward relu_back;
-  ops::Add add;
-  ops::AddBackward add_back;
-  ops::GlobalAvgPool gap;
-  ops::GlobalAvgPoolBackward gap_back;
   std::unique_ptr<ops::SoftmaxCrossEntropy> loss[3];
   std::unique_ptr<Tensor> labels[3], loss_value[3];
   std::unique_ptr<Tensor> selected, selected_labels[3];  // uv_pixels > 0: pixel indices, u and v labels
@@ -79,12 +70,6 @@ struct GraphTrainer::Impl {
         desc(description),
         lw(w),
         adam(d, ap),
-        relu(d),
-        relu_back(d),
-        add(d),
-        add_back(d),
-        gap(d),
-        gap_back(d),
         head_labels(&d.pipeline("head_labels.comp", 6, 7 * 4, {8, 8, 1})) {}
 
   const Tensor& input_of(const Node& n, size_t k) const {
@@ -92,43 +77,49 @@ struct GraphTrainer::Impl {
     return n.inputs[k] < 0 ? *image : *nodes[n.inputs[k]].out;
   }
 
+  // graph::GraphView. Input -1 is the image; a U/V head's first convolution reads its input gathered at the
+  // selected object pixels, and its input gradient is scattered back there.
+  vk::Device& device() const override { return dev; }
+  const Tensor& input(const graph::Node& n, size_t k) const override {
+    return input_of(static_cast<const Node&>(n), k);
+  }
+  void into_input(Sequence& s, graph::Node& gn, size_t k,
+                  const std::function<void(Tensor&, bool)>& record) override {
+    Node& n = static_cast<Node&>(gn);
+    const int src = n.inputs[k];
+    if (src < 0 || !nodes[src].requires_grad) return;  // the image and frozen prefixes need no gradient
+    Node& m = nodes[src];
+    if (n.gathered && k == 0) {
+      record(*n.gathered_grad, false);
+      ops::record_scatter_pixels(s, *n.gathered_grad, *selected, *m.grad, m.grad_written);
+    } else {
+      record(*m.grad, m.grad_written);
+    }
+    m.grad_written = true;
+  }
+  std::vector<graph::InputGrad> input_grads(graph::Node& n) override {
+    std::vector<graph::InputGrad> out;
+    for (int src : n.inputs) {
+      if (src < 0) throw std::runtime_error("trainer: concatenating the input image is not supported");
+      Node& m = nodes[src];
+      out.push_back({m.grad->view(m.grad->shape()), m.grad_written, m.requires_grad});  // frozen taps: none
+      if (m.requires_grad) m.grad_written = true;
+    }
+    return out;
+  }
+  bool trains(const graph::Node& n) const override { return !static_cast<const Node&>(n).frozen; }
+
   void record_forward(Sequence& s, bool update_running) {
     for (auto& n : nodes) {
-      const std::string& t = n.layer->type;
       s.set_scope(n.layer->name);  // profile labels per layer
-      Tensor& y = *n.out;
-      const Tensor& x = input_of(n, 0);
       if (n.fused_away) continue;
       if (n.fused) {
         n.fused->record_pack(s, *n.param("weight"), n.param("bias"));
-        n.fused->record(s, x, *nodes[n.fused_into].out);
-      } else if (t == "conv2d") {
-        if (n.gathered) ops::record_gather_pixels(s, *nodes[n.inputs[0]].out, *selected, *n.gathered);
-        n.conv->record_forward(s, x, *n.param("weight"), n.param("bias"), y);
-      } else if (t == "batchnorm") {
-        n.bn->record_forward(s, x, *n.param("scale"), *n.param("bias"), *n.running_mean, *n.running_var, y,
-                             update_running);
-      } else if (t == "relu") {
-        relu.record(s, x, y);
-      } else if (t == "clip") {
-        ops::Clip(dev, n.lo, n.hi).record(s, x, y);
-      } else if (t == "scale_shift") {
-        n.scale_shift->record(s, x, y);
-      } else if (t == "maxpool") {
-        n.pool->record_forward(s, x, y);
-      } else if (t == "upsample") {
-        ops::ResizeBilinear(dev, n.scale, n.scale).record(s, x, y);
-      } else if (t == "concat") {
-        std::vector<const Tensor*> xs;
-        for (size_t k = 0; k < n.inputs.size(); ++k) xs.push_back(&input_of(n, k));
-        ops::Concat(dev, n.axis).record(s, xs, y);
-      } else if (t == "add") {
-        add.record(s, x, input_of(n, 1), y);
-      } else if (t == "global_avgpool") {
-        gap.record(s, x, y);
-      } else if (t == "fc") {
-        n.fc->record_forward(s, x, *n.param("weight"), n.param("bias"), y);
+        n.fused->record(s, input_of(n, 0), *nodes[n.fused_into].out);
+        continue;
       }
+      if (n.gathered) ops::record_gather_pixels(s, *nodes[n.inputs[0]].out, *selected, *n.gathered);
+      graph::layer_kind(n.layer->type).forward(*this, s, n, {true, update_running});
     }
     s.set_scope("");
   }
@@ -192,83 +183,14 @@ struct GraphTrainer::Impl {
     }
   }
 
-  // Writes gradient `g` into node k's gradient (first writer) or adds it (later writers), via a callback
-  // that records into a target with an accumulate flag.
-  template <typename F>
-  void into_input(Sequence& s, Node& n, size_t k, F&& record) {
-    int src = n.inputs[k];
-    if (src < 0 || !nodes[src].requires_grad) return;  // the image and frozen prefixes need no gradient
-    Node& m = nodes[src];
-    record(*m.grad, m.grad_written);
-    m.grad_written = true;
-  }
-
   void record_backward(Sequence& s) {
     for (auto& n : nodes) n.grad_written = false;
     for (int h : heads) nodes[h].grad_written = true;
     for (int i = static_cast<int>(nodes.size()) - 1; i >= 0; --i) {
       Node& n = nodes[i];
       if (!n.grad_written || !n.requires_grad) continue;  // feeds no loss, or nothing before it trains
-      const std::string& t = n.layer->type;
       s.set_scope(n.layer->name + " backward");
-      const Tensor& dy = *n.grad;
-      const Tensor& x = input_of(n, 0);
-      if (t == "conv2d") {
-        Tensor* w = n.param("weight");
-        if (!n.frozen) {
-          n.conv->record_weight_grad(s, x, dy, *n.params[0].grad);
-          if (n.params.size() > 1) n.conv->record_bias_grad(s, dy, *n.params[1].grad);
-        }
-        if (n.gathered) {  // through the gathered columns, then scattered back to the selected pixels
-          n.conv->record_input_grad(s, dy, *w, *n.gathered_grad, false);
-          into_input(s, n, 0, [&](Tensor& dx, bool acc) {
-            ops::record_scatter_pixels(s, *n.gathered_grad, *selected, dx, acc);
-          });
-        } else {
-          into_input(s, n, 0, [&](Tensor& dx, bool acc) { n.conv->record_input_grad(s, dy, *w, dx, acc); });
-        }
-      } else if (t == "batchnorm") {
-        into_input(s, n, 0, [&](Tensor& dx, bool acc) {
-          // dgamma and dbeta must be overwritten even when dx is added: go through scratch then.
-          Tensor& target = acc ? *n.scratch : dx;
-          n.bn->record_backward(s, x, dy, *n.param("scale"), target, *n.params[0].grad, *n.params[1].grad,
-                                false);
-          if (acc) ops::record_accumulate(s, target, dx, true);
-        });
-      } else if (t == "relu") {
-        into_input(s, n, 0, [&](Tensor& dx, bool acc) { relu_back.record(s, *n.out, dy, dx, acc); });
-      } else if (t == "clip") {
-        ops::ClipBackward cb(dev, n.lo, n.hi);
-        into_input(s, n, 0, [&](Tensor& dx, bool acc) { cb.record(s, *n.out, dy, dx, acc); });
-      } else if (t == "maxpool") {
-        into_input(s, n, 0, [&](Tensor& dx, bool acc) { n.pool->record_backward(s, dy, dx, acc); });
-      } else if (t == "upsample") {
-        ops::ResizeBilinearBackward rb(dev, n.scale, n.scale);
-        into_input(s, n, 0, [&](Tensor& dx, bool acc) { rb.record(s, dy, dx, acc); });
-      } else if (t == "concat") {
-        std::vector<Tensor*> dxs;
-        std::vector<bool> acc, needed;
-        for (int src : n.inputs) {
-          if (src < 0) throw std::runtime_error("trainer: concatenating the input image is not supported");
-          dxs.push_back(nodes[src].grad.get());
-          acc.push_back(nodes[src].grad_written);
-          needed.push_back(nodes[src].requires_grad);  // a frozen encoder's taps need no gradient
-          if (nodes[src].requires_grad) nodes[src].grad_written = true;
-        }
-        ops::ConcatBackward(dev, n.axis).record(s, dy, dxs, acc, &needed);
-      } else if (t == "add") {
-        for (size_t k = 0; k < 2; ++k)
-          into_input(s, n, k, [&](Tensor& dx, bool acc) { add_back.record_one(s, dy, dx, acc); });
-      } else if (t == "global_avgpool") {
-        into_input(s, n, 0, [&](Tensor& dx, bool acc) { gap_back.record(s, dy, dx, acc); });
-      } else if (t == "fc") {
-        Tensor* w = n.param("weight");
-        Tensor* db = n.params.size() > 1 ? n.params[1].grad.get() : nullptr;
-        n.fc->record_backward(s, x, dy, *w, nullptr, n.params[0].grad.get(), db, false);
-        into_input(s, n, 0, [&](Tensor& dx, bool acc) {
-          n.fc->record_backward(s, x, dy, *w, &dx, nullptr, nullptr, acc);
-        });
-      }
+      graph::layer_kind(n.layer->type).backward(*this, s, n);
     }
   }
 
@@ -328,23 +250,10 @@ GraphTrainer::GraphTrainer(vk::Device& dev, const net::Description& d, LossWeigh
     throw std::runtime_error("trainer: the network must have three outputs (mask, u, v logits)");
   std::map<std::string, int> index{{layers[0].name, -1}};  // the input layer has no node
   graph::add_nodes(layers, 1, index, m.nodes, "trainer", [&](const net::Layer& l, Node& n) {
-    const auto& p = l.params;
-    if (graph::init_trainable(dev, l, n)) {  // conv2d, batchnorm, maxpool, fc
-    } else if (l.type == "upsample") {
-      n.scale = p.value("scale", 2.0f);
-    } else if (l.type == "concat") {
-      n.axis = p.value("axis", 1);
-    } else if (l.type == "clip") {
-      std::tie(n.lo, n.hi) = net::clip_bounds(l);
-    } else if (l.type == "scale_shift") {
-      // The input normalisation of an imported encoder: fixed, and only on the image (no gradient needed).
-      if (n.inputs.size() != 1 || n.inputs[0] >= 0) throw std::runtime_error("scale_shift must read the image");
-      const auto& sc = l.weights.at("scale");
-      n.scale_shift = std::make_unique<ops::BatchNorm>(dev, sc, l.weights.at("shift"), std::vector<float>(sc.size(), 0.0f),
-                                                       std::vector<float>(sc.size(), 1.0f), 0.0f);
-    } else if (l.type != "relu" && l.type != "add" && l.type != "global_avgpool") {
-      throw std::runtime_error("layer type '" + l.type + "' cannot be trained");
-    }
+    // The input normalisation of an imported encoder is fixed and reads the image (it has no backward).
+    if (l.type == "scale_shift" && (n.inputs.size() != 1 || n.inputs[0] >= 0))
+      throw std::runtime_error("scale_shift must read the image");
+    graph::layer_kind(l.type).init(dev, l, n);
   });
   for (const auto& o : m.desc.outputs) {
     auto it = index.find(o);
@@ -390,24 +299,10 @@ void GraphTrainer::bind(const Tensor& image, const Tensor& mask, const Tensor& u
           n.gathered_grad = std::make_unique<Tensor>(m.dev, gs);
         }
         s = n.conv->output_shape(gs);
-      } else if (t == "conv2d") {
-        s = n.conv->output_shape(in(0));
-      } else if (t == "maxpool") {
-        s = n.pool->output_shape(in(0));
-      } else if (t == "upsample") {
-        s = ops::ResizeBilinear(m.dev, n.scale, n.scale).output_shape(in(0));
-      } else if (t == "concat") {
-        std::vector<Shape> xs;
-        for (size_t k = 0; k < n.inputs.size(); ++k) xs.push_back(in(k));
-        s = ops::Concat(m.dev, n.axis).output_shape(xs);
-      } else if (t == "add") {
-        s = ops::Add::output_shape(in(0), in(1));
-      } else if (t == "global_avgpool") {
-        s = ops::GlobalAvgPool::output_shape(in(0));
-      } else if (t == "fc") {
-        s = n.fc->output_shape(in(0));
       } else {
-        s = in(0);
+        std::vector<Shape> ins;
+        for (size_t k = 0; k < n.inputs.size(); ++k) ins.push_back(in(k));
+        s = graph::layer_kind(t).output_shape(m.dev, n, ins);
       }
     } catch (const std::exception& e) {
       throw std::runtime_error("trainer: layer '" + n.layer->name + "' with input " + in(0).str() + ": " +
@@ -502,8 +397,8 @@ std::map<std::string, double> GraphTrainer::conv_flops() const {
     const ops::Conv2dParams& p = n.conv->params();
     const Shape& y = n.out->shape();
     if (y.rank() != 4) continue;
-    out[n.layer->name] = 2.0 * double(y.n()) * y.c() * y.h() * y.w() * (p.in_channels / p.groups) * p.kernel_h *
-                         p.kernel_w;
+    out[n.layer->name] =
+        2.0 * double(y.n()) * y.c() * y.h() * y.w() * (p.in_channels / p.groups) * p.kernel_h * p.kernel_w;
   }
   return out;
 }

@@ -1,9 +1,9 @@
-// Internal to pipeline/trainer.cpp and pipeline/refiner_net.cpp: what train::GraphTrainer and train::PoseGraph
-// share about a layer's trainable state. A node holds the layer's parameters with their gradients, batch-norm
-// running statistics and the trainable ops of conv2d, batchnorm, maxpool and fc layers; the functions below
-// set these up from a Description's layer, count the parameters, and write the state into a Description
-// (weights, running statistics, Adam's moments as "adam/<layer>/<param>/m|v" blobs and "adam_step") or
-// restore Adam from one.
+// Internal to pipeline/trainer.cpp and pipeline/refiner_net.cpp: what train::GraphTrainer and
+// train::PoseGraph share about a layer's trainable state. A node holds the layer's parameters with their
+// gradients, batch-norm running statistics and the trainable ops of conv2d, batchnorm, maxpool and fc layers;
+// the functions below set these up from a Description's layer, count the parameters, and write the state into
+// a Description (weights, running statistics, Adam's moments as "adam/<layer>/<param>/m|v" blobs and
+// "adam_step") or restore Adam from one.
 #pragma once
 #include <iterator>
 #include <map>
@@ -17,6 +17,7 @@
 #include "runtime/ops/backward.h"
 #include "runtime/ops/batchnorm_train.h"
 #include "runtime/ops/conv2d_backward.h"
+#include "runtime/ops/elementwise.h"
 #include "runtime/tensor.h"
 
 namespace dpod::train::graph {
@@ -39,6 +40,10 @@ struct Node {
   std::unique_ptr<vk::ops::BatchNormTrain> bn;
   std::unique_ptr<vk::ops::MaxPool2dTrain> pool;
   std::unique_ptr<vk::ops::FullyConnectedTrain> fc;
+  std::unique_ptr<vk::ops::BatchNorm> scale_shift;  // scale_shift: y = x * scale + shift
+  float scale = 2.0f;                               // upsample
+  int axis = 1;                                     // concat
+  float lo = 0, hi = 0;                             // clip
   bool grad_written = false;
   vk::Tensor* param(const std::string& n) {
     for (auto& p : params)
