@@ -142,13 +142,13 @@ StageTimes Detector::last_times() const {
 struct Refiner::Impl {
   Impl(std::shared_ptr<Device::Impl> d, const std::string& path, const std::string& models)
       : device(std::move(d)),
-        model(render::load_refiner_model(path)),
-        renderer(device->device),
-        refiner(device->device, renderer, model, render::load_refiner_meshes(model, models)) {}
+        loaded(device->device, path, models),
+        model(loaded.model),
+        refiner(loaded.refiner) {}
   std::shared_ptr<Device::Impl> device;
-  render::RefinerModel model;
-  render::Renderer renderer;
-  render::Refiner refiner;
+  render::LoadedRefiner loaded;
+  const render::RefinerModel& model;
+  render::Refiner& refiner;
   StageTimes times;
 };
 

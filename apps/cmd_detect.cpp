@@ -106,87 +106,129 @@ nlohmann::json pose_json(const pose::Detection& d, const render::ModelObject* o)
           {"pnp_ms", d.ms}};
 }
 
-int run_detect(const cli::Args& a) {
+// The command's options, checked.
+struct DetectSettings {
+  std::string model_path, image_arg, video, camera_path, out_dir, json_path;
+  render::DetectorOptions detector;
+  bool threshold_given = false;
+  int refine = 0;  // refiner iterations (0: none)
+  std::string refiner_path, models;
+  bool probe = true, rot_refit = true;
+  render::TrackOptions track;
+  long max_frames = 0;
+};
+
+DetectSettings parse_settings(const cli::Args& a) {
   a.allow_only({"model", "image", "video", "camera", "out", "json", "ransac-iters", "threshold", "min-region",
                 "device", "refine", "refiner", "models", "probe", "rot-refit", "track", "track-confidence",
                 "max-frames"},
                {"track"});
-  const int refine = int(a.integer("refine", 0));
-  if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
-  if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
-  const bool video = a.has("video");
-  if (video == a.has("image")) throw cli::UsageError("give one of --image FILE|DIR and --video FILE|DEVICE");
-  if (a.has("track") && !video) throw cli::UsageError("--track is for --video");
-  if (a.has("track") && refine == 0) throw cli::UsageError("--track needs --refine N --refiner MODEL");
-  const std::string model_path = a.required("model"), image_arg = video ? "" : a.required("image");
-  const std::string camera_path = a.required("camera");
-  const std::string out_dir = a.str("out"), json_path = a.str("json");
-  if (a.has("out") && out_dir.empty()) throw cli::UsageError("--out expects a folder");
-  if (a.has("json") && json_path.empty()) throw cli::UsageError("--json expects a file name");
-  render::DetectorOptions opt;
+  DetectSettings s;
+  s.refine = int(a.integer("refine", 0));
+  if (s.refine < 0 || s.refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
+  s.refiner_path = a.str("refiner"), s.models = a.str("models");
+  if (s.refine > 0 && s.refiner_path.empty()) throw cli::UsageError("--refine needs --refiner MODEL");
+  if (a.has("video") == a.has("image"))
+    throw cli::UsageError("give one of --image FILE|DIR and --video FILE|DEVICE");
+  s.video = a.has("video") ? a.required("video") : "";
+  if (a.has("track") && s.video.empty()) throw cli::UsageError("--track is for --video");
+  if (a.has("track") && s.refine == 0) throw cli::UsageError("--track needs --refine N --refiner MODEL");
+  s.model_path = a.required("model"), s.image_arg = s.video.empty() ? a.required("image") : "";
+  s.camera_path = a.required("camera");
+  s.out_dir = a.str("out"), s.json_path = a.str("json");
+  if (a.has("out") && s.out_dir.empty())
+    throw cli::UsageError("--out expects a folder (a video file with --video)");
+  if (a.has("json") && s.json_path.empty()) throw cli::UsageError("--json expects a file name");
+  render::DetectorOptions& opt = s.detector;
   opt.ransac.iterations = int(a.integer("ransac-iters", opt.ransac.iterations));
   opt.ransac.threshold_px = a.number("threshold", opt.ransac.threshold_px);
-  if (!a.has("threshold")) opt.threshold_head_px = 1;  // one head pixel, in the image's pixels
+  s.threshold_given = a.has("threshold");
+  if (!s.threshold_given) opt.threshold_head_px = 1;  // one head pixel, in the image's pixels
   opt.min_region_px = int(a.integer("min-region", opt.min_region_px));
   if (opt.ransac.iterations < 1) throw cli::UsageError("--ransac-iters must be >= 1");
   if (!(opt.ransac.threshold_px > 0)) throw cli::UsageError("--threshold must be > 0");
   if (opt.min_region_px < 1) throw cli::UsageError("--min-region must be >= 1");
+  s.probe = cli::refiner_probe(a), s.rot_refit = cli::rotation_refit(a);
+  s.track.track = a.has("track");
+  s.track.iterations = s.refine;
+  s.track.min_confidence = a.number("track-confidence", s.track.min_confidence);
+  if (!(s.track.min_confidence >= 0 && s.track.min_confidence <= 1))
+    throw cli::UsageError("--track-confidence expects 0..1");
+  s.max_frames = a.integer("max-frames", 0);
+  if (s.max_frames < 0) throw cli::UsageError("--max-frames expects N >= 0");
+  return s;
+}
 
-  const std::vector<fs::path> images = video ? std::vector<fs::path>{} : list_images(image_arg);
-  if (!fs::is_regular_file(camera_path)) throw std::runtime_error("camera file not found: " + camera_path);
-  const pose::CameraInfo camera = pose::read_camera(camera_path);
-  const render::DetectorModel model = render::load_model_file(model_path);
-  if (!out_dir.empty() && !video) fs::create_directories(out_dir);
+// An image of the camera's size, or the reason it is not one.
+cv::Mat read_camera_image(const fs::path& path, const pose::CameraInfo& camera,
+                          const std::string& camera_path) {
+  cv::Mat bgr = read_bgr(path);
+  if (bgr.cols != camera.width || bgr.rows != camera.height)
+    throw std::runtime_error(path.string() + " is " + std::to_string(bgr.cols) + "x" +
+                             std::to_string(bgr.rows) + " but " + camera_path + " describes " +
+                             std::to_string(camera.width) + "x" + std::to_string(camera.height) + " images");
+  return bgr;
+}
 
-  vk::Device dev(a.str("device"));
-  render::Detector det(dev, model, opt);
-  // The refiner (render and compare) on every detection of an object it knows, --refine iterations.
-  std::unique_ptr<render::Renderer> renderer;
-  std::unique_ptr<render::RefinerModel> refiner_model;
-  std::unique_ptr<render::Refiner> refiner;
-  if (refine > 0) {
-    refiner_model = std::make_unique<render::RefinerModel>(render::load_refiner_model(a.str("refiner")));
-    renderer = std::make_unique<render::Renderer>(dev);
-    refiner = std::make_unique<render::Refiner>(dev, *renderer, *refiner_model,
-                                                render::load_refiner_meshes(*refiner_model, a.str("models")));
-    refiner->set_bias_probe(cli::refiner_probe(a));
-    refiner->set_rotation_refit(cli::rotation_refit(a));
+// One image: detection (and refinement), its lines on stdout, its JSON entry and its overlay.
+nlohmann::json detect_image(const DetectSettings& s, const fs::path& path, const cv::Mat& bgr,
+                            const pose::CameraInfo& camera, render::Detector& det,
+                            render::LoadedRefiner* refiner, render::StageTimes& sum, size_t& detections) {
+  render::DetectionResult r = det.detect(bgr, camera.K);
+  double refine_ms = 0;
+  if (refiner) refine_ms = refiner->refine(bgr, camera.K, r, s.refine);
+  const auto& t = r.times;
+  sum.upload += t.upload, sum.network += t.network, sum.decode += t.decode, sum.pnp += t.pnp;
+  detections += r.instances.size();
+  std::printf("%s: %zu detections (%d regions); upload %.1f ms, network %.1f ms, decode %.1f ms, PnP %.1f ms",
+              path.string().c_str(), r.instances.size(), r.regions, t.upload, t.network, t.decode, t.pnp);
+  if (refiner) std::printf(", refine (%d it.) %.1f ms", s.refine, refine_ms);
+  std::printf("\n");
+  nlohmann::json ij = {{"image", path.string()},
+                       {"im_id", image_id(path)},
+                       {"times_ms",
+                        {{"upload", t.upload},
+                         {"network", t.network},
+                         {"decode", t.decode},
+                         {"pnp", t.pnp},
+                         {"refine", refine_ms}}},
+                       {"detections", nlohmann::json::array()}};
+  for (const auto& d : r.instances) {
+    const pose::Detection& p = d.pose;
+    const render::ModelObject* o = det.model().by_class(p.class_id);
+    std::printf(
+        "  obj %2d %-14.14s conf %.3f (%d/%d)  R [%.4f %.4f %.4f; %.4f %.4f %.4f; %.4f %.4f %.4f]  t [%.1f "
+        "%.1f %.1f]\n",
+        p.obj_id, o ? o->name.c_str() : "?", p.confidence, p.inliers, p.correspondences, p.R(0, 0), p.R(0, 1),
+        p.R(0, 2), p.R(1, 0), p.R(1, 1), p.R(1, 2), p.R(2, 0), p.R(2, 1), p.R(2, 2), p.t(0), p.t(1), p.t(2));
+    ij["detections"].push_back(pose_json(p, o));
   }
-  if (video) {
-    detect_video::Setup s{a.required("video"), camera, camera_path, json_path, out_dir, det, refiner.get(),
-                          refiner_model.get()};
-    s.track.track = a.has("track");
-    s.track.iterations = refine;
-    s.track.min_confidence = a.number("track-confidence", s.track.min_confidence);
-    if (!(s.track.min_confidence >= 0 && s.track.min_confidence <= 1))
-      throw cli::UsageError("--track-confidence expects 0..1");
-    s.max_frames = a.integer("max-frames", 0);
-    if (s.max_frames < 0) throw cli::UsageError("--max-frames expects N >= 0");
-    return detect_video::run(s);
+  if (!s.out_dir.empty()) {
+    const auto gt = ground_truth_for(path);
+    const auto it = gt.find(image_id(path));
+    const cv::Mat vis =
+        render::detection_overlay(bgr, r, det.model(), camera.K, it == gt.end() ? nullptr : &it->second);
+    const fs::path file = fs::path(s.out_dir) / (path.stem().string() + "_detect.png");
+    if (!cv::imwrite(file.string(), vis)) throw std::runtime_error("cannot write " + file.string());
   }
-  const double threshold =
-      a.has("threshold") ? opt.ransac.threshold_px : det.head_pixel_px({camera.width, camera.height});
-  std::printf("model %s: %zu objects, input %dx%d, heads %dx%d; RANSAC %d iterations, %.2f px%s\n",
-              model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(),
-              det.input_width() / det.stride(), det.input_height() / det.stride(), opt.ransac.iterations,
-              threshold, a.has("threshold") ? "" : " (one head pixel)");
-  nlohmann::json out = {{"model", model_path}, {"camera", camera_path}, {"images", nlohmann::json::array()}};
-  render::StageTimes sum;
-  size_t detections = 0;
-  // In a folder, an image that cannot be read or has another size than the camera's is skipped with a
-  // message (and listed in the JSON) so that one bad file does not lose the rest; the exit status is then 1.
-  // A single --image FILE fails at once.
+  return ij;
+}
+
+// Every image of --image. In a folder, an image that cannot be read or has another size than the camera's is
+// skipped with a message (and listed in the JSON) so that one bad file does not lose the rest; the exit
+// status is then 1. A single --image FILE fails at once.
+int detect_images(const DetectSettings& s, const std::vector<fs::path>& images,
+                  const pose::CameraInfo& camera, render::Detector& det, render::LoadedRefiner* refiner) {
+  if (!s.out_dir.empty()) fs::create_directories(s.out_dir);
+  nlohmann::json out = {
+      {"model", s.model_path}, {"camera", s.camera_path}, {"images", nlohmann::json::array()}};
   nlohmann::json skipped = nlohmann::json::array();
-  size_t processed = 0;
+  render::StageTimes sum;
+  size_t detections = 0, processed = 0;
   for (const fs::path& path : images) {
     cv::Mat bgr;
     try {
-      bgr = read_bgr(path);
-      if (bgr.cols != camera.width || bgr.rows != camera.height)
-        throw std::runtime_error(path.string() + " is " + std::to_string(bgr.cols) + "x" +
-                                 std::to_string(bgr.rows) + " but " + camera_path + " describes " +
-                                 std::to_string(camera.width) + "x" + std::to_string(camera.height) +
-                                 " images");
+      bgr = read_camera_image(path, camera, s.camera_path);
     } catch (const std::runtime_error& e) {
       if (images.size() == 1) throw;
       std::fprintf(stderr, "dpod detect: skipped: %s\n", e.what());
@@ -194,62 +236,23 @@ int run_detect(const cli::Args& a) {
       continue;
     }
     ++processed;
-    render::DetectionResult r = det.detect(bgr, camera.K);
-    double refine_ms = 0;
-    if (refiner) refine_ms = render::refine_detections(*refiner, *refiner_model, bgr, camera.K, r, refine);
-    const auto& t = r.times;
-    sum.upload += t.upload, sum.network += t.network, sum.decode += t.decode, sum.pnp += t.pnp;
-    detections += r.instances.size();
-    std::printf(
-        "%s: %zu detections (%d regions); upload %.1f ms, network %.1f ms, decode %.1f ms, PnP %.1f ms",
-        path.string().c_str(), r.instances.size(), r.regions, t.upload, t.network, t.decode, t.pnp);
-    if (refiner) std::printf(", refine (%d it.) %.1f ms", refine, refine_ms);
-    std::printf("\n");
-    nlohmann::json ij = {{"image", path.string()},
-                         {"im_id", image_id(path)},
-                         {"times_ms",
-                          {{"upload", t.upload},
-                           {"network", t.network},
-                           {"decode", t.decode},
-                           {"pnp", t.pnp},
-                           {"refine", refine_ms}}},
-                         {"detections", nlohmann::json::array()}};
-    for (const auto& d : r.instances) {
-      const pose::Detection& p = d.pose;
-      const render::ModelObject* o = model.by_class(p.class_id);
-      std::printf(
-          "  obj %2d %-14.14s conf %.3f (%d/%d)  R [%.4f %.4f %.4f; %.4f %.4f %.4f; %.4f %.4f %.4f]  t [%.1f "
-          "%.1f %.1f]\n",
-          p.obj_id, o ? o->name.c_str() : "?", p.confidence, p.inliers, p.correspondences, p.R(0, 0),
-          p.R(0, 1), p.R(0, 2), p.R(1, 0), p.R(1, 1), p.R(1, 2), p.R(2, 0), p.R(2, 1), p.R(2, 2), p.t(0),
-          p.t(1), p.t(2));
-      ij["detections"].push_back(pose_json(p, o));
-    }
-    out["images"].push_back(ij);
-    if (!out_dir.empty()) {
-      const auto gt = ground_truth_for(path);
-      const auto it = gt.find(image_id(path));
-      const cv::Mat vis =
-          render::detection_overlay(bgr, r, det.model(), camera.K, it == gt.end() ? nullptr : &it->second);
-      const fs::path file = fs::path(out_dir) / (path.stem().string() + "_detect.png");
-      if (!cv::imwrite(file.string(), vis)) throw std::runtime_error("cannot write " + file.string());
-    }
+    out["images"].push_back(detect_image(s, path, bgr, camera, det, refiner, sum, detections));
   }
   const double n = double(std::max<size_t>(processed, 1));
   std::printf(
       "%zu images, %zu detections; mean per image: upload %.1f ms, network %.1f ms, decode %.1f ms, "
       "PnP %.1f ms, total %.1f ms\n",
       processed, detections, sum.upload / n, sum.network / n, sum.decode / n, sum.pnp / n, sum.total() / n);
-  if (!out_dir.empty()) std::printf("wrote %zu overlays to %s\n", processed, out_dir.c_str());
-  if (!json_path.empty()) {
+  if (!s.out_dir.empty()) std::printf("wrote %zu overlays to %s\n", processed, s.out_dir.c_str());
+  if (!s.json_path.empty()) {
     out["mean_times_ms"] = {{"upload", sum.upload / n},
                             {"network", sum.network / n},
                             {"decode", sum.decode / n},
                             {"pnp", sum.pnp / n}};
     out["skipped"] = skipped;
-    std::ofstream f(json_path);
-    if (!(f << out.dump(2) << "\n") || !f.flush()) throw std::runtime_error("cannot write " + json_path);
-    std::printf("wrote %s\n", json_path.c_str());
+    std::ofstream f(s.json_path);
+    if (!(f << out.dump(2) << "\n") || !f.flush()) throw std::runtime_error("cannot write " + s.json_path);
+    std::printf("wrote %s\n", s.json_path.c_str());
   }
   if (!skipped.empty()) {
     std::fprintf(stderr, "dpod detect: %zu of %zu images skipped (listed above)\n", skipped.size(),
@@ -257,6 +260,45 @@ int run_detect(const cli::Args& a) {
     return 1;
   }
   return 0;
+}
+
+int run_detect(const cli::Args& a) {
+  const DetectSettings s = parse_settings(a);
+  // A missing image is named before the model loads.
+  const std::vector<fs::path> images = s.video.empty() ? list_images(s.image_arg) : std::vector<fs::path>{};
+  if (!fs::is_regular_file(s.camera_path))
+    throw std::runtime_error("camera file not found: " + s.camera_path);
+  const pose::CameraInfo camera = pose::read_camera(s.camera_path);
+  const render::DetectorModel model = render::load_model_file(s.model_path);
+  vk::Device dev(a.str("device"));
+  render::Detector det(dev, model, s.detector);
+  // The refiner (render and compare) on every detection of an object it knows, --refine iterations.
+  std::unique_ptr<render::LoadedRefiner> refiner;
+  if (s.refine > 0) {
+    refiner = std::make_unique<render::LoadedRefiner>(dev, s.refiner_path, s.models);
+    refiner->refiner.set_bias_probe(s.probe);
+    refiner->refiner.set_rotation_refit(s.rot_refit);
+  }
+  if (!s.video.empty()) {
+    detect_video::Setup v{s.video,
+                          camera,
+                          s.camera_path,
+                          s.json_path,
+                          s.out_dir,
+                          det,
+                          refiner ? &refiner->refiner : nullptr,
+                          refiner ? &refiner->model : nullptr};
+    v.track = s.track;
+    v.max_frames = s.max_frames;
+    return detect_video::run(v);
+  }
+  const double threshold =
+      s.threshold_given ? s.detector.ransac.threshold_px : det.head_pixel_px({camera.width, camera.height});
+  std::printf("model %s: %zu objects, input %dx%d, heads %dx%d; RANSAC %d iterations, %.2f px%s\n",
+              s.model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(),
+              det.input_width() / det.stride(), det.input_height() / det.stride(),
+              s.detector.ransac.iterations, threshold, s.threshold_given ? "" : " (one head pixel)");
+  return detect_images(s, images, camera, det, refiner.get());
 }
 
 }  // namespace

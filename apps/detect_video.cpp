@@ -81,65 +81,101 @@ nlohmann::json frame_json(int64_t frame, double fps, const render::TrackedFrame&
 
 }  // namespace
 
+namespace {
+
+// Ctrl-C and SIGTERM end the loop after the current frame while this lives (also when a frame throws).
+struct StopOnSignal {
+  StopOnSignal() {
+    g_stop = false;
+    std::signal(SIGINT, on_stop);
+    std::signal(SIGTERM, on_stop);
+  }
+  ~StopOnSignal() {
+    std::signal(SIGINT, SIG_DFL);
+    std::signal(SIGTERM, SIG_DFL);
+  }
+};
+
+// The sums behind the closing line.
+struct Totals {
+  render::StageTimes sum;
+  double refine_ms = 0, wall_ms = 0;
+  int64_t frames = 0, detections = 0;
+  void add(const render::TrackedFrame& f, double ms) {
+    const auto& t = f.detection.times;
+    sum.upload += t.upload, sum.network += t.network, sum.decode += t.decode, sum.pnp += t.pnp;
+    refine_ms += f.refine_ms, wall_ms += ms;
+    ++frames;
+    detections += int64_t(f.detection.instances.size());
+  }
+  void print(bool stopped) const {
+    const double n = double(frames);
+    std::fprintf(
+        stderr,
+        "%lld frames%s, %lld detections; mean per frame: upload %.1f ms, network %.1f ms, decode %.1f ms, "
+        "PnP %.1f ms, refine %.1f ms; %.2f frames/s\n",
+        static_cast<long long>(frames), stopped ? " (stopped)" : "", static_cast<long long>(detections),
+        sum.upload / n, sum.network / n, sum.decode / n, sum.pnp / n, refine_ms / n, 1000.0 * n / wall_ms);
+  }
+};
+
+// --json FILE, or stdout.
+std::unique_ptr<std::FILE, int (*)(std::FILE*)> open_lines(const std::string& path) {
+  if (path.empty()) return {stdout, [](std::FILE* f) { return std::fflush(f); }};
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> file(std::fopen(path.c_str(), "w"), &std::fclose);
+  if (!file) throw std::runtime_error("cannot write " + path);
+  return file;
+}
+
+void check_size(const Setup& s, const cv::Mat& bgr, int64_t frame) {
+  if (bgr.cols != s.camera.width || bgr.rows != s.camera.height)
+    throw std::runtime_error(s.source + ": frame " + std::to_string(frame) + " is " +
+                             std::to_string(bgr.cols) + "x" + std::to_string(bgr.rows) + " but " +
+                             s.camera_path + " describes " + std::to_string(s.camera.width) + "x" +
+                             std::to_string(s.camera.height));
+}
+
+// The overlay of a frame into --out, the writer opened at the first frame's overlay size.
+void write_overlay(const Setup& s, cv::VideoWriter& writer, double fps, const cv::Mat& bgr,
+                   const render::TrackedFrame& f) {
+  const cv::Mat vis = render::detection_overlay(bgr, f.detection, s.detector.model(), s.camera.K);
+  if (!writer.isOpened() &&
+      !writer.open(s.out_path, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps > 0 ? fps : 30, vis.size()))
+    throw std::runtime_error("cannot write the video " + s.out_path + " (OpenCV has no mp4v encoder?)");
+  writer.write(vis);
+}
+
+}  // namespace
+
 int run(const Setup& s) {
   cv::VideoCapture cap = open_video(s.source);
   const double fps = cap.get(cv::CAP_PROP_FPS);
   const auto count = int64_t(cap.get(cv::CAP_PROP_FRAME_COUNT));
-  std::FILE* lines = stdout;
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> file(nullptr, &std::fclose);
-  if (!s.json_path.empty()) {
-    file.reset(std::fopen(s.json_path.c_str(), "w"));
-    if (!file) throw std::runtime_error("cannot write " + s.json_path);
-    lines = file.get();
-  }
+  const auto lines = open_lines(s.json_path);
   render::PoseTracker tracker(s.detector, s.refiner, s.refiner_model, s.track);
   cv::VideoWriter writer;
-  g_stop = false;
-  std::signal(SIGINT, on_stop);
-  std::signal(SIGTERM, on_stop);
-  render::StageTimes sum;
-  double refine_sum = 0, wall_ms = 0;
-  int64_t frame = 0, detections = 0;
+  const StopOnSignal stop;
   const bool progress = count > 0 && isatty(fileno(stderr));
+  Totals totals;
   cv::Mat bgr;
-  while (!g_stop && (s.max_frames <= 0 || frame < s.max_frames) && cap.read(bgr)) {
-    if (bgr.cols != s.camera.width || bgr.rows != s.camera.height)
-      throw std::runtime_error(s.source + ": frame " + std::to_string(frame) + " is " +
-                               std::to_string(bgr.cols) + "x" + std::to_string(bgr.rows) + " but " +
-                               s.camera_path + " describes " + std::to_string(s.camera.width) + "x" +
-                               std::to_string(s.camera.height));
+  while (!g_stop && (s.max_frames <= 0 || totals.frames < s.max_frames) && cap.read(bgr)) {
+    check_size(s, bgr, totals.frames);
     const auto start = std::chrono::steady_clock::now();
     const render::TrackedFrame f = tracker.next(bgr, s.camera.K);
-    wall_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-    const auto& t = f.detection.times;
-    sum.upload += t.upload, sum.network += t.network, sum.decode += t.decode, sum.pnp += t.pnp;
-    refine_sum += f.refine_ms;
-    detections += int64_t(f.detection.instances.size());
-    std::fprintf(lines, "%s\n", frame_json(frame, fps, f, s.detector.model()).dump().c_str());
-    std::fflush(lines);
-    if (!s.out_path.empty()) {
-      const cv::Mat vis = render::detection_overlay(bgr, f.detection, s.detector.model(), s.camera.K);
-      if (!writer.isOpened() && !writer.open(s.out_path, cv::VideoWriter::fourcc('m', 'p', '4', 'v'),
-                                             fps > 0 ? fps : 30, vis.size()))
-        throw std::runtime_error("cannot write the video " + s.out_path + " (OpenCV has no mp4v encoder?)");
-      writer.write(vis);
-    }
-    ++frame;
+    const double ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    std::fprintf(lines.get(), "%s\n", frame_json(totals.frames, fps, f, s.detector.model()).dump().c_str());
+    std::fflush(lines.get());
+    if (!s.out_path.empty()) write_overlay(s, writer, fps, bgr, f);
+    totals.add(f, ms);
     if (progress)
-      std::fprintf(stderr, "\rframe %lld/%lld", static_cast<long long>(frame), static_cast<long long>(count));
+      std::fprintf(stderr, "\rframe %lld/%lld", static_cast<long long>(totals.frames),
+                   static_cast<long long>(count));
   }
-  std::signal(SIGINT, SIG_DFL);
-  std::signal(SIGTERM, SIG_DFL);
   if (progress) std::fprintf(stderr, "\n");
   writer.release();
-  if (frame == 0) throw std::runtime_error(s.source + ": no frames could be read");
-  const double n = double(frame);
-  std::fprintf(
-      stderr,
-      "%lld frames%s, %lld detections; mean per frame: upload %.1f ms, network %.1f ms, decode %.1f ms, "
-      "PnP %.1f ms, refine %.1f ms; %.2f frames/s\n",
-      static_cast<long long>(frame), g_stop ? " (stopped)" : "", static_cast<long long>(detections),
-      sum.upload / n, sum.network / n, sum.decode / n, sum.pnp / n, refine_sum / n, 1000.0 * n / wall_ms);
+  if (totals.frames == 0) throw std::runtime_error(s.source + ": no frames could be read");
+  totals.print(g_stop);
   if (!s.out_path.empty()) std::fprintf(stderr, "wrote %s\n", s.out_path.c_str());
   return 0;
 }

@@ -14,11 +14,11 @@
 #include <string>
 #include <vector>
 
+#include "pipeline/bias_probe.h"
+#include "pipeline/refiner_net.h"
 #include "pose/ransac_pnp.h"
 #include "pose/refine_pose.h"
-#include "pipeline/bias_probe.h"
 #include "renderer/renderer.h"
-#include "pipeline/refiner_net.h"
 
 namespace dpod::render {
 
@@ -143,7 +143,7 @@ class Refiner {
   bool refit_ = true;
   std::unique_ptr<vk::Tensor> crops_;
   std::unique_ptr<vk::Tensor> probes_;  // per item, the part of its image under the crop and its probe
-  std::unique_ptr<vk::Tensor> image_;  // the last uploaded image (refine(bgr))
+  std::unique_ptr<vk::Tensor> image_;   // the last uploaded image (refine(bgr))
 };
 
 // Records the crops of `images` (B x 3 x H x W) described by `crops` (N x 4: image index, x0, y0, step;
@@ -160,5 +160,21 @@ struct DetectionResult;
 double refine_detections(Refiner& refiner, const RefinerModel& model, const cv::Mat& bgr,
                          const Eigen::Matrix3d& K, DetectionResult& r, int iterations,
                          size_t* count = nullptr);
+
+// A refiner file in use: its model, a renderer and the refiner on them (meshes as load_refiner_meshes
+// finds them from `models`).
+struct LoadedRefiner {
+  LoadedRefiner(vk::Device& device, const std::string& path, const std::string& models = "")
+      : model(load_refiner_model(path)),
+        renderer(device),
+        refiner(device, renderer, model, load_refiner_meshes(model, models)) {}
+  // refine_detections on `r` with this refiner; the wall time in ms.
+  double refine(const cv::Mat& bgr, const Eigen::Matrix3d& K, DetectionResult& r, int iterations) {
+    return refine_detections(refiner, model, bgr, K, r, iterations);
+  }
+  RefinerModel model;
+  Renderer renderer;
+  Refiner refiner;
+};
 
 }  // namespace dpod::render
