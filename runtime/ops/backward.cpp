@@ -178,7 +178,9 @@ void ResizeBilinearBackward::record(Sequence& seq, const Tensor& dy, Tensor& dx,
                    sh_,
                    sw_,
                    accumulate ? 1 : 0};
-  seq.dispatch(*pipeline_, {&dy.buffer(), &dx.buffer()}, &p, sizeof(p), groups_for(s.w(), 8),
+  // At scale 2 each invocation does four cells of a row (shaders/resize_bilinear_grad.comp).
+  const int64_t columns = sh_ == 2.0f && sw_ == 2.0f ? (s.w() + 3) / 4 : s.w();
+  seq.dispatch(*pipeline_, {&dy.buffer(), &dx.buffer()}, &p, sizeof(p), groups_for(columns, 8),
                groups_for(s.h(), 8), static_cast<uint32_t>(p.NC));
 }
 

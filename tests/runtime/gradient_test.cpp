@@ -245,6 +245,8 @@ TEST(GradResizeBilinear, MatchesFiniteDifferences) {
   const Case cases[] = {
       {"2x3x7x9 x2", {2, 3, 7, 9}, 2.0f, 2.0f},
       {"1x5x11x13 x2", {1, 5, 11, 13}, 2.0f, 2.0f},
+      {"1x2x1x6 x2 (one row)", {1, 2, 1, 6}, 2.0f, 2.0f},
+      {"1x1x2x1 x2 (one column)", {1, 1, 2, 1}, 2.0f, 2.0f},
       {"1x2x5x7 x3 by x1.5", {1, 2, 5, 7}, 3.0f, 1.5f},
   };
   uint32_t seed = 50;
