@@ -1,8 +1,8 @@
 #include "runtime/device.h"
 
 #include <algorithm>
-#include <chrono>
 #include <cctype>
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <sstream>
@@ -45,8 +45,13 @@ int type_rank(VkPhysicalDeviceType t) {
   }
 }
 
-// The instance, with the validation layer and its messenger when DPOD_VALIDATION asks for them.
-VkInstance create_instance(VkDebugUtilsMessengerEXT& messenger) {
+// The instance, with the validation layer and its messenger when DPOD_VALIDATION asks for them (destroyed
+// first: declared last).
+struct Instance {
+  Owned<VkInstance> instance;
+  Owned<VkDebugUtilsMessengerEXT> messenger;
+};
+Instance create_instance() {
   load_loader();
   uint32_t version = VK_API_VERSION_1_0;
   if (vkEnumerateInstanceVersion) vkEnumerateInstanceVersion(&version);
@@ -67,16 +72,15 @@ VkInstance create_instance(VkDebugUtilsMessengerEXT& messenger) {
   VkInstance instance = VK_NULL_HANDLE;
   VkResult r = vkCreateInstance(&ci, nullptr, &instance);
   if (r == VK_ERROR_INCOMPATIBLE_DRIVER)
-    throw Error("no Vulkan driver found (VK_ERROR_INCOMPATIBLE_DRIVER): install mesa-vulkan-drivers for lavapipe");
+    throw Error(
+        "no Vulkan driver found (VK_ERROR_INCOMPATIBLE_DRIVER): install mesa-vulkan-drivers for lavapipe");
   VK_CHECK(r);
   load_instance_functions(instance);
-  try {
-    messenger = create_messenger(instance);
-  } catch (...) {
-    vkDestroyInstance(instance, nullptr);
-    throw;
-  }
-  return instance;
+  Instance out;
+  out.instance = Owned<VkInstance>(instance, [](VkInstance i) { vkDestroyInstance(i, nullptr); });
+  out.messenger = Owned<VkDebugUtilsMessengerEXT>(
+      create_messenger(instance), [instance](VkDebugUtilsMessengerEXT m) { destroy_messenger(instance, m); });
+  return out;
 }
 
 std::vector<VkPhysicalDevice> physical_devices(VkInstance instance) {
@@ -149,7 +153,8 @@ DeviceInfo describe(VkPhysicalDevice pd, uint32_t index) {
   VkPhysicalDeviceMemoryProperties mem{};
   vkGetPhysicalDeviceMemoryProperties(pd, &mem);
   for (uint32_t i = 0; i < mem.memoryHeapCount; ++i)
-    if (mem.memoryHeaps[i].flags & VK_MEMORY_HEAP_DEVICE_LOCAL_BIT) d.device_local_bytes += mem.memoryHeaps[i].size;
+    if (mem.memoryHeaps[i].flags & VK_MEMORY_HEAP_DEVICE_LOCAL_BIT)
+      d.device_local_bytes += mem.memoryHeaps[i].size;
   d.usable = props.apiVersion >= VK_API_VERSION_1_1 && compute_queue_family(pd) >= 0;
   return d;
 }
@@ -175,19 +180,10 @@ bool DeviceInfo::fixed_subgroup_kernels() const {
 }
 
 std::vector<DeviceInfo> list_devices() {
-  VkDebugUtilsMessengerEXT messenger = VK_NULL_HANDLE;
-  VkInstance instance = create_instance(messenger);
+  const Instance vk = create_instance();
   std::vector<DeviceInfo> out;
-  try {
-    auto devs = physical_devices(instance);
-    for (uint32_t i = 0; i < devs.size(); ++i) out.push_back(describe(devs[i], i));
-  } catch (...) {
-    destroy_messenger(instance, messenger);
-    vkDestroyInstance(instance, nullptr);
-    throw;
-  }
-  destroy_messenger(instance, messenger);
-  vkDestroyInstance(instance, nullptr);
+  const auto devs = physical_devices(vk.instance.get());
+  for (uint32_t i = 0; i < devs.size(); ++i) out.push_back(describe(devs[i], i));
   return out;
 }
 
@@ -197,15 +193,19 @@ Device::Device(const std::string& selector_in) {
     const char* env = std::getenv("DPOD_DEVICE");
     if (env) selector = env;
   }
-  instance_ = create_instance(messenger_);
-  try {
-    auto devs = physical_devices(instance_);
-    if (devs.empty()) throw Error("no Vulkan device found: install mesa-vulkan-drivers (lavapipe) or a GPU driver");
+  Instance vk = create_instance();
+  instance_ = std::move(vk.instance);
+  messenger_ = std::move(vk.messenger);
+  {
+    auto devs = physical_devices(instance_.get());
+    if (devs.empty())
+      throw Error("no Vulkan device found: install mesa-vulkan-drivers (lavapipe) or a GPU driver");
     std::vector<DeviceInfo> infos;
     for (uint32_t i = 0; i < devs.size(); ++i) infos.push_back(describe(devs[i], i));
     int chosen = -1;
     if (!selector.empty()) {
-      bool numeric = std::all_of(selector.begin(), selector.end(), [](unsigned char c) { return std::isdigit(c); });
+      bool numeric =
+          std::all_of(selector.begin(), selector.end(), [](unsigned char c) { return std::isdigit(c); });
       if (numeric) {
         size_t idx = std::stoul(selector);
         if (idx >= devs.size())
@@ -218,7 +218,8 @@ Device::Device(const std::string& selector_in) {
             chosen = static_cast<int>(d.index);
             break;
           }
-        if (chosen < 0) throw Error("--device " + selector + ": no Vulkan device has that name (dpod devices)");
+        if (chosen < 0)
+          throw Error("--device " + selector + ": no Vulkan device has that name (dpod devices)");
       }
       if (!infos[chosen].usable)
         throw Error("Vulkan device '" + infos[chosen].name + "' lacks Vulkan 1.1 or a compute queue");
@@ -255,45 +256,43 @@ Device::Device(const std::string& selector_in) {
     dci.queueCreateInfoCount = 1;
     dci.pQueueCreateInfos = &qci;
     dci.pEnabledFeatures = &features;
-    VK_CHECK(vkCreateDevice(physical_, &dci, nullptr, &device_));
-    vkGetDeviceQueue(device_, queue_family_, 0, &queue_);
+    VkDevice device = VK_NULL_HANDLE;
+    VK_CHECK(vkCreateDevice(physical_, &dci, nullptr, &device));
+    device_ = Owned<VkDevice>(device, [](VkDevice d) { vkDestroyDevice(d, nullptr); });
+    vkGetDeviceQueue(device, queue_family_, 0, &queue_);
 
     VkCommandPoolCreateInfo pci{VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};
     pci.flags = VK_COMMAND_POOL_CREATE_RESET_COMMAND_BUFFER_BIT;
     pci.queueFamilyIndex = queue_family_;
-    VK_CHECK(vkCreateCommandPool(device_, &pci, nullptr, &command_pool_));
+    VkCommandPool pool = VK_NULL_HANDLE;
+    VK_CHECK(vkCreateCommandPool(device, &pci, nullptr, &pool));
+    command_pool_ =
+        Owned<VkCommandPool>(pool, [device](VkCommandPool p) { vkDestroyCommandPool(device, p, nullptr); });
     VkFenceCreateInfo fci{VK_STRUCTURE_TYPE_FENCE_CREATE_INFO};
-    VK_CHECK(vkCreateFence(device_, &fci, nullptr, &fence_));
+    VkFence fence = VK_NULL_HANDLE;
+    VK_CHECK(vkCreateFence(device, &fci, nullptr, &fence));
+    fence_ = Owned<VkFence>(fence, [device](VkFence f) { vkDestroyFence(device, f, nullptr); });
     VkPipelineCacheCreateInfo cci{VK_STRUCTURE_TYPE_PIPELINE_CACHE_CREATE_INFO};
-    VK_CHECK(vkCreatePipelineCache(device_, &cci, nullptr, &pipeline_cache_));
-  } catch (...) {
-    release();
-    throw;
+    VkPipelineCache cache = VK_NULL_HANDLE;
+    VK_CHECK(vkCreatePipelineCache(device, &cci, nullptr, &cache));
+    pipeline_cache_ = Owned<VkPipelineCache>(
+        cache, [device](VkPipelineCache c) { vkDestroyPipelineCache(device, c, nullptr); });
   }
 }
 
-Device::~Device() { release(); }
-
-void Device::release() {
-  if (hung_) return;  // see hung()
-  if (device_) vkDeviceWaitIdle(device_);
-  staging_.reset();
-  pipelines_.clear();
-  if (pipeline_cache_) vkDestroyPipelineCache(device_, pipeline_cache_, nullptr);
-  if (fence_) vkDestroyFence(device_, fence_, nullptr);
-  if (command_pool_) vkDestroyCommandPool(device_, command_pool_, nullptr);
-  if (device_) vkDestroyDevice(device_, nullptr);
-  destroy_messenger(instance_, messenger_);
-  if (instance_) vkDestroyInstance(instance_, nullptr);
-  messenger_ = VK_NULL_HANDLE;
-  pipeline_cache_ = VK_NULL_HANDLE;
-  fence_ = VK_NULL_HANDLE;
-  command_pool_ = VK_NULL_HANDLE;
-  device_ = VK_NULL_HANDLE;
-  instance_ = VK_NULL_HANDLE;
+// The members free themselves (in reverse order of declaration) once the device is idle. After a real fence
+// timeout nothing is freed: the device may still be using it (hung()).
+Device::~Device() {
+  if (hung_) {  // the pipelines and the staging buffer keep their handles themselves (vk_handle.h)
+    pipeline_cache_.leak(), fence_.leak(), command_pool_.leak(), device_.leak();
+    messenger_.leak(), instance_.leak();
+    return;
+  }
+  if (device_.get()) vkDeviceWaitIdle(device_.get());
 }
 
-uint32_t Device::memory_type(uint32_t bits, VkMemoryPropertyFlags required, VkMemoryPropertyFlags preferred) const {
+uint32_t Device::memory_type(uint32_t bits, VkMemoryPropertyFlags required,
+                             VkMemoryPropertyFlags preferred) const {
   int fallback = -1;
   for (uint32_t i = 0; i < memory_.memoryTypeCount; ++i) {
     if (!(bits & (1u << i))) continue;
@@ -306,7 +305,9 @@ uint32_t Device::memory_type(uint32_t bits, VkMemoryPropertyFlags required, VkMe
   return static_cast<uint32_t>(fallback);
 }
 
-VkMemoryPropertyFlags Device::memory_flags(uint32_t type) const { return memory_.memoryTypes[type].propertyFlags; }
+VkMemoryPropertyFlags Device::memory_flags(uint32_t type) const {
+  return memory_.memoryTypes[type].propertyFlags;
+}
 
 uint64_t Device::heap_bytes(uint32_t type) const {
   return memory_.memoryHeaps[memory_.memoryTypes[type].heapIndex].size;
@@ -318,7 +319,8 @@ const ComputePipeline& Device::pipeline(const std::string& shader, uint32_t bind
   for (uint32_t v : spec) key += "/" + std::to_string(v);
   auto it = pipelines_.find(key);
   if (it != pipelines_.end()) return *it->second;
-  auto p = std::make_unique<ComputePipeline>(*this, pipeline_cache_, shader, bindings, push_bytes, spec);
+  auto p =
+      std::make_unique<ComputePipeline>(*this, pipeline_cache_.get(), shader, bindings, push_bytes, spec);
   auto& ref = *p;
   pipelines_.emplace(key, std::move(p));
   return ref;
@@ -369,9 +371,10 @@ void Device::submit_and_wait(VkCommandBuffer cmd) {
   VkSubmitInfo si{VK_STRUCTURE_TYPE_SUBMIT_INFO};
   si.commandBufferCount = 1;
   si.pCommandBuffers = &cmd;
-  VK_CHECK(vkResetFences(device_, 1, &fence_));
-  VK_CHECK(vkQueueSubmit(queue_, 1, &si, fence_));
-  VK_CHECK(wait_counting_only_running_time(device_, fence_, hung_));
+  VkFence fence = fence_.get();
+  VK_CHECK(vkResetFences(device_.get(), 1, &fence));
+  VK_CHECK(vkQueueSubmit(queue_, 1, &si, fence));
+  VK_CHECK(wait_counting_only_running_time(device_.get(), fence, hung_));
   // Test hook: DPOD_FAULT_DEVICE_LOST_AFTER=N makes every submission after the N-th report a lost device
   // (the work itself completed), to test that a run ends with one line and keeps its checkpoint.
   static const long lost_after = [] {
@@ -385,23 +388,21 @@ void Device::submit_and_wait(VkCommandBuffer cmd) {
 
 void Device::run_now(const std::function<void(VkCommandBuffer)>& record) {
   VkCommandBufferAllocateInfo ai{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
-  ai.commandPool = command_pool_;
+  ai.commandPool = command_pool_.get();
   ai.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
   ai.commandBufferCount = 1;
-  VkCommandBuffer cmd = VK_NULL_HANDLE;
-  VK_CHECK(vkAllocateCommandBuffers(device_, &ai, &cmd));
-  try {
-    VkCommandBufferBeginInfo bi{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
-    bi.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
-    VK_CHECK(vkBeginCommandBuffer(cmd, &bi));
-    record(cmd);
-    VK_CHECK(vkEndCommandBuffer(cmd));
-    submit_and_wait(cmd);
-  } catch (...) {
-    if (!hung_) vkFreeCommandBuffers(device_, command_pool_, 1, &cmd);
-    throw;
-  }
-  vkFreeCommandBuffers(device_, command_pool_, 1, &cmd);
+  VkCommandBuffer raw = VK_NULL_HANDLE;
+  VK_CHECK(vkAllocateCommandBuffers(device_.get(), &ai, &raw));
+  // Freed on the way out, also when recording or the submission throws (not after a real timeout: hung()).
+  const Owned<VkCommandBuffer> cmd(raw, [this](VkCommandBuffer c) {
+    if (!hung_) vkFreeCommandBuffers(device_.get(), command_pool_.get(), 1, &c);
+  });
+  VkCommandBufferBeginInfo bi{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
+  bi.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
+  VK_CHECK(vkBeginCommandBuffer(raw, &bi));
+  record(raw);
+  VK_CHECK(vkEndCommandBuffer(raw));
+  submit_and_wait(raw);
 }
 
 Buffer& Device::staging(uint64_t bytes) {

@@ -8,6 +8,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "runtime/vk_check.h"
@@ -45,6 +46,36 @@ std::vector<DeviceInfo> list_devices();
 class Buffer;
 struct ComputePipeline;
 
+// One of the Device's own handles (instance, messenger, logical device, and what is made from the device
+// alone) with how to destroy it: the Device's members are destroyed in reverse order of declaration, so a
+// constructor that throws half-way frees what it made, and the destructor only waits for the device.
+template <typename T>
+class Owned {
+ public:
+  Owned() = default;
+  Owned(T handle, std::function<void(T)> destroy) : handle_(handle), destroy_(std::move(destroy)) {}
+  ~Owned() { reset(); }
+  Owned(Owned&& o) noexcept : handle_(std::exchange(o.handle_, T{})), destroy_(std::move(o.destroy_)) {}
+  Owned& operator=(Owned&& o) noexcept {
+    if (this != &o) {
+      reset();
+      handle_ = std::exchange(o.handle_, T{});
+      destroy_ = std::move(o.destroy_);
+    }
+    return *this;
+  }
+  void reset() {
+    if (handle_ && destroy_) destroy_(handle_);
+    handle_ = T{};
+  }
+  T get() const { return handle_; }
+  void leak() { handle_ = T{}; }  // after a real fence timeout: the device may still use it (Device::hung)
+
+ private:
+  T handle_{};
+  std::function<void(T)> destroy_;
+};
+
 class Device {
  public:
   // selector: "" (then $DPOD_DEVICE, then the first discrete/integrated GPU, then lavapipe), an index
@@ -55,15 +86,16 @@ class Device {
   Device& operator=(const Device&) = delete;
 
   const DeviceInfo& info() const { return info_; }
-  VkDevice handle() const { return device_; }
+  VkDevice handle() const { return device_.get(); }
   VkPhysicalDevice physical() const { return physical_; }
   VkQueue queue() const { return queue_; }
   uint32_t queue_family() const { return queue_family_; }
-  VkCommandPool command_pool() const { return command_pool_; }
+  VkCommandPool command_pool() const { return command_pool_.get(); }
   const VkPhysicalDeviceLimits& limits() const { return limits_; }
 
   // Index of a memory type allowed by type_bits with all `required` flags, preferring `preferred`.
-  uint32_t memory_type(uint32_t type_bits, VkMemoryPropertyFlags required, VkMemoryPropertyFlags preferred) const;
+  uint32_t memory_type(uint32_t type_bits, VkMemoryPropertyFlags required,
+                       VkMemoryPropertyFlags preferred) const;
   VkMemoryPropertyFlags memory_flags(uint32_t type) const;
   // The size of the heap a memory type allocates from.
   uint64_t heap_bytes(uint32_t type) const;
@@ -87,18 +119,19 @@ class Device {
   Buffer& staging(uint64_t bytes);
 
  private:
-  void release();  // destroys the Vulkan handles; also used when the constructor fails half-way
   static VkResult wait_counting_only_running_time(VkDevice device, VkFence fence, bool& hung);
 
-  VkInstance instance_ = VK_NULL_HANDLE;
-  VkDebugUtilsMessengerEXT messenger_ = VK_NULL_HANDLE;  // DPOD_VALIDATION only
+  // Destroyed in reverse order: the pipelines and the staging buffer, the device's objects, the device, the
+  // messenger, the instance.
+  Owned<VkInstance> instance_;
+  Owned<VkDebugUtilsMessengerEXT> messenger_;  // DPOD_VALIDATION only
   VkPhysicalDevice physical_ = VK_NULL_HANDLE;
-  VkDevice device_ = VK_NULL_HANDLE;
+  Owned<VkDevice> device_;
   VkQueue queue_ = VK_NULL_HANDLE;
   uint32_t queue_family_ = 0;
-  VkCommandPool command_pool_ = VK_NULL_HANDLE;
-  VkFence fence_ = VK_NULL_HANDLE;
-  VkPipelineCache pipeline_cache_ = VK_NULL_HANDLE;
+  Owned<VkCommandPool> command_pool_;
+  Owned<VkFence> fence_;
+  Owned<VkPipelineCache> pipeline_cache_;
   VkPhysicalDeviceMemoryProperties memory_{};
   VkPhysicalDeviceLimits limits_{};
   DeviceInfo info_;
