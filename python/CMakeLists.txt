@@ -11,3 +11,7 @@ find_package(pybind11 CONFIG REQUIRED)
 pybind11_add_module(dpod_python dpod_python.cpp)
 target_link_libraries(dpod_python PRIVATE dpod_lib)
 set_target_properties(dpod_python PROPERTIES OUTPUT_NAME dpod LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/python)
+# cmake --install puts the module beside the library: PREFIX/lib/python3/dist-packages (Debian's layout for
+# modules of every Python 3), finding libdpod one folder up through its RPATH.
+set_target_properties(dpod_python PROPERTIES INSTALL_RPATH "$ORIGIN/../..")
+install(TARGETS dpod_python LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}/python3/dist-packages)

@@ -265,7 +265,7 @@ set_tests_properties(layout.OnlyShippedWeightsAreBinary PROPERTIES SKIP_RETURN_C
 # poses dpod detect gives for the image.
 add_test(NAME api.InstalledExampleDetectsLikeTheCommandLine
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_example.sh ${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR}
-                 ${CMAKE_BINARY_DIR}/install_example)
+                 ${CMAKE_BINARY_DIR}/install_example "$<$<BOOL:${DPOD_PYTHON}>:${Python3_EXECUTABLE}>")
 set_tests_properties(api.InstalledExampleDetectsLikeTheCommandLine PROPERTIES TIMEOUT 600)
 
 # The Python module (python/tests, pytest): one ctest per test function, so ctest's summary counts them.

@@ -2,9 +2,10 @@
 # The public API as a user gets it: `cmake --install` into a fresh prefix, examples/ configured against it
 # with find_package(dpod) and built in a fresh folder, and examples/detect run on a synthetic image of the
 # bundled demo objects. It must print the poses that `dpod detect --json` gives for the same image.
-# Usage: install_example.sh BUILD_DIR SOURCE_DIR WORK_DIR
+# With PYTHON given, the installed Python module imports from the prefix too.
+# Usage: install_example.sh BUILD_DIR SOURCE_DIR WORK_DIR [PYTHON]
 set -euo pipefail
-build=$1 src=$2 work=$3
+build=$1 src=$2 work=$3 python=${4:-}
 rm -rf "$work" && mkdir -p "$work"
 fail() { echo "FAIL: $*" >&2; exit 1; }
 
@@ -48,4 +49,9 @@ rc=0
 "$work/example/detect" "$work/none.dpod" "$work/rgb/000000.png" $fx $fy $cx $cy 2> "$work/err" || rc=$?
 [ $rc -eq 1 ] && [ "$(wc -l < "$work/err")" -eq 1 ] && grep -q "none.dpod" "$work/err" ||
   { cat "$work/err"; fail "a missing model: exit $rc"; }
+if [ -n "$python" ]; then
+  PYTHONPATH="$work/prefix/lib/python3/dist-packages" "$python" -c \
+    "import dpod, sys; assert dpod.__file__.startswith('$work/prefix'), dpod.__file__; print('import dpod', dpod.__version__, 'from', dpod.__file__)" ||
+    fail "the installed Python module does not import from the prefix"
+fi
 echo "ok: the installed example builds with find_package(dpod) and detects as dpod detect does"
