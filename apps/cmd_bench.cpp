@@ -41,6 +41,94 @@ std::string fmt(double x, const char* f = "%.2f") {
   return b;
 }
 
+// What the scenes measured (the first scene, the warm-up, left out).
+struct Measured {
+  Series render_ms, upload, network, network_dense, decode, pnp_per_object, refine_per_object,
+      objects_per_image;
+  int64_t object_px = 0, same_px = 0;  // object pixels, and those where both give the same (u, v)
+};
+
+// The detector on `scenes` demo scenes, and beside it the same network with dense heads (the baseline of the
+// sparse U/V heads) and one refiner iteration per detection.
+Measured measure(long scenes, demo::SceneSource& source, render::Detector& det, render::Detector& dense,
+                 render::Refiner* refiner, const render::RefinerModel* refiner_model) {
+  Measured m;
+  for (long s = 0; s < scenes; ++s) {
+    const demo::Scene scene = source.next();
+    render::DetectionResult r = det.detect(scene.bgr, scene.K);
+    const render::DetectionResult rd = dense.detect(scene.bgr, scene.K);
+    size_t refined = 0;
+    const double refine_ms =
+        refiner ? render::refine_detections(*refiner, *refiner_model, scene.bgr, scene.K, r, 1, &refined) : 0;
+    if (s == 0) continue;  // pipelines and caches warm up
+    if (refined) m.refine_per_object.add(refine_ms / double(refined));
+    m.network_dense.add(rd.times.network);
+    for (int y = 0; y < r.maps.cls.rows; ++y)
+      for (int x = 0; x < r.maps.cls.cols; ++x)
+        if (r.maps.cls.at<int>(y, x) != 0) {
+          ++m.object_px;
+          m.same_px += r.maps.u.at<int>(y, x) == rd.maps.u.at<int>(y, x) &&
+                       r.maps.v.at<int>(y, x) == rd.maps.v.at<int>(y, x);
+        }
+    m.render_ms.add(scene.render_ms);
+    m.upload.add(r.times.upload), m.network.add(r.times.network), m.decode.add(r.times.decode);
+    const size_t n = std::max<size_t>(1, r.instances.size());
+    m.pnp_per_object.add(r.times.pnp / double(n));
+    m.objects_per_image.add(double(r.instances.size()));
+  }
+  return m;
+}
+
+double one_object_ms(const Measured& m) {
+  return m.upload.median() + m.network.median() + m.decode.median() + m.pnp_per_object.median();
+}
+
+void print_table(const Measured& m, const render::Detector& det, double eigen_ms) {
+  const double per_object = one_object_ms(m);
+  bench::Table t{{"stage", "median ms", "mean ms", "note"}, {}};
+  t.rows.push_back({"render (scene)", fmt(m.render_ms.median()), fmt(m.render_ms.mean()), "demo input only"});
+  t.rows.push_back({"upload", fmt(m.upload.median()), fmt(m.upload.mean()), "resize, RGB planar, copy"});
+  const std::string heads = det.predictor_sparse() ? "U/V heads on object pixels; " : "";
+  t.rows.push_back(
+      {"network", fmt(m.network.median()), fmt(m.network.mean()),
+       heads + "Eigen CPU " + fmt(eigen_ms, "%.1f") + " ms: ratio " + fmt(eigen_ms / m.network.median())});
+  t.rows.push_back({"network, dense heads", fmt(m.network_dense.median()), fmt(m.network_dense.mean()),
+                    "U/V heads on every pixel: ratio " + fmt(m.network_dense.median() / m.network.median())});
+  t.rows.push_back({"decode", fmt(m.decode.median()), fmt(m.decode.mean()), "regions, table look-ups"});
+  t.rows.push_back(
+      {"PnP per object", fmt(m.pnp_per_object.median()), fmt(m.pnp_per_object.mean()), "RANSAC-PnP + LM"});
+  if (m.refine_per_object.v.empty())
+    t.rows.push_back({"refine per object", "-", "-", "no refiner with this model"});
+  else
+    t.rows.push_back(
+        {"refine per object", fmt(m.refine_per_object.median()), fmt(m.refine_per_object.mean()),
+         "one iteration (render, crop, network, bias probe, rotation re-fit); not in the total"});
+  t.rows.push_back({"one object: total", fmt(per_object), "", fmt(1000.0 / per_object, "%.1f") + " FPS"});
+  t.print();
+  std::printf("\nobjects detected per image: %.2f (mean)\n", m.objects_per_image.mean());
+  std::printf("(u, v) of the sparse and the dense heads equal on %.3f%% of %lld object pixels\n",
+              m.object_px ? 100.0 * double(m.same_px) / double(m.object_px) : 100.0, (long long)m.object_px);
+}
+
+void write_json(const std::string& path, const Measured& m, const std::string& device,
+                const std::string& model, long scenes, double eigen_ms) {
+  nlohmann::json j = {{"device", device},
+                      {"model", model},
+                      {"scenes", scenes - 1},
+                      {"ms_median",
+                       {{"render", m.render_ms.median()},
+                        {"upload", m.upload.median()},
+                        {"network", m.network.median()},
+                        {"network_dense_heads", m.network_dense.median()},
+                        {"decode", m.decode.median()},
+                        {"pnp_per_object", m.pnp_per_object.median()},
+                        {"refine_per_object_iteration", m.refine_per_object.median()}}},
+                      {"eigen_network_ms", eigen_ms},
+                      {"fps_one_object", 1000.0 / one_object_ms(m)}};
+  std::ofstream f(path);
+  if (!(f << j.dump(2) << "\n")) throw std::runtime_error("cannot write " + path);
+}
+
 int run_bench(const cli::Args& a) {
   a.allow_only({"scenes", "seed", "model", "objects", "device", "json", "cpu-repeats"});
   const long scenes = a.integer("scenes", 20);
@@ -59,8 +147,6 @@ int run_bench(const cli::Args& a) {
   render::DetectorOptions opt;
   opt.ransac.threshold_px = demo::kRansacThresholdPx;
   render::Detector det(dev, model, opt);
-  // The baseline of the sparse U/V heads: the same network with the heads on every pixel, run on the same
-  // scenes in turn with the other.
   render::DetectorOptions dense_opt = opt;
   dense_opt.sparse_heads = false;
   render::Detector dense(dev, model, dense_opt);
@@ -77,83 +163,14 @@ int run_bench(const cli::Args& a) {
       "device: %s; model %s (input %dx%d), %ld scenes (first one is warm-up), RANSAC %d iterations\n\n",
       dev.info().name.c_str(), model_path.c_str(), det.input_width(), det.input_height(), scenes,
       opt.ransac.iterations);
-
-  Series render_ms, upload, network, network_dense, decode, pnp_per_object, refine_per_object,
-      objects_per_image;
-  int64_t object_px = 0, same_px = 0;  // object pixels, and those where both give the same (u, v)
-  for (long s = 0; s < scenes; ++s) {
-    const demo::Scene scene = source.next();
-    render::DetectionResult r = det.detect(scene.bgr, scene.K);
-    const render::DetectionResult rd = dense.detect(scene.bgr, scene.K);
-    size_t refined = 0;
-    const double refine_ms =
-        refiner ? render::refine_detections(*refiner, *refiner_model, scene.bgr, scene.K, r, 1, &refined) : 0;
-    if (s == 0) continue;  // pipelines and caches warm up
-    if (refined) refine_per_object.add(refine_ms / double(refined));
-    network_dense.add(rd.times.network);
-    for (int y = 0; y < r.maps.cls.rows; ++y)
-      for (int x = 0; x < r.maps.cls.cols; ++x)
-        if (r.maps.cls.at<int>(y, x) != 0) {
-          ++object_px;
-          same_px += r.maps.u.at<int>(y, x) == rd.maps.u.at<int>(y, x) &&
-                     r.maps.v.at<int>(y, x) == rd.maps.v.at<int>(y, x);
-        }
-    render_ms.add(scene.render_ms);
-    upload.add(r.times.upload), network.add(r.times.network), decode.add(r.times.decode);
-    const size_t n = std::max<size_t>(1, r.instances.size());
-    pnp_per_object.add(r.times.pnp / double(n));
-    objects_per_image.add(double(r.instances.size()));
-  }
-
+  const Measured m = measure(scenes, source, det, dense, refiner.get(), refiner_model.get());
   // The CPU baseline of the network stage: the same description with Eigen, same input size.
   net::CpuNetwork cpu(model.network);
   net::CpuTensor x{{1, 3, det.input_height(), det.input_width()}, {}};
   x.data.assign(size_t(x.numel()), 0.5f);
-  const int cpu_repeats = int(a.integer("cpu-repeats", 5));
-  const double eigen_ms = bench::median_ms([&] { cpu.forward(x); }, cpu_repeats);
-
-  const double per_object = upload.median() + network.median() + decode.median() + pnp_per_object.median();
-  bench::Table t{{"stage", "median ms", "mean ms", "note"}, {}};
-  t.rows.push_back({"render (scene)", fmt(render_ms.median()), fmt(render_ms.mean()), "demo input only"});
-  t.rows.push_back({"upload", fmt(upload.median()), fmt(upload.mean()), "resize, RGB planar, copy"});
-  const std::string heads = det.predictor_sparse() ? "U/V heads on object pixels; " : "";
-  t.rows.push_back(
-      {"network", fmt(network.median()), fmt(network.mean()),
-       heads + "Eigen CPU " + fmt(eigen_ms, "%.1f") + " ms: ratio " + fmt(eigen_ms / network.median())});
-  t.rows.push_back({"network, dense heads", fmt(network_dense.median()), fmt(network_dense.mean()),
-                    "U/V heads on every pixel: ratio " + fmt(network_dense.median() / network.median())});
-  t.rows.push_back({"decode", fmt(decode.median()), fmt(decode.mean()), "regions, table look-ups"});
-  t.rows.push_back(
-      {"PnP per object", fmt(pnp_per_object.median()), fmt(pnp_per_object.mean()), "RANSAC-PnP + LM"});
-  if (refine_per_object.v.empty())
-    t.rows.push_back({"refine per object", "-", "-", "no refiner with this model"});
-  else
-    t.rows.push_back(
-        {"refine per object", fmt(refine_per_object.median()), fmt(refine_per_object.mean()),
-         "one iteration (render, crop, network, bias probe, rotation re-fit); not in the total"});
-  t.rows.push_back({"one object: total", fmt(per_object), "", fmt(1000.0 / per_object, "%.1f") + " FPS"});
-  t.print();
-  std::printf("\nobjects detected per image: %.2f (mean)\n", objects_per_image.mean());
-  std::printf("(u, v) of the sparse and the dense heads equal on %.3f%% of %lld object pixels\n",
-              object_px ? 100.0 * double(same_px) / double(object_px) : 100.0, (long long)object_px);
-
-  if (a.has("json")) {
-    nlohmann::json j = {{"device", dev.info().name},
-                        {"model", model_path},
-                        {"scenes", scenes - 1},
-                        {"ms_median",
-                         {{"render", render_ms.median()},
-                          {"upload", upload.median()},
-                          {"network", network.median()},
-                          {"network_dense_heads", network_dense.median()},
-                          {"decode", decode.median()},
-                          {"pnp_per_object", pnp_per_object.median()},
-                          {"refine_per_object_iteration", refine_per_object.median()}}},
-                        {"eigen_network_ms", eigen_ms},
-                        {"fps_one_object", 1000.0 / per_object}};
-    std::ofstream f(a.str("json"));
-    if (!(f << j.dump(2) << "\n")) throw std::runtime_error("cannot write " + a.str("json"));
-  }
+  const double eigen_ms = bench::median_ms([&] { cpu.forward(x); }, int(a.integer("cpu-repeats", 5)));
+  print_table(m, det, eigen_ms);
+  if (a.has("json")) write_json(a.str("json"), m, dev.info().name, model_path, scenes, eigen_ms);
   return 0;
 }
 
