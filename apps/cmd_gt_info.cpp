@@ -8,10 +8,11 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 
 #include "cli.h"
-#include "pose/bop_io.h"
 #include "pipeline/bop_eval.h"
+#include "pose/bop_io.h"
 #include "renderer/bop_scene.h"
 #include "train_loop.h"
 
@@ -40,139 +41,141 @@ struct Case {
   bool fract_agrees;  // visib_fract within 0.1
 };
 
+// How entry (ours) compares with BOP's r; nullopt where BOP has no valid bbox.
+std::optional<Case> compare(int im_id, int gt_idx, int obj_id, const render::GtInfoEntry& e,
+                            const pose::GtInfo& r) {
+  if (r.bbox_obj[0] == -1 && r.bbox_obj[1] == -1 && r.bbox_obj[2] == -1 && r.bbox_obj[3] == -1)
+    return std::nullopt;
+  const int* b = e.bbox_full;
+  const int side = std::max({std::abs(b[0] - r.bbox_obj[0]), std::abs(b[1] - r.bbox_obj[1]),
+                             std::abs(b[0] + b[2] - r.bbox_obj[0] - r.bbox_obj[2]),
+                             std::abs(b[1] + b[3] - r.bbox_obj[1] - r.bbox_obj[3])});
+  const double rel = std::abs(e.px_count_all - r.px_count_all) / std::max(1.0, double(r.px_count_all));
+  const bool visib = std::abs(e.px_count_visib - r.px_count_visib) <= 0.02 * r.px_count_visib;
+  const bool fract = std::abs(e.visib_fract - r.visib_fract) <= 0.1;
+  return Case{im_id, gt_idx, obj_id, e.px_count_all, r.px_count_all, rel, side, visib, fract};
+}
+
+void print_agreement(std::vector<Case> cases, const fs::path& ref_path, const std::string& centres) {
+  size_t agree = 0, px_ok = 0, bbox_ok = 0, visib_ok = 0, fract_ok = 0;
+  for (const auto& c : cases) {
+    const bool p = c.px_rel <= 0.02, b = c.side_px <= 2;
+    px_ok += p, bbox_ok += b, agree += p && b;
+    visib_ok += c.visib_agrees, fract_ok += c.fract_agrees;
+  }
+  const double n = double(cases.size());
+  std::printf("agreement with %s (%zu instances with a valid BOP bbox, pixel centres: %s):\n",
+              ref_path.string().c_str(), cases.size(), centres.c_str());
+  std::printf("  px_count_all within 2%% and every bbox_obj side within 2 px: %.2f%% (%zu)\n",
+              100 * agree / n, agree);
+  std::printf("  px_count_all within 2%%: %.2f%%   bbox_obj sides within 2 px: %.2f%%\n", 100 * px_ok / n,
+              100 * bbox_ok / n);
+  std::printf(
+      "  px_count_visib within 2%%: %.2f%% (informational: BOP's visibility used the real depth, which also "
+      "sees occluders without a model, e.g. LM-O's benchvise, and drops pixels without depth)\n",
+      100 * visib_ok / n);
+  std::printf("  visib_fract within 0.1: %.2f%% (informational)\n", 100 * fract_ok / n);
+  std::vector<double> rels;
+  for (const auto& c : cases) rels.push_back(c.px_rel);
+  std::sort(rels.begin(), rels.end());
+  std::printf("  px_count_all relative difference: median %.3f%%, 95th percentile %.3f%%, max %.3f%%\n",
+              100 * rels[rels.size() / 2], 100 * rels[size_t(0.95 * (rels.size() - 1))], 100 * rels.back());
+  std::sort(cases.begin(), cases.end(), [](const Case& x, const Case& y) {
+    return std::max(x.px_rel / 0.02, x.side_px / 2.0) > std::max(y.px_rel / 0.02, y.side_px / 2.0);
+  });
+  std::printf("  worst cases:\n");
+  for (size_t i = 0; i < std::min<size_t>(5, cases.size()); ++i) {
+    const Case& c = cases[i];
+    std::printf("    im %d gt %d obj %d: px_count_all %d vs %d (%.2f%%), bbox side off by %d px\n", c.im_id,
+                c.gt_idx, c.obj_id, c.ours_px, c.bop_px, 100 * c.px_rel, c.side_px);
+  }
+}
+
+void write_masks(const fs::path& out_dir, int im_id, size_t i, const render::GtInfoEntry& e) {
+  char name[32];
+  std::snprintf(name, sizeof name, "%06d_%06zu.png", im_id, i);
+  cv::imwrite((out_dir / "mask" / name).string(), e.mask);
+  cv::imwrite((out_dir / "mask_visib" / name).string(), e.mask_visib);
+}
+
+int run_gt_info(const cli::Args& a) {
+  a.allow_only({"dataset", "split", "scene", "out", "pixel-centres", "device"}, {"masks"});
+  const std::string dataset = a.required("dataset");
+  const std::string split = train_loop::split_option(a);
+  const int scene = int(a.integer("scene", -1) >= 0 ? a.integer("scene", -1)
+                                                    : render::dataset_scenes(dataset, split).front());
+  const std::string centres = a.str("pixel-centres", "bop");
+  if (centres != "bop" && centres != "opencv")
+    throw cli::UsageError("--pixel-centres expects bop or opencv, got '" + centres + "'");
+  const bool masks = a.has("masks");
+  const std::string out = a.str("out");
+  if (masks && out.empty()) throw cli::UsageError("--masks writes next to --out FILE; give --out");
+  const fs::path scene_dir = render::scene_path(dataset, split, scene);
+  const auto gts = pose::read_scene_gt((scene_dir / "scene_gt.json").string());
+  const auto cams = pose::read_scene_camera((scene_dir / "scene_camera.json").string());
+  const auto cam_info = pose::read_camera((fs::path(dataset) / "camera.json").string());
+  std::map<int, std::vector<pose::GtInfo>> reference;
+  const fs::path ref_path = scene_dir / "scene_gt_info.json";
+  if (fs::exists(ref_path)) reference = pose::read_scene_gt_info(ref_path.string());
+  const fs::path out_dir = out.empty() ? fs::path() : fs::path(out).parent_path();
+  if (!out_dir.empty()) fs::create_directories(out_dir);
+  std::ofstream out_file;
+  if (!out.empty()) {
+    out_file.open(out);  // opened now, so a bad path fails before the rendering
+    if (!out_file) throw std::runtime_error("cannot write " + out);
+  }
+  if (masks) fs::create_directories(out_dir / "mask"), fs::create_directories(out_dir / "mask_visib");
+
+  vk::Device dev(a.str("device"));
+  render::Renderer renderer(dev);
+  render::ModelCache models(renderer, (fs::path(dataset) / "models").string());
+  render::GtInfoOptions opt;
+  opt.masks = masks;
+  opt.bop_pixel_centres = centres == "bop";
+  std::string text = "{\n";
+  std::vector<Case> cases;
+  size_t done = 0, instances = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (const auto& [im_id, list] : gts) {
+    auto cit = cams.find(im_id);
+    if (cit == cams.end())
+      throw std::runtime_error("scene_camera.json has no entry for image " + std::to_string(im_id));
+    const render::Camera cam = render::Camera::from_K(cit->second.K, cam_info.width, cam_info.height);
+    const auto entries = render::compute_gt_info(renderer, models, cam, list, opt);
+    const auto rit = reference.find(im_id);
+    text += (done ? ",\n  \"" : "  \"") + std::to_string(im_id) + "\": [";
+    for (size_t i = 0; i < entries.size(); ++i) {
+      text += (i ? ", " : "") + entry_json(entries[i]);
+      if (masks) write_masks(out_dir, im_id, i, entries[i]);
+      if (rit != reference.end() && i < rit->second.size())
+        if (auto c = compare(im_id, int(i), list[i].obj_id, entries[i], rit->second[i])) cases.push_back(*c);
+    }
+    text += "]";
+    ++done, instances += entries.size();
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::fprintf(stderr, "\rgt-info scene %d: image %zu/%zu, %zu instances, %.1f s", scene, done, gts.size(),
+                 instances, s);
+    std::fflush(stderr);
+  }
+  std::fprintf(stderr, "\n");
+  text += "\n}\n";
+  if (!out.empty()) {
+    if (!(out_file << text) || !(out_file.flush())) throw std::runtime_error("cannot write " + out);
+    std::printf("wrote %s (%zu images, %zu instances)%s\n", out.c_str(), done, instances,
+                masks ? " and mask/, mask_visib/" : "");
+  }
+  if (cases.empty()) {
+    std::printf("no reference scene_gt_info.json to compare with\n");
+    return 0;
+  }
+  print_agreement(cases, ref_path, centres);
+  return 0;
+}
+
 }  // namespace
 
-DPOD_COMMAND(
-    "gt-info",
-    "--dataset DIR [--split test] [--scene N] [--out FILE] [--masks] [--pixel-centres bop|opencv] "
-    "[--device D]",
-    "Render BOP's scene_gt_info.json (and masks) from the GT poses and compare with the dataset's",
-    [](const cli::Args& a) {
-      a.allow_only({"dataset", "split", "scene", "out", "pixel-centres", "device"}, {"masks"});
-      const std::string dataset = a.required("dataset");
-      const std::string split = train_loop::split_option(a);
-      const int scene = int(a.integer("scene", -1) >= 0 ? a.integer("scene", -1)
-                                                        : render::dataset_scenes(dataset, split).front());
-      const std::string centres = a.str("pixel-centres", "bop");
-      if (centres != "bop" && centres != "opencv")
-        throw cli::UsageError("--pixel-centres expects bop or opencv, got '" + centres + "'");
-      const bool masks = a.has("masks");
-      const std::string out = a.str("out");
-      if (masks && out.empty()) throw cli::UsageError("--masks writes next to --out FILE; give --out");
-      const fs::path scene_dir = render::scene_path(dataset, split, scene);
-      const auto gts = pose::read_scene_gt((scene_dir / "scene_gt.json").string());
-      const auto cams = pose::read_scene_camera((scene_dir / "scene_camera.json").string());
-      const auto cam_info = pose::read_camera((fs::path(dataset) / "camera.json").string());
-      std::map<int, std::vector<pose::GtInfo>> reference;
-      const fs::path ref_path = scene_dir / "scene_gt_info.json";
-      if (fs::exists(ref_path)) reference = pose::read_scene_gt_info(ref_path.string());
-      fs::path out_dir = out.empty() ? fs::path() : fs::path(out).parent_path();
-      if (!out_dir.empty()) fs::create_directories(out_dir);
-      std::ofstream out_file;
-      if (!out.empty()) {
-        out_file.open(out);  // opened now, so a bad path fails before the rendering
-        if (!out_file) throw std::runtime_error("cannot write " + out);
-      }
-      if (masks) {
-        fs::create_directories(out_dir / "mask");
-        fs::create_directories(out_dir / "mask_visib");
-      }
-
-      vk::Device dev(a.str("device"));
-      render::Renderer renderer(dev);
-      render::ModelCache models(renderer, (fs::path(dataset) / "models").string());
-      render::GtInfoOptions opt;
-      opt.masks = masks;
-      opt.bop_pixel_centres = centres == "bop";
-
-      std::string text = "{\n";
-      std::vector<Case> cases;
-      size_t done = 0, instances = 0;
-      const auto t0 = std::chrono::steady_clock::now();
-      for (const auto& [im_id, list] : gts) {
-        auto cit = cams.find(im_id);
-        if (cit == cams.end())
-          throw std::runtime_error("scene_camera.json has no entry for image " + std::to_string(im_id));
-        const render::Camera cam = render::Camera::from_K(cit->second.K, cam_info.width, cam_info.height);
-        const auto entries = render::compute_gt_info(renderer, models, cam, list, opt);
-        text += (done ? ",\n  \"" : "  \"") + std::to_string(im_id) + "\": [";
-        for (size_t i = 0; i < entries.size(); ++i) {
-          text += (i ? ", " : "") + entry_json(entries[i]);
-          if (masks) {
-            char name[32];
-            std::snprintf(name, sizeof name, "%06d_%06zu.png", im_id, i);
-            cv::imwrite((out_dir / "mask" / name).string(), entries[i].mask);
-            cv::imwrite((out_dir / "mask_visib" / name).string(), entries[i].mask_visib);
-          }
-          auto rit = reference.find(im_id);
-          if (rit == reference.end() || i >= rit->second.size()) continue;
-          const pose::GtInfo& r = rit->second[i];
-          if (r.bbox_obj[0] == -1 && r.bbox_obj[1] == -1 && r.bbox_obj[2] == -1 && r.bbox_obj[3] == -1)
-            continue;
-          const int* b = entries[i].bbox_full;
-          const int side = std::max({std::abs(b[0] - r.bbox_obj[0]), std::abs(b[1] - r.bbox_obj[1]),
-                                     std::abs(b[0] + b[2] - r.bbox_obj[0] - r.bbox_obj[2]),
-                                     std::abs(b[1] + b[3] - r.bbox_obj[1] - r.bbox_obj[3])});
-          const double rel =
-              std::abs(entries[i].px_count_all - r.px_count_all) / std::max(1.0, double(r.px_count_all));
-          const bool visib =
-              std::abs(entries[i].px_count_visib - r.px_count_visib) <= 0.02 * r.px_count_visib;
-          const bool fract = std::abs(entries[i].visib_fract - r.visib_fract) <= 0.1;
-          cases.push_back({im_id, int(i), list[i].obj_id, entries[i].px_count_all, r.px_count_all, rel, side,
-                           visib, fract});
-        }
-        text += "]";
-        ++done, instances += entries.size();
-        const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-        std::fprintf(stderr, "\rgt-info scene %d: image %zu/%zu, %zu instances, %.1f s", scene, done,
-                     gts.size(), instances, s);
-        std::fflush(stderr);
-      }
-      std::fprintf(stderr, "\n");
-      text += "\n}\n";
-      if (!out.empty()) {
-        if (!(out_file << text) || !(out_file.flush())) throw std::runtime_error("cannot write " + out);
-        std::printf("wrote %s (%zu images, %zu instances)%s\n", out.c_str(), done, instances,
-                    masks ? " and mask/, mask_visib/" : "");
-      }
-      if (cases.empty()) {
-        std::printf("no reference scene_gt_info.json to compare with\n");
-        return 0;
-      }
-      size_t agree = 0, px_ok = 0, bbox_ok = 0;
-      for (const auto& c : cases) {
-        const bool p = c.px_rel <= 0.02, b = c.side_px <= 2;
-        px_ok += p, bbox_ok += b, agree += p && b;
-      }
-      const double n = double(cases.size());
-      std::printf("agreement with %s (%zu instances with a valid BOP bbox, pixel centres: %s):\n",
-                  ref_path.string().c_str(), cases.size(), centres.c_str());
-      std::printf("  px_count_all within 2%% and every bbox_obj side within 2 px: %.2f%% (%zu)\n",
-                  100 * agree / n, agree);
-      std::printf("  px_count_all within 2%%: %.2f%%   bbox_obj sides within 2 px: %.2f%%\n", 100 * px_ok / n,
-                  100 * bbox_ok / n);
-      size_t visib_ok = 0, fract_ok = 0;
-      for (const auto& c : cases) visib_ok += c.visib_agrees, fract_ok += c.fract_agrees;
-      std::printf(
-          "  px_count_visib within 2%%: %.2f%% (informational: BOP's visibility used the real depth, which "
-          "also "
-          "sees occluders without a model, e.g. LM-O's benchvise, and drops pixels without depth)\n",
-          100 * visib_ok / n);
-      std::printf("  visib_fract within 0.1: %.2f%% (informational)\n", 100 * fract_ok / n);
-      std::vector<double> rels;
-      for (const auto& c : cases) rels.push_back(c.px_rel);
-      std::sort(rels.begin(), rels.end());
-      std::printf("  px_count_all relative difference: median %.3f%%, 95th percentile %.3f%%, max %.3f%%\n",
-                  100 * rels[rels.size() / 2], 100 * rels[size_t(0.95 * (rels.size() - 1))],
-                  100 * rels.back());
-      std::sort(cases.begin(), cases.end(), [](const Case& x, const Case& y) {
-        return std::max(x.px_rel / 0.02, x.side_px / 2.0) > std::max(y.px_rel / 0.02, y.side_px / 2.0);
-      });
-      std::printf("  worst cases:\n");
-      for (size_t i = 0; i < std::min<size_t>(5, cases.size()); ++i) {
-        const Case& c = cases[i];
-        std::printf("    im %d gt %d obj %d: px_count_all %d vs %d (%.2f%%), bbox side off by %d px\n",
-                    c.im_id, c.gt_idx, c.obj_id, c.ours_px, c.bop_px, 100 * c.px_rel, c.side_px);
-      }
-      return 0;
-    });
+DPOD_COMMAND("gt-info",
+             "--dataset DIR [--split test] [--scene N] [--out FILE] [--masks] [--pixel-centres bop|opencv] "
+             "[--device D]",
+             "Render BOP's scene_gt_info.json (and masks) from the GT poses and compare with the dataset's",
+             run_gt_info);

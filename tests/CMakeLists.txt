@@ -255,6 +255,12 @@ add_test(NAME train.PausedRunTrainsOnAndASlowDeviceEndsWithOneLine
 # The dependency rule: no module includes one above it (docs/ARCHITECTURE.md).
 add_test(NAME layout.NoUpwardIncludes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/check_layers.sh ${CMAKE_SOURCE_DIR})
 
+# The renderer reproduces BOP's ground truth: dpod gt-info on the real LM-O scene (skipped without ../shared).
+add_test(NAME gt_info.ReproducesBopsSceneGtInfo
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/gt_info.sh $<TARGET_FILE:dpod> ${DPOD_SHARED_DIR}
+                 ${CMAKE_BINARY_DIR}/gt_info)
+set_tests_properties(gt_info.ReproducesBopsSceneGtInfo PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)
+
 # The weights policy: the only binaries in git are the shipped models, run checkpoints and fuzz inputs.
 add_test(NAME layout.OnlyShippedWeightsAreBinary
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/check_binaries.sh ${CMAKE_SOURCE_DIR})
