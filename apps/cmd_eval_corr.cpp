@@ -8,9 +8,9 @@
 #include <fstream>
 
 #include "cli.h"
-#include "renderer/bop_scene.h"
 #include "pipeline/corr_eval.h"
 #include "pipeline/detector.h"
+#include "renderer/bop_scene.h"
 #include "train_loop.h"
 
 using namespace dpod;
@@ -28,57 +28,88 @@ void write_text(const std::string& path, const std::string& text) {
   if (!(f << text) || !f.flush()) throw std::runtime_error("cannot write " + path);
 }
 
-int run_eval_corr(const cli::Args& a) {
+// The command's options, checked.
+struct EvalCorrSettings {
+  std::string model_path, json_path, dataset;
+  bool synthetic = false, bop = false;
+  long n_synth = 0;
+};
+
+EvalCorrSettings parse_settings(const cli::Args& a) {
   a.allow_only({"model", "synthetic", "seed", "dataset", "split", "scene", "images", "skip-images",
                 "min-visib", "json", "device", "batch", "distractors"},
                {}, {"synthetic"});
-  const std::string model_path = a.required("model");
-  const bool synthetic = a.has("synthetic"), bop = a.has("dataset");
-  if (synthetic == bop) throw cli::UsageError("give either --synthetic N or --dataset DIR");
-  if (synthetic &&
+  EvalCorrSettings s;
+  s.model_path = a.required("model");
+  s.synthetic = a.has("synthetic"), s.bop = a.has("dataset");
+  if (s.synthetic == s.bop) throw cli::UsageError("give either --synthetic N or --dataset DIR");
+  if (s.synthetic &&
       (a.has("scene") || a.has("images") || a.has("skip-images") || a.has("min-visib") || a.has("split")))
     throw cli::UsageError("--split, --scene, --images, --skip-images and --min-visib go with --dataset");
-  if (bop && (a.has("seed") || a.has("distractors")))
+  if (s.bop && (a.has("seed") || a.has("distractors")))
     throw cli::UsageError("--seed and --distractors go with --synthetic");
-  const std::string json_path = a.str("json");
-  if (a.has("json") && json_path.empty()) throw cli::UsageError("--json expects a file name");
+  s.json_path = a.str("json");
+  if (a.has("json") && s.json_path.empty()) throw cli::UsageError("--json expects a file name");
   // --synthetic alone: 100 images.
-  const long n_synth = !synthetic ? 0 : a.str("synthetic").empty() ? 100 : a.integer("synthetic", 100);
-  if (synthetic && n_synth < 1) throw cli::UsageError("--synthetic expects a number of images >= 1");
-  const std::string dataset = a.str("dataset");
-  if (bop && !fs::is_directory(dataset)) throw std::runtime_error("dataset folder not found: " + dataset);
+  s.n_synth = !s.synthetic ? 0 : a.str("synthetic").empty() ? 100 : a.integer("synthetic", 100);
+  if (s.synthetic && s.n_synth < 1) throw cli::UsageError("--synthetic expects a number of images >= 1");
+  s.dataset = a.str("dataset");
+  if (s.bop && !fs::is_directory(s.dataset))
+    throw std::runtime_error("dataset folder not found: " + s.dataset);
+  return s;
+}
 
-  render::DetectorModel model = render::load_model_file(model_path);
+// The dataset's images to evaluate, with what the selection was (scenes, the held-out split).
+struct BopSelection {
+  render::EvalSelection sel;
+  std::vector<int> scenes;
+  std::vector<render::EvalImage> images;
+  std::string held_out;
+};
+
+BopSelection select_images(const cli::Args& a, const std::string& dataset, const nlohmann::json& training) {
+  BopSelection b;
+  b.sel.min_visib = a.number("min-visib", b.sel.min_visib);
+  b.sel.split = train_loop::split_option(a);
+  // A detector trained on this dataset's first N images (dpod train --dataset --images N) is evaluated on the
+  // others by default.
+  b.held_out = train_loop::held_out_split(
+      a, render::BopTrainingSource::from_json(training.value("bop", nlohmann::json())), dataset, b.sel.split,
+      "detector", b.sel.skip_images, b.sel.max_images, b.sel.min_visib);
+  b.scenes = a.has("scene") ? std::vector<int>{int(a.integer("scene", 0))}
+                            : render::dataset_scenes(dataset, b.sel.split);
+  for (int s : b.scenes) {
+    auto list = render::load_eval_images(dataset, s, b.sel);
+    b.images.insert(b.images.end(), std::make_move_iterator(list.begin()),
+                    std::make_move_iterator(list.end()));
+  }
+  if (b.images.empty())
+    throw std::runtime_error(dataset + ": no image with a GT instance passing the selection");
+  if (!fs::is_directory(fs::path(dataset) / "models"))
+    throw std::runtime_error(dataset + ": no models/ folder (needed to render the GT)");
+  return b;
+}
+
+std::string bop_source_line(const std::string& dataset, const BopSelection& b) {
+  char t[128];
+  std::snprintf(t, sizeof t, ", %zu scene(s), %zu images, instances with visib_fract >= %.2f",
+                b.scenes.size(), b.images.size(), b.sel.min_visib);
+  std::string source = "dataset " + dataset + " (" + b.sel.split + ")" + t;
+  if (b.sel.skip_images > 0)
+    source += ", after the first " + std::to_string(b.sel.skip_images) + " per scene";
+  return source + b.held_out;
+}
+
+int run_eval_corr(const cli::Args& a) {
+  const EvalCorrSettings s = parse_settings(a);
+  render::DetectorModel model = render::load_model_file(s.model_path);
   // Photographs go in at the detector's input size, synthetic images at the training size.
-  const auto [W, H] = bop ? render::detector_input_size(model) : render::training_input_size(model);
+  const auto [W, H] = s.bop ? render::detector_input_size(model) : render::training_input_size(model);
   const nlohmann::json& training = model.network.metadata["training"];
   const uint64_t train_seed = training.value("seed", uint64_t(1));
-
-  std::vector<render::EvalImage> images;
-  std::vector<int> scenes;
-  std::string held_out;
-  render::EvalSelection sel;
-  if (bop) {
-    sel.min_visib = a.number("min-visib", sel.min_visib);
-    sel.split = train_loop::split_option(a);
-    // A detector trained on this dataset's first N images (dpod train --dataset --images N) is evaluated
-    // on the others by default.
-    held_out = train_loop::held_out_split(
-        a, render::BopTrainingSource::from_json(training.value("bop", nlohmann::json())), dataset, sel.split,
-        "detector", sel.skip_images, sel.max_images, sel.min_visib);
-    scenes = a.has("scene") ? std::vector<int>{int(a.integer("scene", 0))}
-                            : render::dataset_scenes(dataset, sel.split);
-    for (int s : scenes) {
-      auto list = render::load_eval_images(dataset, s, sel);
-      images.insert(images.end(), std::make_move_iterator(list.begin()), std::make_move_iterator(list.end()));
-    }
-    if (images.empty())
-      throw std::runtime_error(dataset + ": no image with a GT instance passing the selection");
-    if (!fs::is_directory(fs::path(dataset) / "models"))
-      throw std::runtime_error(dataset + ": no models/ folder (needed to render the GT)");
-  }
+  const BopSelection b = s.bop ? select_images(a, s.dataset, training) : BopSelection{};
   uint64_t seed = train_seed + kHeldOutOffset;
-  if (synthetic && a.has("seed")) {
+  if (s.synthetic && a.has("seed")) {
     seed = uint64_t(a.integer("seed", 0));
     if (seed == train_seed)
       throw cli::UsageError("--seed " + std::to_string(seed) + " is the model's training seed; take another");
@@ -88,48 +119,44 @@ int run_eval_corr(const cli::Args& a) {
   render::Renderer renderer(dev);
   const auto t0 = std::chrono::steady_clock::now();
   auto progress = [&](size_t done, size_t total, const std::string& what) {
-    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    std::fprintf(stderr, "\reval-corr: %s, %zu/%zu images, %.1f s   ", what.c_str(), done, total, s);
+    const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::fprintf(stderr, "\reval-corr: %s, %zu/%zu images, %.1f s   ", what.c_str(), done, total, sec);
     std::fflush(stderr);
   };
   render::CorrReport report;
   std::string source;
-  if (synthetic) {
+  if (s.synthetic) {
     const auto objects = render::synth_objects_of(renderer, model);
     render::SynthConfig sc = render::training_synth_config(model);  // the training images' generator
     sc.max_distractors = int(a.integer("distractors", sc.max_distractors));
     if (sc.max_distractors < 0 || sc.max_distractors > 64)
       throw cli::UsageError("--distractors expects 0..64");
-    report = render::eval_corr_synthetic(dev, renderer, model, objects, sc, int(n_synth), seed, progress,
+    report = render::eval_corr_synthetic(dev, renderer, model, objects, sc, int(s.n_synth), seed, progress,
                                          int(a.integer("batch", 4)));
-    source = "synthetic, " + std::to_string(n_synth) + " images, seed " + std::to_string(seed) +
+    source = "synthetic, " + std::to_string(s.n_synth) + " images, seed " + std::to_string(seed) +
              " (training seed " + std::to_string(train_seed) + ")" +
              (sc.max_distractors > 0 ? ", up to " + std::to_string(sc.max_distractors) + " distractors" : "");
   } else {
-    render::ModelCache models(renderer, dataset + "/models");
-    report = render::eval_corr_bop(dev, renderer, model, models, images, progress);
-    char b[128];
-    std::snprintf(b, sizeof b, ", %zu scene(s), %zu images, instances with visib_fract >= %.2f",
-                  scenes.size(), images.size(), sel.min_visib);
-    source = "dataset " + dataset + " (" + sel.split + ")" + b;
-    if (sel.skip_images > 0) source += ", after the first " + std::to_string(sel.skip_images) + " per scene";
-    source += held_out;
+    render::ModelCache models(renderer, s.dataset + "/models");
+    report = render::eval_corr_bop(dev, renderer, model, models, b.images, progress);
+    source = bop_source_line(s.dataset, b);
   }
   std::fprintf(stderr, "\n");
-  std::printf("model %s: %zu objects, input %dx%d, device %s\n", model_path.c_str(), model.objects.size(), W,
-              H, dev.info().name.c_str());
+  std::printf("model %s: %zu objects, input %dx%d, device %s\n", s.model_path.c_str(), model.objects.size(),
+              W, H, dev.info().name.c_str());
   std::printf("source: %s\n", source.c_str());
   std::fputs(render::format_corr_table(report).c_str(), stdout);
-  if (!json_path.empty()) {
+  if (!s.json_path.empty()) {
     nlohmann::json j = render::corr_report_json(report);
-    j["model"] = model_path;
+    j["model"] = s.model_path;
     j["source"] = source;
     j["input_size"] = {W, H};
-    if (synthetic) j["seed"] = seed, j["training_seed"] = train_seed;
-    if (bop)
-      j["dataset"] = dataset, j["split"] = sel.split, j["scenes"] = scenes, j["min_visib"] = sel.min_visib;
-    write_text(json_path, j.dump(2) + "\n");
-    std::printf("wrote %s\n", json_path.c_str());
+    if (s.synthetic) j["seed"] = seed, j["training_seed"] = train_seed;
+    if (s.bop)
+      j["dataset"] = s.dataset, j["split"] = b.sel.split, j["scenes"] = b.scenes,
+      j["min_visib"] = b.sel.min_visib;
+    write_text(s.json_path, j.dump(2) + "\n");
+    std::printf("wrote %s\n", s.json_path.c_str());
   }
   return 0;
 }
