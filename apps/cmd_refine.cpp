@@ -11,8 +11,8 @@
 
 #include "bench_util.h"
 #include "cli.h"
-#include "pose/bop_io.h"
 #include "pipeline/refiner_train.h"
+#include "pose/bop_io.h"
 #include "train_loop.h"
 
 using namespace dpod;
@@ -24,6 +24,44 @@ std::string image_path(const std::string& dataset, const std::string& split, int
   const std::string path = render::image_path(render::scene_path(dataset, split, scene), im);
   if (!fs::exists(path)) throw std::runtime_error("no image " + path);
   return path;
+}
+
+// What dpod refine counts over the images.
+struct RefineCounts {
+  size_t refined = 0, skipped = 0, unrefinable = 0, applied = 0;  // applied: pose-iterations run
+  render::RefineTimes times;
+};
+
+// The results `idx` of one image (BGR, intrinsics K) refined in place; BOP's time is per image, so each
+// result of the image gets the refinement's time added.
+void refine_image(render::Refiner& refiner, const render::RefinerModel& model, const cv::Mat& bgr,
+                  const Eigen::Matrix3d& K, const std::vector<size_t>& idx, int iterations,
+                  std::vector<pose::BopResult>& results, RefineCounts& c) {
+  std::vector<render::RefineItem> items;
+  std::vector<size_t> which;
+  for (size_t i : idx) {
+    const int o = model.index_of(results[i].obj_id);
+    if (o < 0) {
+      ++c.skipped;
+      continue;
+    }
+    items.push_back({o, 0, K, results[i].R, results[i].t});
+    which.push_back(i);
+  }
+  if (items.empty()) return;
+  render::RefineTimes t;
+  refiner.refine(bgr, items, iterations, &t);
+  c.times.render += t.render, c.times.crop += t.crop, c.times.network += t.network, c.times.probe += t.probe;
+  for (size_t k = 0; k < items.size(); ++k) {
+    pose::BopResult& r = results[which[k]];
+    r.R = items[k].R;
+    r.t = items[k].t;
+    c.applied += size_t(items[k].iterations_done);
+    if (items[k].iterations_done == 0) ++c.unrefinable;
+  }
+  for (size_t i : idx)
+    if (results[i].time_s >= 0) results[i].time_s += t.total() / 1000;
+  c.refined += items.size();
 }
 
 int run_refine(const cli::Args& a) {
@@ -42,8 +80,7 @@ int run_refine(const cli::Args& a) {
   std::map<std::pair<int, int>, std::vector<size_t>> by_image;
   for (size_t i = 0; i < results.size(); ++i) by_image[{results[i].scene_id, results[i].im_id}].push_back(i);
   std::map<int, std::map<int, pose::SceneCamera>> cameras;
-  size_t refined = 0, skipped = 0, unrefinable = 0, applied = 0;  // applied: pose-iterations run
-  render::RefineTimes times;
+  RefineCounts c;
   const auto t0 = std::chrono::steady_clock::now();
   size_t done = 0;
   for (const auto& [key, idx] : by_image) {
@@ -55,54 +92,32 @@ int run_refine(const cli::Args& a) {
     if (cam == cameras[scene].end())
       throw std::runtime_error("scene " + std::to_string(scene) + " has no camera for image " +
                                std::to_string(im));
-    std::vector<render::RefineItem> items;
-    std::vector<size_t> which;
-    for (size_t i : idx) {
-      const int o = model.index_of(results[i].obj_id);
-      if (o < 0) {
-        ++skipped;
-        continue;
-      }
-      items.push_back({o, 0, cam->second.K, results[i].R, results[i].t});
-      which.push_back(i);
-    }
-    if (!items.empty()) {
+    const bool known =
+        std::any_of(idx.begin(), idx.end(), [&](size_t i) { return model.index_of(results[i].obj_id) >= 0; });
+    cv::Mat bgr;
+    if (known) {
       const std::string path = image_path(dataset, split, scene, im);
-      const cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
+      bgr = cv::imread(path, cv::IMREAD_COLOR);
       if (bgr.empty()) throw std::runtime_error("cannot read image " + path + " (corrupt or not an image)");
-      render::RefineTimes t;
-      refiner.refine(bgr, items, iterations, &t);
-      times.render += t.render, times.crop += t.crop, times.network += t.network, times.probe += t.probe;
-      for (size_t k = 0; k < items.size(); ++k) {
-        pose::BopResult& r = results[which[k]];
-        r.R = items[k].R;
-        r.t = items[k].t;
-        applied += size_t(items[k].iterations_done);
-        if (items[k].iterations_done == 0) ++unrefinable;
-        if (r.time_s >= 0) r.time_s += t.total() / 1000;  // BOP's time is per image: the same for all of them
-      }
-      for (size_t i : idx)
-        if (results[i].time_s >= 0 && std::find(which.begin(), which.end(), i) == which.end())
-          results[i].time_s += t.total() / 1000;
-      refined += items.size();
     }
+    refine_image(refiner, model, bgr, cam->second.K, idx, iterations, results, c);
     ++done;
-    std::fprintf(stderr, "\rrefine: %zu/%zu images, %zu poses, %.1f s", done, by_image.size(), refined,
+    std::fprintf(stderr, "\rrefine: %zu/%zu images, %zu poses, %.1f s", done, by_image.size(), c.refined,
                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
   }
   std::fprintf(stderr, "\n");
   pose::write_bop_results(out, results);
-  const size_t per = std::max<size_t>(applied, 1);
+  const size_t per = std::max<size_t>(c.applied, 1);
   std::printf(
       "refined %zu poses (%d iteration%s; %zu of objects the refiner does not know left as they were) "
       "in %zu images: render %.1f ms, crop %.1f ms, network %.1f ms, bias probe %.1f ms per pose and "
       "iteration\n",
-      refined - unrefinable, iterations, iterations > 1 ? "s" : "", skipped, by_image.size(),
-      times.render / per, times.crop / per, times.network / per, times.probe / per);
-  if (unrefinable)
+      c.refined - c.unrefinable, iterations, iterations > 1 ? "s" : "", c.skipped, by_image.size(),
+      c.times.render / per, c.times.crop / per, c.times.network / per, c.times.probe / per);
+  if (c.unrefinable)
     std::printf(
         "%zu poses left as they were: not finite, or the object's centre not in front of the camera\n",
-        unrefinable);
+        c.unrefinable);
   std::printf("wrote %s\n", out.c_str());
   return 0;
 }
