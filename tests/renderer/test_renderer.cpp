@@ -192,6 +192,9 @@ double resident_mb() {
 // did not); 23 GB after a few thousand refiner training steps. 80 renders would have kept about 95 MB.
 TEST(Renderer, RepeatedOneObjectRendersKeepMemoryFlat) {
   if (resident_mb() < 0) GTEST_SKIP() << "no /proc/self/status on this system";
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP() << "built with AddressSanitizer, whose quarantine keeps freed memory resident (55 MB here)";
+#endif
   Renderer r(device());
   auto mesh = r.upload(test::sphere(40.f, 2));
   Camera cam = Camera{}.crop(280, 200, 96, 80);
