@@ -52,7 +52,8 @@ inline Vector3 from_eigen(const Eigen::Vector3d& v) {
 
 // A camera matrix K: finite, positive focal lengths, last row (0, 0, 1).
 Eigen::Matrix3d checked_K(const Matrix3& K);
-// The caller's image as an 8-bit BGR cv::Mat (a copy): throws on a null pointer, a size of 0 or above
+// The caller's image as an 8-bit BGR cv::Mat: a view of its pixels when they are BGR already (valid while
+// the call that made it runs), else a converted copy. Throws on a null pointer, a size of 0 or above
 // 16384, or a stride shorter than a row.
 cv::Mat to_bgr(const ImageView& image);
 

@@ -32,11 +32,9 @@ cv::Mat to_bgr(const ImageView& image) {
     throw Error("image stride " + std::to_string(stride) + " bytes is shorter than a row of " +
                 std::to_string(row));
   const cv::Mat view(image.height, image.width, CV_8UC3, const_cast<std::uint8_t*>(image.data), stride);
+  if (image.order == ChannelOrder::BGR) return view;  // the caller's pixels, read during the call only
   cv::Mat bgr;
-  if (image.order == ChannelOrder::BGR)
-    bgr = view.clone();
-  else
-    cv::cvtColor(view, bgr, cv::COLOR_RGB2BGR);
+  cv::cvtColor(view, bgr, cv::COLOR_RGB2BGR);
   return bgr;
 }
 
@@ -60,8 +58,12 @@ std::vector<std::string> Device::list() {
 
 namespace {
 
-ObjectInfo object_info(int obj_id, const std::string& name, double diameter, bool symmetric) {
-  return {obj_id, name, diameter, symmetric};
+// The objects of a detector or refiner model (both have obj_id, name, diameter and symmetric).
+template <class Objects>
+std::vector<ObjectInfo> object_infos(const Objects& objects) {
+  std::vector<ObjectInfo> out;
+  for (const auto& o : objects) out.push_back({o.obj_id, o.name, o.diameter, o.symmetric});
+  return out;
 }
 
 }  // namespace
@@ -124,10 +126,7 @@ std::vector<Detection> Detector::detect(const ImageView& image, const Matrix3& K
 }
 
 std::vector<ObjectInfo> Detector::objects() const {
-  std::vector<ObjectInfo> out;
-  for (const auto& o : impl_->model.objects)
-    out.push_back(object_info(o.obj_id, o.name, o.diameter, o.symmetric));
-  return out;
+  return object_infos(impl_->model.objects);
 }
 int Detector::input_width() const {
   return impl_->detector->input_width();
@@ -204,10 +203,7 @@ int Refiner::refine(const ImageView& image, const Matrix3& K, std::vector<Detect
 }
 
 std::vector<ObjectInfo> Refiner::objects() const {
-  std::vector<ObjectInfo> out;
-  for (const auto& o : impl_->model.objects)
-    out.push_back(object_info(o.obj_id, o.name, o.diameter, o.symmetric));
-  return out;
+  return object_infos(impl_->model.objects);
 }
 StageTimes Refiner::last_times() const {
   return impl_->times;
