@@ -7,6 +7,7 @@
 
 #include "pipeline/architectures.h"
 #include "pipeline/encoder_net.h"
+#include "pipeline/settings_version.h"
 
 namespace dpod::render {
 
@@ -30,6 +31,7 @@ bool whole(double x) {
 DetectorTrainingSettings DetectorTrainingSettings::from_json(const nlohmann::json& t) {
   DetectorTrainingSettings s;
   if (!t.is_object()) throw std::runtime_error("the model's training settings are not a JSON object");
+  check_settings_version(t, "the model's training settings");
   s.json = t;
   read(t, "seed", s.seed);
   read(t, "batch", s.batch);
@@ -62,6 +64,7 @@ DetectorTrainingSettings DetectorTrainingSettings::from_json(const nlohmann::jso
 
 nlohmann::json DetectorTrainingSettings::to_json() const {
   nlohmann::json t = json;
+  write_settings_version(t);
   t["seed"] = seed, t["batch"] = batch, t["size"] = {width, height}, t["preset"] = preset;
   t["projection"] = projection, t["backgrounds"] = backgrounds, t["occluders"] = occluders;
   t["distance"] = {min_distance, max_distance};

@@ -11,12 +11,14 @@
 #include <optional>
 #include <tuple>
 
+#include "pipeline/settings_version.h"
 #include "pose/metrics.h"
 
 namespace dpod::render {
 
 nlohmann::json RefinerTrainConfig::to_json() const {
-  return {{"batch", batch},
+  return {{"settings_version", kSettingsVersion},
+          {"batch", batch},
           {"rot_noise_deg", rot_deg},
           {"trans_noise_frac", trans_frac},
           {"points", points},
@@ -30,6 +32,7 @@ nlohmann::json RefinerTrainConfig::to_json() const {
 
 RefinerTrainConfig RefinerTrainConfig::from_json(const nlohmann::json& j) {
   RefinerTrainConfig c;
+  check_settings_version(j, "the refiner's training settings");
   c.batch = j.value("batch", c.batch);
   c.crops_per_image = j.value("crops_per_image", 1);
   c.rot_deg = j.value("rot_noise_deg", c.rot_deg);

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include "pipeline/detector_training.h"
+#include "pipeline/settings_version.h"
 #include "two_objects.h"
 
 namespace dpod::render {
@@ -57,6 +58,30 @@ TEST(DetectorTrainingSettings, AbsentKeysAreTheDefaults) {
   EXPECT_EQ(sc.max_occluders, 0);  // no occluder folder
   EXPECT_FALSE(sc.K.has_value());
   EXPECT_THROW(DetectorTrainingSettings::from_json(nlohmann::json::array()), std::runtime_error);
+}
+
+// The settings carry their schema version: a model from a newer dpod is refused with one line naming the
+// versions, one from before versioning (no key) reads, and what this dpod writes reads back.
+TEST(DetectorTrainingSettings, SchemaVersionIsWrittenAndANewerOneRefused) {
+  const nlohmann::json j = DetectorTrainingSettings{}.to_json();
+  EXPECT_EQ(j.at("settings_version"), kSettingsVersion);
+  EXPECT_NO_THROW(DetectorTrainingSettings::from_json(j));
+  nlohmann::json older = j;
+  older.erase("settings_version");
+  EXPECT_NO_THROW(DetectorTrainingSettings::from_json(older));
+  nlohmann::json newer = j;
+  newer["settings_version"] = kSettingsVersion + 1;
+  try {
+    DetectorTrainingSettings::from_json(newer);
+    FAIL() << "a newer schema was read";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("settings_version " + std::to_string(kSettingsVersion + 1) +
+                                         " is newer"),
+              std::string::npos)
+        << e.what();
+  }
+  newer["settings_version"] = "one";
+  EXPECT_THROW(DetectorTrainingSettings::from_json(newer), std::runtime_error);
 }
 
 TEST(DetectorTrainingSettings, ResolveRefusesOutOfRangeNamingTheFlag) {

@@ -10,6 +10,7 @@
 
 #include "pipeline/refiner.h"
 #include "pipeline/refiner_train.h"
+#include "pipeline/settings_version.h"
 #include "support/test_meshes.h"
 #include "tiny_refiner.h"
 
@@ -236,6 +237,15 @@ TEST(Refiner, TrainConfigKeepsTheDistanceRange) {
   const RefinerTrainConfig defaults = RefinerTrainConfig::from_json(old);
   EXPECT_EQ(defaults.synth.min_distance, SynthConfig{}.min_distance);
   EXPECT_EQ(defaults.synth.max_distance, SynthConfig{}.max_distance);
+}
+
+TEST(Refiner, TrainConfigRefusesANewerSchema) {
+  nlohmann::json j = RefinerTrainConfig{}.to_json();
+  EXPECT_EQ(j.at("settings_version"), kSettingsVersion);
+  j["settings_version"] = kSettingsVersion + 1;
+  EXPECT_THROW(RefinerTrainConfig::from_json(j), std::runtime_error);
+  j.erase("settings_version");  // a model from before versioning
+  EXPECT_NO_THROW(RefinerTrainConfig::from_json(j));
 }
 
 TEST(Refiner, TrainConfigRefusesFewImagesPerBatch) {
