@@ -42,16 +42,30 @@ using namespace dpod;
 
 namespace {
 
-struct Source {
-  std::string description;  // for the output
-  std::string table_header;  // names the correspondences above the ADD table
-  std::unique_ptr<render::Renderer> renderer;
-  std::unique_ptr<render::ModelCache> models;  // --oracle: the correspondence models
-  render::CorrespondenceSource correspondences;
-  // --model only: the detector, its figures and stage times.
-  std::unique_ptr<render::DetectorModel> model;
-  std::unique_ptr<render::DetectorEvalSource> detector;
+// The command's options, checked before anything is loaded (in the order the usage errors are raised).
+struct EvalSettings {
+  std::string dataset;
+  std::optional<int> scene;  // --scene: that one; else every scene of the split
+  render::EvalSelection sel;
+  pose::OracleOptions options;   // noise, outliers, RANSAC
+  bool threshold_given = false;  // --threshold: else the defaults below
+  // The correspondence source: --model MODEL (the detector) or --oracle (GT renders).
+  std::string model_path;  // empty: --oracle
+  std::string points;      // --oracle: decoded or exact
+  render::CorrespondenceOptions correspondence;
+  // --refine N --refiner MODEL: the found poses refined, 0..N iterations compared.
+  int refine = 0;
+  std::string refiner_path;
+  bool probe = true, refit = true;
+  bool ransac_sweep = false;
+  std::string json_path, csv_path;
 };
+
+const std::vector<std::string> kOptions = {
+    "dataset", "model",  "scene",      "noise",  "outliers", "ransac-iters", "threshold",   "min-visib",
+    "targets", "points", "projection", "centre", "layer",    "images",       "skip-images", "seed",
+    "json",    "csv",    "device",     "refine", "refiner",  "probe",        "rot-refit",   "split"};
+const std::vector<std::string> kFlags = {"oracle", "ransac-sweep"};
 
 render::CorrespondenceOptions correspondence_options(const cli::Args& a) {
   render::CorrespondenceOptions o;
@@ -70,51 +84,17 @@ render::CorrespondenceOptions correspondence_options(const cli::Args& a) {
   return o;
 }
 
-// Throws the usage errors of the source options, before anything is loaded.
-void check_source_options(const cli::Args& a) {
+// --model or --oracle, --points and the correspondence model's options.
+void parse_source_options(const cli::Args& a, EvalSettings& s) {
   if (a.has("model") == a.has("oracle"))
     throw cli::UsageError(
         "give either --model MODEL (the trained detector) or --oracle (ground-truth correspondences)");
   if (a.has("model") && a.str("model").empty()) throw cli::UsageError("--model expects a model file");
-  const std::string points = a.str("points", "decoded");
-  if (points != "decoded" && points != "exact")
-    throw cli::UsageError("--points expects decoded or exact, got '" + points + "'");
-  correspondence_options(a);
-}
-
-// The detector as a source (pipeline/detector_eval.h); the RANSAC threshold in head pixels unless given.
-Source detector_source(const cli::Args& a, vk::Device& dev, const std::string& dataset,
-                       const pose::RansacPnpOptions& ransac) {
-  Source s;
-  const std::string path = a.str("model");
-  s.model = std::make_unique<render::DetectorModel>(render::load_model_file(path));
-  render::DetectorOptions opt;
-  opt.ransac = ransac;
-  if (!a.has("threshold")) opt.threshold_head_px = 1;  // as eval's own PnP below
-  s.detector = std::make_unique<render::DetectorEvalSource>(dev, *s.model, dataset + "/models", opt);
-  const render::Detector& det = s.detector->detector();
-  s.description = "detector " + path + " (input " + std::to_string(det.input_width()) + "x" +
-                  std::to_string(det.input_height()) + ")";
-  s.table_header = "detector correspondences (most confident region per object and image)";
-  s.correspondences = s.detector->source();
-  return s;
-}
-
-Source make_source(const cli::Args& a, vk::Device& dev, const std::string& dataset,
-                   const pose::RansacPnpOptions& ransac) {
-  check_source_options(a);
-  if (a.has("model")) return detector_source(a, dev, dataset, ransac);
-  const std::string points = a.str("points", "decoded");
-  Source s;
-  s.description = "oracle (GT renders, " + points + " points)";
-  s.table_header = "oracle correspondences";
-  s.renderer = std::make_unique<render::Renderer>(dev);
-  s.models =
-      std::make_unique<render::ModelCache>(*s.renderer, dataset + "/models", correspondence_options(a));
-  s.correspondences =
-      render::oracle_source(*s.renderer, *s.models,
-                            points == "exact" ? render::OraclePoints::Exact : render::OraclePoints::Decoded);
-  return s;
+  s.model_path = a.str("model");
+  s.points = a.str("points", "decoded");
+  if (s.points != "decoded" && s.points != "exact")
+    throw cli::UsageError("--points expects decoded or exact, got '" + s.points + "'");
+  s.correspondence = correspondence_options(a);
 }
 
 // The RANSAC inlier threshold defaults to max(1 px, --noise): at the pose block's 1 px a noise of sigma
@@ -134,9 +114,295 @@ pose::OracleOptions eval_options(const cli::Args& a) {
   return o;
 }
 
+// --split, --targets, --min-visib, --images, --skip-images.
+render::EvalSelection selection(const cli::Args& a) {
+  render::EvalSelection sel;
+  sel.split = train_loop::split_option(a);
+  try {
+    sel.targets = render::parse_eval_targets(a.str("targets", "all"));
+  } catch (const std::invalid_argument& e) {
+    throw cli::UsageError(std::string("--") + e.what());
+  }
+  if (sel.targets == render::EvalTargets::Bop19 && sel.split != render::kDefaultSplit)
+    throw cli::UsageError("--targets bop19 lists test images: it needs --split test");
+  sel.min_visib = a.number("min-visib", sel.min_visib);
+  sel.max_images = int(a.integer("images", 0));
+  sel.skip_images = int(a.integer("skip-images", 0));
+  if (sel.max_images < 0 || sel.skip_images < 0)
+    throw cli::UsageError("--images and --skip-images must be >= 0");
+  return sel;
+}
+
+EvalSettings parse_settings(const cli::Args& a) {
+  a.allow_only(kOptions, kFlags);
+  EvalSettings s;
+  s.refine = int(a.integer("refine", 0));
+  if (s.refine < 0 || s.refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
+  s.refiner_path = a.str("refiner");
+  if (s.refine > 0 && s.refiner_path.empty()) throw cli::UsageError("--refine needs --refiner MODEL");
+  s.probe = cli::refiner_probe(a);  // a bad value fails now, not after the evaluation
+  s.refit = cli::rotation_refit(a);
+  s.dataset = a.required("dataset");
+  s.options = eval_options(a);
+  s.threshold_given = a.has("threshold");
+  s.sel = selection(a);
+  s.json_path = a.str("json"), s.csv_path = a.str("csv");
+  if (a.has("json") && s.json_path.empty()) throw cli::UsageError("--json expects a file name");
+  if (a.has("csv") && s.csv_path.empty()) throw cli::UsageError("--csv expects a file name");
+  parse_source_options(a, s);
+  if (a.has("scene")) s.scene = int(a.integer("scene", 0));
+  s.ransac_sweep = a.has("ransac-sweep");
+  return s;
+}
+
+struct Source {
+  std::string description;   // for the output
+  std::string table_header;  // names the correspondences above the ADD table
+  std::unique_ptr<render::Renderer> renderer;
+  std::unique_ptr<render::ModelCache> models;  // --oracle: the correspondence models
+  render::CorrespondenceSource correspondences;
+  // --model only: the detector, its figures and stage times.
+  std::unique_ptr<render::DetectorModel> model;
+  std::unique_ptr<render::DetectorEvalSource> detector;
+};
+
+// The detector as a source (pipeline/detector_eval.h); the RANSAC threshold in head pixels unless given.
+Source detector_source(const EvalSettings& s, vk::Device& dev) {
+  Source src;
+  src.model = std::make_unique<render::DetectorModel>(render::load_model_file(s.model_path));
+  render::DetectorOptions opt;
+  opt.ransac = s.options.ransac;
+  if (!s.threshold_given) opt.threshold_head_px = 1;  // as eval's own PnP below
+  src.detector = std::make_unique<render::DetectorEvalSource>(dev, *src.model, s.dataset + "/models", opt);
+  const render::Detector& det = src.detector->detector();
+  src.description = "detector " + s.model_path + " (input " + std::to_string(det.input_width()) + "x" +
+                    std::to_string(det.input_height()) + ")";
+  src.table_header = "detector correspondences (most confident region per object and image)";
+  src.correspondences = src.detector->source();
+  return src;
+}
+
+Source make_source(const EvalSettings& s, vk::Device& dev) {
+  if (!s.model_path.empty()) return detector_source(s, dev);
+  Source src;
+  src.description = "oracle (GT renders, " + s.points + " points)";
+  src.table_header = "oracle correspondences";
+  src.renderer = std::make_unique<render::Renderer>(dev);
+  src.models = std::make_unique<render::ModelCache>(*src.renderer, s.dataset + "/models", s.correspondence);
+  src.correspondences = render::oracle_source(
+      *src.renderer, *src.models,
+      s.points == "exact" ? render::OraclePoints::Exact : render::OraclePoints::Decoded);
+  return src;
+}
+
+// The detector before the images: one trained on this dataset's first N images (dpod train --dataset
+// --images N) is evaluated on the others unless --images / --skip-images say otherwise, as in eval-corr.
+// Returns the held-out note for the source line.
+std::string detector_held_out(const cli::Args& a, const Source& source, EvalSettings& s) {
+  return train_loop::held_out_split(
+      a,
+      render::BopTrainingSource::from_json(
+          source.model->network.metadata.value("training", nlohmann::json::object())
+              .value("bop", nlohmann::json())),
+      s.dataset, s.sel.split, "detector", s.sel.skip_images, s.sel.max_images, s.sel.min_visib);
+}
+
+// Every image's evaluated instances with their correspondences, with a progress line on stderr.
+render::EvalInstances collect_instances(const std::vector<render::EvalImage>& images, const Source& source) {
+  const auto t0 = std::chrono::steady_clock::now();
+  return render::collect_eval_instances(images, source.correspondences, [&](size_t done, size_t n) {
+    const render::EvalImage& im = images[done - 1];
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::fprintf(stderr, "\reval: scene %d image %d, %zu/%zu images, %zu instances, %.1f s", im.scene_id,
+                 im.im_id, done, images.size(), n, s);
+    std::fflush(stderr);
+  });
+}
+
+const char* targets_name(const render::EvalSelection& sel) {
+  return sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all";
+}
+
+// The dataset, source and RANSAC lines, and with --oracle the correspondence model of each object.
+void print_header(const EvalSettings& s, size_t scenes, size_t images, const Source& source,
+                  const std::string& held_out, const std::set<int>& obj_ids) {
+  std::printf("dataset %s (%s), %zu scene(s), %zu images%s, targets %s, visib_fract >= %.2f\n",
+              s.dataset.c_str(), s.sel.split.c_str(), scenes, images,
+              s.sel.skip_images > 0
+                  ? (" after the first " + std::to_string(s.sel.skip_images) + " per scene").c_str()
+                  : "",
+              targets_name(s.sel), s.sel.min_visib);
+  std::printf("source: %s%s\n", source.description.c_str(), held_out.c_str());
+  std::printf("RANSAC: threshold %.2f px%s, %d iterations; noise %.2f px, outliers %.2f\n",
+              s.options.ransac.threshold_px,
+              s.threshold_given ? ""
+              : source.detector ? " (default: one head pixel)"
+                                : " (default: max(1 px, --noise))",
+              s.options.ransac.iterations, s.options.noise_px, s.options.outlier_fraction);
+  if (source.models)
+    for (int id : obj_ids)
+      if (const render::CorrespondenceModel* cm = source.models->correspondence(id))
+        std::printf("obj %2d: %s\n", id, cm->describe().c_str());
+}
+
+// --model: detection AP and the correspondences' 3D error; returns them as JSON.
+nlohmann::json print_detector_table(const render::DetectorEvalSource& detector) {
+  const render::DetectorEvalFigures& f = detector.figures();
+  const pose::DetectionApReport ap = pose::detection_ap(f.gt_boxes, f.detections);
+  nlohmann::json j = pose::detection_ap_json(ap);
+  j["gt_box"] = "bbox_visib";
+  std::fputs(render::format_detector_table(ap, f.corr, j).c_str(), stdout);
+  return j;
+}
+
+// What the pose evaluation gives (the report), with the correspondences it scored and their images.
+struct Evaluation {
+  const std::vector<render::EvalImage>& images;
+  const render::EvalInstances& collected;
+  const std::map<int, pose::ObjectModel>& models;
+  const pose::OracleReport& report;
+};
+
+// --refine N: the found poses refined by the refiner, 0..N iterations compared; returns the reports after
+// each iteration.
+std::vector<pose::OracleReport> refine_and_compare(const EvalSettings& s, vk::Device& dev,
+                                                   const Evaluation& e) {
+  const render::RefinerModel rm = render::load_refiner_model(s.refiner_path);
+  const auto meshes = render::load_refiner_meshes(rm, "", s.dataset);
+  render::Renderer renderer(dev);
+  render::Refiner refiner(dev, renderer, rm, meshes);
+  refiner.set_bias_probe(s.probe);
+  refiner.set_rotation_refit(s.refit);
+  render::RefineTimes rt;
+  const std::vector<pose::OracleReport> refined = render::refine_eval_poses(
+      refiner, rm, e.images, e.collected.image_of, e.collected.instances, e.report, e.models, s.refine, &rt);
+  size_t n = 0;
+  for (const auto& r : e.report.instances) n += r.found && rm.index_of(r.obj_id) >= 0;
+  const std::string held_out = train_loop::held_out_note(
+      render::RefinerTrainConfig::from_json(rm.network.metadata.value("training", nlohmann::json::object()))
+          .bop,
+      s.dataset, s.sel.split, "refiner", s.sel.skip_images, s.sel.max_images,
+      ", held out from the images it trained on", s.sel.min_visib);
+  const size_t per = std::max<size_t>(n * s.refine, 1);
+  std::printf(
+      "refiner %s%s: %zu found poses, %d iteration%s; per pose and iteration: render %.1f ms, crop "
+      "%.1f ms, network %.1f ms, bias probe %.1f ms, rotation re-fit %.2f ms\n",
+      s.refiner_path.c_str(), held_out.c_str(), n, s.refine, s.refine > 1 ? "s" : "", rt.render / per,
+      rt.crop / per, rt.network / per, rt.probe / per, rt.refit / per);
+  std::fputs(render::format_refine_comparison(e.report, refined).c_str(), stdout);
+  return refined;
+}
+
+// The detector's mean stage times per image, in ms.
+nlohmann::json detector_ms_per_image(const render::DetectorEvalSource& detector, size_t images) {
+  const render::StageTimes& t = detector.figures().times;
+  const double n = double(images);
+  return {{"upload", t.upload / n}, {"network", t.network / n}, {"decode", t.decode / n}, {"pnp", t.pnp / n}};
+}
+
+void print_detector_times(const render::DetectorEvalSource& detector, size_t images) {
+  const render::StageTimes& t = detector.figures().times;
+  const double n = double(images);
+  std::printf(
+      "detector, mean per image: upload %.1f ms, network %.1f ms, decode %.1f ms, PnP %.1f ms "
+      "(all regions), total %.1f ms\n",
+      t.upload / n, t.network / n, t.decode / n, t.pnp / n, t.total() / n);
+}
+
+// --ransac-sweep: ADD(-S) and PnP time on the same correspondences for 5 .. 500 RANSAC iterations.
+nlohmann::json ransac_sweep(const pose::OracleOptions& options, const Evaluation& e) {
+  nlohmann::json sweep = nlohmann::json::array();
+  std::printf("RANSAC sweep (same correspondences):\n%10s %9s %9s %12s\n", "iterations", "ADD(-S)", "found",
+              "PnP ms/run");
+  for (int iters : {5, 25, 50, 100, 150, 250, 500}) {
+    pose::OracleOptions o = options;
+    o.ransac.iterations = iters;
+    const pose::OracleReport r = pose::run_oracle_eval(e.collected.instances, e.models, o);
+    std::printf("%10d %8.1f%% %9d %12.2f\n", iters, r.all.correct_percent, r.all.found, r.all.mean_ms);
+    sweep.push_back({{"iterations", iters},
+                     {"correct_percent", r.all.correct_percent},
+                     {"found", r.all.found},
+                     {"mean_ms", r.all.mean_ms}});
+  }
+  return sweep;
+}
+
 void write_text(const std::string& path, const std::string& text) {
   std::ofstream f(path);
   if (!(f << text) || !f.flush()) throw std::runtime_error("cannot write " + path);
+}
+
+// What --json writes beside the report: the other figures printed.
+struct Figures {
+  std::vector<pose::OracleReport> refined;  // --refine: after each iteration
+  nlohmann::json detector;                  // --model: detection AP and correspondence error
+  nlohmann::json sweep;                     // --ransac-sweep
+};
+
+void write_json(const EvalSettings& s, const std::vector<int>& scenes, const Source& source,
+                const Evaluation& e, const Figures& f) {
+  nlohmann::json j = pose::oracle_report_json(e.report, true);
+  j["dataset"] = s.dataset;
+  j["split"] = s.sel.split;
+  j["scenes"] = scenes;
+  j["images"] = e.images.size();
+  j["targets"] = targets_name(s.sel);
+  j["min_visib"] = s.sel.min_visib;
+  j["source"] = source.description;
+  if (s.ransac_sweep) j["ransac_sweep"] = f.sweep;
+  for (const pose::OracleReport& r : f.refined) j["refined"].push_back(pose::oracle_report_json(r, false));
+  if (source.detector) {
+    j["detector"] = f.detector;
+    j["detector_ms_per_image"] = detector_ms_per_image(*source.detector, e.images.size());
+  }
+  write_text(s.json_path, j.dump(2) + "\n");
+  std::printf("wrote %s\n", s.json_path.c_str());
+}
+
+// The tables and files of an evaluation, in the order printed.
+void report(const EvalSettings& s, vk::Device& dev, const std::vector<int>& scenes, const Source& source,
+            const Evaluation& e) {
+  std::fputs(pose::format_oracle_table(e.report, source.table_header).c_str(), stdout);
+  Figures f;
+  if (source.detector) f.detector = print_detector_table(*source.detector);
+  if (s.refine > 0) f.refined = refine_and_compare(s, dev, e);
+  if (source.detector) print_detector_times(*source.detector, e.images.size());
+  if (s.ransac_sweep) f.sweep = ransac_sweep(s.options, e);
+  if (!s.json_path.empty()) write_json(s, scenes, source, e, f);
+  if (!s.csv_path.empty()) {
+    pose::write_bop_results(s.csv_path,
+                            pose::oracle_bop_results(f.refined.empty() ? e.report : f.refined.back()));
+    std::printf("wrote %s (BOP results)\n", s.csv_path.c_str());
+  }
+}
+
+int run_eval(const cli::Args& a) {
+  EvalSettings s = parse_settings(a);
+  const std::vector<int> scenes =
+      s.scene ? std::vector<int>{*s.scene} : render::dataset_scenes(s.dataset, s.sel.split);
+  vk::Device dev(a.str("device"));
+  std::optional<Source> source;
+  std::string held_out;
+  if (!s.model_path.empty()) {
+    source.emplace(make_source(s, dev));
+    held_out = detector_held_out(a, *source, s);
+  }
+  const std::vector<render::EvalImage> images = render::load_eval_set(s.dataset, scenes, s.sel);
+  if (images.empty()) throw std::runtime_error(s.dataset + ": no GT instance passes the selection");
+  const std::set<int> obj_ids = render::evaluated_objects(images);
+  const auto eval_models = render::load_eval_models(s.dataset, obj_ids);
+  if (!source) source.emplace(make_source(s, dev));
+  // The detector's correspondences are only as fine as its heads' grid: one head pixel by default.
+  if (source->detector && !s.threshold_given)
+    s.options.ransac.threshold_px =
+        std::max(s.options.noise_px,
+                 source->detector->detector().head_pixel_px({images.front().width, images.front().height}));
+  const render::EvalInstances collected = collect_instances(images, *source);
+  std::fprintf(stderr, "\neval: RANSAC-PnP on %zu instances ...\n", collected.instances.size());
+  const pose::OracleReport result = pose::run_oracle_eval(collected.instances, eval_models, s.options);
+  print_header(s, scenes.size(), images.size(), *source, held_out, obj_ids);
+  report(s, dev, scenes, *source, Evaluation{images, collected, eval_models, result});
+  return 0;
 }
 
 }  // namespace
@@ -160,186 +426,4 @@ DPOD_COMMAND(
     "--projection/--centre/--layer choose the correspondence model (default auto: per object the variant "
     "whose table leaves the least surface area on other layers; layered cells keep the largest layer); "
     "--refine N refines the found poses with a trained refiner and compares 0..N iterations",
-    [](const cli::Args& a) {
-      a.allow_only({"dataset", "model", "scene", "noise", "outliers", "ransac-iters", "threshold", "min-visib",
-                    "targets", "points", "projection", "centre", "layer", "images", "skip-images", "seed",
-                    "json", "csv", "device", "refine", "refiner", "probe", "rot-refit", "split"},
-                   {"oracle", "ransac-sweep"});
-      const int refine = int(a.integer("refine", 0));
-      if (refine < 0 || refine > 10) throw cli::UsageError("--refine expects 0..10 iterations");
-      if (refine > 0 && a.str("refiner").empty()) throw cli::UsageError("--refine needs --refiner MODEL");
-      const bool probe = cli::refiner_probe(a);  // a bad value fails now, not after the evaluation
-      const bool refit = cli::rotation_refit(a);
-      const std::string dataset = a.required("dataset");
-      pose::OracleOptions options = eval_options(a);
-      render::EvalSelection sel;
-      sel.split = train_loop::split_option(a);
-      try {
-        sel.targets = render::parse_eval_targets(a.str("targets", "all"));
-      } catch (const std::invalid_argument& e) {
-        throw cli::UsageError(std::string("--") + e.what());
-      }
-      if (sel.targets == render::EvalTargets::Bop19 && sel.split != render::kDefaultSplit)
-        throw cli::UsageError("--targets bop19 lists test images: it needs --split test");
-      sel.min_visib = a.number("min-visib", sel.min_visib);
-      sel.max_images = int(a.integer("images", 0));
-      sel.skip_images = int(a.integer("skip-images", 0));
-      if (sel.max_images < 0 || sel.skip_images < 0)
-        throw cli::UsageError("--images and --skip-images must be >= 0");
-      const std::string json_path = a.str("json"), csv_path = a.str("csv");
-      if (a.has("json") && json_path.empty()) throw cli::UsageError("--json expects a file name");
-      if (a.has("csv") && csv_path.empty()) throw cli::UsageError("--csv expects a file name");
-      check_source_options(a);
-
-      std::vector<int> scenes;
-      if (a.has("scene"))
-        scenes.push_back(int(a.integer("scene", 0)));
-      else
-        scenes = render::dataset_scenes(dataset, sel.split);
-      vk::Device dev(a.str("device"));
-      // The detector before the images: one trained on this dataset's first N images (dpod train --dataset
-      // --images N) is evaluated on the others unless --images / --skip-images say otherwise, as in
-      // eval-corr.
-      std::optional<Source> source;
-      std::string held_out;
-      if (a.has("model")) {
-        source.emplace(make_source(a, dev, dataset, options.ransac));
-        held_out = train_loop::held_out_split(
-            a,
-            render::BopTrainingSource::from_json(
-                source->model->network.metadata.value("training", nlohmann::json::object())
-                    .value("bop", nlohmann::json())),
-            dataset, sel.split, "detector", sel.skip_images, sel.max_images, sel.min_visib);
-      }
-      const std::vector<render::EvalImage> images = render::load_eval_set(dataset, scenes, sel);
-      if (images.empty()) throw std::runtime_error(dataset + ": no GT instance passes the selection");
-      const std::set<int> obj_ids = render::evaluated_objects(images);
-      const auto eval_models = render::load_eval_models(dataset, obj_ids);
-
-      if (!source) source.emplace(make_source(a, dev, dataset, options.ransac));
-      // The detector's correspondences are only as fine as its heads' grid: one head pixel by default.
-      if (source->detector && !a.has("threshold"))
-        options.ransac.threshold_px =
-            std::max(options.noise_px,
-                     source->detector->detector().head_pixel_px({images.front().width, images.front().height}));
-      const auto t0 = std::chrono::steady_clock::now();
-      const render::EvalInstances collected =
-          render::collect_eval_instances(images, source->correspondences, [&](size_t done, size_t n) {
-            const render::EvalImage& im = images[done - 1];
-            const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-            std::fprintf(stderr, "\reval: scene %d image %d, %zu/%zu images, %zu instances, %.1f s",
-                         im.scene_id, im.im_id, done, images.size(), n, s);
-            std::fflush(stderr);
-          });
-      const std::vector<pose::OracleInstance>& instances = collected.instances;
-      const std::vector<size_t>& instance_image = collected.image_of;
-      std::fprintf(stderr, "\neval: RANSAC-PnP on %zu instances ...\n", instances.size());
-      const pose::OracleReport report = pose::run_oracle_eval(instances, eval_models, options);
-
-      std::printf("dataset %s (%s), %zu scene(s), %zu images%s, targets %s, visib_fract >= %.2f\n",
-                  dataset.c_str(), sel.split.c_str(), scenes.size(), images.size(),
-                  sel.skip_images > 0
-                      ? (" after the first " + std::to_string(sel.skip_images) + " per scene").c_str()
-                      : "",
-                  sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all", sel.min_visib);
-      std::printf("source: %s%s\n", source->description.c_str(), held_out.c_str());
-      std::printf("RANSAC: threshold %.2f px%s, %d iterations; noise %.2f px, outliers %.2f\n",
-                  options.ransac.threshold_px,
-                  a.has("threshold") ? ""
-                  : source->detector ? " (default: one head pixel)"
-                                     : " (default: max(1 px, --noise))",
-                  options.ransac.iterations, options.noise_px, options.outlier_fraction);
-      if (source->models)
-        for (int id : obj_ids)
-          if (const render::CorrespondenceModel* cm = source->models->correspondence(id))
-            std::printf("obj %2d: %s\n", id, cm->describe().c_str());
-      std::fputs(pose::format_oracle_table(report, source->table_header).c_str(), stdout);
-      nlohmann::json detector_json;
-      if (source->detector) {
-        const render::DetectorEvalFigures& f = source->detector->figures();
-        const pose::DetectionApReport ap = pose::detection_ap(f.gt_boxes, f.detections);
-        detector_json = pose::detection_ap_json(ap);
-        detector_json["gt_box"] = "bbox_visib";
-        std::fputs(render::format_detector_table(ap, f.corr, detector_json).c_str(), stdout);
-      }
-      std::vector<pose::OracleReport> refined;
-      if (refine > 0) {
-        const render::RefinerModel rm = render::load_refiner_model(a.str("refiner"));
-        const auto meshes = render::load_refiner_meshes(rm, "", dataset);
-        render::Renderer renderer(dev);
-        render::Refiner refiner(dev, renderer, rm, meshes);
-        refiner.set_bias_probe(probe);
-        refiner.set_rotation_refit(refit);
-        render::RefineTimes rt;
-        refined = render::refine_eval_poses(refiner, rm, images, instance_image, instances, report, eval_models,
-                                            refine, &rt);
-        size_t n = 0;
-        for (const auto& r : report.instances) n += r.found && rm.index_of(r.obj_id) >= 0;
-        const std::string refiner_held_out =
-            train_loop::held_out_note(render::RefinerTrainConfig::from_json(
-                                          rm.network.metadata.value("training", nlohmann::json::object()))
-                                          .bop,
-                                      dataset, sel.split, "refiner", sel.skip_images, sel.max_images,
-                                      ", held out from the images it trained on", sel.min_visib);
-        std::printf(
-            "refiner %s%s: %zu found poses, %d iteration%s; per pose and iteration: render %.1f ms, crop "
-            "%.1f ms, network %.1f ms, bias probe %.1f ms, rotation re-fit %.2f ms\n",
-            a.str("refiner").c_str(), refiner_held_out.c_str(), n, refine, refine > 1 ? "s" : "",
-            rt.render / std::max<size_t>(n * refine, 1), rt.crop / std::max<size_t>(n * refine, 1),
-            rt.network / std::max<size_t>(n * refine, 1), rt.probe / std::max<size_t>(n * refine, 1),
-            rt.refit / std::max<size_t>(n * refine, 1));
-        std::fputs(render::format_refine_comparison(report, refined).c_str(), stdout);
-      }
-      nlohmann::json sweep = nlohmann::json::array();
-      if (source->detector) {
-        const render::StageTimes& t = source->detector->figures().times;
-        const double n = double(images.size());
-        std::printf(
-            "detector, mean per image: upload %.1f ms, network %.1f ms, decode %.1f ms, PnP %.1f ms "
-            "(all regions), total %.1f ms\n",
-            t.upload / n, t.network / n, t.decode / n, t.pnp / n, t.total() / n);
-      }
-      if (a.has("ransac-sweep")) {
-        std::printf("RANSAC sweep (same correspondences):\n%10s %9s %9s %12s\n", "iterations", "ADD(-S)",
-                    "found", "PnP ms/run");
-        for (int iters : {5, 25, 50, 100, 150, 250, 500}) {
-          pose::OracleOptions o = options;
-          o.ransac.iterations = iters;
-          const pose::OracleReport r = pose::run_oracle_eval(instances, eval_models, o);
-          std::printf("%10d %8.1f%% %9d %12.2f\n", iters, r.all.correct_percent, r.all.found, r.all.mean_ms);
-          sweep.push_back({{"iterations", iters},
-                           {"correct_percent", r.all.correct_percent},
-                           {"found", r.all.found},
-                           {"mean_ms", r.all.mean_ms}});
-        }
-      }
-      if (!json_path.empty()) {
-        nlohmann::json j = pose::oracle_report_json(report, true);
-        j["dataset"] = dataset;
-        j["split"] = sel.split;
-        j["scenes"] = scenes;
-        j["images"] = images.size();
-        j["targets"] = sel.targets == render::EvalTargets::Bop19 ? "bop19" : "all";
-        j["min_visib"] = sel.min_visib;
-        j["source"] = source->description;
-        if (a.has("ransac-sweep")) j["ransac_sweep"] = sweep;
-        for (size_t k = 0; k < refined.size(); ++k)
-          j["refined"].push_back(pose::oracle_report_json(refined[k], false));
-        if (source->detector) {
-          j["detector"] = detector_json;
-          const render::StageTimes& t = source->detector->figures().times;
-          const double n = double(images.size());
-          j["detector_ms_per_image"] = {{"upload", t.upload / n},
-                                        {"network", t.network / n},
-                                        {"decode", t.decode / n},
-                                        {"pnp", t.pnp / n}};
-        }
-        write_text(json_path, j.dump(2) + "\n");
-        std::printf("wrote %s\n", json_path.c_str());
-      }
-      if (!csv_path.empty()) {
-        pose::write_bop_results(csv_path, pose::oracle_bop_results(refined.empty() ? report : refined.back()));
-        std::printf("wrote %s (BOP results)\n", csv_path.c_str());
-      }
-      return 0;
-    });
+    run_eval);
