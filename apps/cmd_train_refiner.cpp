@@ -132,37 +132,80 @@ void print_setup(const std::string& out, const render::RefinerModel& model,
                 tc.bop.min_visib, tc.bop.jitter ? ", jittered" : "");
 }
 
+const std::vector<std::string> kOptions = {"models",
+                                           "out",
+                                           "steps",
+                                           "batch",
+                                           "seed",
+                                           "rot-noise",
+                                           "trans-noise",
+                                           "crop",
+                                           "width",
+                                           "hidden",
+                                           "lr",
+                                           "size",
+                                           "backgrounds",
+                                           "objects-per-image",
+                                           "points",
+                                           "crop-scale",
+                                           "crops-per-image",
+                                           "distance",
+                                           "init",
+                                           "checkpoint-minutes",
+                                           "device",
+                                           "rotation",
+                                           "rotation-input",
+                                           "dataset",
+                                           "split",
+                                           "images",
+                                           "skip-images",
+                                           "min-visib",
+                                           "jitter"};
+
+// The steps from `start` to `steps`: the progress line, a checkpoint every `ckpt_minutes`, the end (the
+// model and its checkpoint, `training` recording the step).
+int train_steps(render::RefinerTrainer& trainer, const render::RefinerModel& model, nlohmann::json& training,
+                int64_t start, int64_t steps, double ckpt_minutes, const std::string& out,
+                const std::string& ckpt_path) {
+  auto save = [&](int64_t step, bool final_model) {
+    training["step"] = step;
+    render::RefinerModel m = model;
+    m.network = trainer.refiner().graph().export_description(true);
+    m.network.metadata["training"] = training;
+    render::save_refiner_model(m, ckpt_path);
+    if (final_model) {
+      m.network = trainer.refiner().graph().export_description(false);
+      m.network.metadata["training"] = training;
+      render::save_refiner_model(m, out);
+    }
+  };
+  const int batch = trainer.config().batch;
+  train_loop::Loop loop(start, steps, ckpt_minutes);
+  double ema = 0, ema_initial = 0, data_ms = 0;
+  int64_t step = start;
+  for (; loop.running(step); ++step) {
+    const render::RefinerBatchLoss l = trainer.step(step);
+    if (!std::isfinite(l.loss))
+      throw std::runtime_error("the loss became " + std::to_string(l.loss) + " at step " +
+                               std::to_string(step));
+    const double k = step == start ? 1.0 : 0.05;
+    ema += k * (l.loss - ema);
+    ema_initial += k * (l.initial_loss - ema_initial);
+    data_ms += trainer.last_data_ms();
+    const auto p = loop.tick(step);
+    std::printf(
+        "\rstep %lld/%lld  loss %.4f (initial poses %.4f; L1 ADD / diameter)  %.1f crops/s (data %.0f%%)  "
+        "left %s   ",
+        static_cast<long long>(step + 1), static_cast<long long>(steps), ema, ema_initial, batch / p.per_step,
+        100.0 * data_ms / 1000.0 / p.elapsed, p.left.c_str());
+    std::fflush(stdout);
+    loop.checkpoint_if_due([&] { save(step + 1, false); });
+  }
+  return loop.finish(step, save, out, ckpt_path);
+}
+
 int run_train_refiner(const cli::Args& a) {
-  a.allow_only({"models",
-                "out",
-                "steps",
-                "batch",
-                "seed",
-                "rot-noise",
-                "trans-noise",
-                "crop",
-                "width",
-                "hidden",
-                "lr",
-                "size",
-                "backgrounds",
-                "objects-per-image",
-                "points",
-                "crop-scale",
-                "crops-per-image",
-                "distance",
-                "init",
-                "checkpoint-minutes",
-                "device",
-                "rotation",
-                "rotation-input",
-                "dataset",
-                "split",
-                "images",
-                "skip-images",
-                "min-visib",
-                "jitter"},
-               {"resume"});
+  a.allow_only(kOptions, {"resume"});
   const std::string out = a.required("out");
   const int64_t steps = a.integer("steps", 20000);
   uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));
@@ -191,41 +234,7 @@ int run_train_refiner(const cli::Args& a) {
   render::RefinerTrainer trainer(dev, renderer, model, meshes, tc, seed, adam);
   if (resume) trainer.refiner().graph().restore_optimizer(model.network);
   print_setup(out, model, tc, trainer, dev);
-
-  auto save = [&](int64_t step, bool final_model) {
-    training["step"] = step;
-    render::RefinerModel m = model;
-    m.network = trainer.refiner().graph().export_description(true);
-    m.network.metadata["training"] = training;
-    render::save_refiner_model(m, ckpt_path);
-    if (final_model) {
-      m.network = trainer.refiner().graph().export_description(false);
-      m.network.metadata["training"] = training;
-      render::save_refiner_model(m, out);
-    }
-  };
-  train_loop::Loop loop(start, steps, ckpt_minutes);
-  double ema = 0, ema_initial = 0, data_ms = 0;
-  int64_t step = start;
-  for (; loop.running(step); ++step) {
-    const render::RefinerBatchLoss l = trainer.step(step);
-    if (!std::isfinite(l.loss))
-      throw std::runtime_error("the loss became " + std::to_string(l.loss) + " at step " +
-                               std::to_string(step));
-    const double k = step == start ? 1.0 : 0.05;
-    ema += k * (l.loss - ema);
-    ema_initial += k * (l.initial_loss - ema_initial);
-    data_ms += trainer.last_data_ms();
-    const auto p = loop.tick(step);
-    std::printf(
-        "\rstep %lld/%lld  loss %.4f (initial poses %.4f; L1 ADD / diameter)  %.1f crops/s (data %.0f%%)  "
-        "left %s   ",
-        static_cast<long long>(step + 1), static_cast<long long>(steps), ema, ema_initial,
-        tc.batch / p.per_step, 100.0 * data_ms / 1000.0 / p.elapsed, p.left.c_str());
-    std::fflush(stdout);
-    loop.checkpoint_if_due([&] { save(step + 1, false); });
-  }
-  return loop.finish(step, save, out, ckpt_path);
+  return train_steps(trainer, model, training, start, steps, ckpt_minutes, out, ckpt_path);
 }
 
 }  // namespace
