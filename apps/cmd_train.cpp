@@ -156,16 +156,9 @@ render::DetectorModel resume_model(const cli::Args& a, const std::string& ckpt_p
   return model;
 }
 
-// A new run: the settings from the flags (checked before the slow part), the objects built from the CAD
-// models, the network from its preset or on an imported encoder, --init's weights copied in.
-render::DetectorModel new_model(const cli::Args& a, int batch, uint64_t seed,
-                                std::vector<render::CorrespondenceModel>& cms) {
-  auto [w, h] = parse_size(a.str("size", "320x240"));
-  const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance", "450:1100"));
-  const std::string preset = a.str("preset", "small");
-  if (preset != "small" && preset != "paper")
-    throw cli::UsageError("--preset is small or paper, got '" + preset + "'");
-  const render::BopTrainingSource bop = train_loop::bop_source(a, false);
+// --real-fraction: the real images' share of each batch with --dataset, checked against --batch and the
+// synthetic images' options (which need some synthetic images).
+double real_fraction_option(const cli::Args& a, const render::BopTrainingSource& bop, int batch) {
   const double real_fraction = a.number("real-fraction", 0.5);
   if (!bop.enabled() && a.has("real-fraction")) throw cli::UsageError("--real-fraction needs --dataset");
   if (!(real_fraction > 0 && real_fraction <= 1)) throw cli::UsageError("--real-fraction in (0, 1]");
@@ -178,6 +171,20 @@ render::DetectorModel new_model(const cli::Args& a, int batch, uint64_t seed,
       if (a.has(k))
         throw cli::UsageError(std::string("--") + k + " is for synthetic images, and --real-fraction " + rf +
                               " leaves none");
+  return real_fraction;
+}
+
+// A new run: the settings from the flags (checked before the slow part), the objects built from the CAD
+// models, the network from its preset or on an imported encoder, --init's weights copied in.
+render::DetectorModel new_model(const cli::Args& a, int batch, uint64_t seed,
+                                std::vector<render::CorrespondenceModel>& cms) {
+  auto [w, h] = parse_size(a.str("size", "320x240"));
+  const auto [dmin, dmax] = cli::parse_distance_range(a.str("distance", "450:1100"));
+  const std::string preset = a.str("preset", "small");
+  if (preset != "small" && preset != "paper")
+    throw cli::UsageError("--preset is small or paper, got '" + preset + "'");
+  const render::BopTrainingSource bop = train_loop::bop_source(a, false);
+  const double real_fraction = real_fraction_option(a, bop, batch);
   const int64_t head_width = a.integer("head-width", 0);
   if (head_width < 0 || head_width > 4096) throw cli::UsageError("--head-width expects 0..4096 (0: none)");
   if (a.has("encoder") && a.has("preset")) throw cli::UsageError("--preset and --encoder exclude each other");
@@ -222,39 +229,18 @@ render::DetectorModel new_model(const cli::Args& a, int batch, uint64_t seed,
   return model;
 }
 
-int run_train(const cli::Args& a) {
-  a.allow_only({"models",     "out",        "preset",         "backgrounds",  "steps",       "batch",
-                "seed",       "size",           "lr",           "checkpoint-minutes",
-                "device",     "projection", "objects-per-image", "width",     "distance",    "uv-sigma",
-                "head-lr-scale", "uv-pixels", "init",         "head-width",   "dataset",     "split",
-                "images",     "skip-images", "jitter",        "real-fraction", "distractors", "encoder",
-                "taps",       "freeze-through", "occluders",  "max-occluders", "scale-jitter", "hue",
-                "blur",       "motion-blur", "view-scale"},
-               {"resume"});
-  const std::string out = a.required("out");
-  const int64_t steps = a.integer("steps", 20000);
-  const int batch = static_cast<int>(a.integer("batch", 4));
-  uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));  // on --resume: the checkpoint's
-  const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
-  if (steps < 1 || batch < 1 || batch > 64) throw cli::UsageError("--steps >= 1 and --batch in 1..64");
-  const bool resume = a.has("resume");
-  // Settings that fix the network, its tables or its data layout.
-  train_loop::refuse_on_resume(
-      a,
-      {"models", "preset", "size", "batch", "width", "head-width", "projection", "backgrounds", "init",
-       "dataset", "split", "images", "skip-images", "jitter", "real-fraction", "encoder", "taps",
-       "freeze-through", "occluders"},
-      changeable_flags());
-  const std::string ckpt_path = train_loop::checkpoint_path(a, out);
+// The options (all but --resume take a value).
+const std::vector<std::string> kOptions = {
+    "models",        "out",            "preset",            "backgrounds",   "steps",        "batch",
+    "seed",          "size",           "lr",                "checkpoint-minutes",
+    "device",        "projection",     "objects-per-image", "width",         "distance",     "uv-sigma",
+    "head-lr-scale", "uv-pixels",      "init",              "head-width",    "dataset",      "split",
+    "images",        "skip-images",    "jitter",            "real-fraction", "distractors",  "encoder",
+    "taps",          "freeze-through", "occluders",         "max-occluders", "scale-jitter", "hue",
+    "blur",          "motion-blur",    "view-scale"};
 
-  vk::Device dev(a.str("device"));
-  render::Renderer renderer(dev);
-  std::vector<render::CorrespondenceModel> cms;
-  render::DetectorModel model =
-      resume ? resume_model(a, ckpt_path, seed, cms) : new_model(a, batch, seed, cms);
-  model.network.metadata["training"]["steps"] = steps;
-  const bool profile = std::getenv("DPOD_PROFILE") != nullptr;  // per-shader device time of the first steps
-  render::DetectorTraining run(dev, renderer, model, cms, resume, profile);
+void print_setup(render::DetectorTraining& run, const render::DetectorModel& model, const std::string& out,
+                 const vk::Device& dev) {
   const render::DetectorTrainingSettings& st = run.settings();
   if (const render::BopDetectorData* real = run.real_data())
     std::printf("real images: %s (%s), %zu images with %zu instances of the objects%s; %d of %d per batch\n",
@@ -263,7 +249,14 @@ int run_train(const cli::Args& a) {
   std::printf("%s: %zu objects, preset %s, %dx%d, batch %d, %zu parameters, device %s\n", out.c_str(),
               model.objects.size(), st.preset.c_str(), st.width, st.height, st.batch,
               run.trainer().parameter_count(), dev.info().name.c_str());
+}
 
+// The steps from the checkpoint's (0 for a new run) to `steps`: the progress line with the loss terms'
+// running means, checkpoints every `ckpt_minutes`, the end; with `profile` each shader's time in the first
+// two steps.
+int train_steps(render::DetectorTraining& run, int64_t steps, double ckpt_minutes, bool profile,
+                const std::string& out, const std::string& ckpt_path) {
+  const render::DetectorTrainingSettings& st = run.settings();
   auto save = [&](int64_t step, bool final_model) {
     render::save_detector_model(run.snapshot(step, true), ckpt_path);
     if (final_model) render::save_detector_model(run.snapshot(step, false), out);
@@ -294,6 +287,35 @@ int run_train(const cli::Args& a) {
     loop.checkpoint_if_due([&] { save(step + 1, false); });
   }
   return loop.finish(step, save, out, ckpt_path);
+}
+
+int run_train(const cli::Args& a) {
+  a.allow_only(kOptions, {"resume"});
+  const std::string out = a.required("out");
+  const int64_t steps = a.integer("steps", 20000);
+  const int batch = static_cast<int>(a.integer("batch", 4));
+  uint64_t seed = static_cast<uint64_t>(a.integer("seed", 1));  // on --resume: the checkpoint's
+  const double ckpt_minutes = a.number("checkpoint-minutes", 5.0);
+  if (steps < 1 || batch < 1 || batch > 64) throw cli::UsageError("--steps >= 1 and --batch in 1..64");
+  const bool resume = a.has("resume");
+  // Settings that fix the network, its tables or its data layout.
+  train_loop::refuse_on_resume(a,
+                               {"models", "preset", "size", "batch", "width", "head-width", "projection",
+                                "backgrounds", "init", "dataset", "split", "images", "skip-images", "jitter",
+                                "real-fraction", "encoder", "taps", "freeze-through", "occluders"},
+                               changeable_flags());
+  const std::string ckpt_path = train_loop::checkpoint_path(a, out);
+
+  vk::Device dev(a.str("device"));
+  render::Renderer renderer(dev);
+  std::vector<render::CorrespondenceModel> cms;
+  render::DetectorModel model =
+      resume ? resume_model(a, ckpt_path, seed, cms) : new_model(a, batch, seed, cms);
+  model.network.metadata["training"]["steps"] = steps;
+  const bool profile = std::getenv("DPOD_PROFILE") != nullptr;  // per-shader device time of the first steps
+  render::DetectorTraining run(dev, renderer, model, cms, resume, profile);
+  print_setup(run, model, out, dev);
+  return train_steps(run, steps, ckpt_minutes, profile, out, ckpt_path);
 }
 
 }  // namespace
