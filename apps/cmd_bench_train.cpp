@@ -184,24 +184,17 @@ net::Description encoder_network(const std::string& path, int classes, int H, in
   return net::dpod_network_on_encoder(enc, ec, 1);
 }
 
-int run_bench_train(const cli::Args& a) {
-  a.allow_only({"preset", "encoder", "steps", "batch", "size", "uv-pixels", "width", "device", "top", "json"});
-  const std::string which = a.str("preset", "all");
-  if (which != "all" && which != "small" && which != "paper" && which != "encoder")
-    throw cli::UsageError("--preset is small, paper, encoder or all");
-  const int steps = int(a.integer("steps", 3)), B = int(a.integer("batch", 4)),
-            top = int(a.integer("top", 10));
-  if (steps < 1 || steps > 1000 || B < 1 || B > 256 || top < 1)
-    throw cli::UsageError("--steps 1..1000, --batch 1..256, --top >= 1");
+// The command's options, checked.
+struct BenchTrainSettings {
+  std::string which;  // --preset: small, paper, encoder or all
+  int steps = 3, batch = 4, top = 10;
   int W = 320, H = 240;
-  if (a.has("size") &&
-      (std::sscanf(a.str("size").c_str(), "%dx%d", &W, &H) != 2 || W < 32 || H < 32 || W % 16 || H % 16))
-    throw cli::UsageError("--size expects WxH, multiples of 16, at least 32x32");
-  // The U/V heads' pixels per batch: dpod train's default (half the head pixels) unless given.
-  const int64_t uv_pixels = a.integer("uv-pixels", int64_t(B) * (H / 2) * (W / 2) / 2);
-  if (uv_pixels < 0 || uv_pixels > 100000000)
-    throw cli::UsageError("--uv-pixels expects 0..1e8 (0: every head pixel)");
-  // --width 16,32: one row per decoder width (dpod train --width; 0 is the preset's own).
+  int64_t uv_pixels = 0;
+  std::vector<int> widths;  // --width 16,32: one row per decoder width (0: the preset's own)
+};
+
+// --width W[,W...]: one row per decoder width (dpod train --width; 0 is the preset's own).
+std::vector<int> width_list(const cli::Args& a) {
   std::vector<int> widths;
   std::stringstream list(a.str("width", "0"));
   for (std::string w; std::getline(list, w, ',');) {
@@ -210,56 +203,100 @@ int run_bench_train(const cli::Args& a) {
     if (w.empty() || *end || v < 0 || v > 1024) throw cli::UsageError("--width expects a list of 0..1024");
     widths.push_back(int(v));
   }
-  const std::filesystem::path assets = demo::find_assets();
-  const render::DetectorModel demo_model = render::load_model_file((assets / "demo.dpod").string());
-  const int classes = int(demo_model.objects.size()) + 1;
+  return widths;
+}
+
+BenchTrainSettings parse_settings(const cli::Args& a) {
+  a.allow_only(
+      {"preset", "encoder", "steps", "batch", "size", "uv-pixels", "width", "device", "top", "json"});
+  BenchTrainSettings s;
+  s.which = a.str("preset", "all");
+  if (s.which != "all" && s.which != "small" && s.which != "paper" && s.which != "encoder")
+    throw cli::UsageError("--preset is small, paper, encoder or all");
+  s.steps = int(a.integer("steps", 3)), s.batch = int(a.integer("batch", 4)),
+  s.top = int(a.integer("top", 10));
+  if (s.steps < 1 || s.steps > 1000 || s.batch < 1 || s.batch > 256 || s.top < 1)
+    throw cli::UsageError("--steps 1..1000, --batch 1..256, --top >= 1");
+  if (a.has("size") && (std::sscanf(a.str("size").c_str(), "%dx%d", &s.W, &s.H) != 2 || s.W < 32 ||
+                        s.H < 32 || s.W % 16 || s.H % 16))
+    throw cli::UsageError("--size expects WxH, multiples of 16, at least 32x32");
+  // The U/V heads' pixels per batch: dpod train's default (half the head pixels) unless given.
+  s.uv_pixels = a.integer("uv-pixels", int64_t(s.batch) * (s.H / 2) * (s.W / 2) / 2);
+  if (s.uv_pixels < 0 || s.uv_pixels > 100000000)
+    throw cli::UsageError("--uv-pixels expects 0..1e8 (0: every head pixel)");
+  s.widths = width_list(a);
+  return s;
+}
+
+// The encoder row's network file: --encoder, else the shared MobileNetV2 when it is there; "" for no
+// encoder row (said so when the preset asks for all rows).
+std::string encoder_file(const cli::Args& a, const BenchTrainSettings& s) {
   std::string encoder = a.str("encoder", kSharedEncoder);
-  const bool want_encoder = which == "all" || which == "encoder";
-  if (want_encoder && !std::filesystem::is_regular_file(encoder)) {
-    if (a.has("encoder") || which == "encoder")
+  if ((s.which == "all" || s.which == "encoder") && !std::filesystem::is_regular_file(encoder)) {
+    if (a.has("encoder") || s.which == "encoder")
       throw cli::UsageError("--encoder " + encoder + ": no such file");
     std::printf("(no encoder row: %s is absent; pass --encoder NET.dpod|MODEL.onnx)\n", encoder.c_str());
     encoder.clear();
   }
+  return encoder;
+}
+
+// A row per network the settings ask for: the presets', then the encoder's, each at every width.
+std::vector<Result> bench_networks(vk::Device& dev, const BenchTrainSettings& s, const std::string& encoder,
+                                   int classes, Batches& data) {
+  std::vector<Result> rs;
+  auto row_name = [&](std::string name, int width) {
+    return s.widths.size() > 1 || width ? name + " width " + std::to_string(width) : name;
+  };
+  for (const std::string preset : {"small", "paper"}) {
+    if (s.which != "all" && s.which != preset) continue;
+    for (const int width : s.widths) {
+      auto cfg = net::DpodNetConfig::from_preset(preset, classes - 1);
+      cfg.width = s.W, cfg.height = s.H, cfg.head_width = 64, cfg.width_base = width;
+      rs.push_back(bench_network(dev, row_name(preset, width), net::dpod_network(cfg, 1), data, s.batch, s.H,
+                                 s.W, s.steps, int(s.uv_pixels)));
+    }
+  }
+  if ((s.which == "all" || s.which == "encoder") && !encoder.empty())
+    for (const int width : s.widths)
+      rs.push_back(bench_network(
+          dev, row_name("encoder (" + std::filesystem::path(encoder).filename().string() + ")", width),
+          encoder_network(encoder, classes, s.H, s.W, width), data, s.batch, s.H, s.W, s.steps,
+          int(s.uv_pixels)));
+  return rs;
+}
+
+void write_json(const std::string& path, const std::vector<Result>& rs, int B, const vk::Device& dev,
+                double memcpy) {
+  nlohmann::json j = nlohmann::json::array();
+  for (const auto& r : rs)
+    j.push_back({{"network", r.name},
+                 {"images_per_s", B * 1e3 / (r.step_ms + r.data_ms)},
+                 {"step_ms", r.step_ms},
+                 {"data_ms", r.data_ms},
+                 {"split_ms", r.split},
+                 {"compute_ms", r.compute_ms},
+                 {"memory_ms", r.memory_ms}});
+  std::ofstream f(path);
+  f << nlohmann::json{{"device", dev.info().name}, {"memcpy_gbps", memcpy}, {"rows", j}}.dump(2) << "\n";
+}
+
+int run_bench_train(const cli::Args& a) {
+  const BenchTrainSettings s = parse_settings(a);
+  const std::filesystem::path assets = demo::find_assets();
+  const render::DetectorModel demo_model = render::load_model_file((assets / "demo.dpod").string());
+  const int classes = int(demo_model.objects.size()) + 1;
+  const std::string encoder = encoder_file(a, s);
   vk::Device dev(a.str("device"));
   const double memcpy = memcpy_gbps();
   std::printf(
       "device: %s; batch %d at %dx%d, U/V heads on %lld pixels, %d objects (the bundled demo's); median "
       "of %d steps after a warm-up\n\n",
-      dev.info().name.c_str(), B, W, H, static_cast<long long>(uv_pixels), classes - 1, steps);
-  Batches data(dev, W, H, demo_model, (assets / "objects").string());
-  std::vector<Result> rs;
-  auto row_name = [&](std::string name, int width) {
-    return widths.size() > 1 || width ? name + " width " + std::to_string(width) : name;
-  };
-  for (const std::string preset : {"small", "paper"}) {
-    if (which != "all" && which != preset) continue;
-    for (const int width : widths) {
-      auto cfg = net::DpodNetConfig::from_preset(preset, classes - 1);
-      cfg.width = W, cfg.height = H, cfg.head_width = 64, cfg.width_base = width;
-      rs.push_back(bench_network(dev, row_name(preset, width), net::dpod_network(cfg, 1), data, B, H, W, steps,
-                                 int(uv_pixels)));
-    }
-  }
-  if (want_encoder && !encoder.empty())
-    for (const int width : widths)
-      rs.push_back(bench_network(
-          dev, row_name("encoder (" + std::filesystem::path(encoder).filename().string() + ")", width),
-          encoder_network(encoder, classes, H, W, width), data, B, H, W, steps, int(uv_pixels)));
-  print(rs, B, memcpy, top);
-  if (a.has("json")) {
-    nlohmann::json j = nlohmann::json::array();
-    for (const auto& r : rs)
-      j.push_back({{"network", r.name},
-                   {"images_per_s", B * 1e3 / (r.step_ms + r.data_ms)},
-                   {"step_ms", r.step_ms},
-                   {"data_ms", r.data_ms},
-                   {"split_ms", r.split},
-                   {"compute_ms", r.compute_ms},
-                   {"memory_ms", r.memory_ms}});
-    std::ofstream f(a.required("json"));
-    f << nlohmann::json{{"device", dev.info().name}, {"memcpy_gbps", memcpy}, {"rows", j}}.dump(2) << "\n";
-  }
+      dev.info().name.c_str(), s.batch, s.W, s.H, static_cast<long long>(s.uv_pixels), classes - 1, s.steps);
+  Batches data(dev, s.W, s.H, demo_model, (assets / "objects").string());
+  const std::vector<Result> rs = bench_networks(dev, s, encoder, classes, data);
+  print(rs, s.batch, memcpy, s.top);
+  if (a.has("json")) write_json(a.required("json"), rs, s.batch, dev, memcpy);
   return 0;
 }
 
