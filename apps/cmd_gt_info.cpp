@@ -98,77 +98,120 @@ void write_masks(const fs::path& out_dir, int im_id, size_t i, const render::GtI
   cv::imwrite((out_dir / "mask_visib" / name).string(), e.mask_visib);
 }
 
-int run_gt_info(const cli::Args& a) {
-  a.allow_only({"dataset", "split", "scene", "out", "pixel-centres", "device"}, {"masks"});
-  const std::string dataset = a.required("dataset");
-  const std::string split = train_loop::split_option(a);
-  const int scene = int(a.integer("scene", -1) >= 0 ? a.integer("scene", -1)
-                                                    : render::dataset_scenes(dataset, split).front());
-  const std::string centres = a.str("pixel-centres", "bop");
-  if (centres != "bop" && centres != "opencv")
-    throw cli::UsageError("--pixel-centres expects bop or opencv, got '" + centres + "'");
-  const bool masks = a.has("masks");
-  const std::string out = a.str("out");
-  if (masks && out.empty()) throw cli::UsageError("--masks writes next to --out FILE; give --out");
-  const fs::path scene_dir = render::scene_path(dataset, split, scene);
-  const auto gts = pose::read_scene_gt((scene_dir / "scene_gt.json").string());
-  const auto cams = pose::read_scene_camera((scene_dir / "scene_camera.json").string());
-  const auto cam_info = pose::read_camera((fs::path(dataset) / "camera.json").string());
-  std::map<int, std::vector<pose::GtInfo>> reference;
-  const fs::path ref_path = scene_dir / "scene_gt_info.json";
-  if (fs::exists(ref_path)) reference = pose::read_scene_gt_info(ref_path.string());
-  const fs::path out_dir = out.empty() ? fs::path() : fs::path(out).parent_path();
-  if (!out_dir.empty()) fs::create_directories(out_dir);
-  std::ofstream out_file;
-  if (!out.empty()) {
-    out_file.open(out);  // opened now, so a bad path fails before the rendering
-    if (!out_file) throw std::runtime_error("cannot write " + out);
-  }
-  if (masks) fs::create_directories(out_dir / "mask"), fs::create_directories(out_dir / "mask_visib");
+// The command's options, checked.
+struct GtInfoSettings {
+  std::string dataset, split;
+  int scene = 0;
+  std::string centres;  // --pixel-centres bop|opencv
+  bool masks = false;   // --masks: mask/ and mask_visib/ PNGs beside --out
+  std::string out;      // --out FILE: the scene_gt_info.json written ("": none)
+};
 
-  vk::Device dev(a.str("device"));
-  render::Renderer renderer(dev);
-  render::ModelCache models(renderer, (fs::path(dataset) / "models").string());
-  render::GtInfoOptions opt;
-  opt.masks = masks;
-  opt.bop_pixel_centres = centres == "bop";
+GtInfoSettings parse_settings(const cli::Args& a) {
+  a.allow_only({"dataset", "split", "scene", "out", "pixel-centres", "device"}, {"masks"});
+  GtInfoSettings s;
+  s.dataset = a.required("dataset");
+  s.split = train_loop::split_option(a);
+  s.scene = int(a.integer("scene", -1) >= 0 ? a.integer("scene", -1)
+                                            : render::dataset_scenes(s.dataset, s.split).front());
+  s.centres = a.str("pixel-centres", "bop");
+  if (s.centres != "bop" && s.centres != "opencv")
+    throw cli::UsageError("--pixel-centres expects bop or opencv, got '" + s.centres + "'");
+  s.masks = a.has("masks");
+  s.out = a.str("out");
+  if (s.masks && s.out.empty()) throw cli::UsageError("--masks writes next to --out FILE; give --out");
+  return s;
+}
+
+// The scene's GT poses and cameras, and BOP's scene_gt_info.json when there is one.
+struct Scene {
+  std::map<int, std::vector<pose::GtPose>> gts;
+  std::map<int, pose::SceneCamera> cams;
+  pose::CameraInfo cam_info;
+  fs::path ref_path;
+  std::map<int, std::vector<pose::GtInfo>> reference;
+};
+
+Scene read_scene(const GtInfoSettings& s) {
+  Scene sc;
+  const fs::path scene_dir = render::scene_path(s.dataset, s.split, s.scene);
+  sc.gts = pose::read_scene_gt((scene_dir / "scene_gt.json").string());
+  sc.cams = pose::read_scene_camera((scene_dir / "scene_camera.json").string());
+  sc.cam_info = pose::read_camera((fs::path(s.dataset) / "camera.json").string());
+  sc.ref_path = scene_dir / "scene_gt_info.json";
+  if (fs::exists(sc.ref_path)) sc.reference = pose::read_scene_gt_info(sc.ref_path.string());
+  return sc;
+}
+
+// What the rendering gives: the JSON text, the comparisons with BOP's entries and the counts.
+struct GtInfoResult {
   std::string text = "{\n";
   std::vector<Case> cases;
   size_t done = 0, instances = 0;
+};
+
+// Every image's entries rendered from its GT poses (and its masks written to `out_dir`), with a progress
+// line on stderr.
+GtInfoResult render_scene(render::Renderer& renderer, render::ModelCache& models, const Scene& sc,
+                          const GtInfoSettings& s, const fs::path& out_dir) {
+  render::GtInfoOptions opt;
+  opt.masks = s.masks;
+  opt.bop_pixel_centres = s.centres == "bop";
+  GtInfoResult r;
   const auto t0 = std::chrono::steady_clock::now();
-  for (const auto& [im_id, list] : gts) {
-    auto cit = cams.find(im_id);
-    if (cit == cams.end())
+  for (const auto& [im_id, list] : sc.gts) {
+    auto cit = sc.cams.find(im_id);
+    if (cit == sc.cams.end())
       throw std::runtime_error("scene_camera.json has no entry for image " + std::to_string(im_id));
-    const render::Camera cam = render::Camera::from_K(cit->second.K, cam_info.width, cam_info.height);
+    const render::Camera cam = render::Camera::from_K(cit->second.K, sc.cam_info.width, sc.cam_info.height);
     const auto entries = render::compute_gt_info(renderer, models, cam, list, opt);
-    const auto rit = reference.find(im_id);
-    text += (done ? ",\n  \"" : "  \"") + std::to_string(im_id) + "\": [";
+    const auto rit = sc.reference.find(im_id);
+    r.text += (r.done ? ",\n  \"" : "  \"") + std::to_string(im_id) + "\": [";
     for (size_t i = 0; i < entries.size(); ++i) {
-      text += (i ? ", " : "") + entry_json(entries[i]);
-      if (masks) write_masks(out_dir, im_id, i, entries[i]);
-      if (rit != reference.end() && i < rit->second.size())
-        if (auto c = compare(im_id, int(i), list[i].obj_id, entries[i], rit->second[i])) cases.push_back(*c);
+      r.text += (i ? ", " : "") + entry_json(entries[i]);
+      if (s.masks) write_masks(out_dir, im_id, i, entries[i]);
+      if (rit != sc.reference.end() && i < rit->second.size())
+        if (auto c = compare(im_id, int(i), list[i].obj_id, entries[i], rit->second[i]))
+          r.cases.push_back(*c);
     }
-    text += "]";
-    ++done, instances += entries.size();
-    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    std::fprintf(stderr, "\rgt-info scene %d: image %zu/%zu, %zu instances, %.1f s", scene, done, gts.size(),
-                 instances, s);
+    r.text += "]";
+    ++r.done, r.instances += entries.size();
+    const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::fprintf(stderr, "\rgt-info scene %d: image %zu/%zu, %zu instances, %.1f s", s.scene, r.done,
+                 sc.gts.size(), r.instances, sec);
     std::fflush(stderr);
   }
   std::fprintf(stderr, "\n");
-  text += "\n}\n";
-  if (!out.empty()) {
-    if (!(out_file << text) || !(out_file.flush())) throw std::runtime_error("cannot write " + out);
-    std::printf("wrote %s (%zu images, %zu instances)%s\n", out.c_str(), done, instances,
-                masks ? " and mask/, mask_visib/" : "");
+  r.text += "\n}\n";
+  return r;
+}
+
+int run_gt_info(const cli::Args& a) {
+  const GtInfoSettings s = parse_settings(a);
+  const Scene sc = read_scene(s);
+  const fs::path out_dir = s.out.empty() ? fs::path() : fs::path(s.out).parent_path();
+  if (!out_dir.empty()) fs::create_directories(out_dir);
+  std::ofstream out_file;
+  if (!s.out.empty()) {
+    out_file.open(s.out);  // opened now, so a bad path fails before the rendering
+    if (!out_file) throw std::runtime_error("cannot write " + s.out);
   }
-  if (cases.empty()) {
+  if (s.masks) fs::create_directories(out_dir / "mask"), fs::create_directories(out_dir / "mask_visib");
+
+  vk::Device dev(a.str("device"));
+  render::Renderer renderer(dev);
+  render::ModelCache models(renderer, (fs::path(s.dataset) / "models").string());
+  const GtInfoResult r = render_scene(renderer, models, sc, s, out_dir);
+  if (!s.out.empty()) {
+    if (!(out_file << r.text) || !(out_file.flush())) throw std::runtime_error("cannot write " + s.out);
+    std::printf("wrote %s (%zu images, %zu instances)%s\n", s.out.c_str(), r.done, r.instances,
+                s.masks ? " and mask/, mask_visib/" : "");
+  }
+  if (r.cases.empty()) {
     std::printf("no reference scene_gt_info.json to compare with\n");
     return 0;
   }
-  print_agreement(cases, ref_path, centres);
+  print_agreement(r.cases, sc.ref_path, s.centres);
   return 0;
 }
 
