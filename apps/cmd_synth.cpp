@@ -95,85 +95,109 @@ const std::vector<std::string> kCommonOptions = {
     "projection", "device", "seed",        "batch",       "shapes",      "distractors",
     "occluders",  "max-occluders", "scale-jitter", "hue", "blur", "motion-blur", "view-scale"};
 
+// Sample `k` of a downloaded batch as pictures: the image (BGR for imwrite), the mask with a colour per
+// class and the (u, v) map.
+struct SamplePictures {
+  cv::Mat rgb, mask, uv;
+};
+
+// A distinct colour per class from a golden-angle hue walk; black = background.
+cv::Vec3b class_colour(int cls) {
+  if (!cls) return cv::Vec3b(0, 0, 0);
+  cv::Mat hsv(1, 1, CV_8UC3, cv::Scalar((cls * 47) % 180, 220, 255)), bgr;
+  cv::cvtColor(hsv, bgr, cv::COLOR_HSV2BGR);
+  return bgr.at<cv::Vec3b>(0, 0);
+}
+
+SamplePictures sample_pictures(const std::vector<float>& img, const std::vector<float>& mask,
+                               const std::vector<float>& u, const std::vector<float>& v, int k, int W,
+                               int H) {
+  const int P = W * H;
+  SamplePictures s{cv::Mat(H, W, CV_8UC3), cv::Mat(H, W, CV_8UC3), cv::Mat(H, W, CV_8UC3)};
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const int i = y * W + x;
+      cv::Vec3b& c = s.rgb.at<cv::Vec3b>(y, x);
+      for (int ch = 0; ch < 3; ++ch)  // stored BGR for imwrite
+        c[2 - ch] = cv::saturate_cast<uint8_t>(img[(k * 3 + ch) * P + i] * 255.f + 0.5f);
+      const int cls = int(mask[k * P + i]);
+      s.mask.at<cv::Vec3b>(y, x) = class_colour(cls);
+      // u in red, v in green, blue marks the object so that class (0, 0) still shows.
+      s.uv.at<cv::Vec3b>(y, x) =
+          cls ? cv::Vec3b(64, uint8_t(v[k * P + i]), uint8_t(u[k * P + i])) : cv::Vec3b(0, 0, 0);
+    }
+  return s;
+}
+
+// NNNNNN_image.png, NNNNNN_mask.png and NNNNNN_uv.png in `out`.
+void write_sample(const fs::path& out, int index, const SamplePictures& p) {
+  char name[32];
+  std::snprintf(name, sizeof name, "%06d", index);
+  cv::imwrite((out / (std::string(name) + "_image.png")).string(), p.rgb);
+  cv::imwrite((out / (std::string(name) + "_mask.png")).string(), p.mask);
+  cv::imwrite((out / (std::string(name) + "_uv.png")).string(), p.uv);
+}
+
+// `count` samples from `gen` in batches of `batch` written to `out`, with sheet.png (rows image | mask |
+// uv of the first 8); prints the generator's throughput.
+void write_samples(render::SyntheticGenerator& gen, const fs::path& out, int count, int batch) {
+  const int W = gen.config().width, H = gen.config().height;
+  double gen_ms = 0, render_ms = 0;
+  int done = 0;
+  std::vector<cv::Mat> sheet;  // rows image | mask | uv of the first samples, for one look
+  while (done < count) {
+    const int B = std::min(batch, count - done);
+    const auto t0 = std::chrono::steady_clock::now();
+    render::SynthBatch b = gen.next_batch(B);
+    gen_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    render_ms += b.render_ms;
+    const auto img = b.image.download(), mask = b.mask.download(), u = b.u.download(), v = b.v.download();
+    for (int k = 0; k < B; ++k, ++done) {
+      const SamplePictures p = sample_pictures(img, mask, u, v, k, W, H);
+      write_sample(out, done, p);
+      if (sheet.size() < 8) {
+        cv::Mat row;
+        cv::hconcat(std::vector<cv::Mat>{p.rgb, p.mask, p.uv}, row);
+        sheet.push_back(row);
+      }
+    }
+  }
+  if (!sheet.empty()) {
+    cv::Mat all;
+    cv::vconcat(sheet, all);
+    cv::imwrite((out / "sheet.png").string(), all);
+  }
+  std::printf(
+      "%d samples %dx%d to %s (sheet.png: the first %zu); next_batch(%d): %.1f images/s (render "
+      "passes %.0f%% of it)\n",
+      count, W, H, out.string().c_str(), sheet.size(), batch, count / (gen_ms * 1e-3),
+      100 * render_ms / gen_ms);
+}
+
+int run_synth(const cli::Args& a) {
+  std::vector<std::string> known = kCommonOptions;
+  known.insert(known.end(), {"out", "count"});
+  a.allow_only(known);
+  const fs::path out = a.required("out");
+  const int count = int(a.integer("count", 16)), batch = int(a.integer("batch", 8));
+  Setup s(a);
+  render::SyntheticGenerator gen(s.device, s.renderer, s.objects, config_from(a),
+                                 uint64_t(a.integer("seed", 0)), s.distractors);
+  for (size_t i = 0; i < s.names.size(); ++i) std::printf("class %zu: %s\n", i + 1, s.names[i].c_str());
+  fs::create_directories(out);
+  write_samples(gen, out, count, batch);
+  return 0;
+}
+
 }  // namespace
 
-DPOD_COMMAND("synth",
-             "--models DIR|FILES --out DIR [--count N] [--seed S] [--size WxH] [--backgrounds DIR] "
-             "[--batch B] [--min-objects N] [--max-objects N] [--min-distance MM] [--max-distance MM] "
-             "[--distractors N] [--occluders DIR [--max-occluders 3]] [--scale-jitter S] [--hue H] [--blur P] "
-             "[--motion-blur P] [--view-scale S] [--projection P] [--device D]",
-             "Write synthetic training samples (image, mask, uv PNGs) and print the generator's images/s",
-             [](const cli::Args& a) {
-               std::vector<std::string> known = kCommonOptions;
-               known.insert(known.end(), {"out", "count"});
-               a.allow_only(known);
-               const fs::path out = a.required("out");
-               const int count = int(a.integer("count", 16)), batch = int(a.integer("batch", 8));
-               Setup s(a);
-               render::SyntheticGenerator gen(s.device, s.renderer, s.objects, config_from(a),
-                                              uint64_t(a.integer("seed", 0)), s.distractors);
-               for (size_t i = 0; i < s.names.size(); ++i)
-                 std::printf("class %zu: %s\n", i + 1, s.names[i].c_str());
-               fs::create_directories(out);
-               const int W = gen.config().width, H = gen.config().height, P = W * H;
-               double gen_ms = 0, render_ms = 0;
-               int done = 0;
-               std::vector<cv::Mat> sheet;  // rows image | mask | uv of the first samples, for one look
-               while (done < count) {
-                 const int B = std::min(batch, count - done);
-                 const auto t0 = std::chrono::steady_clock::now();
-                 render::SynthBatch b = gen.next_batch(B);
-                 gen_ms +=
-                     std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-                 render_ms += b.render_ms;
-                 const auto img = b.image.download(), mask = b.mask.download(), u = b.u.download(),
-                            v = b.v.download();
-                 for (int k = 0; k < B; ++k, ++done) {
-                   cv::Mat rgb(H, W, CV_8UC3), m(H, W, CV_8UC3), uv(H, W, CV_8UC3);
-                   for (int y = 0; y < H; ++y)
-                     for (int x = 0; x < W; ++x) {
-                       const int i = y * W + x;
-                       cv::Vec3b& c = rgb.at<cv::Vec3b>(y, x);
-                       for (int ch = 0; ch < 3; ++ch)  // stored BGR for imwrite
-                         c[2 - ch] = cv::saturate_cast<uint8_t>(img[(k * 3 + ch) * P + i] * 255.f + 0.5f);
-                       const int cls = int(mask[k * P + i]);
-                       // A distinct colour per class from a golden-angle hue walk; black = background.
-                       cv::Vec3b mc(0, 0, 0);
-                       if (cls) {
-                         cv::Mat hsv(1, 1, CV_8UC3, cv::Scalar((cls * 47) % 180, 220, 255)), bgr;
-                         cv::cvtColor(hsv, bgr, cv::COLOR_HSV2BGR);
-                         mc = bgr.at<cv::Vec3b>(0, 0);
-                       }
-                       m.at<cv::Vec3b>(y, x) = mc;
-                       // u in red, v in green, blue marks the object so that class (0, 0) still shows.
-                       uv.at<cv::Vec3b>(y, x) =
-                           cls ? cv::Vec3b(64, uint8_t(v[k * P + i]), uint8_t(u[k * P + i]))
-                               : cv::Vec3b(0, 0, 0);
-                     }
-                   char name[32];
-                   std::snprintf(name, sizeof name, "%06d", done);
-                   cv::imwrite((out / (std::string(name) + "_image.png")).string(), rgb);
-                   cv::imwrite((out / (std::string(name) + "_mask.png")).string(), m);
-                   cv::imwrite((out / (std::string(name) + "_uv.png")).string(), uv);
-                   if (sheet.size() < 8) {
-                     cv::Mat row;
-                     cv::hconcat(std::vector<cv::Mat>{rgb, m, uv}, row);
-                     sheet.push_back(row);
-                   }
-                 }
-               }
-               if (!sheet.empty()) {
-                 cv::Mat all;
-                 cv::vconcat(sheet, all);
-                 cv::imwrite((out / "sheet.png").string(), all);
-               }
-               std::printf(
-                   "%d samples %dx%d to %s (sheet.png: the first %zu); next_batch(%d): %.1f images/s (render "
-                   "passes %.0f%% of it)\n",
-                   count, W, H, out.string().c_str(), sheet.size(), batch, count / (gen_ms * 1e-3),
-                   100 * render_ms / gen_ms);
-               return 0;
-             });
+DPOD_COMMAND(
+    "synth",
+    "--models DIR|FILES --out DIR [--count N] [--seed S] [--size WxH] [--backgrounds DIR] "
+    "[--batch B] [--min-objects N] [--max-objects N] [--min-distance MM] [--max-distance MM] "
+    "[--distractors N] [--occluders DIR [--max-occluders 3]] [--scale-jitter S] [--hue H] [--blur P] "
+    "[--motion-blur P] [--view-scale S] [--projection P] [--device D]",
+    "Write synthetic training samples (image, mask, uv PNGs) and print the generator's images/s", run_synth);
 
 DPOD_COMMAND("bench synth",
              "--models DIR|FILES [--batch B] [--repeats N] [--size WxH] [--backgrounds DIR] [--device D]",
