@@ -122,6 +122,62 @@ int run_refine(const cli::Args& a) {
   return 0;
 }
 
+// --dataset DIR: real crops, instances of a BOP dataset's images. By default the images after those a
+// refiner trained on this dataset with --images N saw (as dpod eval --skip-images N); all of them otherwise.
+// Sets tc.bop (none without --dataset) and returns the held-out note.
+std::string real_crops(const cli::Args& a, render::RefinerTrainConfig& tc) {
+  if (!a.has("dataset")) {
+    for (const char* k : {"split", "crops", "images", "skip-images", "min-visib"})
+      if (a.has(k)) throw cli::UsageError(std::string("--") + k + " needs --dataset");
+    tc.bop = {};
+    return "";
+  }
+  if (a.has("synthetic")) throw cli::UsageError("--synthetic N or --dataset DIR --crops N, not both");
+  const render::BopTrainingSource trained = tc.bop;
+  tc.bop = {};
+  tc.bop.dataset = a.str("dataset");
+  if (tc.bop.dataset.empty()) throw cli::UsageError("--dataset expects a BOP dataset folder");
+  tc.bop.split = train_loop::split_option(a);
+  tc.bop.min_visib = a.number("min-visib", trained.enabled() ? trained.min_visib : tc.bop.min_visib);
+  return train_loop::held_out_split(a, trained, tc.bop.dataset, tc.bop.split, "refiner", tc.bop.skip_images,
+                                    tc.bop.max_images);
+}
+
+// The line saying what the refiner is evaluated on.
+void print_eval_source(const std::string& path, int64_t step, int count, const render::RefinerTrainConfig& tc,
+                       const std::string& held_out, uint64_t seed) {
+  if (tc.bop.enabled())
+    std::printf(
+        "refiner %s (step %lld), %d crops of %s (%s; instances with visib_fract >= %.2f, skipping %d images "
+        "per "
+        "scene%s; seed %llu), initial poses: up to %.1f deg and %.0f%% of the distance\n",
+        path.c_str(), static_cast<long long>(step), count, tc.bop.dataset.c_str(), tc.bop.split.c_str(),
+        tc.bop.min_visib, tc.bop.skip_images, held_out.c_str(), static_cast<unsigned long long>(seed),
+        tc.rot_deg, 100 * tc.trans_frac);
+  else
+    std::printf(
+        "refiner %s (step %lld), %d held-out synthetic crops (seed %llu, %dx%d), initial poses: up to %.1f "
+        "deg and %.0f%% of the distance\n",
+        path.c_str(), static_cast<long long>(step), count, static_cast<unsigned long long>(seed),
+        tc.synth.width, tc.synth.height, tc.rot_deg, 100 * tc.trans_frac);
+}
+
+// The mean over the objects before and after refinement, and the time per crop and iteration.
+void print_mean(const render::RefinerEvalReport& r, int count, int iterations) {
+  double mean0 = 0, meanN = 0;
+  for (const auto& o : r.objects) {
+    mean0 += 100.0 * o.correct.front() / std::max(o.instances, 1);
+    meanN += 100.0 * o.correct.back() / std::max(o.instances, 1);
+  }
+  const double n = static_cast<double>(std::max<size_t>(r.objects.size(), 1));
+  std::printf(
+      "mean over objects: %.1f%% initial -> %.1f%% after %d iteration%s; %.1f ms per crop and iteration "
+      "(render %.1f, crop %.1f, network %.1f, bias probe %.1f)\n",
+      mean0 / n, meanN / n, iterations, iterations > 1 ? "s" : "", r.times.total() / (count * iterations),
+      r.times.render / (count * iterations), r.times.crop / (count * iterations),
+      r.times.network / (count * iterations), r.times.probe / (count * iterations));
+}
+
 int run_eval_refiner(const cli::Args& a) {
   a.allow_only({"refiner", "synthetic", "seed", "iterations", "rot-noise", "trans-noise", "models", "batch",
                 "device", "probe", "dataset", "split", "crops", "images", "skip-images", "min-visib"});
@@ -132,24 +188,7 @@ int run_eval_refiner(const cli::Args& a) {
   const uint64_t train_seed = training.value("seed", 1ull);
   const uint64_t seed = static_cast<uint64_t>(a.integer("seed", static_cast<long>(train_seed + 1000003)));
   if (seed == train_seed) throw cli::UsageError("--seed is the training seed; give a held-out one");
-  // Real crops: instances of a BOP dataset's images. By default the images after those a refiner trained
-  // on this dataset with --images N saw (as dpod eval --skip-images N); all of them otherwise.
-  std::string held_out;
-  if (a.has("dataset")) {
-    if (a.has("synthetic")) throw cli::UsageError("--synthetic N or --dataset DIR --crops N, not both");
-    const render::BopTrainingSource trained = tc.bop;
-    tc.bop = {};
-    tc.bop.dataset = a.str("dataset");
-    if (tc.bop.dataset.empty()) throw cli::UsageError("--dataset expects a BOP dataset folder");
-    tc.bop.split = train_loop::split_option(a);
-    tc.bop.min_visib = a.number("min-visib", trained.enabled() ? trained.min_visib : tc.bop.min_visib);
-    held_out = train_loop::held_out_split(a, trained, tc.bop.dataset, tc.bop.split, "refiner",
-                                          tc.bop.skip_images, tc.bop.max_images);
-  } else {
-    for (const char* k : {"split", "crops", "images", "skip-images", "min-visib"})
-      if (a.has(k)) throw cli::UsageError(std::string("--") + k + " needs --dataset");
-    tc.bop = {};
-  }
+  const std::string held_out = real_crops(a, tc);
   const int count = static_cast<int>(a.integer(tc.bop.enabled() ? "crops" : "synthetic", 200));
   const int iterations = static_cast<int>(a.integer("iterations", 2));
   tc.rot_deg = a.number("rot-noise", tc.rot_deg);
@@ -163,49 +202,76 @@ int run_eval_refiner(const cli::Args& a) {
   render::Refiner refiner(dev, renderer, model, meshes);
   refiner.set_bias_probe(cli::refiner_probe(a));
   const auto r = render::evaluate_refiner(refiner, meshes, model, tc, count, seed, iterations);
-  if (tc.bop.enabled())
-    std::printf(
-        "refiner %s (step %lld), %d crops of %s (%s; instances with visib_fract >= %.2f, skipping %d images "
-        "per "
-        "scene%s; seed %llu), initial poses: up to %.1f deg and %.0f%% of the distance\n",
-        path.c_str(), static_cast<long long>(training.value("step", 0)), count, tc.bop.dataset.c_str(),
-        tc.bop.split.c_str(), tc.bop.min_visib, tc.bop.skip_images, held_out.c_str(),
-        static_cast<unsigned long long>(seed), tc.rot_deg, 100 * tc.trans_frac);
-  else
-    std::printf(
-        "refiner %s (step %lld), %d held-out synthetic crops (seed %llu, %dx%d), initial poses: up to %.1f "
-        "deg and %.0f%% of the distance\n",
-        path.c_str(), static_cast<long long>(training.value("step", 0)), count,
-        static_cast<unsigned long long>(seed), tc.synth.width, tc.synth.height, tc.rot_deg,
-        100 * tc.trans_frac);
+  print_eval_source(path, training.value("step", 0), count, tc, held_out, seed);
   std::fputs(render::format_refiner_eval(r, model).c_str(), stdout);
-  double mean0 = 0, meanN = 0;
-  for (const auto& o : r.objects) {
-    mean0 += 100.0 * o.correct.front() / std::max(o.instances, 1);
-    meanN += 100.0 * o.correct.back() / std::max(o.instances, 1);
-  }
-  const double n = static_cast<double>(std::max<size_t>(r.objects.size(), 1));
-  std::printf(
-      "mean over objects: %.1f%% initial -> %.1f%% after %d iteration%s; %.1f ms per crop and iteration "
-      "(render %.1f, crop %.1f, network %.1f, bias probe %.1f)\n",
-      mean0 / n, meanN / n, iterations, iterations > 1 ? "s" : "", r.times.total() / (count * iterations),
-      r.times.render / (count * iterations), r.times.crop / (count * iterations),
-      r.times.network / (count * iterations), r.times.probe / (count * iterations));
+  print_mean(r, count, iterations);
   return 0;
+}
+
+// --refiner MODEL, or an untrained refiner of the default size for --models (the speed does not depend on
+// the weights).
+void bench_refiner(const cli::Args& a, render::RefinerModel& model, std::vector<render::Mesh>& meshes) {
+  if (a.has("refiner")) {
+    model = render::load_refiner_model(a.str("refiner"));
+    meshes = render::load_refiner_meshes(model, a.str("models"));
+  } else {
+    model.network = net::refiner_network(net::RefinerNetConfig{});
+    model.objects = render::refiner_objects(a.required("models"), &meshes);
+  }
+}
+
+// `n` objects spread over the image, cycling through the refiner's objects.
+std::vector<render::RefineItem> bench_items(int n, size_t objects, const render::Camera& cam) {
+  std::vector<render::RefineItem> items;
+  for (int i = 0; i < n; ++i) {
+    render::RefineItem it;
+    it.object = i % static_cast<int>(objects);
+    it.K = cam.K();
+    it.t = Eigen::Vector3d(-150 + 20.0 * (i % 16), -80 + 10.0 * (i % 8), 700);
+    items.push_back(it);
+  }
+  return items;
+}
+
+// The table's row for `items`: ms per object with and without the rendering, the split of the last run
+// with it, and a whole refine() iteration with the bias probe.
+std::vector<std::string> bench_row(render::Refiner& refiner, const vk::Tensor& image,
+                                   const std::vector<render::RefineItem>& items, int repeats) {
+  const double n = double(items.size());
+  render::RefineTimes parts;
+  const double with = bench::median_ms(
+      [&] {
+        render::RefineTimes tm;
+        refiner.prepare(image, items, &tm, true);
+        refiner.run(false, &tm);
+        parts = tm;
+      },
+      repeats);
+  const double without = bench::median_ms(
+      [&] {
+        refiner.prepare(image, items, nullptr, false);
+        refiner.run(false);
+      },
+      repeats);
+  // A whole refine() iteration with the bias probe (the default): the probes' renders and compositing on
+  // the host, then the network on twice the crops.
+  refiner.set_bias_probe(true);
+  const double probed = bench::median_ms(
+      [&] {
+        auto copy = items;
+        refiner.refine(image, copy, 1);
+      },
+      repeats);
+  return {std::to_string(items.size()), bench::fmt(with / n),       bench::fmt(without / n),
+          bench::fmt(parts.render / n), bench::fmt(parts.crop / n), bench::fmt(parts.network / n),
+          bench::fmt(probed / n)};
 }
 
 int run_bench_refine(const cli::Args& a) {
   a.allow_only({"refiner", "models", "repeats", "device"});
   render::RefinerModel model;
   std::vector<render::Mesh> meshes;
-  if (a.has("refiner")) {
-    model = render::load_refiner_model(a.str("refiner"));
-    meshes = render::load_refiner_meshes(model, a.str("models"));
-  } else {
-    // An untrained refiner of the default size: the speed does not depend on the weights.
-    model.network = net::refiner_network(net::RefinerNetConfig{});
-    model.objects = render::refiner_objects(a.required("models"), &meshes);
-  }
+  bench_refiner(a, model, meshes);
   const int repeats = static_cast<int>(a.integer("repeats", 5));
   vk::Device dev(a.str("device"));
   render::Renderer renderer(dev);
@@ -220,43 +286,8 @@ int run_bench_refine(const cli::Args& a) {
   bench::Table t{{"objects", "with render ms/obj", "without render ms/obj", "render", "crop", "network",
                   "iteration with probe ms/obj"},
                  {}};
-  for (int n : {1, 4, 16}) {
-    std::vector<render::RefineItem> items;
-    for (int i = 0; i < n; ++i) {
-      render::RefineItem it;
-      it.object = i % static_cast<int>(meshes.size());
-      it.K = cam.K();
-      it.t = Eigen::Vector3d(-150 + 20.0 * (i % 16), -80 + 10.0 * (i % 8), 700);
-      items.push_back(it);
-    }
-    render::RefineTimes parts;
-    const double with = bench::median_ms(
-        [&] {
-          render::RefineTimes tm;
-          refiner.prepare(image, items, &tm, true);
-          refiner.run(false, &tm);
-          parts = tm;
-        },
-        repeats);
-    const double without = bench::median_ms(
-        [&] {
-          refiner.prepare(image, items, nullptr, false);
-          refiner.run(false);
-        },
-        repeats);
-    // A whole refine() iteration with the bias probe (the default): the probes' renders and compositing on
-    // the host, then the network on twice the crops.
-    refiner.set_bias_probe(true);
-    const double probed = bench::median_ms(
-        [&] {
-          auto copy = items;
-          refiner.refine(image, copy, 1);
-        },
-        repeats);
-    t.rows.push_back({std::to_string(n), bench::fmt(with / n), bench::fmt(without / n),
-                      bench::fmt(parts.render / n), bench::fmt(parts.crop / n), bench::fmt(parts.network / n),
-                      bench::fmt(probed / n)});
-  }
+  for (int n : {1, 4, 16})
+    t.rows.push_back(bench_row(refiner, image, bench_items(n, meshes.size(), cam), repeats));
   t.print();
   std::printf(
       "(per object and iteration; 'render', 'crop', 'network' split the last timed run with render)\n");
