@@ -180,70 +180,94 @@ void print_memory_bound(vk::Device& dev, int repeats) {
   t.print();
 }
 
+// --model NET.dpod: any network file (an imported encoder, say) at its own input size and at --size.
+std::vector<Row> model_rows(vk::Device& dev, const cli::Args& a, int repeats) {
+  const net::Description d = net::load(a.str("model"));
+  const auto& shape = d.layers.at(0).params.at("shape");
+  std::vector<std::pair<int, int>> sizes{{shape.at(3).get<int>(), shape.at(2).get<int>()}};
+  int w = 0, h = 0;
+  if (a.has("size") && std::sscanf(a.str("size").c_str(), "%dx%d", &w, &h) != 2)
+    throw cli::UsageError("--size expects WxH");
+  if (w > 0 && h > 0) sizes.emplace_back(w, h);
+  std::vector<Row> rows;
+  for (auto [sw, sh] : sizes) {
+    net::Description at = d;
+    at.layers[0].params["shape"] = {-1, 3, sh, sw};
+    rows.push_back(bench_network(
+        dev, at, d.name + " forward 1x3x" + std::to_string(sh) + "x" + std::to_string(sw), sh, sw, repeats));
+  }
+  return rows;
+}
+
+// The cases --only chooses (all without it).
+std::vector<Row> bench_rows(vk::Device& dev, const cli::Args& a, const std::string& only, int repeats) {
+  std::vector<Row> rows;
+  if (only.empty() || only == "conv3")
+    rows.push_back(bench_conv(dev, "conv 3x3 64->64 @160x120", 64, 64, 3, 120, 160, repeats));
+  if (only.empty() || only == "conv1")
+    rows.push_back(bench_conv(dev, "conv 1x1 64->256 @320x240", 64, 256, 1, 240, 320, repeats));
+  if (only.empty() || only == "depthwise")
+    for (int stride : {1, 2})
+      for (bool own : {true, false}) rows.push_back(bench_depthwise(dev, own, 96, 120, 160, stride, repeats));
+  if (only.empty() || only == "gemm") rows.push_back(bench_gemm(dev, 1024, repeats));
+  if (only.empty() || only == "resnet") rows.push_back(bench_resnet(dev, repeats));
+  for (const std::string preset : {"small", "paper"}) {
+    if (!only.empty() && only != "dpod-" + preset) continue;
+    auto cfg = net::DpodNetConfig::from_preset(preset, 8);
+    rows.push_back(bench_network(dev, net::dpod_network(cfg), "DPOD " + preset + " forward 1x3x240x320", 240,
+                                 320, repeats));
+  }
+  if (a.has("model") && (only.empty() || only == "model"))
+    for (Row& r : model_rows(dev, a, repeats)) rows.push_back(std::move(r));
+  return rows;
+}
+
+// The table of `rows` (none: no table); returns them as JSON.
+nlohmann::json print_rows(const std::vector<Row>& rows) {
+  bench::Table t{{"case", "GFLOP", "dpod ms", "dpod GFLOP/s", "Eigen ms", "Eigen GFLOP/s",
+                  "ratio (Eigen/dpod)", "max rel diff"}};
+  nlohmann::json j = nlohmann::json::array();
+  for (const auto& r : rows) {
+    t.rows.push_back({r.name, bench::fmt(r.flops / 1e9, 3), bench::fmt(r.dpod_ms),
+                      bench::fmt(r.flops / r.dpod_ms / 1e6, 1), bench::fmt(r.cpu_ms),
+                      bench::fmt(r.flops / r.cpu_ms / 1e6, 1), bench::fmt(r.cpu_ms / r.dpod_ms, 3),
+                      bench::fmt(r.diff * 1e6, 2) + "e-6"});
+    j.push_back({{"case", r.name},
+                 {"gflop", r.flops / 1e9},
+                 {"dpod_ms", r.dpod_ms},
+                 {"eigen_ms", r.cpu_ms},
+                 {"ratio", r.cpu_ms / r.dpod_ms},
+                 {"max_rel_diff", r.diff}});
+  }
+  if (!rows.empty()) t.print();
+  return j;
+}
+
+int run_bench_ops(const cli::Args& a) {
+  a.allow_only({"device", "repeats", "threads", "only", "json", "model", "size"}, {"profile"});
+  const int repeats = static_cast<int>(a.integer("repeats", 5));
+  const int threads = static_cast<int>(a.integer("threads", 2));
+  if (repeats < 1 || threads < 1) throw cli::UsageError("--repeats and --threads must be >= 1");
+  Eigen::setNbThreads(threads);
+  vk::Device dev(a.str("device"));
+  const std::string only = a.str("only");
+  std::printf("device: %s (%s); CPU baseline: Eigen %d.%d.%d, %d threads; median of %d runs\n\n",
+              dev.info().name.c_str(), dev.info().type.c_str(), EIGEN_WORLD_VERSION, EIGEN_MAJOR_VERSION,
+              EIGEN_MINOR_VERSION, threads, repeats);
+  const nlohmann::json j = print_rows(bench_rows(dev, a, only, repeats));
+  if (only.empty() || only == "memory") print_memory_bound(dev, repeats);
+  if (a.has("profile")) print_profile(dev);
+  if (a.has("json")) {
+    std::ofstream f(a.required("json"));
+    f << nlohmann::json{{"device", dev.info().name}, {"rows", j}}.dump(2) << "\n";
+  }
+  return 0;
+}
+
 }  // namespace
 
-DPOD_COMMAND("bench ops", "[--device D] [--repeats N] [--threads T] [--only conv3|conv1|depthwise|gemm|resnet|dpod-small|dpod-paper|model|memory] [--model NET.dpod [--size WxH]] [--profile] [--json FILE]",
-             "Layer and ResNet-18 speed on the Vulkan device against Eigen on the CPU",
-             [](const cli::Args& a) {
-               a.allow_only({"device", "repeats", "threads", "only", "json", "model", "size"}, {"profile"});
-               const int repeats = static_cast<int>(a.integer("repeats", 5));
-               const int threads = static_cast<int>(a.integer("threads", 2));
-               if (repeats < 1 || threads < 1) throw cli::UsageError("--repeats and --threads must be >= 1");
-               Eigen::setNbThreads(threads);
-               vk::Device dev(a.str("device"));
-               const std::string only = a.str("only");
-               std::printf("device: %s (%s); CPU baseline: Eigen %d.%d.%d, %d threads; median of %d runs\n\n",
-                           dev.info().name.c_str(), dev.info().type.c_str(), EIGEN_WORLD_VERSION,
-                           EIGEN_MAJOR_VERSION, EIGEN_MINOR_VERSION, threads, repeats);
-               std::vector<Row> rows;
-               if (only.empty() || only == "conv3")
-                 rows.push_back(bench_conv(dev, "conv 3x3 64->64 @160x120", 64, 64, 3, 120, 160, repeats));
-               if (only.empty() || only == "conv1")
-                 rows.push_back(bench_conv(dev, "conv 1x1 64->256 @320x240", 64, 256, 1, 240, 320, repeats));
-               if (only.empty() || only == "depthwise")
-                 for (int stride : {1, 2})
-                   for (bool own : {true, false})
-                     rows.push_back(bench_depthwise(dev, own, 96, 120, 160, stride, repeats));
-               if (only.empty() || only == "gemm") rows.push_back(bench_gemm(dev, 1024, repeats));
-               if (only.empty() || only == "resnet") rows.push_back(bench_resnet(dev, repeats));
-               for (const std::string preset : {"small", "paper"}) {
-                 if (!only.empty() && only != "dpod-" + preset) continue;
-                 auto cfg = net::DpodNetConfig::from_preset(preset, 8);
-                 rows.push_back(bench_network(dev, net::dpod_network(cfg), "DPOD " + preset + " forward 1x3x240x320",
-                                              240, 320, repeats));
-               }
-               if (a.has("model") && (only.empty() || only == "model")) {
-                 // Any network file (an imported encoder, say) at its own input size and at --size.
-                 const net::Description d = net::load(a.str("model"));
-                 const auto& shape = d.layers.at(0).params.at("shape");
-                 std::vector<std::pair<int, int>> sizes{{shape.at(3).get<int>(), shape.at(2).get<int>()}};
-                 int w = 0, h = 0;
-                 if (a.has("size") && std::sscanf(a.str("size").c_str(), "%dx%d", &w, &h) != 2)
-                   throw cli::UsageError("--size expects WxH");
-                 if (w > 0 && h > 0) sizes.emplace_back(w, h);
-                 for (auto [sw, sh] : sizes) {
-                   net::Description at = d;
-                   at.layers[0].params["shape"] = {-1, 3, sh, sw};
-                   rows.push_back(bench_network(dev, at, d.name + " forward 1x3x" + std::to_string(sh) + "x" + std::to_string(sw), sh, sw, repeats));
-                 }
-               }
-               bench::Table t{{"case", "GFLOP", "dpod ms", "dpod GFLOP/s", "Eigen ms", "Eigen GFLOP/s",
-                               "ratio (Eigen/dpod)", "max rel diff"}};
-               nlohmann::json j = nlohmann::json::array();
-               for (const auto& r : rows) {
-                 t.rows.push_back({r.name, bench::fmt(r.flops / 1e9, 3), bench::fmt(r.dpod_ms),
-                                   bench::fmt(r.flops / r.dpod_ms / 1e6, 1), bench::fmt(r.cpu_ms),
-                                   bench::fmt(r.flops / r.cpu_ms / 1e6, 1), bench::fmt(r.cpu_ms / r.dpod_ms, 3),
-                                   bench::fmt(r.diff * 1e6, 2) + "e-6"});
-                 j.push_back({{"case", r.name}, {"gflop", r.flops / 1e9}, {"dpod_ms", r.dpod_ms}, {"eigen_ms", r.cpu_ms},
-                              {"ratio", r.cpu_ms / r.dpod_ms}, {"max_rel_diff", r.diff}});
-               }
-               if (!rows.empty()) t.print();
-               if (only.empty() || only == "memory") print_memory_bound(dev, repeats);
-               if (a.has("profile")) print_profile(dev);
-               if (a.has("json")) {
-                 std::ofstream f(a.required("json"));
-                 f << nlohmann::json{{"device", dev.info().name}, {"rows", j}}.dump(2) << "\n";
-               }
-               return 0;
-             });
+DPOD_COMMAND("bench ops",
+             "[--device D] [--repeats N] [--threads T] [--only "
+             "conv3|conv1|depthwise|gemm|resnet|dpod-small|dpod-paper|model|memory] [--model NET.dpod "
+             "[--size WxH]] [--profile] [--json FILE]",
+             "Layer and ResNet-18 speed on the Vulkan device against Eigen on the CPU", run_bench_ops);
