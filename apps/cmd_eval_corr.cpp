@@ -100,6 +100,37 @@ std::string bop_source_line(const std::string& dataset, const BopSelection& b) {
   return source + b.held_out;
 }
 
+// On held-out synthetic images (the training generator's, --distractors N per image); `source` says which.
+render::CorrReport eval_synthetic(vk::Device& dev, render::Renderer& renderer,
+                                  const render::DetectorModel& model, const cli::Args& a,
+                                  const EvalCorrSettings& s, uint64_t seed, uint64_t train_seed,
+                                  const render::CorrProgress& progress, std::string& source) {
+  const auto objects = render::synth_objects_of(renderer, model);
+  render::SynthConfig sc = render::training_synth_config(model);  // the training images' generator
+  sc.max_distractors = int(a.integer("distractors", sc.max_distractors));
+  if (sc.max_distractors < 0 || sc.max_distractors > 64) throw cli::UsageError("--distractors expects 0..64");
+  render::CorrReport report = render::eval_corr_synthetic(dev, renderer, model, objects, sc, int(s.n_synth),
+                                                          seed, progress, int(a.integer("batch", 4)));
+  source = "synthetic, " + std::to_string(s.n_synth) + " images, seed " + std::to_string(seed) +
+           " (training seed " + std::to_string(train_seed) + ")" +
+           (sc.max_distractors > 0 ? ", up to " + std::to_string(sc.max_distractors) + " distractors" : "");
+  return report;
+}
+
+void write_json(const EvalCorrSettings& s, const render::CorrReport& report, const std::string& source, int W,
+                int H, uint64_t seed, uint64_t train_seed, const BopSelection& b) {
+  nlohmann::json j = render::corr_report_json(report);
+  j["model"] = s.model_path;
+  j["source"] = source;
+  j["input_size"] = {W, H};
+  if (s.synthetic) j["seed"] = seed, j["training_seed"] = train_seed;
+  if (s.bop)
+    j["dataset"] = s.dataset, j["split"] = b.sel.split, j["scenes"] = b.scenes,
+    j["min_visib"] = b.sel.min_visib;
+  write_text(s.json_path, j.dump(2) + "\n");
+  std::printf("wrote %s\n", s.json_path.c_str());
+}
+
 int run_eval_corr(const cli::Args& a) {
   const EvalCorrSettings s = parse_settings(a);
   render::DetectorModel model = render::load_model_file(s.model_path);
@@ -126,16 +157,7 @@ int run_eval_corr(const cli::Args& a) {
   render::CorrReport report;
   std::string source;
   if (s.synthetic) {
-    const auto objects = render::synth_objects_of(renderer, model);
-    render::SynthConfig sc = render::training_synth_config(model);  // the training images' generator
-    sc.max_distractors = int(a.integer("distractors", sc.max_distractors));
-    if (sc.max_distractors < 0 || sc.max_distractors > 64)
-      throw cli::UsageError("--distractors expects 0..64");
-    report = render::eval_corr_synthetic(dev, renderer, model, objects, sc, int(s.n_synth), seed, progress,
-                                         int(a.integer("batch", 4)));
-    source = "synthetic, " + std::to_string(s.n_synth) + " images, seed " + std::to_string(seed) +
-             " (training seed " + std::to_string(train_seed) + ")" +
-             (sc.max_distractors > 0 ? ", up to " + std::to_string(sc.max_distractors) + " distractors" : "");
+    report = eval_synthetic(dev, renderer, model, a, s, seed, train_seed, progress, source);
   } else {
     render::ModelCache models(renderer, s.dataset + "/models");
     report = render::eval_corr_bop(dev, renderer, model, models, b.images, progress);
@@ -146,18 +168,7 @@ int run_eval_corr(const cli::Args& a) {
               W, H, dev.info().name.c_str());
   std::printf("source: %s\n", source.c_str());
   std::fputs(render::format_corr_table(report).c_str(), stdout);
-  if (!s.json_path.empty()) {
-    nlohmann::json j = render::corr_report_json(report);
-    j["model"] = s.model_path;
-    j["source"] = source;
-    j["input_size"] = {W, H};
-    if (s.synthetic) j["seed"] = seed, j["training_seed"] = train_seed;
-    if (s.bop)
-      j["dataset"] = s.dataset, j["split"] = b.sel.split, j["scenes"] = b.scenes,
-      j["min_visib"] = b.sel.min_visib;
-    write_text(s.json_path, j.dump(2) + "\n");
-    std::printf("wrote %s\n", s.json_path.c_str());
-  }
+  if (!s.json_path.empty()) write_json(s, report, source, W, H, seed, train_seed, b);
   return 0;
 }
 
