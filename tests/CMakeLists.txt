@@ -266,6 +266,10 @@ add_test(NAME layout.OnlyShippedWeightsAreBinary
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/check_binaries.sh ${CMAKE_SOURCE_DIR})
 set_tests_properties(layout.OnlyShippedWeightsAreBinary PROPERTIES SKIP_RETURN_CODE 77)
 
+# Thin commands: no function in apps/*.cpp over 60 lines (scripts/function_lengths.py lists the longest).
+add_test(NAME layout.AppsFunctionsAreShort
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/check_function_lengths.sh ${CMAKE_SOURCE_DIR} 60)
+
 # The public API as a user gets it: installed (cmake --install) into a fresh prefix, examples/ configured
 # against it with find_package(dpod) and built, and examples/detect run on a synthetic image: it prints the
 # poses dpod detect gives for the image.
