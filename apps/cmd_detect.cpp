@@ -16,6 +16,7 @@
 #include "detect_video.h"
 #include "pipeline/detector.h"
 #include "pipeline/refiner.h"
+#include "pipeline/zoom.h"
 #include "pose/bop_io.h"
 
 using namespace dpod;
@@ -109,6 +110,7 @@ nlohmann::json pose_json(const pose::Detection& d, const render::ModelObject* o)
 // The command's options, checked.
 struct DetectSettings {
   std::string model_path, image_arg, video, camera_path, out_dir, json_path;
+  std::string zoom_path;  // --zoom MODEL: the zoom stage (pipeline/zoom.h)
   render::DetectorOptions detector;
   bool threshold_given = false;
   int refine = 0;  // refiner iterations (0: none)
@@ -121,7 +123,7 @@ struct DetectSettings {
 DetectSettings parse_settings(const cli::Args& a) {
   a.allow_only({"model", "image", "video", "camera", "out", "json", "ransac-iters", "threshold", "min-region",
                 "device", "refine", "refiner", "models", "probe", "rot-refit", "track", "track-confidence",
-                "max-frames"},
+                "max-frames", "zoom"},
                {"track"});
   DetectSettings s;
   s.refine = int(a.integer("refine", 0));
@@ -135,6 +137,9 @@ DetectSettings parse_settings(const cli::Args& a) {
   if (a.has("track") && s.refine == 0) throw cli::UsageError("--track needs --refine N --refiner MODEL");
   s.model_path = a.required("model"), s.image_arg = s.video.empty() ? a.required("image") : "";
   s.camera_path = a.required("camera");
+  s.zoom_path = a.str("zoom");
+  if (a.has("zoom") && s.zoom_path.empty()) throw cli::UsageError("--zoom expects a zoom model (dpod train --fill)");
+  if (a.has("zoom") && !s.video.empty()) throw cli::UsageError("--zoom is for --image");
   s.out_dir = a.str("out"), s.json_path = a.str("json");
   if (a.has("out") && s.out_dir.empty())
     throw cli::UsageError("--out expects a folder (a video file with --video)");
@@ -172,9 +177,10 @@ cv::Mat read_camera_image(const fs::path& path, const pose::CameraInfo& camera,
 
 // One image: detection (and refinement), its lines on stdout, its JSON entry and its overlay.
 nlohmann::json detect_image(const DetectSettings& s, const fs::path& path, const cv::Mat& bgr,
-                            const pose::CameraInfo& camera, render::Detector& det,
+                            const pose::CameraInfo& camera, render::Detector& det, render::ZoomStage* zoom,
                             render::LoadedRefiner* refiner, render::StageTimes& sum, size_t& detections) {
   render::DetectionResult r = det.detect(bgr, camera.K);
+  if (zoom) zoom->apply(bgr, camera.K, r);
   double refine_ms = 0;
   if (refiner) refine_ms = refiner->refine(bgr, camera.K, r, s.refine);
   const auto& t = r.times;
@@ -218,7 +224,8 @@ nlohmann::json detect_image(const DetectSettings& s, const fs::path& path, const
 // skipped with a message (and listed in the JSON) so that one bad file does not lose the rest; the exit
 // status is then 1. A single --image FILE fails at once.
 int detect_images(const DetectSettings& s, const std::vector<fs::path>& images,
-                  const pose::CameraInfo& camera, render::Detector& det, render::LoadedRefiner* refiner) {
+                  const pose::CameraInfo& camera, render::Detector& det, render::ZoomStage* zoom,
+                  render::LoadedRefiner* refiner) {
   if (!s.out_dir.empty()) fs::create_directories(s.out_dir);
   nlohmann::json out = {
       {"model", s.model_path}, {"camera", s.camera_path}, {"images", nlohmann::json::array()}};
@@ -236,7 +243,7 @@ int detect_images(const DetectSettings& s, const std::vector<fs::path>& images,
       continue;
     }
     ++processed;
-    out["images"].push_back(detect_image(s, path, bgr, camera, det, refiner, sum, detections));
+    out["images"].push_back(detect_image(s, path, bgr, camera, det, zoom, refiner, sum, detections));
   }
   const double n = double(std::max<size_t>(processed, 1));
   std::printf(
@@ -272,6 +279,16 @@ int run_detect(const cli::Args& a) {
   const render::DetectorModel model = render::load_model_file(s.model_path);
   vk::Device dev(a.str("device"));
   render::Detector det(dev, model, s.detector);
+  std::unique_ptr<render::DetectorModel> zoom_model;
+  std::unique_ptr<render::ZoomStage> zoom;
+  if (!s.zoom_path.empty()) {
+    zoom_model = std::make_unique<render::DetectorModel>(render::load_model_file(s.zoom_path));
+    try {
+      zoom = std::make_unique<render::ZoomStage>(dev, *zoom_model, s.detector);
+    } catch (const std::runtime_error& e) {
+      throw std::runtime_error(s.zoom_path + ": " + e.what());
+    }
+  }
   // The refiner (render and compare) on every detection of an object it knows, --refine iterations.
   std::unique_ptr<render::LoadedRefiner> refiner;
   if (s.refine > 0) {
@@ -298,7 +315,10 @@ int run_detect(const cli::Args& a) {
               s.model_path.c_str(), model.objects.size(), det.input_width(), det.input_height(),
               det.input_width() / det.stride(), det.input_height() / det.stride(),
               s.detector.ransac.iterations, threshold, s.threshold_given ? "" : " (one head pixel)");
-  return detect_images(s, images, camera, det, refiner.get());
+  if (zoom)
+    std::printf("zoom %s: crops %dx%d around each detection, box side x %.2f\n", s.zoom_path.c_str(),
+                zoom->detector().input_width(), zoom->detector().input_height(), zoom->context());
+  return detect_images(s, images, camera, det, zoom.get(), refiner.get());
 }
 
 }  // namespace
@@ -307,8 +327,8 @@ DPOD_COMMAND(
     "detect",
     "--model MODEL --image FILE|DIR | --video FILE|DEVICE [--track] [--max-frames N] --camera camera.json "
     "[--out DIR|VIDEO.mp4] [--json FILE] [--ransac-iters N] "
-    "[--threshold PX] [--min-region PX] [--refine N --refiner MODEL [--models DIR] [--probe on|off] "
-    "[--rot-refit on|off]] "
+    "[--threshold PX] [--min-region PX] [--zoom ZOOM_MODEL] [--refine N --refiner MODEL [--models DIR] "
+    "[--probe on|off] [--rot-refit on|off]] "
     "[--device D]",
     "Poses of the objects in images with a trained DPOD model (BOP convention, confidence = RANSAC "
     "inlier ratio); --out writes overlays with the projected 3D boxes (blue; green: ground truth from "
@@ -317,5 +337,6 @@ DPOD_COMMAND(
     "the image's pixels) defaults to one pixel of the network's heads; --video reads frames with OpenCV "
     "(a file, a camera index or /dev/videoN) and writes one JSON line per frame, --out an overlay video, "
     "and --track starts each frame's refiner from the previous frame's pose (confidence >= "
-    "--track-confidence, default 0.3)",
+    "--track-confidence, default 0.3); --zoom re-detects each detection in a crop around it with a zoom "
+    "model (dpod train --fill) before refinement",
     run_detect);

@@ -51,6 +51,7 @@ struct EvalSettings {
   bool threshold_given = false;  // --threshold: else the defaults below
   // The correspondence source: --model MODEL (the detector) or --oracle (GT renders).
   std::string model_path;  // empty: --oracle
+  std::string zoom_path;   // --zoom MODEL: the zoom stage (pipeline/zoom.h) after the detector
   std::string points;      // --oracle: decoded or exact
   render::CorrespondenceOptions correspondence;
   // --refine N --refiner MODEL: the found poses refined, 0..N iterations compared.
@@ -64,7 +65,8 @@ struct EvalSettings {
 const std::vector<std::string> kOptions = {
     "dataset", "model",  "scene",      "noise",  "outliers", "ransac-iters", "threshold",   "min-visib",
     "targets", "points", "projection", "centre", "layer",    "images",       "skip-images", "seed",
-    "json",    "csv",    "device",     "refine", "refiner",  "probe",        "rot-refit",   "split"};
+    "json",    "csv",    "device",     "refine", "refiner",  "probe",        "rot-refit",   "split",
+    "zoom"};
 const std::vector<std::string> kFlags = {"oracle", "ransac-sweep"};
 
 render::CorrespondenceOptions correspondence_options(const cli::Args& a) {
@@ -91,6 +93,9 @@ void parse_source_options(const cli::Args& a, EvalSettings& s) {
         "give either --model MODEL (the trained detector) or --oracle (ground-truth correspondences)");
   if (a.has("model") && a.str("model").empty()) throw cli::UsageError("--model expects a model file");
   s.model_path = a.str("model");
+  s.zoom_path = a.str("zoom");
+  if (a.has("zoom") && (s.zoom_path.empty() || !a.has("model")))
+    throw cli::UsageError("--zoom expects a zoom model (dpod train --fill), after --model MODEL");
   s.points = a.str("points", "decoded");
   if (s.points != "decoded" && s.points != "exact")
     throw cli::UsageError("--points expects decoded or exact, got '" + s.points + "'");
@@ -162,7 +167,7 @@ struct Source {
   std::unique_ptr<render::ModelCache> models;  // --oracle: the correspondence models
   render::CorrespondenceSource correspondences;
   // --model only: the detector, its figures and stage times.
-  std::unique_ptr<render::DetectorModel> model;
+  std::unique_ptr<render::DetectorModel> model, zoom_model;
   std::unique_ptr<render::DetectorEvalSource> detector;
 };
 
@@ -177,6 +182,19 @@ Source detector_source(const EvalSettings& s, vk::Device& dev) {
   const render::Detector& det = src.detector->detector();
   src.description = "detector " + s.model_path + " (input " + std::to_string(det.input_width()) + "x" +
                     std::to_string(det.input_height()) + ")";
+  if (!s.zoom_path.empty()) {
+    src.zoom_model = std::make_unique<render::DetectorModel>(render::load_model_file(s.zoom_path));
+    try {
+      src.detector->set_zoom(std::make_unique<render::ZoomStage>(dev, *src.zoom_model, opt));
+    } catch (const std::runtime_error& e) {
+      throw std::runtime_error(s.zoom_path + ": " + e.what());
+    }
+    const render::Detector& z = src.detector->zoom()->detector();
+    char ctx[32];
+    std::snprintf(ctx, sizeof ctx, "%.2f", src.detector->zoom()->context());
+    src.description += " + zoom " + s.zoom_path + " (crops " + std::to_string(z.input_width()) + "x" +
+                       std::to_string(z.input_height()) + ", box side x " + ctx + ")";
+  }
   src.table_header = "detector correspondences (most confident region per object and image)";
   src.correspondences = src.detector->source();
   return src;
@@ -409,8 +427,8 @@ int run_eval(const cli::Args& a) {
 
 DPOD_COMMAND(
     "eval",
-    "--dataset DIR [--split test] --oracle|--model MODEL [--ransac-sweep] [--scene N] [--noise PX] "
-    "[--outliers FRAC] "
+    "--dataset DIR [--split test] --oracle|--model MODEL [--zoom ZOOM_MODEL] [--ransac-sweep] [--scene N] "
+    "[--noise PX] [--outliers FRAC] "
     "[--ransac-iters N] [--threshold PX] "
     "[--min-visib 0.1] [--targets bop19|all] [--points decoded|exact] "
     "[--projection auto|spherical|cylindrical] [--centre auto|bbox|mean|centroid] [--layer area|outermost] "
@@ -425,5 +443,6 @@ DPOD_COMMAND(
     "error) defaults to max(1 px, --noise), with --model to one pixel of the network's heads; "
     "--projection/--centre/--layer choose the correspondence model (default auto: per object the variant "
     "whose table leaves the least surface area on other layers; layered cells keep the largest layer); "
-    "--refine N refines the found poses with a trained refiner and compares 0..N iterations",
+    "--refine N refines the found poses with a trained refiner and compares 0..N iterations; --zoom "
+    "re-detects each detection in a crop around it with a zoom model (dpod train --fill)",
     run_eval);

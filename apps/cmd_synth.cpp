@@ -56,6 +56,12 @@ render::SynthConfig config_from(const cli::Args& a) {
     if (!(s >= 0.25 && s <= 8)) throw cli::UsageError("--view-scale expects 0.25..8");
     c.K = render::linemod_window_K(c.width, c.height, s);
   }
+  if (a.has("fill")) {  // object crops (the zoom stage's training images)
+    if (std::sscanf(a.str("fill").c_str(), "%f:%f", &c.min_fill, &c.max_fill) != 2 || !(c.min_fill > 0) ||
+        !(c.max_fill >= c.min_fill) || c.max_fill > 2)
+      throw cli::UsageError("--fill expects MIN:MAX with 0 < MIN <= MAX <= 2, got '" + a.str("fill") + "'");
+    if (a.has("view-scale")) throw cli::UsageError("--fill and --view-scale exclude each other");
+  }
   c.backgrounds = a.str("backgrounds");
   c.min_objects = int(a.integer("min-objects", c.min_objects));
   c.max_objects = int(a.integer("max-objects", c.max_objects));
@@ -93,7 +99,7 @@ struct Setup {
 const std::vector<std::string> kCommonOptions = {
     "models",     "size",   "backgrounds", "min-objects", "max-objects", "min-distance", "max-distance",
     "projection", "device", "seed",        "batch",       "shapes",      "distractors",
-    "occluders",  "max-occluders", "scale-jitter", "hue", "blur", "motion-blur", "view-scale"};
+    "occluders",  "max-occluders", "scale-jitter", "hue", "blur", "motion-blur", "view-scale", "fill"};
 
 // Sample `k` of a downloaded batch as pictures: the image (BGR for imwrite), the mask with a colour per
 // class and the (u, v) map.
@@ -196,7 +202,7 @@ DPOD_COMMAND(
     "--models DIR|FILES --out DIR [--count N] [--seed S] [--size WxH] [--backgrounds DIR] "
     "[--batch B] [--min-objects N] [--max-objects N] [--min-distance MM] [--max-distance MM] "
     "[--distractors N] [--occluders DIR [--max-occluders 3]] [--scale-jitter S] [--hue H] [--blur P] "
-    "[--motion-blur P] [--view-scale S] [--projection P] [--device D]",
+    "[--motion-blur P] [--view-scale S | --fill MIN:MAX] [--projection P] [--device D]",
     "Write synthetic training samples (image, mask, uv PNGs) and print the generator's images/s", run_synth);
 
 DPOD_COMMAND("bench synth",

@@ -202,6 +202,12 @@ render::DetectorModel new_model(const cli::Args& a, int batch, uint64_t seed,
                              {"step", 0}};
   if (bop.enabled()) training["bop"] = bop.to_json(), training["real_fraction"] = real_fraction;
   if (a.has("encoder")) training["encoder"] = a.str("encoder");
+  if (a.has("fill")) {  // object crops for the zoom stage; the range is checked by resolve()
+    double lo = 0, hi = 0;
+    if (std::sscanf(a.str("fill").c_str(), "%lf:%lf", &lo, &hi) != 2)
+      throw cli::UsageError("--fill expects MIN:MAX (e.g. 0.45:0.85), got '" + a.str("fill") + "'");
+    training["fill"] = {lo, hi};
+  }
   for (const auto& s : kChangeable)
     if (a.has(s.flag)) training[s.key] = changeable_value(a, s);
   check_settings(training);  // options first: fail before the slow part
@@ -237,7 +243,7 @@ const std::vector<std::string> kOptions = {
     "head-lr-scale", "uv-pixels",      "init",              "head-width",    "dataset",      "split",
     "images",        "skip-images",    "jitter",            "real-fraction", "distractors",  "encoder",
     "taps",          "freeze-through", "occluders",         "max-occluders", "scale-jitter", "hue",
-    "blur",          "motion-blur",    "view-scale"};
+    "blur",          "motion-blur",    "view-scale",        "fill"};
 
 void print_setup(render::DetectorTraining& run, const render::DetectorModel& model, const std::string& out,
                  const vk::Device& dev) {
@@ -302,7 +308,7 @@ int run_train(const cli::Args& a) {
   train_loop::refuse_on_resume(a,
                                {"models", "preset", "size", "batch", "width", "head-width", "projection",
                                 "backgrounds", "init", "dataset", "split", "images", "skip-images", "jitter",
-                                "real-fraction", "encoder", "taps", "freeze-through", "occluders"},
+                                "real-fraction", "encoder", "taps", "freeze-through", "occluders", "fill"},
                                changeable_flags());
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
 
@@ -328,12 +334,14 @@ DPOD_COMMAND(
     "[--dataset DIR [--split test] [--images N] [--skip-images N] [--real-fraction F] [--jitter on|off]] "
     "[--encoder NET.dpod|MODEL.onnx [--taps S2,S4,S8,S16] [--freeze-through LAYER|auto|none]] "
     "[--occluders DIR [--max-occluders 3]] [--scale-jitter S] [--hue H] [--blur P] [--motion-blur P] "
-    "[--view-scale S] [--resume] [--checkpoint-minutes M] "
+    "[--view-scale S] [--fill MIN:MAX] [--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models; with --dataset, a fraction "
     "(default 0.5) of every batch are real images of a BOP dataset with targets rendered from their GT poses "
     "(--models then defaults to DIR/models; --images / --skip-images choose the images per scene as dpod "
     "eval "
     "does, so eval --skip-images N holds out what --images N trained on); --view-scale 2 trains on --size "
-    "windows of views twice as large, and detect then runs the network at twice --size",
+    "windows of views twice as large, and detect then runs the network at twice --size; --fill 0.45:0.85 "
+    "trains a zoom model on object crops (each object's diameter that fraction of the crop's side), for "
+    "detect/eval --zoom",
     run_train);

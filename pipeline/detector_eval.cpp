@@ -25,10 +25,13 @@ CorrespondenceSource DetectorEvalSource::source() {
   return [this](const EvalImage& im) { return correspondences(im); };
 }
 
+void DetectorEvalSource::set_zoom(std::unique_ptr<ZoomStage> zoom) { zoom_ = std::move(zoom); }
+
 std::vector<pose::Correspondences> DetectorEvalSource::correspondences(const EvalImage& im) {
   const cv::Mat bgr = cv::imread(im.rgb_path, cv::IMREAD_COLOR);
   if (bgr.empty()) throw std::runtime_error("cannot read image " + im.rgb_path);
-  const DetectionResult r = detector_->detect(bgr, im.K);
+  DetectionResult r = detector_->detect(bgr, im.K);
+  if (zoom_) zoom_->apply(bgr, im.K, r);
   StageTimes& times = figures_.times;
   times.upload += r.times.upload, times.network += r.times.network;
   times.decode += r.times.decode, times.pnp += r.times.pnp;

@@ -13,6 +13,7 @@
 #include "pipeline/bop_eval.h"
 #include "pipeline/corr_eval.h"
 #include "pipeline/detector.h"
+#include "pipeline/zoom.h"
 #include "pose/detection_ap.h"
 
 namespace dpod::render {
@@ -37,11 +38,15 @@ class DetectorEvalSource {
   std::vector<pose::Correspondences> correspondences(const EvalImage& image);
   const DetectorEvalFigures& figures() const { return figures_; }
   Detector& detector() { return *detector_; }
+  // A zoom stage (pipeline/zoom.h) re-detects every detection in a crop before the figures are taken.
+  void set_zoom(std::unique_ptr<ZoomStage> zoom);
+  ZoomStage* zoom() { return zoom_.get(); }
   ModelCache& models() { return *models_; }
 
  private:
   const DetectorModel& model_;
   std::unique_ptr<Detector> detector_;
+  std::unique_ptr<ZoomStage> zoom_;
   std::unique_ptr<Renderer> renderer_;
   std::unique_ptr<ModelCache> models_;
   std::map<int, int> class_of_;  // obj_id -> class id; other objects only occlude in the GT render

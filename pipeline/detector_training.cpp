@@ -55,6 +55,7 @@ DetectorTrainingSettings DetectorTrainingSettings::from_json(const nlohmann::jso
   read(t, "blur", s.blur);
   read(t, "motion_blur", s.motion_blur);
   read(t, "view_scale", s.view_scale);
+  if (t.contains("fill")) s.min_fill = t["fill"].at(0).get<double>(), s.max_fill = t["fill"].at(1).get<double>();
   s.bop = BopTrainingSource::from_json(t.value("bop", nlohmann::json()));
   read(t, "real_fraction", s.real_fraction);
   read(t, "step", s.step);
@@ -73,6 +74,7 @@ nlohmann::json DetectorTrainingSettings::to_json() const {
   t["max_occluders"] = max_occluders;
   t["scale_jitter"] = scale_jitter, t["hue"] = hue, t["blur"] = blur, t["motion_blur"] = motion_blur;
   t["view_scale"] = view_scale;
+  if (max_fill > 0) t["fill"] = {min_fill, max_fill};
   if (!encoder.empty()) t["encoder"] = encoder;
   if (bop.enabled()) t["bop"] = bop.to_json(), t["real_fraction"] = real_fraction;
   t["step"] = step, t["steps"] = steps;
@@ -98,6 +100,10 @@ void DetectorTrainingSettings::resolve() {
               nlohmann::json(view_scale).dump());
   require(view_scale == 1 || !bop.enabled(), "--view-scale is for synthetic images only, not with --dataset");
   require(!bop.enabled() || (real_fraction > 0 && real_fraction <= 1), "--real-fraction in (0, 1]");
+  require(max_fill == 0 || (min_fill > 0 && min_fill <= max_fill && max_fill <= 2),
+          "--fill expects MIN:MAX with 0 < MIN <= MAX <= 2 (the objects' diameter over the crop's side)");
+  require(max_fill == 0 || (view_scale == 1 && !bop.enabled()),
+          "--fill trains on synthetic object crops: not with --view-scale or --dataset");
   // The default, half the batch's head pixels (the heads run at half resolution), drops none in the demo's
   // scenes and halves the heads' cost; sparse scenes (LM-O) can take far fewer.
   if (uv_pixels < 0) uv_pixels = int64_t(batch) * (height / 2) * (width / 2) / 2;
@@ -117,6 +123,7 @@ SynthConfig DetectorTrainingSettings::synth_config(int object_count) const {
   sc.scale_jitter = float(scale_jitter), sc.hue = float(hue), sc.blur = float(blur);
   sc.motion_blur = float(motion_blur);
   sc.min_distance = float(min_distance), sc.max_distance = float(max_distance);
+  sc.min_fill = float(min_fill), sc.max_fill = float(max_fill);
   return sc;
 }
 

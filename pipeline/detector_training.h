@@ -42,6 +42,8 @@ struct DetectorTrainingSettings {
   // Training images as size-sized windows of views view_scale times larger (objects that much larger);
   // the detector then runs the network at size x view_scale (detector_input_size).
   double view_scale = 1;
+  // Object crops for the zoom stage (SynthConfig::min_fill/max_fill; pipeline/zoom.h): 0 = whole images.
+  double min_fill = 0, max_fill = 0;
   BopTrainingSource bop;     // real images; disabled = synthetic only
   double real_fraction = 0.5;  // of each batch, with bop
   int64_t step = 0, steps = 0;  // steps done; the run's step limit

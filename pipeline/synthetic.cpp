@@ -74,6 +74,13 @@ Eigen::Matrix3d linemod_window_K(int width, int height, double view_scale) {
   return K;
 }
 
+Eigen::Matrix3d crop_K(int width, int height) {
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
+  K(0, 0) = K(1, 1) = 5.0 * width;
+  K(0, 2) = 0.5 * (width - 1), K(1, 2) = 0.5 * (height - 1);
+  return K;
+}
+
 SyntheticGenerator::SyntheticGenerator(vk::Device& device, Renderer& renderer,
                                        std::vector<SynthObject> objects, SynthConfig config, uint64_t seed,
                                        std::vector<SynthObject> distractors)
@@ -92,6 +99,8 @@ SyntheticGenerator::SyntheticGenerator(vk::Device& device, Renderer& renderer,
     throw std::invalid_argument("SyntheticGenerator: need 0 <= min_objects <= max_objects");
   if (!(c.min_distance > 0 && c.max_distance >= c.min_distance))
     throw std::invalid_argument("SyntheticGenerator: need 0 < min_distance <= max_distance");
+  if (c.max_fill != 0 && !(c.min_fill > 0 && c.max_fill >= c.min_fill && c.max_fill <= 2))
+    throw std::invalid_argument("SyntheticGenerator: crops need 0 < min_fill <= max_fill <= 2");
   if (c.max_lights < 1 || c.max_lights > 8) throw std::invalid_argument("SyntheticGenerator: 1..8 lights");
   if (c.background_shapes < 0 || c.background_shapes > 64)
     throw std::invalid_argument("SyntheticGenerator: background_shapes must be 0..64");
@@ -111,7 +120,10 @@ SyntheticGenerator::SyntheticGenerator(vk::Device& device, Renderer& renderer,
                                   " has no correspondence (upload the correspondence model's mesh)");
     if (o.class_id == 0) o.class_id = uint16_t(i + 1);
   }
-  camera_ = Camera::from_K(c.K ? *c.K : linemod_window_K(c.width, c.height, 1), c.width, c.height);
+  camera_ = Camera::from_K(c.K ? *c.K
+                           : c.max_fill > 0 ? crop_K(c.width, c.height)
+                                            : linemod_window_K(c.width, c.height, 1),
+                           c.width, c.height);
   camera_.near_mm = 10.f;
   camera_.far_mm = std::max(10000.f, 4 * c.max_distance);
   if (!c.backgrounds.empty()) {
@@ -179,17 +191,25 @@ SynthImageInfo SyntheticGenerator::sample_image() {
   const double f = std::max(K(0, 0), K(1, 1)), W = c.width, H = c.height;
   const double z_min = std::sin(std::clamp<double>(c.min_elevation_deg, 0, 90) * kPi / 180);
   std::vector<std::pair<Eigen::Vector2d, double>> placed;  // image centre and radius (px) so far
+  double first_distance = 0;                                // crops: the distractors' reference
   for (int i = 0; i < count; ++i) {
     const SynthObject& o = objects_[order[i]];
     // Uniform on the spherical cap z >= z_min: z uniform (Archimedes), azimuth uniform.
     const double z = uniform(z_min, 1), phi = uniform(0, 2 * kPi), s = std::sqrt(std::max(0.0, 1 - z * z));
     const Eigen::Vector3d dir(s * std::cos(phi), s * std::sin(phi), z);
-    const double distance = uniform(c.min_distance, c.max_distance);
+    const bool crop = c.max_fill > 0;
+    // Crops: the apparent size is drawn and the distance follows from it.
+    const double fill = crop ? uniform(c.min_fill, c.max_fill) : 0;
+    const double distance =
+        crop ? f * o.radius / std::max(0.5 * fill * std::min(W, H), 1.0) : uniform(c.min_distance, c.max_distance);
     const double inplane = uniform(c.min_inplane_deg, c.max_inplane_deg) * kPi / 180;
-    // Keep the bounding sphere's image inside the frame; centre objects too large for it.
+    // Keep the bounding sphere's image inside the frame; centre objects too large for it. A crop's first
+    // object is at the centre, the others anywhere (cut by the frame).
     const double r_px = f * o.radius / distance;
-    const double mx = std::min(r_px, W / 2), my = std::min(r_px, H / 2);
+    const double mx = crop ? (i == 0 ? 0.4 * W : 0) : std::min(r_px, W / 2);
+    const double my = crop ? (i == 0 ? 0.4 * H : 0) : std::min(r_px, H / 2);
     Eigen::Vector2d pixel(uniform(mx, W - mx), uniform(my, H - my));
+    if (crop && i == 0) first_distance = distance;
     // The closest placed object, as distance / (sum of the two radii): min_separation asks for at least it.
     auto separation = [&](const Eigen::Vector2d& at) {
       double s = std::numeric_limits<double>::infinity();
@@ -243,7 +263,8 @@ SynthImageInfo SyntheticGenerator::sample_image() {
               .toRotationMatrix();
     const double px = uniform(0, W), py = uniform(0, H);
     const Eigen::Vector3d ray = (Kinv * Eigen::Vector3d(px, py, 1)).normalized();
-    const double distance = uniform(c.min_distance, c.max_distance);
+    const double distance = c.max_fill > 0 ? first_distance * uniform(0.7, 1.4)
+                                           : uniform(c.min_distance, c.max_distance);
     d.t = distance * ray - d.R * distractors_[size_t(d.object)].centre.cast<double>();
     info.distractors.push_back(d);
   }

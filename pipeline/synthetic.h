@@ -82,7 +82,18 @@ struct SynthConfig {
   // with probability blur a Gaussian blur of sigma U(0.3, 1.5) px; with probability motion_blur a linear
   // motion blur of 3-9 px at a random angle. All zero (and no occluders) = none, and no draws for them.
   float scale_jitter = 0, hue = 0, blur = 0, motion_blur = 0;
+  // Object crops (the zoom stage's training images, pipeline/zoom.h): max_fill > 0 sizes every object by
+  // its bounding sphere's diameter, U(min_fill, max_fill) of the image's shorter side, instead of by the
+  // distance range (the distance follows from K); the first object sits at the image centre (+- 10% of each
+  // side), the others anywhere, cut by the frame as in a crop of a photograph; distractors at 0.7-1.4 times
+  // the first object's distance. K is then crop_K(width, height) unless given.
+  float min_fill = 0, max_fill = 0;
 };
+
+// The intrinsics of an object crop of width x height (SynthConfig::max_fill): square pixels, the principal
+// point at the centre, a focal length of 5 widths (an 11-degree field of view, as a crop of ~115 px of a
+// 640x480 LineMOD image seen at 128 px).
+Eigen::Matrix3d crop_K(int width, int height);
 
 // One placed object of a sampled image (host copy of what was rendered).
 struct SynthInstance {

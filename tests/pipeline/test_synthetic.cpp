@@ -2,6 +2,7 @@
 // pasting, jitter range, viewpoints on the upper hemisphere, background folders (BGR -> RGB) and LM-O.
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
 #include <cstring>
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
@@ -388,6 +389,58 @@ TEST(Synthetic, MinimumSeparationKeepsObjectsApart) {
   };
   EXPECT_GE(closest(0.8f), 0.8 - 1e-3);
   EXPECT_LT(closest(0.0f), 0.8);
+}
+
+}  // namespace
+}  // namespace dpod::render
+
+namespace dpod::render {
+namespace {
+
+// Object crops (SynthConfig::max_fill, the zoom stage's training images): crop_K, every object's bounding
+// sphere a fill fraction of the shorter side, the first object at the centre (+-10%), the targets those of
+// a plain render as for whole images.
+TEST(Synthetic, CropsSizeObjectsByFillAndCentreTheFirst) {
+  Fixture fx;
+  SynthConfig cfg = no_jitter(small_config());
+  cfg.width = 96, cfg.height = 80;
+  cfg.min_fill = 0.5f, cfg.max_fill = 0.8f;
+  cfg.max_objects = 3;
+  SyntheticGenerator g(device(), fx.renderer, fx.objects, cfg, 5);
+  SynthBatch batch = g.next_batch(12);
+  const Eigen::Matrix3d K = batch.camera.K();
+  EXPECT_LT((K - crop_K(96, 80)).norm(), 1e-4);
+  int firsts = 0;
+  for (const auto& info : batch.info)
+    for (size_t i = 0; i < info.instances.size(); ++i) {
+      const SynthInstance& s = info.instances[i];
+      const SynthObject& o = fx.objects[s.object];
+      const Eigen::Vector3d c = s.R * o.centre.cast<double>() + s.t;
+      const double fill = 2 * K(0, 0) * o.radius / c.norm() / 80;
+      EXPECT_GE(fill, 0.5 - 1e-3);
+      EXPECT_LE(fill, 0.8 + 1e-3);
+      if (i > 0) continue;
+      const Eigen::Vector2d q = (K * c).hnormalized();
+      EXPECT_NEAR(q.x(), 47.5, 0.1 * 96 + 1e-6);
+      EXPECT_NEAR(q.y(), 39.5, 0.1 * 80 + 1e-6);
+      ++firsts;
+    }
+  EXPECT_EQ(firsts, 12);
+  const auto t = download(batch);
+  const SynthImageInfo& info = batch.info[3];
+  std::vector<Object> objs;
+  for (size_t i = 0; i < info.instances.size(); ++i) {
+    const auto& s = info.instances[i];
+    objs.push_back({fx.objects[s.object].mesh, s.R, s.t, s.class_id, uint16_t(i + 1)});
+  }
+  RenderOptions opt;
+  opt.shading = info.shading;
+  const Frame f = fx.renderer.render(batch.camera, objs, opt);
+  const Mismatches n = compare_to_render(f, t, 3, info.instances.size());
+  EXPECT_EQ(n.mask, 0);
+  EXPECT_EQ(n.uv, 0);
+  cfg.min_fill = 0;  // refused: a fill range must be positive
+  EXPECT_THROW(SyntheticGenerator(device(), fx.renderer, fx.objects, cfg, 5), std::invalid_argument);
 }
 
 }  // namespace
