@@ -180,7 +180,8 @@ nlohmann::json detect_image(const DetectSettings& s, const fs::path& path, const
                             const pose::CameraInfo& camera, render::Detector& det, render::ZoomStage* zoom,
                             render::LoadedRefiner* refiner, render::StageTimes& sum, size_t& detections) {
   render::DetectionResult r = det.detect(bgr, camera.K);
-  if (zoom) zoom->apply(bgr, camera.K, r);
+  std::vector<cv::Mat> crops;  // with --out, each zoom crop's overlay
+  if (zoom) zoom->apply(bgr, camera.K, r, s.out_dir.empty() ? nullptr : &crops);
   double refine_ms = 0;
   if (refiner) refine_ms = refiner->refine(bgr, camera.K, r, s.refine);
   const auto& t = r.times;
@@ -216,6 +217,10 @@ nlohmann::json detect_image(const DetectSettings& s, const fs::path& path, const
         render::detection_overlay(bgr, r, det.model(), camera.K, it == gt.end() ? nullptr : &it->second);
     const fs::path file = fs::path(s.out_dir) / (path.stem().string() + "_detect.png");
     if (!cv::imwrite(file.string(), vis)) throw std::runtime_error("cannot write " + file.string());
+    for (size_t k = 0; k < crops.size(); ++k) {
+      const fs::path c = fs::path(s.out_dir) / (path.stem().string() + "_zoom" + std::to_string(k) + ".png");
+      if (!cv::imwrite(c.string(), crops[k])) throw std::runtime_error("cannot write " + c.string());
+    }
   }
   return ij;
 }
@@ -338,5 +343,6 @@ DPOD_COMMAND(
     "(a file, a camera index or /dev/videoN) and writes one JSON line per frame, --out an overlay video, "
     "and --track starts each frame's refiner from the previous frame's pose (confidence >= "
     "--track-confidence, default 0.3); --zoom re-detects each detection in a crop around it with a zoom "
-    "model (dpod train --fill) before refinement",
+    "model (dpod train --fill) before refinement (--out then also writes each crop's overlay, "
+    "NAME_zoomK.png)",
     run_detect);

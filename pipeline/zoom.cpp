@@ -55,6 +55,27 @@ double zoom_context(const DetectorModel& model) {
   return 1 / (0.7 * 0.5 * (s.min_fill + s.max_fill));
 }
 
+namespace {
+
+// The crop's detection of the object the crop is centred on: the largest region (most correspondences)
+// weighted by its box centre's distance to the crop's centre (Gaussian, sigma a quarter of the crop). Its
+// class may differ from the first network's: the crop sees the object 4-8 times larger.
+const DetectedInstance* centre_instance(const DetectionResult& c, int W, int H) {
+  const DetectedInstance* best = nullptr;
+  double best_score = 0;
+  const double sigma = 0.25 * std::min(W, H);
+  for (const DetectedInstance& d : c.instances) {
+    const cv::Rect& b = d.pose.bbox;
+    const double dx = b.x + 0.5 * b.width - 0.5 * W, dy = b.y + 0.5 * b.height - 0.5 * H;
+    const double score =
+        double(d.pose.correspondences) * std::exp(-(dx * dx + dy * dy) / (2 * sigma * sigma));
+    if (score > best_score) best_score = score, best = &d;
+  }
+  return best;
+}
+
+}  // namespace
+
 ZoomStage::ZoomStage(vk::Device& device, const DetectorModel& crop_model, DetectorOptions options)
     : context_(zoom_context(crop_model)) {
   detector_ = std::make_unique<Detector>(device, crop_model, options);
@@ -62,15 +83,18 @@ ZoomStage::ZoomStage(vk::Device& device, const DetectorModel& crop_model, Detect
 
 ZoomStage::~ZoomStage() = default;
 
-void ZoomStage::apply(const cv::Mat& bgr, const Eigen::Matrix3d& K, DetectionResult& result) {
+void ZoomStage::apply(const cv::Mat& bgr, const Eigen::Matrix3d& K, DetectionResult& result,
+                      std::vector<cv::Mat>* overlays) {
   const int W = detector_->input_width(), H = detector_->input_height();
   for (DetectedInstance& inst : result.instances) {
     const CropWindow w = crop_window(inst.pose.bbox, context_, W, H);
-    const DetectionResult c = detector_->detect(crop_image(bgr, w, W, H), crop_intrinsics(K, w));
+    const cv::Mat cropped = crop_image(bgr, w, W, H);
+    const DetectionResult c = detector_->detect(cropped, crop_intrinsics(K, w));
+    if (overlays) overlays->push_back(detection_overlay(cropped, c, detector_->model(), crop_intrinsics(K, w)));
     ++crops_;
     result.times.upload += c.times.upload, result.times.network += c.times.network;
     result.times.decode += c.times.decode, result.times.pnp += c.times.pnp;
-    const DetectedInstance* found = c.best(inst.pose.obj_id);
+    const DetectedInstance* found = centre_instance(c, W, H);
     if (!found) continue;
     ++confirmed_;
     DetectedInstance z = *found;

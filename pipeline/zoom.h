@@ -11,6 +11,7 @@
 #pragma once
 #include <Eigen/Core>
 #include <memory>
+#include <vector>
 #include <opencv2/core.hpp>
 
 #include "pipeline/detector.h"
@@ -46,12 +47,15 @@ class ZoomStage {
   ZoomStage(vk::Device& device, const DetectorModel& crop_model, DetectorOptions options = {});
   ~ZoomStage();
 
-  // Replaces every instance of `result` that the crop network also finds (the same object's most
-  // confident region in the crop around the instance's box) by the crop's detection: pose, confidence,
-  // inliers, correspondences and box, in the original image's pixels. Instances the crop network does not
-  // confirm stay as they were. The crops' network time is added to result.times.network, their decoding and
-  // PnP to decode and pnp.
-  void apply(const cv::Mat& bgr, const Eigen::Matrix3d& K, DetectionResult& result);
+  // Replaces every instance of `result` by the crop network's detection of the object at the centre of
+  // the crop around the instance's box (its largest region near the centre, whatever its class: the crop
+  // sees the object 4-8 times larger than the first network did): object, pose, confidence, inliers,
+  // correspondences and box, in the original image's pixels. Instances whose crop has no detection stay as
+  // they were. The crops' network time is added to result.times.network, their decoding and
+  // PnP to decode and pnp. `overlays`: each crop's detection_overlay (the crop with its boxes, mask and
+  // (u, v) maps), in the order of result's instances before the call.
+  void apply(const cv::Mat& bgr, const Eigen::Matrix3d& K, DetectionResult& result,
+             std::vector<cv::Mat>* overlays = nullptr);
 
   double context() const { return context_; }
   void set_context(double c) { context_ = c; }

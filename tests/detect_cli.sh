@@ -60,4 +60,25 @@ grep -q "CAD model .* not found (nor beside .*elsewhere/refiner.dpod): pass --mo
 out=$(cd "$work" && "$dpod" detect --model "$model" --image "$work/images/000000.png" \
       --camera "$work/camera.json" --refine 1 --refiner "$work/elsewhere/refiner.dpod" --models "$objects")
 grep -q "refine (1 it.)" <<< "$out" || fail "--refine with --models did not run"
+
+# --zoom: a (tiny, 2-step) zoom model trained on object crops re-detects each detection in a crop; with --out
+# every crop's overlay is written. A model not trained on crops is refused as a zoom model, and --fill
+# outside (0, 2] as a training option.
+"$dpod" train --models "$objects" --size 64x64 --fill 0.5:0.8 --width 4 --head-width 8 --batch 2 --steps 2 \
+  --out "$work/zoom.dpod" > "$work/zoom_train.log" 2>&1 || { cat "$work/zoom_train.log"; fail "zoom training"; }
+rm -rf "$work/zoom_out"
+out=$("$dpod" detect --model "$model" --zoom "$work/zoom.dpod" --image "$work/images/000000.png" \
+      --camera "$work/camera.json" --out "$work/zoom_out") || fail "detect --zoom: $out"
+echo "$out"
+grep -q "^zoom .*zoom.dpod: crops 64x64 around each detection, box side x 2.20" <<< "$out" || fail "zoom line"
+grep -q "^1 images, [0-9]* detections" <<< "$out" || fail "detect --zoom summary"
+[ -s "$work/zoom_out/000000_zoom0.png" ] || fail "no crop overlay written"
+if msg=$("$dpod" detect --model "$model" --zoom "$model" --image "$work/images/000000.png" \
+         --camera "$work/camera.json" 2>&1); then fail "a whole-image model was taken as a zoom model"; fi
+grep -q "demo.dpod: not a zoom model: it was not trained on object crops (dpod train --fill)" <<< "$msg" ||
+  fail "not a zoom model: $msg"
+[ "$(wc -l <<< "$msg")" -eq 1 ] || fail "the refusal is not one line: $msg"
+if msg=$("$dpod" train --models "$objects" --size 64x64 --fill 0:0.8 --steps 1 --out "$work/z2.dpod" 2>&1)
+then fail "--fill 0:0.8 was accepted"; fi
+grep -q "\-\-fill expects MIN:MAX with 0 < MIN <= MAX <= 2" <<< "$msg" || fail "--fill range: $msg"
 echo "PASS"
