@@ -8,6 +8,7 @@
 #include "api_internal.h"
 #include "pipeline/detector.h"
 #include "pipeline/refiner.h"
+#include "pipeline/zoom.h"
 
 namespace dpod {
 
@@ -82,10 +83,19 @@ struct Detector::Impl {
       o.threshold_head_px = 1;  // as dpod detect: one head pixel, in the image's pixels
     o.min_region_px = s.min_region_px;
     detector = std::make_unique<render::Detector>(device->device, model, o);
+    if (!s.zoom_model.empty()) {
+      zoom_model = render::load_model_file(s.zoom_model);
+      try {
+        zoom = std::make_unique<render::ZoomStage>(device->device, zoom_model, o);
+      } catch (const std::runtime_error& e) {
+        throw Error(s.zoom_model + ": " + e.what());
+      }
+    }
   }
   std::shared_ptr<Device::Impl> device;
-  render::DetectorModel model;  // the detector keeps a reference: declared before it
+  render::DetectorModel model, zoom_model;  // the detector and zoom keep references: declared before them
   std::unique_ptr<render::Detector> detector;
+  std::unique_ptr<render::ZoomStage> zoom;
   StageTimes times;
 };
 
@@ -99,7 +109,8 @@ std::vector<Detection> Detector::detect(const ImageView& image, const Matrix3& K
   return guarded([&] {
     const cv::Mat bgr = api::to_bgr(image);
     const Eigen::Matrix3d k = api::checked_K(K);
-    const render::DetectionResult r = impl_->detector->detect(bgr, k);
+    render::DetectionResult r = impl_->detector->detect(bgr, k);
+    if (impl_->zoom) impl_->zoom->apply(bgr, k, r);
     impl_->times = {r.times.upload, r.times.network, r.times.decode, r.times.pnp, 0};
     const double spacing = impl_->detector->head_pixel_px(bgr.size());
     std::vector<Detection> out;

@@ -157,15 +157,16 @@ void bind_detection(py::module_& m) {
 void bind_detector_refiner(py::module_& m) {
   py::class_<dpod::Detector>(m, "Detector", "A trained dpod model: detect(image, K) -> [Detection]")
       .def(py::init([](const dpod::Device& dev, const std::string& path, int ransac_iterations,
-                       double threshold_px, int min_region_px) {
+                       double threshold_px, int min_region_px, const std::string& zoom) {
              dpod::DetectorSettings s;
              s.ransac_iterations = ransac_iterations, s.threshold_px = threshold_px;
-             s.min_region_px = min_region_px;
+             s.min_region_px = min_region_px, s.zoom_model = zoom;
              py::gil_scoped_release release;
              return dpod::Detector(dev, path, s);
            }),
            py::arg("device"), py::arg("model"), py::arg("ransac_iterations") = 150,
-           py::arg("threshold_px") = 0.0, py::arg("min_region_px") = 50, py::keep_alive<1, 2>())
+           py::arg("threshold_px") = 0.0, py::arg("min_region_px") = 50, py::arg("zoom") = std::string(),
+           py::keep_alive<1, 2>())
       .def(
           "detect",
           [](dpod::Detector& d, const py::handle& image, const py::handle& K, bool bgr) {

@@ -220,6 +220,8 @@ def test_bad_inputs_raise(device, detector, renderer, tmp_path):
         detector.detect(np.zeros((0, 0, 3), np.uint8), K)
     with pytest.raises(dpod.Error, match="nothing.dpod"):
         dpod.Detector(device, str(tmp_path / "nothing.dpod"))
+    with pytest.raises(dpod.Error, match="demo.dpod: not a zoom model"):
+        dpod.Detector(device, os.path.join(ASSETS, "demo.dpod"), zoom=os.path.join(ASSETS, "demo.dpod"))
     (tmp_path / "corrupt.dpod").write_bytes(b"DPODNET\x00" + os.urandom(200))
     with pytest.raises(dpod.Error, match="corrupt.dpod"):
         dpod.Detector(device, str(tmp_path / "corrupt.dpod"))

@@ -83,6 +83,11 @@ TEST(Api, FailuresAreOneLineErrors) {
   std::ofstream(corrupt) << "DPODNET not really";
   EXPECT_NE(error_of([&] { dpod::Detector(device(), corrupt.string()); }).find("dpod_api_corrupt.dpod"),
             std::string::npos);
+  dpod::DetectorSettings zoom;  // a whole-image model is no zoom model
+  zoom.zoom_model = (kAssets / "demo.dpod").string();
+  EXPECT_NE(error_of([&] { dpod::Detector(device(), (kAssets / "demo.dpod").string(), zoom); })
+                .find("demo.dpod: not a zoom model"),
+            std::string::npos);
   dpod::Detector det(device(), (kAssets / "demo.dpod").string());
   std::vector<std::uint8_t> pixels(size_t(kW) * kH * 3, 0);
   dpod::ImageView image{pixels.data(), kW, kH, 0, dpod::ChannelOrder::RGB};

@@ -104,6 +104,9 @@ struct DetectorSettings {
   int ransac_iterations = 150;
   double threshold_px = 0;  // RANSAC inlier threshold in image pixels; 0: one network output pixel
   int min_region_px = 50;   // smaller mask regions (in network output pixels) are noise
+  // A zoom model (dpod train --fill): each detection is re-detected in a crop around it, at the crop
+  // network's input size. Empty: none.
+  std::string zoom_model;
 };
 
 // A trained correspondence network and its objects' correspondence tables (a .dpod model file).
