@@ -52,6 +52,7 @@ struct EvalSettings {
   // The correspondence source: --model MODEL (the detector) or --oracle (GT renders).
   std::string model_path;  // empty: --oracle
   std::string zoom_path;   // --zoom MODEL: the zoom stage (pipeline/zoom.h) after the detector
+  bool zoom_on_gt_boxes = false;  // --zoom-boxes gt: crops around the GT boxes (the zoom network alone)
   std::string points;      // --oracle: decoded or exact
   render::CorrespondenceOptions correspondence;
   // --refine N --refiner MODEL: the found poses refined, 0..N iterations compared.
@@ -66,7 +67,7 @@ const std::vector<std::string> kOptions = {
     "dataset", "model",  "scene",      "noise",  "outliers", "ransac-iters", "threshold",   "min-visib",
     "targets", "points", "projection", "centre", "layer",    "images",       "skip-images", "seed",
     "json",    "csv",    "device",     "refine", "refiner",  "probe",        "rot-refit",   "split",
-    "zoom"};
+    "zoom", "zoom-boxes"};
 const std::vector<std::string> kFlags = {"oracle", "ransac-sweep"};
 
 render::CorrespondenceOptions correspondence_options(const cli::Args& a) {
@@ -96,6 +97,10 @@ void parse_source_options(const cli::Args& a, EvalSettings& s) {
   s.zoom_path = a.str("zoom");
   if (a.has("zoom") && (s.zoom_path.empty() || !a.has("model")))
     throw cli::UsageError("--zoom expects a zoom model (dpod train --fill), after --model MODEL");
+  const std::string boxes = a.str("zoom-boxes", "detector");
+  if (boxes != "detector" && boxes != "gt") throw cli::UsageError("--zoom-boxes expects detector or gt");
+  if (a.has("zoom-boxes") && !a.has("zoom")) throw cli::UsageError("--zoom-boxes needs --zoom MODEL");
+  s.zoom_on_gt_boxes = boxes == "gt";
   s.points = a.str("points", "decoded");
   if (s.points != "decoded" && s.points != "exact")
     throw cli::UsageError("--points expects decoded or exact, got '" + s.points + "'");
@@ -189,11 +194,13 @@ Source detector_source(const EvalSettings& s, vk::Device& dev) {
     } catch (const std::runtime_error& e) {
       throw std::runtime_error(s.zoom_path + ": " + e.what());
     }
+    src.detector->set_zoom_on_gt_boxes(s.zoom_on_gt_boxes);
     const render::Detector& z = src.detector->zoom()->detector();
     char ctx[32];
     std::snprintf(ctx, sizeof ctx, "%.2f", src.detector->zoom()->context());
     src.description += " + zoom " + s.zoom_path + " (crops " + std::to_string(z.input_width()) + "x" +
-                       std::to_string(z.input_height()) + ", box side x " + ctx + ")";
+                       std::to_string(z.input_height()) + ", box side x " + ctx + ")" +
+                       (s.zoom_on_gt_boxes ? " on the GT boxes (bbox_visib), not the detector's" : "");
   }
   src.table_header = "detector correspondences (most confident region per object and image)";
   src.correspondences = src.detector->source();
@@ -427,7 +434,7 @@ int run_eval(const cli::Args& a) {
 
 DPOD_COMMAND(
     "eval",
-    "--dataset DIR [--split test] --oracle|--model MODEL [--zoom ZOOM_MODEL] [--ransac-sweep] [--scene N] "
+    "--dataset DIR [--split test] --oracle|--model MODEL [--zoom ZOOM_MODEL [--zoom-boxes detector|gt]] [--ransac-sweep] [--scene N] "
     "[--noise PX] [--outliers FRAC] "
     "[--ransac-iters N] [--threshold PX] "
     "[--min-visib 0.1] [--targets bop19|all] [--points decoded|exact] "
@@ -444,5 +451,6 @@ DPOD_COMMAND(
     "--projection/--centre/--layer choose the correspondence model (default auto: per object the variant "
     "whose table leaves the least surface area on other layers; layered cells keep the largest layer); "
     "--refine N refines the found poses with a trained refiner and compares 0..N iterations; --zoom "
-    "re-detects each detection in a crop around it with a zoom model (dpod train --fill)",
+    "re-detects each detection in a crop around it with a zoom model (dpod train --fill), --zoom-boxes gt "
+    "around each GT box instead (the zoom network alone)",
     run_eval);

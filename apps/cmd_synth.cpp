@@ -86,7 +86,7 @@ struct Setup {
   std::vector<render::SynthObject> distractors;  // with --distractors N > 0
   Setup(const cli::Args& a) : device(a.str("device")), renderer(device) {
     if (a.integer("distractors", 0) > 0) distractors = render::make_distractors(renderer);
-    const auto projection = render::parse_projection(a.str("projection", "spherical"));
+    const auto projection = render::parse_projection(a.str("projection", "auto"));
     for (const auto& f : model_files(a)) {
       const render::CorrespondenceModel cm =
           render::make_correspondence_model(render::load_model(f), projection);

@@ -27,10 +27,25 @@ CorrespondenceSource DetectorEvalSource::source() {
 
 void DetectorEvalSource::set_zoom(std::unique_ptr<ZoomStage> zoom) { zoom_ = std::move(zoom); }
 
+DetectionResult DetectorEvalSource::gt_box_result(const EvalImage& im, cv::Size size) const {
+  DetectionResult r;
+  r.input_width = detector_->input_width(), r.input_height = detector_->input_height();
+  r.scale_x = double(r.input_width) / size.width, r.scale_y = double(r.input_height) / size.height;
+  for (size_t i = 0; i < im.gts.size(); ++i) {
+    const auto c = class_of_.find(im.gts[i].obj_id);
+    if (c == class_of_.end() || i >= im.bbox_visib.size() || im.bbox_visib[i].area() <= 0) continue;
+    DetectedInstance d;
+    d.pose.obj_id = im.gts[i].obj_id, d.pose.class_id = c->second;
+    d.pose.bbox = im.bbox_visib[i];
+    r.instances.push_back(std::move(d));
+  }
+  return r;
+}
+
 std::vector<pose::Correspondences> DetectorEvalSource::correspondences(const EvalImage& im) {
   const cv::Mat bgr = cv::imread(im.rgb_path, cv::IMREAD_COLOR);
   if (bgr.empty()) throw std::runtime_error("cannot read image " + im.rgb_path);
-  DetectionResult r = detector_->detect(bgr, im.K);
+  DetectionResult r = zoom_ && zoom_on_gt_boxes_ ? gt_box_result(im, bgr.size()) : detector_->detect(bgr, im.K);
   if (zoom_) zoom_->apply(bgr, im.K, r);
   StageTimes& times = figures_.times;
   times.upload += r.times.upload, times.network += r.times.network;

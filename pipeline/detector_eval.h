@@ -40,13 +40,21 @@ class DetectorEvalSource {
   Detector& detector() { return *detector_; }
   // A zoom stage (pipeline/zoom.h) re-detects every detection in a crop before the figures are taken.
   void set_zoom(std::unique_ptr<ZoomStage> zoom);
+  // With a zoom stage: crop around the GT boxes (scene_gt_info's bbox_visib of every GT instance the model
+  // knows) instead of the first network's detections, which then does not run. Measures the zoom network
+  // alone; the detection AP is then that of given boxes.
+  void set_zoom_on_gt_boxes(bool on) { zoom_on_gt_boxes_ = on; }
   ZoomStage* zoom() { return zoom_.get(); }
   ModelCache& models() { return *models_; }
 
  private:
+  // One instance per known GT instance with its bbox_visib and no pose (zoom on GT boxes).
+  DetectionResult gt_box_result(const EvalImage& im, cv::Size size) const;
+
   const DetectorModel& model_;
   std::unique_ptr<Detector> detector_;
   std::unique_ptr<ZoomStage> zoom_;
+  bool zoom_on_gt_boxes_ = false;
   std::unique_ptr<Renderer> renderer_;
   std::unique_ptr<ModelCache> models_;
   std::map<int, int> class_of_;  // obj_id -> class id; other objects only occlude in the GT render

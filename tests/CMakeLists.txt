@@ -185,6 +185,12 @@ add_test(NAME eval.MissingSplitIsNamed
 add_test(NAME eval.Bop19TargetsNeedTheTestSplit
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--targets bop19 lists test images: it needs --split test" $<TARGET_FILE:dpod> eval --dataset ${CMAKE_BINARY_DIR} --oracle --split train_pbr --targets bop19)
 
+add_test(NAME eval.ZoomNeedsAModel
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--zoom expects a zoom model \\(dpod train --fill\\), after --model MODEL" $<TARGET_FILE:dpod> eval --dataset ${CMAKE_BINARY_DIR} --oracle --zoom ${CMAKE_SOURCE_DIR}/assets/demo.dpod)
+
+add_test(NAME eval.ZoomBoxesAreDetectorOrGt
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--zoom-boxes expects detector or gt" $<TARGET_FILE:dpod> eval --dataset ${CMAKE_BINARY_DIR} --model ${CMAKE_SOURCE_DIR}/assets/demo.dpod --zoom ${CMAKE_SOURCE_DIR}/assets/demo.dpod --zoom-boxes all)
+
 add_test(NAME train.SplitOptionNeedsDataset
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--split needs --dataset" $<TARGET_FILE:dpod> train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
                  --split train_pbr)
