@@ -53,6 +53,18 @@ struct Fixture {
   }
 };
 
+// A plain render of a sampled image's objects (instance_id = index + 1) with its lights.
+Frame render_scene(Fixture& fx, const Camera& camera, const SynthImageInfo& info) {
+  std::vector<Object> objs;
+  for (size_t i = 0; i < info.instances.size(); ++i) {
+    const auto& s = info.instances[i];
+    objs.push_back({fx.objects[s.object].mesh, s.R, s.t, s.class_id, uint16_t(i + 1)});
+  }
+  RenderOptions opt;
+  opt.shading = info.shading;
+  return fx.renderer.render(camera, objs, opt);
+}
+
 SynthConfig small_config() {
   SynthConfig c;
   c.width = 160, c.height = 120;
@@ -133,14 +145,7 @@ TEST(Synthetic, TargetsAndPastingMatchAPlainRender) {
   for (int b = 0; b < B; ++b) {
     const SynthImageInfo& info = batch.info[b];
     ASSERT_GE(info.instances.size(), 2u);
-    std::vector<Object> objs;
-    for (size_t i = 0; i < info.instances.size(); ++i) {
-      const auto& s = info.instances[i];
-      objs.push_back({fx.objects[s.object].mesh, s.R, s.t, s.class_id, uint16_t(i + 1)});
-    }
-    RenderOptions opt;
-    opt.shading = info.shading;
-    Frame f = fx.renderer.render(batch.camera, objs, opt);
+    Frame f = render_scene(fx, batch.camera, info);
     int fg = 0;
     for (int k = 0; k < P; ++k) fg += f.instance_id.at<uint16_t>(k / W, k % W) != 0;
     const Mismatches n = compare_to_render(f, t, b, info.instances.size());
@@ -428,14 +433,7 @@ TEST(Synthetic, CropsSizeObjectsByFillAndCentreTheFirst) {
   EXPECT_EQ(firsts, 12);
   const auto t = download(batch);
   const SynthImageInfo& info = batch.info[3];
-  std::vector<Object> objs;
-  for (size_t i = 0; i < info.instances.size(); ++i) {
-    const auto& s = info.instances[i];
-    objs.push_back({fx.objects[s.object].mesh, s.R, s.t, s.class_id, uint16_t(i + 1)});
-  }
-  RenderOptions opt;
-  opt.shading = info.shading;
-  const Frame f = fx.renderer.render(batch.camera, objs, opt);
+  const Frame f = render_scene(fx, batch.camera, info);
   const Mismatches n = compare_to_render(f, t, 3, info.instances.size());
   EXPECT_EQ(n.mask, 0);
   EXPECT_EQ(n.uv, 0);
