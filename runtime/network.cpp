@@ -1,8 +1,14 @@
+// The inference executor: every layer type the network runs is registered once (inference_kinds()) with
+// a builder that turns a Description's layer into a Step, folding batch norm into the convolution before
+// it and fusing ReLU / ReLU6 into convolution, add and fully connected layers where they are the only
+// consumer. build() walks the layers and looks each type up; forward() plans and records the steps.
 #include "runtime/network.h"
 
 #include "runtime/layer_params.h"
 
+#include <algorithm>
 #include <cmath>
+#include <functional>
 #include <map>
 #include <set>
 #include <stdexcept>
@@ -17,18 +23,6 @@ namespace dpod::net {
 using vk::Sequence;
 using vk::Shape;
 using vk::Tensor;
-
-namespace {
-
-
-const std::vector<float>& weight(const Layer& l, const char* key) {
-  auto it = l.weights.find(key);
-  if (it == l.weights.end()) throw std::runtime_error("layer '" + l.name + "' (" + l.type + ") has no '" + key + "' weights");
-  return it->second;
-}
-
-
-}  // namespace
 
 // One executable layer: computes its output shape from its inputs' and records its dispatches.
 struct Network::Step {
@@ -52,6 +46,23 @@ struct Network::Plan {
 
 namespace {
 
+using StepPtr = std::unique_ptr<Network::Step>;
+using Shapes = std::vector<Shape>;
+using Inputs = std::vector<const Tensor*>;
+
+const std::vector<float>& weight(const Layer& l, const char* key) {
+  auto it = l.weights.find(key);
+  if (it == l.weights.end())
+    throw std::runtime_error("layer '" + l.name + "' (" + l.type + ") has no '" + key + "' weights");
+  return it->second;
+}
+
+// A weight array the layer may leave out (a bias): empty when it does.
+std::vector<float> optional_weight(const Layer& l, const char* key) {
+  auto it = l.weights.find(key);
+  return it == l.weights.end() ? std::vector<float>{} : it->second;
+}
+
 template <typename Op, typename RecordFn, typename ShapeFn>
 struct LambdaStep : Network::Step {
   Op op;
@@ -63,19 +74,284 @@ struct LambdaStep : Network::Step {
 };
 
 template <typename Op, typename S, typename R>
-std::unique_ptr<Network::Step> make_step(Op&& op, S s, R r) {
+StepPtr make_step(Op&& op, S s, R r) {
   return std::make_unique<LambdaStep<std::decay_t<Op>, R, S>>(std::forward<Op>(op), s, r);
 }
 
 // Unary layer whose op has output_shape(Shape) and record(seq, in, out).
 template <typename Op>
-std::unique_ptr<Network::Step> unary(Op&& op) {
+StepPtr unary(Op&& op) {
   return make_step(
-      std::forward<Op>(op), [](auto& o, const std::vector<Shape>& in) { return o.output_shape(in[0]); },
-      [](auto& o, Sequence& s, const std::vector<const Tensor*>& in, Tensor& out) { o.record(s, *in[0], out); });
+      std::forward<Op>(op), [](auto& o, const Shapes& in) { return o.output_shape(in[0]); },
+      [](auto& o, Sequence& s, const Inputs& in, Tensor& out) { o.record(s, *in[0], out); });
+}
+
+// Unary layer whose output has its input's shape and whose op has record(seq, in, out).
+template <typename Op>
+StepPtr same_shape(Op&& op) {
+  return make_step(
+      std::forward<Op>(op), [](auto&, const Shapes& s) { return s[0]; },
+      [](auto& o, Sequence& s, const Inputs& x, Tensor& y) { o.record(s, *x[0], y); });
+}
+
+// What the layer builders see of the network being built: the device, the layers, who reads which layer,
+// and the map from layer names to steps through which later layers find their inputs.
+struct BuildContext {
+  BuildContext(vk::Device& dev, const Description& d);
+  vk::Device& device;
+  const std::vector<Layer>& layers;
+  std::map<std::string, int> step_of;  // layer name -> step index (-1: network input)
+  int building = 0;                    // the index of the step being built
+  size_t folded = 0;                   // layers absorbed into another layer's step
+
+  // The layer of that type that reads layer i, when it is i's only reader (and i is no network output).
+  const Layer* sole_consumer(size_t i, const char* type) const;
+  // Marks a layer folded or fused into the step being built: it gets no step of its own, and later layers
+  // that read it (and the network's outputs) read that step's output instead.
+  void absorb(const Layer& l);
+  bool absorbed(const std::string& name) const { return absorbed_.count(name) > 0; }
+  size_t index_of(const Layer& l) const { return layer_index_.at(l.name); }
+  // The steps a layer reads; throws for a name that is no earlier layer.
+  std::vector<int> resolve_inputs(const Layer& l) const;
+
+ private:
+  std::map<std::string, int> consumers_;
+  std::set<std::string> outputs_;
+  std::map<std::string, size_t> layer_index_;
+  std::set<std::string> absorbed_;  // layers folded into their producer
+};
+
+BuildContext::BuildContext(vk::Device& dev, const Description& d)
+    : device(dev), layers(d.layers), outputs_(d.outputs.begin(), d.outputs.end()) {
+  for (const auto& l : layers)
+    for (const auto& i : l.inputs) consumers_[i]++;
+  for (size_t i = 0; i < layers.size(); ++i) layer_index_[layers[i].name] = i;
+}
+
+const Layer* BuildContext::sole_consumer(size_t i, const char* type) const {
+  const Layer& l = layers[i];
+  auto n = consumers_.find(l.name);
+  if (n == consumers_.end() || n->second != 1 || outputs_.count(l.name)) return nullptr;
+  for (size_t j = i + 1; j < layers.size(); ++j)
+    if (layers[j].type == type && layers[j].inputs.size() == 1 && layers[j].inputs[0] == l.name)
+      return &layers[j];
+  return nullptr;
+}
+
+void BuildContext::absorb(const Layer& l) {
+  absorbed_.insert(l.name);
+  step_of[l.name] = building;
+  ++folded;
+}
+
+std::vector<int> BuildContext::resolve_inputs(const Layer& l) const {
+  std::vector<int> in;
+  for (const auto& name : l.inputs) {
+    auto it = step_of.find(name);
+    if (it == step_of.end()) throw std::runtime_error("input '" + name + "' is not an earlier layer");
+    in.push_back(it->second);
+  }
+  return in;
+}
+
+// Folds a batch normalization into the convolution before it, at build time, so that inference runs one
+// convolution and no batch norm: w' = w * s, b' = (b - mean) * s + beta, s = gamma / sqrt(var + eps).
+void fold_batchnorm(const Layer& bn, int out_channels, std::vector<float>& w, std::vector<float>& b) {
+  const auto &g = weight(bn, "scale"), &beta = weight(bn, "bias"), &mu = weight(bn, "mean"),
+             &var = weight(bn, "var");
+  const double eps = bn.params.value("eps", 1e-5);
+  if (g.size() != static_cast<size_t>(out_channels))
+    throw std::runtime_error("batchnorm '" + bn.name + "' has " + std::to_string(g.size()) +
+                             " channels after a convolution of " + std::to_string(out_channels));
+  if (b.empty()) b.assign(out_channels, 0.0f);
+  const size_t per = w.size() / out_channels;
+  for (int k = 0; k < out_channels; ++k) {
+    double s = g[k] / std::sqrt(static_cast<double>(var[k]) + eps);
+    for (size_t j = 0; j < per; ++j) w[k * per + j] = static_cast<float>(w[k * per + j] * s);
+    b[k] = static_cast<float>((b[k] - mu[k]) * s + beta[k]);
+  }
+}
+
+enum class Fused { none, relu, relu6 };
+
+// Fuses the ReLU that is layer i's only reader into the step being built (with relu6, also a clip to
+// [0, 6], ReLU6): the op clamps as it writes its output, which saves a dispatch and a pass over the tensor.
+Fused absorb_activation(BuildContext& ctx, size_t i, bool relu6) {
+  if (const Layer* r = ctx.sole_consumer(i, "relu")) {
+    ctx.absorb(*r);
+    return Fused::relu;
+  }
+  if (const Layer* c = relu6 ? ctx.sole_consumer(i, "clip") : nullptr; c && is_relu6(*c)) {
+    ctx.absorb(*c);
+    return Fused::relu6;
+  }
+  return Fused::none;
+}
+
+// A convolution, with the batch norm only it feeds folded in and the ReLU / ReLU6 after either fused.
+StepPtr build_conv2d(BuildContext& ctx, const Layer& l, size_t i) {
+  vk::ops::Conv2dParams cp = conv2d_params(l);
+  std::vector<float> w = weight(l, "weight");
+  std::vector<float> b = optional_weight(l, "bias");
+  const Layer* last = &l;  // the last layer the step computes
+  if (const Layer* bn = ctx.sole_consumer(i, "batchnorm")) {
+    fold_batchnorm(*bn, cp.out_channels, w, b);
+    ctx.absorb(*bn);
+    last = bn;
+  }
+  const Fused act = absorb_activation(ctx, ctx.index_of(*last), true);
+  if (act == Fused::relu) cp.relu = true;
+  if (act == Fused::relu6) cp.relu6 = true;
+  const double fpo = 2.0 * (cp.in_channels / cp.groups) * cp.kernel_h * cp.kernel_w;
+  auto step = unary(vk::ops::Conv2d(ctx.device, cp, w, b));
+  step->flops_per_output = fpo;
+  return step;
+}
+
+StepPtr build_batchnorm(BuildContext& ctx, const Layer& l, size_t) {
+  return same_shape(vk::ops::BatchNorm(ctx.device, weight(l, "scale"), weight(l, "bias"), weight(l, "mean"),
+                                       weight(l, "var"), l.params.value("eps", 1e-5f)));
+}
+
+// y = x * scale + shift per channel: an inference batch norm with mean 0, variance 1, epsilon 0.
+StepPtr build_scale_shift(BuildContext& ctx, const Layer& l, size_t) {
+  const auto& sc = weight(l, "scale");
+  return same_shape(vk::ops::BatchNorm(ctx.device, sc, weight(l, "shift"),
+                                       std::vector<float>(sc.size(), 0.0f),
+                                       std::vector<float>(sc.size(), 1.0f), 0.0f));
+}
+
+StepPtr build_relu(BuildContext& ctx, const Layer&, size_t) {
+  return same_shape(vk::ops::Relu(ctx.device));
+}
+
+StepPtr build_clip(BuildContext& ctx, const Layer& l, size_t) {
+  const auto [lo, hi] = clip_bounds(l);
+  return same_shape(vk::ops::Clip(ctx.device, lo, hi));
+}
+
+// N x (everything else), ONNX Flatten with axis 1: the same floats, copied.
+StepPtr build_flatten(BuildContext&, const Layer&, size_t) {
+  return make_step(
+      0,
+      [](auto&, const Shapes& s) {
+        return Shape{s[0].dims[0], s[0].numel() / std::max<int64_t>(s[0].dims[0], 1)};
+      },
+      [](auto&, Sequence& s, const Inputs& x, Tensor& y) {
+        s.copy(x[0]->buffer(), y.buffer(), static_cast<uint64_t>(y.numel()) * 4);
+      });
+}
+
+StepPtr build_avgpool(BuildContext& ctx, const Layer& l, size_t) {
+  return unary(vk::ops::AvgPool2d(ctx.device, avgpool_params(l)));
+}
+
+StepPtr build_maxpool(BuildContext& ctx, const Layer& l, size_t) {
+  return unary(vk::ops::MaxPool2d(ctx.device, maxpool_params(l)));
+}
+
+StepPtr build_upsample(BuildContext& ctx, const Layer& l, size_t) {
+  const float sc = l.params.value("scale", 2.0f);
+  return unary(vk::ops::ResizeBilinear(ctx.device, sc, sc));
+}
+
+StepPtr build_concat(BuildContext& ctx, const Layer& l, size_t) {
+  return make_step(
+      vk::ops::Concat(ctx.device, l.params.value("axis", 1)),
+      [](auto& o, const Shapes& s) { return o.output_shape(s); },
+      [](auto& o, Sequence& s, const Inputs& x, Tensor& y) { o.record(s, x, y); });
+}
+
+// An element-wise sum (broadcasting), with the ReLU after it fused (a residual block's end).
+StepPtr build_add(BuildContext& ctx, const Layer& l, size_t i) {
+  if (l.inputs.size() != 2) throw std::runtime_error("add takes two inputs");
+  const bool relu = absorb_activation(ctx, i, false) == Fused::relu;
+  return make_step(
+      vk::ops::Add(ctx.device, relu),
+      [](auto&, const Shapes& s) { return vk::ops::Add::output_shape(s[0], s[1]); },
+      [](auto& o, Sequence& s, const Inputs& x, Tensor& y) { o.record(s, *x[0], *x[1], y); });
+}
+
+StepPtr build_global_avgpool(BuildContext& ctx, const Layer&, size_t) {
+  return make_step(
+      vk::ops::GlobalAvgPool(ctx.device),
+      [](auto&, const Shapes& s) { return vk::ops::GlobalAvgPool::output_shape(s[0]); },
+      [](auto& o, Sequence& s, const Inputs& x, Tensor& y) { o.record(s, *x[0], y); });
+}
+
+// A fully connected layer, with its own "relu" parameter or the ReLU after it fused.
+StepPtr build_fc(BuildContext& ctx, const Layer& l, size_t i) {
+  bool relu = l.params.value("relu", false);
+  if (absorb_activation(ctx, i, false) == Fused::relu) relu = true;
+  const int fin = l.params.at("in").get<int>(), fout = l.params.at("out").get<int>();
+  std::vector<float> b = optional_weight(l, "bias");
+  auto step = unary(vk::ops::FullyConnected(ctx.device, fin, fout, weight(l, "weight"), b, relu));
+  step->flops_per_output = 2.0 * fin;
+  return step;
+}
+
+StepPtr build_softmax(BuildContext& ctx, const Layer& l, size_t) {
+  return same_shape(vk::ops::Softmax(ctx.device, l.params.value("axis", 1)));
+}
+
+StepPtr build_argmax(BuildContext& ctx, const Layer& l, size_t) {
+  return unary(vk::ops::Argmax(ctx.device, l.params.value("axis", 1), true));
+}
+
+struct InferenceKind {
+  // The step of layer `index` (its inputs are resolved by the caller); absorbs (BuildContext::absorb) the
+  // layers after it that the step folds or fuses.
+  std::function<StepPtr(BuildContext&, const Layer&, size_t index)> build;
+};
+
+const std::map<std::string, InferenceKind>& inference_kinds() {
+  static const std::map<std::string, InferenceKind> kinds = {
+      {"conv2d", {build_conv2d}},
+      {"batchnorm", {build_batchnorm}},
+      {"relu", {build_relu}},
+      {"clip", {build_clip}},
+      {"scale_shift", {build_scale_shift}},
+      {"flatten", {build_flatten}},
+      {"avgpool", {build_avgpool}},
+      {"maxpool", {build_maxpool}},
+      {"upsample", {build_upsample}},
+      {"concat", {build_concat}},
+      {"add", {build_add}},
+      {"global_avgpool", {build_global_avgpool}},
+      {"fc", {build_fc}},
+      {"softmax", {build_softmax}},
+      {"argmax", {build_argmax}},
+  };
+  return kinds;
+}
+
+// The step of layer i, named and mapped in step_of; nullptr for the input layer, which has none.
+StepPtr build_step(BuildContext& ctx, size_t i) {
+  const Layer& l = ctx.layers[i];
+  if (l.type == "input") {
+    if (i != 0) throw std::runtime_error("only one input layer is supported");
+    ctx.step_of[l.name] = -1;
+    return nullptr;
+  }
+  std::vector<int> in = ctx.resolve_inputs(l);
+  const auto& kinds = inference_kinds();
+  auto kind = kinds.find(l.type);
+  if (kind == kinds.end()) throw std::runtime_error("unknown layer type '" + l.type + "'");
+  StepPtr step = kind->second.build(ctx, l, i);
+  step->inputs = std::move(in);
+  step->name = l.name;
+  step->type = l.type;
+  ctx.step_of[l.name] = ctx.building;
+  return step;
 }
 
 }  // namespace
+
+std::vector<std::string> inference_layer_types() {
+  std::vector<std::string> out;
+  for (const auto& [name, kind] : inference_kinds()) out.push_back(name);
+  return out;
+}
 
 Network::Network(vk::Device& device, const Description& d) : device_(device), desc_(d) { build(); }
 Network::~Network() = default;
@@ -93,174 +369,13 @@ void Network::build() {
   const auto& layers = desc_.layers;
   if (layers.empty() || layers[0].type != "input")
     throw std::runtime_error("network '" + desc_.name + "': the first layer must be the input");
-  std::map<std::string, int> consumers;
-  std::set<std::string> outputs(desc_.outputs.begin(), desc_.outputs.end());
-  for (const auto& l : layers)
-    for (const auto& i : l.inputs) consumers[i]++;
-
-  std::map<std::string, int> step_of;  // layer name -> step index (-1: network input)
-  std::map<std::string, size_t> layer_index;
-  for (size_t i = 0; i < layers.size(); ++i) layer_index[layers[i].name] = i;
-  std::set<std::string> absorbed;  // layers folded into their producer
-
-  // A layer may be absorbed into its single producer when that producer feeds nothing else.
-  auto sole_consumer = [&](size_t i, const char* type) -> const Layer* {
-    const Layer& l = layers[i];
-    if (consumers[l.name] != 1 || outputs.count(l.name)) return nullptr;
-    for (size_t j = i + 1; j < layers.size(); ++j)
-      if (layers[j].type == type && layers[j].inputs.size() == 1 && layers[j].inputs[0] == l.name) return &layers[j];
-    return nullptr;
-  };
-
+  BuildContext ctx(device_, desc_);
   for (size_t i = 0; i < layers.size(); ++i) {
     const Layer& l = layers[i];
-    if (absorbed.count(l.name)) continue;
+    if (ctx.absorbed(l.name)) continue;
     try {
-      if (l.type == "input") {
-        if (i != 0) throw std::runtime_error("only one input layer is supported");
-        step_of[l.name] = -1;
-        continue;
-      }
-      std::vector<int> in;
-      for (const auto& name : l.inputs) {
-        auto it = step_of.find(name);
-        if (it == step_of.end()) throw std::runtime_error("input '" + name + "' is not an earlier layer");
-        in.push_back(it->second);
-      }
-      const auto& p = l.params;
-      std::unique_ptr<Step> step;
-      std::string alias = l.name;  // the name later layers use for this step's output
-      if (l.type == "conv2d") {
-        vk::ops::Conv2dParams cp = conv2d_params(l);
-        std::vector<float> w = weight(l, "weight");
-        std::vector<float> b = l.weights.count("bias") ? l.weights.at("bias") : std::vector<float>{};
-        // Fold a following batch normalization: w' = w * s, b' = (b - mean) * s + beta, s = gamma / sqrt(var + eps).
-        std::string out_name = l.name;
-        if (const Layer* bn = sole_consumer(i, "batchnorm")) {
-          const auto &g = weight(*bn, "scale"), &beta = weight(*bn, "bias"), &mu = weight(*bn, "mean"),
-                     &var = weight(*bn, "var");
-          const double eps = bn->params.value("eps", 1e-5);
-          if (g.size() != static_cast<size_t>(cp.out_channels))
-            throw std::runtime_error("batchnorm '" + bn->name + "' has " + std::to_string(g.size()) +
-                                     " channels after a convolution of " + std::to_string(cp.out_channels));
-          if (b.empty()) b.assign(cp.out_channels, 0.0f);
-          const size_t per = w.size() / cp.out_channels;
-          for (int k = 0; k < cp.out_channels; ++k) {
-            double s = g[k] / std::sqrt(static_cast<double>(var[k]) + eps);
-            for (size_t j = 0; j < per; ++j) w[k * per + j] = static_cast<float>(w[k * per + j] * s);
-            b[k] = static_cast<float>((b[k] - mu[k]) * s + beta[k]);
-          }
-          absorbed.insert(bn->name);
-          step_of[bn->name] = static_cast<int>(steps_.size());
-          out_name = bn->name;
-          ++folded_;
-          alias = bn->name;
-        }
-        size_t last = layer_index[out_name];
-        if (const Layer* r = sole_consumer(last, "relu")) {
-          cp.relu = true;
-          absorbed.insert(r->name);
-          step_of[r->name] = static_cast<int>(steps_.size());
-          ++folded_;
-          alias = r->name;
-        } else if (const Layer* c = sole_consumer(last, "clip"); c && is_relu6(*c)) {
-          cp.relu6 = true;
-          absorbed.insert(c->name);
-          step_of[c->name] = static_cast<int>(steps_.size());
-          ++folded_;
-          alias = c->name;
-        }
-        vk::ops::Conv2d op(device_, cp, w, b);
-        double fpo = 2.0 * (cp.in_channels / cp.groups) * cp.kernel_h * cp.kernel_w;
-        step = unary(std::move(op));
-        step->flops_per_output = fpo;
-      } else if (l.type == "batchnorm") {
-        step = make_step(
-            vk::ops::BatchNorm(device_, weight(l, "scale"), weight(l, "bias"), weight(l, "mean"), weight(l, "var"),
-                               p.value("eps", 1e-5f)),
-            [](auto&, const std::vector<Shape>& s) { return s[0]; },
-            [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
-      } else if (l.type == "relu") {
-        step = make_step(
-            vk::ops::Relu(device_), [](auto&, const std::vector<Shape>& s) { return s[0]; },
-            [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
-      } else if (l.type == "clip") {
-        step = make_step(
-            vk::ops::Clip(device_, clip_bounds(l).first, clip_bounds(l).second),
-            [](auto&, const std::vector<Shape>& s) { return s[0]; },
-            [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
-      } else if (l.type == "scale_shift") {
-        // y = x * scale + shift per channel: an inference batch norm with mean 0, variance 1, epsilon 0.
-        const auto& sc = weight(l, "scale");
-        step = make_step(
-            vk::ops::BatchNorm(device_, sc, weight(l, "shift"), std::vector<float>(sc.size(), 0.0f),
-                               std::vector<float>(sc.size(), 1.0f), 0.0f),
-            [](auto&, const std::vector<Shape>& s) { return s[0]; },
-            [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
-      } else if (l.type == "flatten") {
-        // N x (everything else), ONNX Flatten with axis 1: the same floats, copied.
-        step = make_step(
-            0, [](auto&, const std::vector<Shape>& s) { return Shape{s[0].dims[0], s[0].numel() / std::max<int64_t>(s[0].dims[0], 1)}; },
-            [](auto&, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) {
-              s.copy(x[0]->buffer(), y.buffer(), static_cast<uint64_t>(y.numel()) * 4);
-            });
-      } else if (l.type == "avgpool") {
-        step = unary(vk::ops::AvgPool2d(device_, avgpool_params(l)));
-      } else if (l.type == "maxpool") {
-        step = unary(vk::ops::MaxPool2d(device_, maxpool_params(l)));
-      } else if (l.type == "upsample") {
-        float sc = p.value("scale", 2.0f);
-        step = unary(vk::ops::ResizeBilinear(device_, sc, sc));
-      } else if (l.type == "concat") {
-        step = make_step(
-            vk::ops::Concat(device_, p.value("axis", 1)),
-            [](auto& o, const std::vector<Shape>& s) { return o.output_shape(s); },
-            [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, x, y); });
-      } else if (l.type == "add") {
-        if (l.inputs.size() != 2) throw std::runtime_error("add takes two inputs");
-        bool relu = false;
-        if (const Layer* r = sole_consumer(i, "relu")) {
-          relu = true;
-          absorbed.insert(r->name);
-          step_of[r->name] = static_cast<int>(steps_.size());
-          ++folded_;
-        }
-        step = make_step(
-            vk::ops::Add(device_, relu),
-            [](auto&, const std::vector<Shape>& s) { return vk::ops::Add::output_shape(s[0], s[1]); },
-            [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], *x[1], y); });
-      } else if (l.type == "global_avgpool") {
-        step = make_step(
-            vk::ops::GlobalAvgPool(device_),
-            [](auto&, const std::vector<Shape>& s) { return vk::ops::GlobalAvgPool::output_shape(s[0]); },
-            [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
-      } else if (l.type == "fc") {
-        bool relu = p.value("relu", false);
-        if (const Layer* r = sole_consumer(i, "relu")) {
-          relu = true;
-          absorbed.insert(r->name);
-          step_of[r->name] = static_cast<int>(steps_.size());
-          ++folded_;
-        }
-        int fin = p.at("in").get<int>(), fout = p.at("out").get<int>();
-        std::vector<float> b = l.weights.count("bias") ? l.weights.at("bias") : std::vector<float>{};
-        step = unary(vk::ops::FullyConnected(device_, fin, fout, weight(l, "weight"), b, relu));
-        step->flops_per_output = 2.0 * fin;
-      } else if (l.type == "softmax") {
-        step = make_step(
-            vk::ops::Softmax(device_, p.value("axis", 1)), [](auto&, const std::vector<Shape>& s) { return s[0]; },
-            [](auto& o, Sequence& s, const std::vector<const Tensor*>& x, Tensor& y) { o.record(s, *x[0], y); });
-      } else if (l.type == "argmax") {
-        step = unary(vk::ops::Argmax(device_, p.value("axis", 1), true));
-      } else {
-        throw std::runtime_error("unknown layer type '" + l.type + "'");
-      }
-      if (step->inputs.empty()) step->inputs = in;
-      step->name = l.name;
-      step->type = l.type;
-      step_of[l.name] = static_cast<int>(steps_.size());
-      step_of[alias] = static_cast<int>(steps_.size());
-      steps_.push_back(std::move(step));
+      ctx.building = static_cast<int>(steps_.size());
+      if (StepPtr step = build_step(ctx, i)) steps_.push_back(std::move(step));
     } catch (const nlohmann::json::exception& e) {
       throw std::runtime_error("network '" + desc_.name + "', layer '" + l.name + "' (" + l.type +
                                "): bad parameters: " + e.what());
@@ -268,10 +383,11 @@ void Network::build() {
       throw std::runtime_error("network '" + desc_.name + "', layer '" + l.name + "' (" + l.type + "): " + e.what());
     }
   }
+  folded_ = ctx.folded;
   if (desc_.outputs.empty()) throw std::runtime_error("network '" + desc_.name + "' has no outputs");
   for (const auto& o : desc_.outputs) {
-    auto it = step_of.find(o);
-    if (it == step_of.end() || it->second < 0)
+    auto it = ctx.step_of.find(o);
+    if (it == ctx.step_of.end() || it->second < 0)
       throw std::runtime_error("network '" + desc_.name + "': output '" + o + "' is not a layer");
     output_steps_.push_back(it->second);
   }

@@ -54,4 +54,7 @@ class Network {
   size_t folded_ = 0;
 };
 
+// The layer types a Network runs besides its "input" layer, each registered once in network.cpp.
+std::vector<std::string> inference_layer_types();
+
 }  // namespace dpod::net

@@ -1,16 +1,20 @@
-// The network description: a small graph (conv + batchnorm + relu, max pool, residual add, bilinear upsampling,
-// concatenation, global pooling, fully connected, softmax) against the CPU reference of the unfolded graph,
-// the file round trip, and the rejection of corrupt files and mismatched shapes.
+// The network description: a small graph (conv + batchnorm + relu, max pool, residual add, bilinear
+// upsampling, concatenation, global pooling, fully connected, softmax) against the CPU reference of the
+// unfolded graph, the file round trip, the rejection of corrupt files and mismatched shapes, and the registry
+// of inference layer types against the training one.
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <optional>
+#include <set>
 
-#include "support/reference_ops.h"
+#include "runtime/graph_layers.h"
 #include "runtime/network.h"
 #include "runtime/network_file.h"
+#include "support/reference_ops.h"
 #include "support/test_device.h"
 
 using namespace dpod;
@@ -177,5 +181,82 @@ TEST(Network, ShapeMismatchNamesTheLayerAndShapes) {
     FAIL() << "a convolution with 5 weights was accepted";
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("conv1"), std::string::npos) << e.what();
+  }
+}
+
+// Every layer type the training graphs register must run at inference too, or a model trained with it
+// could not be detected with. "sub" is the exception: only the refiner uses it, and the refiner runs on
+// its own graph (two image inputs, which a Network does not take).
+TEST(Network, InferenceRunsEveryTrainedLayerType) {
+  const auto inference = net::inference_layer_types();
+  const std::set<std::string> training_only = {"sub"};
+  for (const auto& type : train::graph::layer_types()) {
+    if (training_only.count(type)) continue;
+    EXPECT_TRUE(std::find(inference.begin(), inference.end(), type) != inference.end())
+        << "layer type '" << type << "' is registered for training but not for inference";
+  }
+}
+
+namespace {
+
+struct OneLayer {
+  net::Layer layer;
+  vk::Shape out;
+};
+
+// A network of one layer of that type after a 1x2x4x4 input "x", and the output's shape; none for a type
+// this test does not know.
+std::optional<OneLayer> one_layer(const std::string& type) {
+  const std::vector<float> two = {0.5f, 1.5f};
+  const vk::Shape same{1, 2, 4, 4};
+  net::Layer l{"y", type, {"x"}, nlohmann::json::object(), {}};
+  if (type == "conv2d") {
+    l.params = {{"in", 2}, {"out", 3}, {"kernel", 3}, {"pad", 1}};
+    l.weights = {{"weight", ref::random_floats(3 * 2 * 9, 50)}, {"bias", {0.1f, 0.2f, 0.3f}}};
+    return OneLayer{l, {1, 3, 4, 4}};
+  }
+  if (type == "batchnorm") l.weights = {{"scale", two}, {"bias", two}, {"mean", two}, {"var", two}};
+  if (type == "scale_shift") l.weights = {{"scale", two}, {"shift", two}};
+  if (type == "clip") l.params = {{"min", 0.0f}, {"max", 6.0f}};
+  if (type == "batchnorm" || type == "scale_shift" || type == "clip" || type == "relu" || type == "softmax")
+    return OneLayer{l, same};
+  if (type == "add") return OneLayer{net::Layer{"y", type, {"x", "x"}, l.params, {}}, same};
+  if (type == "concat") return OneLayer{net::Layer{"y", type, {"x", "x"}, l.params, {}}, {1, 4, 4, 4}};
+  if (type == "avgpool" || type == "maxpool") {
+    l.params = {{"kernel", 2}, {"stride", 2}};
+    return OneLayer{l, {1, 2, 2, 2}};
+  }
+  if (type == "upsample") return OneLayer{l, {1, 2, 8, 8}};
+  if (type == "flatten") return OneLayer{l, {1, 32}};
+  if (type == "global_avgpool") return OneLayer{l, {1, 2, 1, 1}};
+  if (type == "argmax") return OneLayer{l, {1, 1, 4, 4}};
+  if (type == "fc") {
+    l.params = {{"in", 32}, {"out", 3}};
+    l.weights = {{"weight", ref::random_floats(3 * 32, 51)}, {"bias", {0.1f, 0.2f, 0.3f}}};
+    return OneLayer{l, {1, 3}};
+  }
+  return std::nullopt;
+}
+
+}  // namespace
+
+// Every registered inference type builds a one-layer network that runs and gives its output's shape.
+TEST(Network, EveryInferenceLayerTypeRunsAlone) {
+  auto& dev = test_device();
+  vk::Tensor x(dev, {1, 2, 4, 4});
+  x.upload(ref::random_floats(32, 52));
+  for (const auto& type : net::inference_layer_types()) {
+    SCOPED_TRACE(type);
+    auto c = one_layer(type);
+    ASSERT_TRUE(c) << "no one-layer case for the inference layer type '" << type << "'";
+    net::Description d;
+    d.name = "one-" + type;
+    d.layers = {net::Layer{"x", "input", {}, {{"shape", {-1, 2, 4, 4}}}, {}}, c->layer};
+    d.outputs = {"y"};
+    net::Network n(dev, d);
+    EXPECT_EQ(n.layer_count(), 1u);
+    const auto& outs = n.forward(x);
+    ASSERT_EQ(outs.size(), 1u);
+    EXPECT_EQ(outs[0]->shape(), c->out);
   }
 }
