@@ -163,6 +163,14 @@ void fold_batchnorm(const Layer& bn, int out_channels, std::vector<float>& w, st
   if (g.size() != static_cast<size_t>(out_channels))
     throw std::runtime_error("batchnorm '" + bn.name + "' has " + std::to_string(g.size()) +
                              " channels after a convolution of " + std::to_string(out_channels));
+  // A file can be well formed and still hold arrays of the wrong size: refuse them rather than read past.
+  for (const auto* a : {&beta, &mu, &var})
+    if (a->size() != g.size())
+      throw std::runtime_error("batchnorm '" + bn.name + "': scale, bias, mean and var differ in size");
+  if (!b.empty() && b.size() != g.size())
+    throw std::runtime_error("the convolution before batchnorm '" + bn.name + "' has " +
+                             std::to_string(b.size()) + " biases for " + std::to_string(out_channels) +
+                             " channels");
   if (b.empty()) b.assign(out_channels, 0.0f);
   const size_t per = w.size() / out_channels;
   for (int k = 0; k < out_channels; ++k) {

@@ -182,6 +182,21 @@ TEST(Network, ShapeMismatchNamesTheLayerAndShapes) {
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("conv1"), std::string::npos) << e.what();
   }
+  // Batch-norm arrays and a bias of the wrong size (a well-formed file can hold them) are refused, naming
+  // the layer, rather than read past their end when the batch norm is folded into the convolution.
+  for (const char* key : {"bias", "mean", "var"}) {
+    net::Description short_bn = tiny_network().desc;
+    short_bn.layers[2].weights[key].resize(2);
+    try {
+      net::Network broken(dev, short_bn);
+      FAIL() << "a batch norm with 2 " << key << " values for 6 channels was accepted";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find("bn1"), std::string::npos) << e.what();
+    }
+  }
+  net::Description short_bias = tiny_network().desc;
+  short_bias.layers[1].weights["bias"].resize(2);
+  EXPECT_THROW(net::Network(dev, short_bias), std::runtime_error);
 }
 
 // Every layer type the training graphs register must run at inference too, or a model trained with it
