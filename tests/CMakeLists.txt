@@ -78,7 +78,8 @@ foreach(DIR ${DPOD_TEST_DIRS})
         target_link_libraries(${T} PRIVATE dpod_cli)  # the argument parser's tests
       endif()
       if(MODULE STREQUAL "runtime")
-        target_link_libraries(${T} PRIVATE onnx)  # the ONNX import tests write their graphs with it
+        # The ONNX import tests write their graphs with it, the conformance tests read ONNX's test data.
+        target_link_libraries(${T} PRIVATE onnx)
       endif()
       dpod_discover(${T} "" "" "*")
       if(DEFINED DPOD_KERNEL_FILTER_${MODULE})

@@ -11,8 +11,8 @@
 
 #include "support/grad_check.h"
 #include "support/reference_ops.h"
-#include "runtime/onnx_proto.h"
 #include "runtime/ops/loss.h"
+#include "support/onnx_data.h"
 #include "support/test_device.h"
 
 namespace fs = std::filesystem;
@@ -196,38 +196,38 @@ struct Outcome {
 // log_prob].
 Outcome run_sce_case(const fs::path& dir) {
   try {
-    auto model = dpod::onnx::read_model((dir / "model.onnx").string());
-    if (model.nodes.size() != 1 || model.nodes[0].op_type != "SoftmaxCrossEntropyLoss")
+    const onnx::ModelProto model = onnx_data::read_model((dir / "model.onnx").string());
+    if (model.graph().node_size() != 1 || model.graph().node(0).op_type() != "SoftmaxCrossEntropyLoss")
       return {2, "not a single SoftmaxCrossEntropyLoss node"};
-    const auto& node = model.nodes[0];
-    const std::string red = node.attr_string("reduction", "mean");
+    const onnx::NodeProto& node = model.graph().node(0);
+    const std::string red = onnx_data::attr_string(node, "reduction", "mean");
     ops::CrossEntropyParams p;
     p.reduction = red == "none"  ? ops::Reduction::kNone
                   : red == "sum" ? ops::Reduction::kSum
                                  : ops::Reduction::kMean;
-    if (node.attr("ignore_index")) p.ignore_index = static_cast<int32_t>(node.attr_int("ignore_index", 0));
+    if (onnx_data::attr(node, "ignore_index"))
+      p.ignore_index = static_cast<int32_t>(onnx_data::attr_int(node, "ignore_index", 0));
     double worst = 0;
     int sets = 0;
     for (auto& e : fs::directory_iterator(dir)) {
       if (!e.is_directory() || e.path().filename().string().rfind("test_data_set_", 0) != 0) continue;
       ++sets;
-      auto scores = dpod::onnx::read_tensor((e.path() / "input_0.pb").string());
-      auto labels = dpod::onnx::read_tensor((e.path() / "input_1.pb").string());
-      const bool has_w = node.inputs.size() > 2 && !node.inputs[2].empty();
-      if (has_w) p.class_weights = dpod::onnx::read_tensor((e.path() / "input_2.pb").string()).floats;
+      auto scores = onnx_data::read_tensor((e.path() / "input_0.pb").string());
+      auto labels = onnx_data::read_tensor((e.path() / "input_1.pb").string());
+      const bool has_w = node.input_size() > 2 && !node.input(2).empty();
+      if (has_w) p.class_weights = onnx_data::read_tensor((e.path() / "input_2.pb").string()).floats;
       if (scores.floats.empty() || labels.ints.empty()) return {2, "unexpected input types"};
       const int C = static_cast<int>(scores.dims[1]);
       ops::SoftmaxCrossEntropy ce(test_device(), C, p);
       Tensor zt = make(Shape(scores.dims), scores.floats), lt(test_device(), Shape(labels.dims));
       ops::upload_labels(lt, std::vector<int32_t>(labels.ints.begin(), labels.ints.end()));
       Tensor loss(test_device(), ce.loss_shape(zt.shape())), logp(test_device(), zt.shape());
-      const bool want_logp = node.outputs.size() > 1;
+      const bool want_logp = node.output_size() > 1;
       Sequence seq(test_device());
       ce.record_forward(seq, zt, lt, loss, want_logp ? &logp : nullptr);
       seq.submit();
-      for (size_t o = 0; o < node.outputs.size(); ++o) {
-        auto expected =
-            dpod::onnx::read_tensor((e.path() / ("output_" + std::to_string(o) + ".pb")).string());
+      for (int o = 0; o < node.output_size(); ++o) {
+        auto expected = onnx_data::read_tensor((e.path() / ("output_" + std::to_string(o) + ".pb")).string());
         auto got = (o == 0 ? loss : logp).download();
         if (static_cast<int64_t>(got.size()) != std::max<int64_t>(expected.numel(), 1))
           return {1, "output " + std::to_string(o) + " size mismatch"};

@@ -11,18 +11,21 @@
 #include <regex>
 #include <set>
 
-#include "runtime/onnx_proto.h"
 #include "runtime/ops/conv2d.h"
 #include "runtime/ops/elementwise.h"
 #include "runtime/ops/gemm.h"
 #include "runtime/ops/pooling.h"
 #include "runtime/ops/tensor_ops.h"
+#include "support/onnx_data.h"
 #include "support/test_device.h"
 
 namespace fs = std::filesystem;
 using namespace dpod::vk;
-using dpod::onnx::Node;
-using dpod::onnx::TensorProto;
+using onnx_data::attr_float;
+using onnx_data::attr_int;
+using onnx_data::attr_ints;
+using onnx_data::attr_string;
+using Node = onnx::NodeProto;
 
 namespace {
 
@@ -39,10 +42,10 @@ struct Value {
   bool is_int = false;
 };
 
-Value from_proto(const TensorProto& t) {
+Value from_proto(const onnx_data::TensorData& t) {
   Value v;
   v.dims = t.dims;
-  if (t.data_type == dpod::onnx::kFloat || t.data_type == dpod::onnx::kDouble) {
+  if (t.data_type == onnx::TensorProto::FLOAT || t.data_type == onnx::TensorProto::DOUBLE) {
     v.f = t.floats;
   } else {
     v.is_int = true;
@@ -58,8 +61,8 @@ class Runner {
   std::set<std::string> constants;  // names of initializers and values folded from them
 
   void run(const Node& n) {
-    if (!n.domain.empty() && n.domain != "ai.onnx") throw Skip{"domain " + n.domain};
-    const std::string& op = n.op_type;
+    if (!n.domain().empty() && n.domain() != "ai.onnx") throw Skip{"domain " + n.domain()};
+    const std::string& op = n.op_type();
     if (op == "Conv") return conv(n);
     if (op == "MaxPool") return maxpool(n);
     if (op == "Relu") return unary(n, [&](Sequence& s, const Tensor& x, Tensor& y) { ops::Relu(dev_).record(s, x, y); });
@@ -77,14 +80,14 @@ class Runner {
   }
 
  private:
-  const Value& in(const Node& n, size_t k) {
-    if (k >= n.inputs.size() || n.inputs[k].empty()) throw Skip{"missing input"};
-    auto it = values.find(n.inputs[k]);
-    if (it == values.end()) throw Skip{"input " + n.inputs[k] + " not available"};
+  const Value& in(const Node& n, int k) {
+    if (k >= n.input_size() || n.input(k).empty()) throw Skip{"missing input"};
+    auto it = values.find(n.input(k));
+    if (it == values.end()) throw Skip{"input " + n.input(k) + " not available"};
     return it->second;
   }
-  bool has_input(const Node& n, size_t k) { return k < n.inputs.size() && !n.inputs[k].empty(); }
-  const Value& fin(const Node& n, size_t k) {
+  bool has_input(const Node& n, int k) { return k < n.input_size() && !n.input(k).empty(); }
+  const Value& fin(const Node& n, int k) {
     const Value& v = in(n, k);
     if (v.is_int) throw Skip{"integer input outside scope (fp32 only)"};
     return v;
@@ -94,14 +97,14 @@ class Runner {
     t.upload(v.f);
     return t;
   }
-  void store(const Node& n, const Tensor& t, size_t k = 0) {
+  void store(const Node& n, const Tensor& t, int k = 0) {
     Value v;
     v.dims = t.shape().dims;
     v.f = t.download();
-    values[n.outputs[k]] = v;
+    values[n.output(k)] = v;
   }
   void one_output(const Node& n) {
-    if (n.outputs.size() != 1) throw Skip{"more than one output"};
+    if (n.output_size() != 1) throw Skip{"more than one output"};
   }
   template <typename F>
   void unary(const Node& n, F&& f) {
@@ -128,10 +131,10 @@ class Runner {
   };
   Window window(const Node& n, const std::vector<int64_t>& xdims, int kh, int kw) {
     Window w{kh, kw};
-    auto strides = n.attr_ints("strides"), pads = n.attr_ints("pads"), dil = n.attr_ints("dilations");
+    auto strides = attr_ints(n, "strides"), pads = attr_ints(n, "pads"), dil = attr_ints(n, "dilations");
     if (!strides.empty()) w.sh = strides[0], w.sw = strides[1];
     if (!dil.empty()) w.dh = dil[0], w.dw = dil[1];
-    std::string ap = n.attr_string("auto_pad", "NOTSET");
+    std::string ap = attr_string(n, "auto_pad", "NOTSET");
     if (ap == "NOTSET") {
       if (!pads.empty()) w.pt = pads[0], w.pl = pads[1], w.pb = pads[2], w.pr = pads[3];
     } else {
@@ -150,7 +153,7 @@ class Runner {
     ops::Conv2dParams p;
     p.in_channels = static_cast<int>(x.dims[1]);
     p.out_channels = static_cast<int>(w.dims[0]);
-    p.groups = static_cast<int>(n.attr_int("group", 1));
+    p.groups = static_cast<int>(attr_int(n, "group", 1));
     Window win = window(n, x.dims, static_cast<int>(w.dims[2]), static_cast<int>(w.dims[3]));
     p.kernel_h = win.kh, p.kernel_w = win.kw, p.stride_h = win.sh, p.stride_w = win.sw;
     p.pad_top = win.pt, p.pad_left = win.pl, p.pad_bottom = win.pb, p.pad_right = win.pr;
@@ -166,13 +169,13 @@ class Runner {
   }
 
   void maxpool(const Node& n) {
-    if (n.outputs.size() != 1) throw Skip{"Indices output outside scope"};
+    if (n.output_size() != 1) throw Skip{"Indices output outside scope"};
     const Value& x = fin(n, 0);
     if (x.dims.size() != 4) throw Skip{std::to_string(x.dims.size() - 2) + "-D pooling (2-D only)"};
-    auto k = n.attr_ints("kernel_shape");
+    auto k = attr_ints(n, "kernel_shape");
     Window win = window(n, x.dims, static_cast<int>(k[0]), static_cast<int>(k[1]));
     ops::MaxPoolParams p{win.kh, win.kw, win.sh, win.sw, win.pt, win.pl, win.pb, win.pr, win.dh, win.dw,
-                         n.attr_int("ceil_mode", 0) != 0};
+                         attr_int(n, "ceil_mode", 0) != 0};
     ops::MaxPool2d m(dev_, p);
     Tensor xt = upload(x);
     Tensor yt(dev_, m.output_shape(xt.shape()));
@@ -183,15 +186,18 @@ class Runner {
   }
 
   void batchnorm(const Node& n) {
-    if (n.attr_int("training_mode", 0) != 0 || n.outputs.size() != 1) throw Skip{"training mode (inference only)"};
-    ops::BatchNorm bn(dev_, fin(n, 1).f, fin(n, 2).f, fin(n, 3).f, fin(n, 4).f, n.attr_float("epsilon", 1e-5f));
+    if (attr_int(n, "training_mode", 0) != 0 || n.output_size() != 1)
+      throw Skip{"training mode (inference only)"};
+    ops::BatchNorm bn(dev_, fin(n, 1).f, fin(n, 2).f, fin(n, 3).f, fin(n, 4).f,
+                      attr_float(n, "epsilon", 1e-5f));
     unary(n, [&](Sequence& s, const Tensor& x, Tensor& y) { bn.record(s, x, y); });
   }
 
   void resize(const Node& n) {
     one_output(n);
-    if (n.attr_string("mode", "nearest") != "linear") throw Skip{"mode " + n.attr_string("mode", "nearest")};
-    std::string ct = n.attr_string("coordinate_transformation_mode", "half_pixel");
+    if (attr_string(n, "mode", "nearest") != "linear")
+      throw Skip{"mode " + attr_string(n, "mode", "nearest")};
+    std::string ct = attr_string(n, "coordinate_transformation_mode", "half_pixel");
     if (ct != "half_pixel" && ct != "pytorch_half_pixel") throw Skip{"coordinate mode " + ct};
     const Value& x = fin(n, 0);
     if (!has_input(n, 2) || fin(n, 2).f.empty()) throw Skip{"sizes instead of scales"};
@@ -209,11 +215,11 @@ class Runner {
   void concat(const Node& n) {
     one_output(n);
     std::vector<Tensor> ts;
-    for (size_t k = 0; k < n.inputs.size(); ++k) ts.push_back(upload(fin(n, k)));
+    for (int k = 0; k < n.input_size(); ++k) ts.push_back(upload(fin(n, k)));
     std::vector<const Tensor*> ptrs;
     std::vector<Shape> shapes;
     for (auto& t : ts) ptrs.push_back(&t), shapes.push_back(t.shape());
-    ops::Concat c(dev_, static_cast<int>(n.attr_int("axis", 1)));
+    ops::Concat c(dev_, static_cast<int>(attr_int(n, "axis", 1)));
     Tensor yt(dev_, c.output_shape(shapes));
     Sequence s(dev_);
     c.record(s, ptrs, yt);
@@ -243,8 +249,8 @@ class Runner {
 
   void gemm(const Node& n) {
     one_output(n);
-    ops::GemmParams p{n.attr_int("transA", 0) != 0, n.attr_int("transB", 0) != 0, n.attr_float("alpha", 1.0f),
-                      n.attr_float("beta", 1.0f), false};
+    ops::GemmParams p{attr_int(n, "transA", 0) != 0, attr_int(n, "transB", 0) != 0,
+                      attr_float(n, "alpha", 1.0f), attr_float(n, "beta", 1.0f), false};
     ops::Gemm g(dev_, p);
     Tensor a = upload(fin(n, 0)), b = upload(fin(n, 1));
     std::unique_ptr<Tensor> c;
@@ -260,9 +266,9 @@ class Runner {
   // host when the graph is loaded, as a network importer folds constants; never of a runtime value.
   void fold_transpose(const Node& n) {
     one_output(n);
-    if (!constants.count(n.inputs[0])) throw Skip{"Transpose of a runtime value outside scope"};
+    if (!constants.count(n.input(0))) throw Skip{"Transpose of a runtime value outside scope"};
     const Value& x = fin(n, 0);
-    auto perm = n.attr_ints("perm");
+    auto perm = attr_ints(n, "perm");
     if (x.dims.size() != 2 || (!perm.empty() && perm != std::vector<int64_t>{1, 0}))
       throw Skip{"Transpose other than 2-D outside scope"};
     Value t;
@@ -270,8 +276,8 @@ class Runner {
     t.f.resize(x.f.size());
     for (int64_t r = 0; r < x.dims[0]; ++r)
       for (int64_t c = 0; c < x.dims[1]; ++c) t.f[c * x.dims[0] + r] = x.f[r * x.dims[1] + c];
-    values[n.outputs[0]] = t;
-    constants.insert(n.outputs[0]);
+    values[n.output(0)] = t;
+    constants.insert(n.output(0));
   }
 
   // MatMul of two 2-D matrices is Gemm without C.
@@ -291,7 +297,7 @@ class Runner {
     one_output(n);
     const Value& x = fin(n, 0);
     int rank = static_cast<int>(x.dims.size());
-    int axis = static_cast<int>(n.attr_int("axis", opset_ >= 13 ? -1 : 1));
+    int axis = static_cast<int>(attr_int(n, "axis", opset_ >= 13 ? -1 : 1));
     if (axis < 0) axis += rank;
     Tensor xt = upload(x);
     Tensor yt(dev_, xt.shape());
@@ -312,8 +318,8 @@ class Runner {
 
   void argmax(const Node& n) {
     one_output(n);
-    ops::Argmax a(dev_, static_cast<int>(n.attr_int("axis", 0)), n.attr_int("keepdims", 1) != 0,
-                  n.attr_int("select_last_index", 0) != 0);
+    ops::Argmax a(dev_, static_cast<int>(attr_int(n, "axis", 0)), attr_int(n, "keepdims", 1) != 0,
+                  attr_int(n, "select_last_index", 0) != 0);
     Tensor xt = upload(fin(n, 0));
     Tensor yt(dev_, a.output_shape(xt.shape()));
     Sequence s(dev_);
@@ -323,7 +329,7 @@ class Runner {
     v.dims = yt.shape().dims;
     v.is_int = true;
     for (int32_t k : ops::Argmax::download_indices(yt)) v.i.push_back(k);
-    values[n.outputs[0]] = v;
+    values[n.output(0)] = v;
   }
 
   Device& dev_;
@@ -337,7 +343,12 @@ struct Outcome {
 
 Outcome run_case(Device& dev, const fs::path& dir) {
   try {
-    auto model = dpod::onnx::read_model((dir / "model.onnx").string());
+    const std::string model_path = (dir / "model.onnx").string();
+    const onnx::ModelProto model = onnx_data::read_model(model_path);
+    const onnx::GraphProto& graph = model.graph();
+    std::vector<onnx_data::TensorData> initializers;
+    for (const auto& init : graph.initializer())
+      initializers.push_back(onnx_data::tensor_data(init, model_path));
     std::vector<fs::path> sets;
     for (auto& e : fs::directory_iterator(dir))
       if (e.is_directory() && e.path().filename().string().rfind("test_data_set_", 0) == 0) sets.push_back(e.path());
@@ -345,23 +356,25 @@ Outcome run_case(Device& dev, const fs::path& dir) {
     if (sets.empty()) return {Outcome::kSkipped, "no test data"};
     double worst = 0;
     for (const auto& set : sets) {
-      Runner r(dev, model.opset);
-      for (const auto& init : model.initializers) {
+      Runner r(dev, onnx_data::opset(model));
+      for (const auto& init : initializers) {
         r.values[init.name] = from_proto(init);
         r.constants.insert(init.name);
       }
       // Graph inputs that are not initializers are fed from input_<k>.pb in order.
       size_t k = 0;
-      for (const auto& name : model.inputs) {
+      for (const auto& input : graph.input()) {
+        const std::string& name = input.name();
         if (r.values.count(name)) continue;
         fs::path f = set / ("input_" + std::to_string(k++) + ".pb");
         if (!fs::exists(f)) throw Skip{"missing " + f.filename().string()};
-        r.values[name] = from_proto(dpod::onnx::read_tensor(f.string()));
+        r.values[name] = from_proto(onnx_data::read_tensor(f.string()));
       }
-      for (const auto& node : model.nodes) r.run(node);
-      for (size_t o = 0; o < model.outputs.size(); ++o) {
-        Value expected = from_proto(dpod::onnx::read_tensor((set / ("output_" + std::to_string(o) + ".pb")).string()));
-        const Value& got = r.values.at(model.outputs[o]);
+      for (const auto& node : graph.node()) r.run(node);
+      for (int o = 0; o < graph.output_size(); ++o) {
+        Value expected =
+            from_proto(onnx_data::read_tensor((set / ("output_" + std::to_string(o) + ".pb")).string()));
+        const Value& got = r.values.at(graph.output(o).name());
         int64_t en = 1, gn = 1;
         for (auto d : expected.dims) en *= d;
         for (auto d : got.dims) gn *= d;
