@@ -17,14 +17,29 @@ tiny_run "$dpod" "$objects" "$work" "$out"
 DPOD_FENCE_TIMEOUT_S=3 "$dpod" train --models "$objects" --size 160x128 --width 8 --head-width 8 --batch 2 \
   --steps 1000000 --checkpoint-minutes 1000 --out "$work/paused.dpod" > "$work/paused.out" 2> "$work/paused.err" &
 pid=$!
-sleep 4
 paused_fail() { cat "$work/paused.err"; echo "FAIL: the run ended during the pauses"; exit 1; }
+# Until its first step the run may not have its SIGINT handler yet, and a job started with & by a script
+# ignores SIGINT until it installs one: on a loaded machine (ctest -j2 beside a training run) the setup
+# took longer than a fixed sleep, the SIGINT below was lost and the run trained on. So wait for a step.
+for _ in $(seq 1 600); do
+  grep -q "step 1/" "$work/paused.out" 2> /dev/null && break
+  kill -0 $pid 2> /dev/null || paused_fail
+  sleep 0.5
+done
+grep -q "step 1/" "$work/paused.out" || { kill -9 $pid; echo "FAIL: no training step within 300 s"; exit 1; }
+sleep 1
 for i in 1 2 3; do
   kill -STOP $pid 2> /dev/null || paused_fail
   sleep 4
   kill -CONT $pid; sleep 0.7
 done
 kill -INT $pid 2> /dev/null || paused_fail
+# A lost SIGINT would leave the run training for a million steps: give it 300 s to save and exit.
+for _ in $(seq 1 600); do
+  kill -0 $pid 2> /dev/null || break
+  sleep 0.5
+done
+if kill -0 $pid 2> /dev/null; then kill -9 $pid; echo "FAIL: the run did not end within 300 s of SIGINT"; exit 1; fi
 rc=0
 wait $pid || rc=$?
 cat "$work/paused.err"
