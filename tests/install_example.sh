@@ -27,7 +27,11 @@ mkdir -p "$work/rgb" && cp "$work/synth/000000_image.png" "$work/rgb/000000.png"
 # LineMOD's intrinsics scaled to 160x128, which dpod synth renders with.
 fx=143.1029 fy=152.9521 cx=81.3147 cy=64.5469
 echo "{\"cx\": $cx, \"cy\": $cy, \"fx\": $fx, \"fy\": $fy, \"width\": 160, \"height\": 128}" > "$work/camera.json"
-"$work/example/detect" "$src/assets/demo.dpod" "$work/rgb/000000.png" $fx $fy $cx $cy | tee "$work/example.out"
+# A sanitized build (scripts/sanitize.sh): the example is not instrumented but libdpod is, and the ASan
+# runtime must then be loaded first (without it the example crashed at start-up, before any of our code).
+preload=$(ldd "$work/example/detect" | awk '/libasan\.so/ {print $3; exit}')
+LD_PRELOAD=${preload:-} "$work/example/detect" "$src/assets/demo.dpod" "$work/rgb/000000.png" $fx $fy $cx $cy |
+  tee "$work/example.out"
 "$build/dpod" detect --model "$src/assets/demo.dpod" --image "$work/rgb/000000.png" --camera "$work/camera.json" \
   --json "$work/detect.json" > /dev/null
 
@@ -46,11 +50,11 @@ print("ok: %d detections as dpod detect gives them" % len(lines))
 PY
 # A missing model is one line on stderr and exit 1, not a crash.
 rc=0
-"$work/example/detect" "$work/none.dpod" "$work/rgb/000000.png" $fx $fy $cx $cy 2> "$work/err" || rc=$?
+LD_PRELOAD=${preload:-} "$work/example/detect" "$work/none.dpod" "$work/rgb/000000.png" $fx $fy $cx $cy 2> "$work/err" || rc=$?
 [ $rc -eq 1 ] && [ "$(wc -l < "$work/err")" -eq 1 ] && grep -q "none.dpod" "$work/err" ||
   { cat "$work/err"; fail "a missing model: exit $rc"; }
 if [ -n "$python" ]; then
-  PYTHONPATH="$work/prefix/lib/python3/dist-packages" "$python" -c \
+  LD_PRELOAD=${preload:-} PYTHONPATH="$work/prefix/lib/python3/dist-packages" "$python" -c \
     "import dpod, sys; assert dpod.__file__.startswith('$work/prefix'), dpod.__file__; print('import dpod', dpod.__version__, 'from', dpod.__file__)" ||
     fail "the installed Python module does not import from the prefix"
 fi
