@@ -300,6 +300,17 @@ add_test(NAME detect.VideoWithAndWithoutTracking
                  ${CMAKE_SOURCE_DIR}/assets ${CMAKE_BINARY_DIR}/video_track)
 set_tests_properties(detect.VideoWithAndWithoutTracking PROPERTIES TIMEOUT 900)
 if(DPOD_PYTHON)
+  # A sanitized build: python3 is not instrumented, so the ASan runtime must be loaded first, and libstdc++
+  # with it (ASan intercepts __cxa_throw only if libstdc++ is there when it starts; without it the first
+  # exception the module throws aborts the interpreter).
+  set(DPOD_PY_PRELOAD "")
+  if(DPOD_SANITIZE)
+    execute_process(COMMAND ${CMAKE_CXX_COMPILER} -print-file-name=libasan.so OUTPUT_VARIABLE DPOD_ASAN_LIB
+                    OUTPUT_STRIP_TRAILING_WHITESPACE)
+    execute_process(COMMAND ${CMAKE_CXX_COMPILER} -print-file-name=libstdc++.so OUTPUT_VARIABLE DPOD_STDCXX_LIB
+                    OUTPUT_STRIP_TRAILING_WHITESPACE)
+    set(DPOD_PY_PRELOAD ";LD_PRELOAD=${DPOD_ASAN_LIB} ${DPOD_STDCXX_LIB}")
+  endif()
   file(STRINGS ${CMAKE_SOURCE_DIR}/python/tests/test_dpod.py DPOD_PY_TESTS REGEX "^def test_")
   foreach(LINE ${DPOD_PY_TESTS})
     string(REGEX REPLACE "^def (test_[a-z0-9_]+).*" "\\1" NAME "${LINE}")
@@ -307,7 +318,7 @@ if(DPOD_PYTHON)
              COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
                      ${CMAKE_SOURCE_DIR}/python/tests/test_dpod.py::${NAME})
     set_tests_properties(python.${NAME} PROPERTIES TIMEOUT 600 ENVIRONMENT
-                         "PYTHONPATH=${CMAKE_BINARY_DIR}/python;DPOD_SOURCE_DIR=${CMAKE_SOURCE_DIR};DPOD_BUILD_DIR=${CMAKE_BINARY_DIR}")
+                         "PYTHONPATH=${CMAKE_BINARY_DIR}/python;DPOD_SOURCE_DIR=${CMAKE_SOURCE_DIR};DPOD_BUILD_DIR=${CMAKE_BINARY_DIR}${DPOD_PY_PRELOAD}")
   endforeach()
 endif()
 
