@@ -107,13 +107,17 @@ DetectionResult Detector::detect_from_maps(HeadMaps maps, const Eigen::Matrix3d&
     d->bbox = reg.bbox;
     r.instances.push_back({*d, std::move(reg.correspondences)});
   }
-  std::stable_sort(r.instances.begin(), r.instances.end(), [](const auto& a, const auto& b) {
-    return a.pose.obj_id != b.pose.obj_id ? a.pose.obj_id < b.pose.obj_id
-                                          : a.pose.confidence > b.pose.confidence;
-  });
+  sort_instances(r.instances);
   r.times.pnp = ms_since(t0);
   r.maps = std::move(maps);
   return r;
+}
+
+void sort_instances(std::vector<DetectedInstance>& instances) {
+  std::stable_sort(instances.begin(), instances.end(), [](const auto& a, const auto& b) {
+    return a.pose.obj_id != b.pose.obj_id ? a.pose.obj_id < b.pose.obj_id
+                                          : a.pose.confidence > b.pose.confidence;
+  });
 }
 
 DetectorModel load_model_file(const std::string& path) {

@@ -90,6 +90,9 @@ class Detector {
   int width_ = 0, height_ = 0, stride_ = 1;
 };
 
+// Orders detections by obj_id, then decreasing confidence (DetectionResult::instances' order).
+void sort_instances(std::vector<DetectedInstance>& instances);
+
 // load_detector_model with the failure named: missing file, not a regular file, not a DPOD model.
 DetectorModel load_model_file(const std::string& path);
 

@@ -89,8 +89,9 @@ void ZoomStage::apply(const cv::Mat& bgr, const Eigen::Matrix3d& K, DetectionRes
   for (DetectedInstance& inst : result.instances) {
     const CropWindow w = crop_window(inst.pose.bbox, context_, W, H);
     const cv::Mat cropped = crop_image(bgr, w, W, H);
-    const DetectionResult c = detector_->detect(cropped, crop_intrinsics(K, w));
-    if (overlays) overlays->push_back(detection_overlay(cropped, c, detector_->model(), crop_intrinsics(K, w)));
+    const Eigen::Matrix3d Kc = crop_intrinsics(K, w);
+    const DetectionResult c = detector_->detect(cropped, Kc);
+    if (overlays) overlays->push_back(detection_overlay(cropped, c, detector_->model(), Kc));
     ++crops_;
     result.times.upload += c.times.upload, result.times.network += c.times.network;
     result.times.decode += c.times.decode, result.times.pnp += c.times.pnp;
@@ -105,10 +106,7 @@ void ZoomStage::apply(const cv::Mat& bgr, const Eigen::Matrix3d& K, DetectionRes
                            cv::Point(int(std::ceil(b.x())), int(std::ceil(b.y()))));
     inst = std::move(z);
   }
-  std::stable_sort(result.instances.begin(), result.instances.end(), [](const auto& a, const auto& b) {
-    return a.pose.obj_id != b.pose.obj_id ? a.pose.obj_id < b.pose.obj_id
-                                          : a.pose.confidence > b.pose.confidence;
-  });
+  sort_instances(result.instances);
 }
 
 }  // namespace dpod::render
