@@ -7,6 +7,7 @@
 // shows the measure catches a single wrong entry).
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <string>
 
@@ -128,6 +129,40 @@ TEST(GradConv2d, AccumulateAddsToTheExistingGradient) {
   auto a = once.download(), b = twice.download(), c = dw_once.download(), e = dw.download();
   for (size_t i = 0; i < a.size(); ++i) ASSERT_NEAR(b[i], 2 * a[i], 1e-5 * (1 + std::abs(a[i])));
   for (size_t i = 0; i < c.size(); ++i) ASSERT_NEAR(e[i], 2 * c[i], 1e-5 * (1 + std::abs(c[i])));
+}
+
+// The bias gradient's per-channel sum (ops::record_channel_sum, channel_sum.comp) against a double-precision
+// sum, with and without accumulate and alpha, from one pixel per plane (a fully connected layer's) to a U/V
+// head's 8192 gathered pixels, and planes shorter and longer than the workgroup.
+TEST(ChannelSum, MatchesADoubleSum) {
+  struct Case {
+    Shape s;
+    bool accumulate;
+    float alpha;
+  };
+  const Case cases[] = {{{3, 5, 7, 9}, false, 1.0f},  {{2, 7, 4, 5}, false, 1.0f},    {{1, 256, 1, 8192}, false, 1.0f},
+                        {{3, 6, 1, 1}, true, 0.5f},   {{2, 3, 12, 12}, true, -2.0f}, {{1, 9, 1, 8190}, true, 1.0f},
+                        {{5, 4, 3, 4}, false, 0.25f}};
+  uint32_t seed = 40;
+  for (const Case& c : cases) {
+    const int64_t N = c.s.n(), C = c.s.c(), HW = c.s.h() * c.s.w();
+    const auto x = ref::random_floats(c.s.numel(), seed++), old = ref::random_floats(C, seed++);
+    Tensor xt = make(c.s, x), out = make(Shape{C}, old);
+    Sequence seq(test_device());
+    ops::record_channel_sum(seq, xt, out, c.accumulate, c.alpha);
+    seq.submit();
+    const auto got = out.download();
+    for (int64_t k = 0; k < C; ++k) {
+      double sum = 0, mag = 0;
+      for (int64_t n = 0; n < N; ++n)
+        for (int64_t i = 0; i < HW; ++i) {
+          sum += x[size_t((n * C + k) * HW + i)];
+          mag += std::abs(x[size_t((n * C + k) * HW + i)]);
+        }
+      const double want = (c.accumulate ? old[size_t(k)] : 0.0) + c.alpha * sum;
+      ASSERT_NEAR(got[size_t(k)], want, 1e-5 * (1 + std::abs(c.alpha) * mag)) << c.s.str() << " channel " << k;
+    }
+  }
 }
 
 TEST(GradBatchNorm, TrainingForwardRunningStatsAndBackward) {
