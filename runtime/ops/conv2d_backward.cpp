@@ -22,14 +22,19 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
   if (!std::getenv("DPOD_TRAIN_PLAIN")) {
     fast_forward_ = std::make_unique<Conv2d>(device, p, true);
     const int eh = (p.kernel_h - 1) * p.dilation_h, ew = (p.kernel_w - 1) * p.dilation_w;
-    if (p.stride_h == 1 && p.stride_w == 1 && p.groups == 1 && p.pad_top <= eh && p.pad_bottom <= eh &&
-        p.pad_left <= ew && p.pad_right <= ew) {
+    if (p.groups == 1 && p.pad_top <= eh && p.pad_bottom <= eh && p.pad_left <= ew && p.pad_right <= ew) {
       Conv2dParams t = p;
       t.in_channels = p.out_channels;
       t.out_channels = p.in_channels;
+      t.stride_h = t.stride_w = 1;
       t.pad_top = eh - p.pad_top, t.pad_bottom = eh - p.pad_bottom;
       t.pad_left = ew - p.pad_left, t.pad_right = ew - p.pad_right;
       fast_input_grad_ = std::make_unique<Conv2d>(device, t, false);
+      // Strided: dy with zeros inserted first. The transposed convolution does stride^2 times the useful
+      // work, but the plain strided shader ran ResNet's downsampling convolutions at 0.3 GFLOP/s against
+      // conv2d_sg's 8-15 (dpod bench train, small preset), so it is still several times faster.
+      if (p.stride_h > 1 || p.stride_w > 1)
+        zero_insert_ = &device.pipeline("zero_insert.comp", 2, sizeof(ZeroInsertPush), {8, 8, 1});
     }
     // Its pipeline is chosen in record_input_grad, its workgroup shaped to the map.
     depthwise_grad_input_ = p.depthwise();
@@ -105,12 +110,13 @@ void Conv2dTrain::record_input_grad(Sequence& seq, const Tensor& dy, const Tenso
               "weight " + w.shape().str() + ", expected " + weight_shape().str());
   if (fast_input_grad_) {
     fast_input_grad_->record_pack(seq, w, nullptr, true);
+    const Tensor& src = zero_insert_ ? record_zero_insert(seq, dy, dx.shape()) : dy;
     if (!accumulate) {
-      fast_input_grad_->record(seq, dy, dx);
+      fast_input_grad_->record(seq, src, dx);
       return;
     }
     if (!scratch_ || scratch_->shape() != dx.shape()) scratch_ = std::make_unique<Tensor>(dx.device(), dx.shape());
-    fast_input_grad_->record(seq, dy, *scratch_);
+    fast_input_grad_->record(seq, src, *scratch_);
     record_accumulate(seq, *scratch_, dx, true);
     return;
   }
@@ -135,6 +141,23 @@ void Conv2dTrain::record_input_grad(Sequence& seq, const Tensor& dy, const Tenso
   const int64_t gz = s.n() * p_.groups * ((cg + kChannels - 1) / kChannels);
   seq.dispatch(*grad_input_, {&dy.buffer(), &w.buffer(), &dx.buffer()}, &ps, sizeof(ps), groups_for(gx, 8),
                groups_for(s.h(), 8), static_cast<uint32_t>(gz));
+}
+
+// dy (N x K x OH x OW) spread to the stride-1 grid: dy[oy, ox] at (oy * sh, ox * sw), zeros elsewhere, in
+// (N, K, H + pt + pb - eh, W + pl + pr - ew), so that the stride-1 transposed convolution (pads e - p) gives
+// exactly the input's H x W, the rows the forward's last window did not reach included.
+const Tensor& Conv2dTrain::record_zero_insert(Sequence& seq, const Tensor& dy, const Shape& x) const {
+  const int64_t eh = int64_t(p_.kernel_h - 1) * p_.dilation_h, ew = int64_t(p_.kernel_w - 1) * p_.dilation_w;
+  const Shape up{x.n(), p_.out_channels, x.h() + p_.pad_top + p_.pad_bottom - eh,
+                 x.w() + p_.pad_left + p_.pad_right - ew};
+  if (!spread_ || spread_->shape() != up) spread_ = std::make_unique<Tensor>(dy.device(), up);
+  const Shape& d = dy.shape();
+  ZeroInsertPush ps{to_i32(d.n() * d.c(), "N x K"), to_i32(d.h(), "OH"), to_i32(d.w(), "OW"),
+                    to_i32(up.h(), "spread H"), to_i32(up.w(), "spread W"), p_.stride_h, p_.stride_w};
+  check_shape(ps.NC <= 65535, "Conv2dTrain input grad", "N x K = " + std::to_string(ps.NC) + " is past 65535");
+  seq.dispatch(*zero_insert_, {&dy.buffer(), &spread_->buffer()}, &ps, sizeof(ps), groups_for(up.w(), 8),
+               groups_for(up.h(), 8), static_cast<uint32_t>(ps.NC));
+  return *spread_;
 }
 
 void Conv2dTrain::record_weight_grad(Sequence& seq, const Tensor& x, const Tensor& dy, Tensor& dw,

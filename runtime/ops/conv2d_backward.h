@@ -1,5 +1,6 @@
 // Convolution for training: a forward that reads plain OIHW weights from a Tensor (updated in place by the
-// optimizer, so they cannot be packed once as Conv2d's are) and the three gradients, each one shader:
+// optimizer, so they cannot be packed once as Conv2d's are) and the three gradients, each one shader in
+// the plain path (DPOD_TRAIN_PLAIN=1; the fast paths are below):
 // input (shaders/conv2d_grad_input.comp), weight (shaders/conv2d_grad_weight.comp) and bias
 // (shaders/channel_sum.comp). Any kernel, stride, padding, dilation and groups; no fused ReLU (use Relu and
 // ReluBackward, whose backward needs the activation). All gradients gather (no atomics) and are
@@ -34,14 +35,21 @@ class Conv2dTrain {
   struct Push {
     int32_t N, C, H, W, K, OH, OW, kh, kw, sh, sw, ph, pw, dh, dw, groups, flag;
   };
+  struct ZeroInsertPush {
+    int32_t NC, H, W, OH, OW, sh, sw;
+  };
   Push push(const Shape& x, int32_t flag) const;
   void check_x(const Tensor& x) const;
+  const Tensor& record_zero_insert(Sequence& seq, const Tensor& dy, const Shape& x) const;
 
   Conv2dParams p_;
   // Fast paths through the inference convolution (weights repacked from the tensor each step): the forward,
-  // and the input gradient of stride-1 one-group layers as the convolution with transposed, flipped weights.
+  // and the input gradient of one-group layers as the stride-1 convolution with transposed, flipped weights
+  // (of dy with zeros inserted, shaders/zero_insert.comp, where the layer is strided).
   std::unique_ptr<Conv2d> fast_forward_, fast_input_grad_;
+  const ComputePipeline* zero_insert_ = nullptr;
   mutable std::unique_ptr<Tensor> scratch_;  // input gradient to be added to an existing one
+  mutable std::unique_ptr<Tensor> spread_;   // dy with zeros inserted
   Buffer dummy_bias_;
   const ComputePipeline* forward_;
   const ComputePipeline* grad_input_;
