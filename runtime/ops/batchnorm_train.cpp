@@ -35,8 +35,10 @@ BatchNormTrain::BatchNormTrain(Device& device, int channels, float epsilon, floa
       sums_(device, Shape{2 * std::max(channels, 1)}),
       stats_(&device.pipeline("bn_stats.comp", 5, sizeof(StatsPush), {kReduceLocal, 1, 1})),
       normalize_(&device.pipeline("batchnorm.comp", 6, sizeof(NormPush), {kLocal1D, 1, 1})),
+      normalize4_(&device.pipeline("batchnorm.comp", 6, sizeof(NormPush), {kLocal1D, 1, 1, 1})),
       grad_reduce_(&device.pipeline("bn_grad_reduce.comp", 7, sizeof(GradPush), {kReduceLocal, 1, 1})),
-      grad_input_(&device.pipeline("bn_grad_input.comp", 7, sizeof(GradPush), {64, 1, 1})) {
+      grad_input_(&device.pipeline("bn_grad_input.comp", 7, sizeof(GradPush), {64, 1, 1})),
+      grad_input4_(&device.pipeline("bn_grad_input.comp", 7, sizeof(GradPush), {64, 1, 1, 1})) {
   check_shape(channels > 0, "BatchNormTrain", "channels must be > 0");
   check_shape(epsilon > 0 && momentum >= 0 && momentum <= 1, "BatchNormTrain",
               "epsilon must be > 0 and momentum in [0, 1]");
@@ -75,10 +77,12 @@ void BatchNormTrain::record_inference(Sequence& seq, const Tensor& x, const Tens
   check_input(x, "input");
   check_output(y, x.shape(), "BatchNormTrain");
   NormPush np{to_i32(x.shape().dims[0], "N"), channels_, to_i32(spatial(x.shape()), "HW"), eps};
-  seq.dispatch(*normalize_,
+  const bool vec4 = np.HW % 4 == 0;  // four floats per invocation (the shaders' VEC4)
+  seq.dispatch(vec4 ? *normalize4_ : *normalize_,
                {&x.buffer(), &gamma.buffer(), &beta.buffer(), &running_mean.buffer(), &running_var.buffer(),
                 &y.buffer()},
-               &np, sizeof(np), groups_for(np.HW), static_cast<uint32_t>(channels_), static_cast<uint32_t>(np.N));
+               &np, sizeof(np), groups_for(vec4 ? np.HW / 4 : np.HW), static_cast<uint32_t>(channels_),
+               static_cast<uint32_t>(np.N));
 }
 
 void BatchNormTrain::record_backward(Sequence& seq, const Tensor& x, const Tensor& dy, const Tensor& gamma,
@@ -96,10 +100,11 @@ void BatchNormTrain::record_backward(Sequence& seq, const Tensor& x, const Tenso
                {&x.buffer(), &dy.buffer(), &mean_.buffer(), &var_.buffer(), &sums_.buffer(), &dgamma.buffer(),
                 &dbeta.buffer()},
                &gp, sizeof(gp), 1, static_cast<uint32_t>(channels_), 1);
-  seq.dispatch(*grad_input_,
+  const bool vec4 = gp.HW % 4 == 0;
+  seq.dispatch(vec4 ? *grad_input4_ : *grad_input_,
                {&x.buffer(), &dy.buffer(), &mean_.buffer(), &var_.buffer(), &gamma.buffer(), &sums_.buffer(),
                 &dx.buffer()},
-               &gp, sizeof(gp), groups_for(gp.HW), static_cast<uint32_t>(channels_),
+               &gp, sizeof(gp), groups_for(vec4 ? gp.HW / 4 : gp.HW), static_cast<uint32_t>(channels_),
                static_cast<uint32_t>(gp.N));
 }
 

@@ -41,8 +41,10 @@ class BatchNormTrain {
   Tensor mean_, var_, sums_;
   const ComputePipeline* stats_;
   const ComputePipeline* normalize_;
+  const ComputePipeline* normalize4_;  // planes of whole vec4s
   const ComputePipeline* grad_reduce_;
   const ComputePipeline* grad_input_;
+  const ComputePipeline* grad_input4_;
 };
 
 }  // namespace dpod::vk::ops

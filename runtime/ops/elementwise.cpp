@@ -121,8 +121,12 @@ void BatchNorm::record(Sequence& seq, const Tensor& in, Tensor& out) const {
   for (size_t i = 2; i < s.rank(); ++i) hw *= s.dims[i];
   to_i32(s.numel(), "BatchNorm size");
   BnPush p{to_i32(s.dims[0], "N"), channels_, to_i32(hw, "HW"), epsilon_};
-  seq.dispatch(*pipeline_, {&in.buffer(), &scale_, &bias_, &mean_, &var_, &out.buffer()}, &p, sizeof(p),
-               groups_for(hw), static_cast<uint32_t>(channels_), static_cast<uint32_t>(p.N));
+  // Planes of whole vec4s: four floats per invocation (batchnorm.comp's VEC4).
+  const bool vec4 = hw % 4 == 0;
+  const ComputePipeline& pl =
+      vec4 ? in.device().pipeline("batchnorm.comp", 6, sizeof(BnPush), {kLocal1D, 1, 1, 1}) : *pipeline_;
+  seq.dispatch(pl, {&in.buffer(), &scale_, &bias_, &mean_, &var_, &out.buffer()}, &p, sizeof(p),
+               groups_for(vec4 ? hw / 4 : hw), static_cast<uint32_t>(channels_), static_cast<uint32_t>(p.N));
 }
 
 }  // namespace dpod::vk::ops

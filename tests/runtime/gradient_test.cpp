@@ -165,47 +165,58 @@ TEST(ChannelSum, MatchesADoubleSum) {
   }
 }
 
+// Planes of 63 floats run batchnorm.comp / bn_grad_input.comp one float per invocation, planes of 24 and
+// 40 four at a time (VEC4), the last with accumulate: dx added to what is there.
 TEST(GradBatchNorm, TrainingForwardRunningStatsAndBackward) {
-  const int N = 2, C = 3, H = 7, W = 9, HW = H * W;
-  const float eps = 1e-5f, momentum = 0.1f;
-  const Shape xs{N, C, H, W};
-  auto x = ref::random_floats(xs.numel(), 20, -2.0f, 3.0f), gamma = ref::random_floats(C, 21, 0.5f, 1.5f),
-       beta = ref::random_floats(C, 22), r = ref::random_floats(xs.numel(), 23);
-  std::vector<float> rm0 = {0.1f, -0.2f, 0.3f}, rv0 = {1.0f, 0.5f, 2.0f};
-  Tensor xt = make(xs, x), gt = make(Shape{C}, gamma), bt = make(Shape{C}, beta), rt = make(xs, r);
-  Tensor rm = make(Shape{C}, rm0), rv = make(Shape{C}, rv0);
-  Tensor yt(test_device(), xs), dx(test_device(), xs), dg(test_device(), Shape{C}),
-      dbt(test_device(), Shape{C});
-  ops::BatchNormTrain bn(test_device(), C, eps, momentum);
-  Sequence seq(test_device());
-  bn.record_forward(seq, xt, gt, bt, rm, rv, yt);
-  bn.record_backward(seq, xt, rt, gt, dx, dg, dbt);
-  seq.submit();
-  const Vec X = d(x), G = d(gamma), B = d(beta), R = d(r);
-  Vec mean(C), var(C);
-  Vec y = grad::batchnorm_train(N, C, HW, X, G, B, eps, &mean, &var);
-  EXPECT_LT(ref::bound_ratio(yt.download(), y, 1e-4, 1e-5), 1.0);
-  // Running statistics as PyTorch: (1 - momentum) * old + momentum * batch, unbiased variance.
-  Vec want_rm(C), want_rv(C);
-  for (int c = 0; c < C; ++c) {
-    want_rm[c] = (1 - momentum) * rm0[c] + momentum * mean[c];
-    want_rv[c] = (1 - momentum) * rv0[c] + momentum * var[c] * (N * HW) / (N * HW - 1.0);
+  struct Case {
+    int N, H, W;
+    bool accumulate;
+  };
+  for (const Case& k : {Case{2, 7, 9, false}, Case{2, 4, 6, false}, Case{3, 5, 8, true}}) {
+    const int N = k.N, C = 3, H = k.H, W = k.W, HW = H * W;
+    const float eps = 1e-5f, momentum = 0.1f;
+    const Shape xs{N, C, H, W};
+    const std::string name = xs.str() + (k.accumulate ? " accumulate" : "");
+    auto x = ref::random_floats(xs.numel(), 20, -2.0f, 3.0f), gamma = ref::random_floats(C, 21, 0.5f, 1.5f),
+         beta = ref::random_floats(C, 22), r = ref::random_floats(xs.numel(), 23),
+         dx0 = ref::random_floats(xs.numel(), 24);
+    std::vector<float> rm0 = {0.1f, -0.2f, 0.3f}, rv0 = {1.0f, 0.5f, 2.0f};
+    Tensor xt = make(xs, x), gt = make(Shape{C}, gamma), bt = make(Shape{C}, beta), rt = make(xs, r);
+    Tensor rm = make(Shape{C}, rm0), rv = make(Shape{C}, rv0), dx = make(xs, dx0);
+    Tensor yt(test_device(), xs), dg = filled(Shape{C}, 0.0f), dbt = filled(Shape{C}, 0.0f);
+    ops::BatchNormTrain bn(test_device(), C, eps, momentum);
+    Sequence seq(test_device());
+    bn.record_forward(seq, xt, gt, bt, rm, rv, yt);
+    bn.record_backward(seq, xt, rt, gt, dx, dg, dbt, k.accumulate);
+    seq.submit();
+    const Vec X = d(x), G = d(gamma), B = d(beta), R = d(r);
+    Vec mean(C), var(C);
+    Vec y = grad::batchnorm_train(N, C, HW, X, G, B, eps, &mean, &var);
+    EXPECT_LT(ref::bound_ratio(yt.download(), y, 1e-4, 1e-5), 1.0) << name;
+    // Running statistics as PyTorch: (1 - momentum) * old + momentum * batch, unbiased variance.
+    Vec want_rm(C), want_rv(C);
+    for (int c = 0; c < C; ++c) {
+      want_rm[c] = (1 - momentum) * rm0[c] + momentum * mean[c];
+      want_rv[c] = (1 - momentum) * rv0[c] + momentum * var[c] * (N * HW) / (N * HW - 1.0);
+    }
+    EXPECT_LT(ref::bound_ratio(rm.download(), want_rm, 1e-5, 1e-6), 1.0) << name;
+    EXPECT_LT(ref::bound_ratio(rv.download(), want_rv, 1e-5, 1e-6), 1.0) << name;
+    Vec gx = grad::numeric(
+        [&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, v, G, B, eps)); }, X);
+    Vec gg = grad::numeric(
+        [&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, X, v, B, eps)); }, G);
+    Vec gb = grad::numeric(
+        [&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, X, G, v, eps)); }, B);
+    if (k.accumulate)
+      for (size_t i = 0; i < gx.size(); ++i) gx[i] += dx0[i];
+    double ex = grad::rel_error(dx.download(), gx), eg = grad::rel_error(dg.download(), gg),
+           eb = grad::rel_error(dbt.download(), gb);
+    std::printf("[grad] batchnorm (training) %-22s dx %.2e  dgamma %.2e  dbeta %.2e\n", name.c_str(), ex, eg,
+                eb);
+    EXPECT_LT(ex, kBound) << name;
+    EXPECT_LT(eg, kBound) << name;
+    EXPECT_LT(eb, kBound) << name;
   }
-  EXPECT_LT(ref::bound_ratio(rm.download(), want_rm, 1e-5, 1e-6), 1.0);
-  EXPECT_LT(ref::bound_ratio(rv.download(), want_rv, 1e-5, 1e-6), 1.0);
-  Vec gx = grad::numeric(
-      [&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, v, G, B, eps)); }, X);
-  Vec gg = grad::numeric(
-      [&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, X, v, B, eps)); }, G);
-  Vec gb = grad::numeric(
-      [&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, X, G, v, eps)); }, B);
-  double ex = grad::rel_error(dx.download(), gx), eg = grad::rel_error(dg.download(), gg),
-         eb = grad::rel_error(dbt.download(), gb);
-  std::printf("[grad] batchnorm (training) 2x3x7x9             dx %.2e  dgamma %.2e  dbeta %.2e\n", ex, eg,
-              eb);
-  EXPECT_LT(ex, kBound);
-  EXPECT_LT(eg, kBound);
-  EXPECT_LT(eb, kBound);
 }
 
 TEST(GradRelu, MatchesFiniteDifferences) {
