@@ -34,9 +34,11 @@ BatchNormTrain::BatchNormTrain(Device& device, int channels, float epsilon, floa
       var_(device, Shape{std::max(channels, 1)}),
       sums_(device, Shape{2 * std::max(channels, 1)}),
       stats_(&device.pipeline("bn_stats.comp", 5, sizeof(StatsPush), {kReduceLocal, 1, 1})),
+      stats4_(&device.pipeline("bn_stats.comp", 5, sizeof(StatsPush), {kReduceLocal, 1, 1, 1})),
       normalize_(&device.pipeline("batchnorm.comp", 6, sizeof(NormPush), {kLocal1D, 1, 1})),
       normalize4_(&device.pipeline("batchnorm.comp", 6, sizeof(NormPush), {kLocal1D, 1, 1, 1})),
       grad_reduce_(&device.pipeline("bn_grad_reduce.comp", 7, sizeof(GradPush), {kReduceLocal, 1, 1})),
+      grad_reduce4_(&device.pipeline("bn_grad_reduce.comp", 7, sizeof(GradPush), {kReduceLocal, 1, 1, 1})),
       grad_input_(&device.pipeline("bn_grad_input.comp", 7, sizeof(GradPush), {64, 1, 1})),
       grad_input4_(&device.pipeline("bn_grad_input.comp", 7, sizeof(GradPush), {64, 1, 1, 1})) {
   check_shape(channels > 0, "BatchNormTrain", "channels must be > 0");
@@ -65,7 +67,7 @@ void BatchNormTrain::record_forward(Sequence& seq, const Tensor& x, const Tensor
   const Shape& s = x.shape();
   StatsPush sp{to_i32(s.dims[0], "N"), channels_, to_i32(spatial(s), "HW"), update_running ? 1 : 0,
                momentum_};
-  seq.dispatch(*stats_,
+  seq.dispatch(sp.HW % 4 == 0 ? *stats4_ : *stats_,  // whole vec4s per plane: the shader's VEC4
                {&x.buffer(), &mean_.buffer(), &var_.buffer(), &running_mean.buffer(), &running_var.buffer()},
                &sp, sizeof(sp), 1, static_cast<uint32_t>(channels_), 1);
   record_inference(seq, x, gamma, beta, mean_, var_, y, eps_);  // normalized by the batch statistics
@@ -96,11 +98,11 @@ void BatchNormTrain::record_backward(Sequence& seq, const Tensor& x, const Tenso
         "gamma and its gradients need " + std::to_string(channels_) + " values, got " + t->shape().str());
   const Shape& s = x.shape();
   GradPush gp{to_i32(s.dims[0], "N"), channels_, to_i32(spatial(s), "HW"), accumulate ? 1 : 0, eps_};
-  seq.dispatch(*grad_reduce_,
+  const bool vec4 = gp.HW % 4 == 0;  // whole vec4s per plane: the shaders' VEC4
+  seq.dispatch(vec4 ? *grad_reduce4_ : *grad_reduce_,
                {&x.buffer(), &dy.buffer(), &mean_.buffer(), &var_.buffer(), &sums_.buffer(), &dgamma.buffer(),
                 &dbeta.buffer()},
                &gp, sizeof(gp), 1, static_cast<uint32_t>(channels_), 1);
-  const bool vec4 = gp.HW % 4 == 0;
   seq.dispatch(vec4 ? *grad_input4_ : *grad_input_,
                {&x.buffer(), &dy.buffer(), &mean_.buffer(), &var_.buffer(), &gamma.buffer(), &sums_.buffer(),
                 &dx.buffer()},

@@ -40,9 +40,11 @@ class BatchNormTrain {
   float eps_, momentum_;
   Tensor mean_, var_, sums_;
   const ComputePipeline* stats_;
+  const ComputePipeline* stats4_;
   const ComputePipeline* normalize_;
   const ComputePipeline* normalize4_;  // planes of whole vec4s
   const ComputePipeline* grad_reduce_;
+  const ComputePipeline* grad_reduce4_;
   const ComputePipeline* grad_input_;
   const ComputePipeline* grad_input4_;
 };
