@@ -98,12 +98,23 @@ void GlobalAvgPoolBackward::record(Sequence& seq, const Tensor& dy, Tensor& dx, 
                static_cast<uint32_t>(p[0]));
 }
 
+namespace {
+// The local size and the pooling window as specialization constants (3..10: kh, kw, sh, sw, ph, pw, dh, dw):
+// the loops unroll and the backward's divisions by the stride become shifts (a division by a push constant
+// is a scalar division per lane on lavapipe).
+std::vector<uint32_t> window_spec(const MaxPoolParams& p) {
+  auto u = [](int v) { return static_cast<uint32_t>(v); };
+  return {8, 8, 1, u(p.kernel_h), u(p.kernel_w), u(p.stride_h), u(p.stride_w), u(p.pad_top), u(p.pad_left),
+          u(p.dilation_h), u(p.dilation_w)};
+}
+}  // namespace
+
 MaxPool2dTrain::MaxPool2dTrain(Device& device, const MaxPoolParams& p)
     : device_(device),
       p_(p),
       shape_(device, p),
-      forward_(&device.pipeline("maxpool_train.comp", 3, sizeof(Push) - 4, {8, 8, 1})),
-      backward_(&device.pipeline("maxpool_grad.comp", 3, sizeof(Push), {8, 8, 1})) {}
+      forward_(&device.pipeline("maxpool_train.comp", 3, sizeof(Push) - 4, window_spec(p))),
+      backward_(&device.pipeline("maxpool_grad.comp", 3, sizeof(Push), window_spec(p))) {}
 
 MaxPool2dTrain::Push MaxPool2dTrain::push(const Shape& in, bool accumulate) const {
   Shape o = output_shape(in);
@@ -112,14 +123,6 @@ MaxPool2dTrain::Push MaxPool2dTrain::push(const Shape& in, bool accumulate) cons
               to_i32(in.w(), "W"),
               to_i32(o.h(), "OH"),
               to_i32(o.w(), "OW"),
-              p_.kernel_h,
-              p_.kernel_w,
-              p_.stride_h,
-              p_.stride_w,
-              p_.pad_top,
-              p_.pad_left,
-              p_.dilation_h,
-              p_.dilation_w,
               accumulate ? 1 : 0};
 }
 

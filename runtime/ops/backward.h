@@ -72,7 +72,7 @@ class MaxPool2dTrain {
 
  private:
   struct Push {
-    int32_t NC, H, W, OH, OW, kh, kw, sh, sw, ph, pw, dh, dw, accumulate;
+    int32_t NC, H, W, OH, OW, accumulate;  // the window, stride, pads and dilation: specialization constants
   };
   Push push(const Shape& in, bool accumulate) const;
   Device& device_;

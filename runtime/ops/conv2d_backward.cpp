@@ -34,7 +34,8 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
       // work, but the plain strided shader ran ResNet's downsampling convolutions at 0.3 GFLOP/s against
       // conv2d_sg's 8-15 (dpod bench train, small preset), so it is still several times faster.
       if (p.stride_h > 1 || p.stride_w > 1)
-        zero_insert_ = &device.pipeline("zero_insert.comp", 2, sizeof(ZeroInsertPush), {8, 8, 1});
+        zero_insert_ = &device.pipeline("zero_insert.comp", 2, sizeof(ZeroInsertPush),
+                                        {8, 8, 1, uint32_t(p.stride_h), uint32_t(p.stride_w)});
     }
     // Its pipeline is chosen in record_input_grad, its workgroup shaped to the map.
     depthwise_grad_input_ = p.depthwise();
@@ -153,7 +154,7 @@ const Tensor& Conv2dTrain::record_zero_insert(Sequence& seq, const Tensor& dy, c
   if (!spread_ || spread_->shape() != up) spread_ = std::make_unique<Tensor>(dy.device(), up);
   const Shape& d = dy.shape();
   ZeroInsertPush ps{to_i32(d.n() * d.c(), "N x K"), to_i32(d.h(), "OH"), to_i32(d.w(), "OW"),
-                    to_i32(up.h(), "spread H"), to_i32(up.w(), "spread W"), p_.stride_h, p_.stride_w};
+                    to_i32(up.h(), "spread H"), to_i32(up.w(), "spread W")};
   check_shape(ps.NC <= 65535, "Conv2dTrain input grad", "N x K = " + std::to_string(ps.NC) + " is past 65535");
   seq.dispatch(*zero_insert_, {&dy.buffer(), &spread_->buffer()}, &ps, sizeof(ps), groups_for(up.w(), 8),
                groups_for(up.h(), 8), static_cast<uint32_t>(ps.NC));

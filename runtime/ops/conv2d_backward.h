@@ -36,7 +36,7 @@ class Conv2dTrain {
     int32_t N, C, H, W, K, OH, OW, kh, kw, sh, sw, ph, pw, dh, dw, groups, flag;
   };
   struct ZeroInsertPush {
-    int32_t NC, H, W, OH, OW, sh, sw;
+    int32_t NC, H, W, OH, OW;
   };
   Push push(const Shape& x, int32_t flag) const;
   void check_x(const Tensor& x) const;
