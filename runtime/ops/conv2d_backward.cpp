@@ -17,7 +17,8 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
       grad_input_(&device.pipeline("conv2d_grad_input.comp", 3, sizeof(Push), {8, 8, 1})),
       grad_weight_(&device.pipeline("conv2d_grad_weight.comp", 3, sizeof(Push), {16, 4, 1})) {
   const std::string name = "Conv2dTrain";
-  check_shape(!p.relu && !p.relu6, name, "a fused ReLU or ReLU6 is not differentiable here; use relu / clip layers");
+  check_shape(!p.relu && !p.relu6, name,
+              "a fused ReLU or ReLU6 is not differentiable here; use relu / clip layers");
   check_conv2d_params(p, name.c_str());
   if (!std::getenv("DPOD_TRAIN_PLAIN")) {
     fast_forward_ = std::make_unique<Conv2d>(device, p, true);
@@ -41,16 +42,19 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
     depthwise_grad_input_ = p.depthwise();
     // Its shared-memory tree holds KH x KW x 64 partial sums: up to 5x5 kernels (6.4 KB).
     if (p.depthwise() && p.kernel_h * p.kernel_w <= 25)
-      depthwise_grad_weight_ = &device.pipeline(
-          "depthwise_grad_weight.comp", 3, sizeof(Push),
-          {64, 1, 1, uint32_t(p.kernel_h), uint32_t(p.kernel_w), uint32_t(p.stride_w), uint32_t(p.dilation_w)});
+      depthwise_grad_weight_ = &device.pipeline("depthwise_grad_weight.comp", 3, sizeof(Push),
+                                                {64, 1, 1, uint32_t(p.kernel_h), uint32_t(p.kernel_w),
+                                                 uint32_t(p.stride_w), uint32_t(p.dilation_w)});
     const uint32_t sg = device.info().subgroup_size;
     if (p.groups == 1 && device.info().fixed_subgroup_kernels())
-      grad_weight_sg_ = &device.pipeline("conv2d_grad_weight_sg.comp", 3, sizeof(Push), {sg, 1, 1, 16, 4, sg});
+      grad_weight_sg_ =
+          &device.pipeline("conv2d_grad_weight_sg.comp", 3, sizeof(Push), {sg, 1, 1, 16, 4, sg});
   }
 }
 
-Shape Conv2dTrain::output_shape(const Shape& in) const { return conv2d_output_shape(p_, in, "Conv2dTrain"); }
+Shape Conv2dTrain::output_shape(const Shape& in) const {
+  return conv2d_output_shape(p_, in, "Conv2dTrain");
+}
 
 Shape Conv2dTrain::weight_shape() const {
   return Shape{p_.out_channels, p_.in_channels / p_.groups, p_.kernel_h, p_.kernel_w};
@@ -109,14 +113,16 @@ void Conv2dTrain::record_input_grad(Sequence& seq, const Tensor& dy, const Tenso
   check_output(dy, output_shape(dx.shape()), "Conv2dTrain input grad (dy)");
   check_shape(w.numel() == weight_shape().numel(), "Conv2dTrain",
               "weight " + w.shape().str() + ", expected " + weight_shape().str());
-  if (fast_input_grad_) {
+  // The zero insertion dispatches N x K planes on z: past 65535 the plain strided shader takes it.
+  const bool fast = fast_input_grad_ && (!zero_insert_ || dx.shape().n() * p_.out_channels <= 65535);
+  if (fast) {
     fast_input_grad_->record_pack(seq, w, nullptr, true);
     const Tensor& src = zero_insert_ ? record_zero_insert(seq, dy, dx.shape()) : dy;
     if (!accumulate) {
       fast_input_grad_->record(seq, src, dx);
       return;
     }
-    if (!scratch_ || scratch_->shape() != dx.shape()) scratch_ = std::make_unique<Tensor>(dx.device(), dx.shape());
+    replace_if_other_shape(scratch_, dx.device(), dx.shape());
     fast_input_grad_->record(seq, src, *scratch_);
     record_accumulate(seq, *scratch_, dx, true);
     return;
@@ -144,6 +150,15 @@ void Conv2dTrain::record_input_grad(Sequence& seq, const Tensor& dy, const Tenso
                groups_for(s.h(), 8), static_cast<uint32_t>(gz));
 }
 
+// A scratch tensor of another shape replaces the old one, which stays alive (retired_) as long as this op:
+// a sequence recorded before may still read it when it is submitted.
+void Conv2dTrain::replace_if_other_shape(std::unique_ptr<Tensor>& t, Device& device,
+                                         const Shape& shape) const {
+  if (t && t->shape() == shape) return;
+  if (t) retired_.push_back(std::move(t));
+  t = std::make_unique<Tensor>(device, shape);
+}
+
 // dy (N x K x OH x OW) spread to the stride-1 grid: dy[oy, ox] at (oy * sh, ox * sw), zeros elsewhere, in
 // (N, K, H + pt + pb - eh, W + pl + pr - ew), so that the stride-1 transposed convolution (pads e - p) gives
 // exactly the input's H x W, the rows the forward's last window did not reach included.
@@ -151,11 +166,10 @@ const Tensor& Conv2dTrain::record_zero_insert(Sequence& seq, const Tensor& dy, c
   const int64_t eh = int64_t(p_.kernel_h - 1) * p_.dilation_h, ew = int64_t(p_.kernel_w - 1) * p_.dilation_w;
   const Shape up{x.n(), p_.out_channels, x.h() + p_.pad_top + p_.pad_bottom - eh,
                  x.w() + p_.pad_left + p_.pad_right - ew};
-  if (!spread_ || spread_->shape() != up) spread_ = std::make_unique<Tensor>(dy.device(), up);
-  const Shape& d = dy.shape();
+  replace_if_other_shape(spread_, dy.device(), up);
+  const Shape d = output_shape(x);  // dy's shape (the caller checked its size against it)
   ZeroInsertPush ps{to_i32(d.n() * d.c(), "N x K"), to_i32(d.h(), "OH"), to_i32(d.w(), "OW"),
                     to_i32(up.h(), "spread H"), to_i32(up.w(), "spread W")};
-  check_shape(ps.NC <= 65535, "Conv2dTrain input grad", "N x K = " + std::to_string(ps.NC) + " is past 65535");
   seq.dispatch(*zero_insert_, {&dy.buffer(), &spread_->buffer()}, &ps, sizeof(ps), groups_for(up.w(), 8),
                groups_for(up.h(), 8), static_cast<uint32_t>(ps.NC));
   return *spread_;
@@ -175,7 +189,8 @@ void Conv2dTrain::record_weight_grad(Sequence& seq, const Tensor& x, const Tenso
   if (grad_weight_sg_) {
     const int64_t cols = static_cast<int64_t>(p_.in_channels) * p_.kernel_h * p_.kernel_w;
     seq.dispatch(*grad_weight_sg_, {&x.buffer(), &dy.buffer(), &dw.buffer()}, &ps, sizeof(ps),
-                 groups_for((cols + 3) / 4, grad_weight_sg_->local_size[0]), groups_for(p_.out_channels, 16), 1);
+                 groups_for((cols + 3) / 4, grad_weight_sg_->local_size[0]), groups_for(p_.out_channels, 16),
+                 1);
     return;
   }
   seq.dispatch(*grad_weight_, {&x.buffer(), &dy.buffer(), &dw.buffer()}, &ps, sizeof(ps),

@@ -10,6 +10,7 @@
 #include "runtime/ops/op_common.h"
 
 #include <memory>
+#include <vector>
 
 namespace dpod::vk::ops {
 
@@ -41,6 +42,7 @@ class Conv2dTrain {
   Push push(const Shape& x, int32_t flag) const;
   void check_x(const Tensor& x) const;
   const Tensor& record_zero_insert(Sequence& seq, const Tensor& dy, const Shape& x) const;
+  void replace_if_other_shape(std::unique_ptr<Tensor>& t, Device& device, const Shape& shape) const;
 
   Conv2dParams p_;
   // Fast paths through the inference convolution (weights repacked from the tensor each step): the forward,
@@ -48,14 +50,15 @@ class Conv2dTrain {
   // (of dy with zeros inserted, shaders/zero_insert.comp, where the layer is strided).
   std::unique_ptr<Conv2d> fast_forward_, fast_input_grad_;
   const ComputePipeline* zero_insert_ = nullptr;
-  mutable std::unique_ptr<Tensor> scratch_;  // input gradient to be added to an existing one
-  mutable std::unique_ptr<Tensor> spread_;   // dy with zeros inserted
+  mutable std::unique_ptr<Tensor> scratch_;               // input gradient to be added to an existing one
+  mutable std::unique_ptr<Tensor> spread_;                // dy with zeros inserted
+  mutable std::vector<std::unique_ptr<Tensor>> retired_;  // replaced scratch tensors (replace_if_other_shape)
   Buffer dummy_bias_;
   const ComputePipeline* forward_;
   const ComputePipeline* grad_input_;
   const ComputePipeline* grad_weight_;
-  const ComputePipeline* grad_weight_sg_ = nullptr;  // shaders/conv2d_grad_weight_sg.comp (one group)
-  bool depthwise_grad_input_ = false;  // shaders/depthwise_grad_input.comp
+  const ComputePipeline* grad_weight_sg_ = nullptr;         // shaders/conv2d_grad_weight_sg.comp (one group)
+  bool depthwise_grad_input_ = false;                       // shaders/depthwise_grad_input.comp
   const ComputePipeline* depthwise_grad_weight_ = nullptr;  // shaders/depthwise_grad_weight.comp
 };
 

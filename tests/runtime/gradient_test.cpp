@@ -11,13 +11,13 @@
 #include <cstdio>
 #include <string>
 
-#include "support/grad_check.h"
-#include "support/reference_ops.h"
 #include "runtime/ops/backward.h"
 #include "runtime/ops/batchnorm_train.h"
 #include "runtime/ops/conv2d_backward.h"
 #include "runtime/ops/elementwise.h"
 #include "runtime/ops/tensor_ops.h"
+#include "support/grad_check.h"
+#include "support/reference_ops.h"
 #include "support/test_device.h"
 
 using namespace dpod::vk;
@@ -68,7 +68,8 @@ TEST(GradConv2d, InputWeightAndBiasMatchFiniteDifferences) {
       {"2x5x9x11 depthwise k3 s1 p1", {2, 5, 9, 11, 5, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 5}},
       {"2x6x9x11 depthwise k3 s2 pads 0,0,1,1", {2, 6, 9, 11, 6, 3, 3, 2, 2, 0, 0, 1, 1, 1, 1, 6}},
       {"1x3x10x7 depthwise k3 s2 p2 d2", {1, 3, 10, 7, 3, 3, 3, 2, 2, 2, 2, 2, 2, 2, 2, 3}},
-      // Rows wide enough for the in-bounds segment paths of the depthwise forward and weight-gradient shaders.
+      // Rows wide enough for the in-bounds segment paths of the depthwise forward and weight-gradient
+      // shaders.
       {"2x3x5x37 depthwise k3 s1 p1", {2, 3, 5, 37, 3, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 3}},
       {"1x4x6x41 depthwise k3 s2 pads 0,0,1,1", {1, 4, 6, 41, 4, 3, 3, 2, 2, 0, 0, 1, 1, 1, 1, 4}},
   };
@@ -108,27 +109,32 @@ TEST(GradConv2d, InputWeightAndBiasMatchFiniteDifferences) {
   }
 }
 
+// Stride 1 and stride 2 (the zero-inserted path: its spread dy and its scratch are reused by the second
+// and third call of one sequence).
 TEST(GradConv2d, AccumulateAddsToTheExistingGradient) {
-  ops::Conv2dParams p;
-  p.in_channels = 3, p.out_channels = 4, p.pad_top = p.pad_left = p.pad_bottom = p.pad_right = 1;
-  ops::Conv2dTrain conv(test_device(), p);
-  const Shape xs{2, 3, 7, 9}, ys = conv.output_shape(xs);
-  Tensor xt = make(xs, ref::random_floats(xs.numel(), 3)),
-         wt = make(conv.weight_shape(), ref::random_floats(108, 4));
-  Tensor rt = make(ys, ref::random_floats(ys.numel(), 5));
-  Tensor once(test_device(), xs), twice = filled(xs, 0.0f), dw = filled(conv.weight_shape(), 0.0f),
-                                  dw_once(test_device(), conv.weight_shape());
-  Sequence seq(test_device());
-  conv.record_input_grad(seq, rt, wt, once);
-  conv.record_input_grad(seq, rt, wt, twice, true);
-  conv.record_input_grad(seq, rt, wt, twice, true);
-  conv.record_weight_grad(seq, xt, rt, dw_once);
-  conv.record_weight_grad(seq, xt, rt, dw, true);
-  conv.record_weight_grad(seq, xt, rt, dw, true);
-  seq.submit();
-  auto a = once.download(), b = twice.download(), c = dw_once.download(), e = dw.download();
-  for (size_t i = 0; i < a.size(); ++i) ASSERT_NEAR(b[i], 2 * a[i], 1e-5 * (1 + std::abs(a[i])));
-  for (size_t i = 0; i < c.size(); ++i) ASSERT_NEAR(e[i], 2 * c[i], 1e-5 * (1 + std::abs(c[i])));
+  for (int stride : {1, 2}) {
+    ops::Conv2dParams p;
+    p.in_channels = 3, p.out_channels = 4, p.pad_top = p.pad_left = p.pad_bottom = p.pad_right = 1;
+    p.stride_h = p.stride_w = stride;
+    ops::Conv2dTrain conv(test_device(), p);
+    const Shape xs{2, 3, 7, 9}, ys = conv.output_shape(xs);
+    Tensor xt = make(xs, ref::random_floats(xs.numel(), 3)),
+           wt = make(conv.weight_shape(), ref::random_floats(108, 4));
+    Tensor rt = make(ys, ref::random_floats(ys.numel(), 5));
+    Tensor once(test_device(), xs), twice = filled(xs, 0.0f), dw = filled(conv.weight_shape(), 0.0f),
+                                    dw_once(test_device(), conv.weight_shape());
+    Sequence seq(test_device());
+    conv.record_input_grad(seq, rt, wt, once);
+    conv.record_input_grad(seq, rt, wt, twice, true);
+    conv.record_input_grad(seq, rt, wt, twice, true);
+    conv.record_weight_grad(seq, xt, rt, dw_once);
+    conv.record_weight_grad(seq, xt, rt, dw, true);
+    conv.record_weight_grad(seq, xt, rt, dw, true);
+    seq.submit();
+    auto a = once.download(), b = twice.download(), c = dw_once.download(), e = dw.download();
+    for (size_t i = 0; i < a.size(); ++i) ASSERT_NEAR(b[i], 2 * a[i], 1e-5 * (1 + std::abs(a[i]))) << stride;
+    for (size_t i = 0; i < c.size(); ++i) ASSERT_NEAR(e[i], 2 * c[i], 1e-5 * (1 + std::abs(c[i]))) << stride;
+  }
 }
 
 // The bias gradient's per-channel sum (ops::record_channel_sum, channel_sum.comp) against a double-precision
@@ -140,8 +146,9 @@ TEST(ChannelSum, MatchesADoubleSum) {
     bool accumulate;
     float alpha;
   };
-  const Case cases[] = {{{3, 5, 7, 9}, false, 1.0f},  {{2, 7, 4, 5}, false, 1.0f},    {{1, 256, 1, 8192}, false, 1.0f},
-                        {{3, 6, 1, 1}, true, 0.5f},   {{2, 3, 12, 12}, true, -2.0f}, {{1, 9, 1, 8190}, true, 1.0f},
+  const Case cases[] = {{{3, 5, 7, 9}, false, 1.0f},      {{2, 7, 4, 5}, false, 1.0f},
+                        {{1, 256, 1, 8192}, false, 1.0f}, {{3, 6, 1, 1}, true, 0.5f},
+                        {{2, 3, 12, 12}, true, -2.0f},    {{1, 9, 1, 8190}, true, 1.0f},
                         {{5, 4, 3, 4}, false, 0.25f}};
   uint32_t seed = 40;
   for (const Case& c : cases) {
@@ -160,7 +167,8 @@ TEST(ChannelSum, MatchesADoubleSum) {
           mag += std::abs(x[size_t((n * C + k) * HW + i)]);
         }
       const double want = (c.accumulate ? old[size_t(k)] : 0.0) + c.alpha * sum;
-      ASSERT_NEAR(got[size_t(k)], want, 1e-5 * (1 + std::abs(c.alpha) * mag)) << c.s.str() << " channel " << k;
+      ASSERT_NEAR(got[size_t(k)], want, 1e-5 * (1 + std::abs(c.alpha) * mag))
+          << c.s.str() << " channel " << k;
     }
   }
 }
@@ -183,7 +191,8 @@ TEST(GradBatchNorm, TrainingForwardRunningStatsAndBackward) {
     std::vector<float> rm0 = {0.1f, -0.2f, 0.3f}, rv0 = {1.0f, 0.5f, 2.0f};
     Tensor xt = make(xs, x), gt = make(Shape{C}, gamma), bt = make(Shape{C}, beta), rt = make(xs, r);
     Tensor rm = make(Shape{C}, rm0), rv = make(Shape{C}, rv0), dx = make(xs, dx0);
-    Tensor yt(test_device(), xs), dg = filled(Shape{C}, 0.0f), dbt = filled(Shape{C}, 0.0f);
+    const auto dg0 = ref::random_floats(C, 25), db0 = ref::random_floats(C, 26);
+    Tensor yt(test_device(), xs), dg = make(Shape{C}, dg0), dbt = make(Shape{C}, db0);
     ops::BatchNormTrain bn(test_device(), C, eps, momentum);
     Sequence seq(test_device());
     bn.record_forward(seq, xt, gt, bt, rm, rv, yt);
@@ -207,8 +216,10 @@ TEST(GradBatchNorm, TrainingForwardRunningStatsAndBackward) {
         [&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, X, v, B, eps)); }, G);
     Vec gb = grad::numeric(
         [&](const Vec& v) { return grad::dot(R, grad::batchnorm_train(N, C, HW, X, G, v, eps)); }, B);
-    if (k.accumulate)
+    if (k.accumulate) {
       for (size_t i = 0; i < gx.size(); ++i) gx[i] += dx0[i];
+      for (int c = 0; c < C; ++c) gg[c] += dg0[c], gb[c] += db0[c];
+    }
     double ex = grad::rel_error(dx.download(), gx), eg = grad::rel_error(dg.download(), gg),
            eb = grad::rel_error(dbt.download(), gb);
     std::printf("[grad] batchnorm (training) %-22s dx %.2e  dgamma %.2e  dbeta %.2e\n", name.c_str(), ex, eg,

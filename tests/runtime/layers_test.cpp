@@ -3,13 +3,13 @@
 // (convolution, GEMM; fp32 sums of up to ~1000 terms of magnitude <= 1), 1e-6 for exact layers.
 #include <gtest/gtest.h>
 
-#include "support/reference_ops.h"
 #include "runtime/ops/backward.h"
 #include "runtime/ops/conv2d.h"
 #include "runtime/ops/elementwise.h"
 #include "runtime/ops/gemm.h"
 #include "runtime/ops/pooling.h"
 #include "runtime/ops/tensor_ops.h"
+#include "support/reference_ops.h"
 #include "support/test_device.h"
 
 using namespace dpod::vk;
@@ -59,21 +59,21 @@ TEST_P(ConvTest, MatchesDoubleReference) {
 
 INSTANTIATE_TEST_SUITE_P(
     OddSizes, ConvTest,
-    ::testing::Values(ConvCase{{1, 3, 13, 17, 5, 3, 3, 1, 1, 1, 1, 1, 1}, true, false},
-                      ConvCase{{2, 37, 31, 29, 19, 3, 3, 2, 2, 1, 1, 1, 1, 2, 2}, true, true},
-                      ConvCase{{1, 7, 9, 11, 33, 1, 1}, false, false},
-                      ConvCase{{2, 3, 23, 21, 13, 7, 7, 2, 2, 3, 3, 3, 3}, true, true},
-                      ConvCase{{1, 12, 15, 13, 12, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 12}, true, false},  // depthwise
-                      // Depthwise rows wide enough for depthwise_conv.comp's in-bounds segment path, with
-                      // stride 2 and MobileNet's asymmetric pads, and dilation 2 with a stride along x only.
-                      ConvCase{{2, 5, 9, 43, 5, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 5}, true, true},
-                      ConvCase{{1, 7, 17, 45, 7, 3, 3, 2, 2, 0, 0, 1, 1, 1, 1, 7}, false, false},
-                      ConvCase{{1, 4, 12, 40, 4, 3, 3, 1, 2, 2, 2, 2, 2, 2, 2, 4}, true, false},
-                      ConvCase{{1, 6, 11, 10, 9, 3, 2, 1, 2, 0, 1, 2, 0, 1, 1, 3}, false, false},   // groups, asym
-                      ConvCase{{3, 64, 9, 7, 67, 3, 3, 1, 1, 1, 1, 1, 1}, true, false},
-                      // 1x1 with W % 4 == 0: the vector-load path of conv2d_sg; 40 = one full + one partial block
-                      ConvCase{{2, 9, 6, 12, 40, 1, 1}, true, true},
-                      ConvCase{{1, 16, 5, 20, 32, 1, 1}, false, false}),
+    ::testing::Values(
+        ConvCase{{1, 3, 13, 17, 5, 3, 3, 1, 1, 1, 1, 1, 1}, true, false},
+        ConvCase{{2, 37, 31, 29, 19, 3, 3, 2, 2, 1, 1, 1, 1, 2, 2}, true, true},
+        ConvCase{{1, 7, 9, 11, 33, 1, 1}, false, false},
+        ConvCase{{2, 3, 23, 21, 13, 7, 7, 2, 2, 3, 3, 3, 3}, true, true},
+        ConvCase{{1, 12, 15, 13, 12, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 12}, true, false},  // depthwise
+        // Depthwise rows wide enough for depthwise_conv.comp's in-bounds segment path, with
+        // stride 2 and MobileNet's asymmetric pads, and dilation 2 with a stride along x only.
+        ConvCase{{2, 5, 9, 43, 5, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 5}, true, true},
+        ConvCase{{1, 7, 17, 45, 7, 3, 3, 2, 2, 0, 0, 1, 1, 1, 1, 7}, false, false},
+        ConvCase{{1, 4, 12, 40, 4, 3, 3, 1, 2, 2, 2, 2, 2, 2, 2, 4}, true, false},
+        ConvCase{{1, 6, 11, 10, 9, 3, 2, 1, 2, 0, 1, 2, 0, 1, 1, 3}, false, false},  // groups, asym
+        ConvCase{{3, 64, 9, 7, 67, 3, 3, 1, 1, 1, 1, 1, 1}, true, false},
+        // 1x1 with W % 4 == 0: the vector-load path of conv2d_sg; 40 = one full + one partial block
+        ConvCase{{2, 9, 6, 12, 40, 1, 1}, true, true}, ConvCase{{1, 16, 5, 20, 32, 1, 1}, false, false}),
     [](const ::testing::TestParamInfo<ConvCase>& info) {
       const auto& s = info.param.s;
       return "n" + std::to_string(s.N) + "c" + std::to_string(s.C) + "h" + std::to_string(s.H) + "w" +
@@ -94,8 +94,9 @@ TEST(Layers, MaxPoolMatchesReference) {
   Sequence seq(dev);
   mp.record(seq, xt, yt);
   seq.submit();
-  EXPECT_LE(ref::bound_ratio(yt.download(), ref::maxpool(N, C, H, W, 3, 2, 1, 7, 9, ref::to_double(x)), 0, 1e-7),
-            1.0);
+  EXPECT_LE(
+      ref::bound_ratio(yt.download(), ref::maxpool(N, C, H, W, 3, 2, 1, 7, 9, ref::to_double(x)), 0, 1e-7),
+      1.0);
 }
 
 TEST(Layers, BilinearUpsampleByTwoMatchesReference) {
@@ -150,7 +151,8 @@ TEST(Layers, ConcatAddReluAvgPoolMatchReference) {
 }
 
 // The elementwise shaders work on whole vec4s (shaders/vec4_elementwise.glsl): sizes that end part-way
-// through a vec4, a single float, and the accumulating gradients, each against the same arithmetic on the CPU.
+// through a vec4, a single float, and the accumulating gradients, each against the same arithmetic on the
+// CPU.
 TEST(Layers, ElementwiseOpsOverVec4sMatchTheCpuAtEverySize) {
   Device& dev = test_device();
   for (const int64_t n : {1, 3, 5, 8, 4097}) {
@@ -171,8 +173,8 @@ TEST(Layers, ElementwiseOpsOverVec4sMatchTheCpuAtEverySize) {
     ops::ClipBackward(dev, 0.0f, 6.0f).record(seq, clip, gt, dclip, true);
     ops::record_accumulate(seq, gt, dacc, true, 0.5f);
     seq.submit();
-    std::vector<float> want_relu(n), want_clip(n), want_sum(n), want_sum_relu(n), want_drelu(n), want_dclip(n),
-        want_dacc(n);
+    std::vector<float> want_relu(n), want_clip(n), want_sum(n), want_sum_relu(n), want_drelu(n),
+        want_dclip(n), want_dacc(n);
     for (int64_t i = 0; i < n; ++i) {
       want_relu[i] = std::max(x[i], 0.0f);
       want_clip[i] = std::min(std::max(x[i], 0.0f), 6.0f);
@@ -193,27 +195,30 @@ TEST(Layers, ElementwiseOpsOverVec4sMatchTheCpuAtEverySize) {
   }
 }
 
+// Planes of 55 floats (one per invocation) and of 24 (four per invocation, batchnorm.comp's VEC4).
 TEST(Layers, BatchNormAndReluMatchReference) {
-  Device& dev = test_device();
-  const int N = 2, C = 7, H = 5, W = 11;
-  auto x = ref::random_floats(N * C * H * W, 10, -3, 3);
-  auto sc = ref::random_floats(C, 11), bi = ref::random_floats(C, 12), mu = ref::random_floats(C, 13);
-  auto var = ref::random_floats(C, 14, 0.1f, 2.0f);
-  ops::BatchNorm bn(dev, sc, bi, mu, var, 1e-5f);
-  Tensor xt = make(dev, {N, C, H, W}, x), yt(dev, xt.shape()), zt(dev, xt.shape());
-  Sequence seq(dev);
-  bn.record(seq, xt, yt);
-  ops::Relu(dev).record(seq, yt, zt);
-  seq.submit();
-  ref::Vec want, relu;
-  for (int i = 0; i < N * C * H * W; ++i) {
-    int c = (i / (H * W)) % C;
-    double v = (x[i] - mu[c]) / std::sqrt(static_cast<double>(var[c]) + 1e-5) * sc[c] + bi[c];
-    want.push_back(v);
-    relu.push_back(std::max(v, 0.0));
+  for (const int H : {5, 4}) {
+    Device& dev = test_device();
+    const int N = 2, C = 7, W = H == 5 ? 11 : 6;
+    auto x = ref::random_floats(N * C * H * W, 10, -3, 3);
+    auto sc = ref::random_floats(C, 11), bi = ref::random_floats(C, 12), mu = ref::random_floats(C, 13);
+    auto var = ref::random_floats(C, 14, 0.1f, 2.0f);
+    ops::BatchNorm bn(dev, sc, bi, mu, var, 1e-5f);
+    Tensor xt = make(dev, {N, C, H, W}, x), yt(dev, xt.shape()), zt(dev, xt.shape());
+    Sequence seq(dev);
+    bn.record(seq, xt, yt);
+    ops::Relu(dev).record(seq, yt, zt);
+    seq.submit();
+    ref::Vec want, relu;
+    for (int i = 0; i < N * C * H * W; ++i) {
+      int c = (i / (H * W)) % C;
+      double v = (x[i] - mu[c]) / std::sqrt(static_cast<double>(var[c]) + 1e-5) * sc[c] + bi[c];
+      want.push_back(v);
+      relu.push_back(std::max(v, 0.0));
+    }
+    EXPECT_LE(ref::bound_ratio(yt.download(), want, 1e-5, 1e-5), 1.0) << H << "x" << W;
+    EXPECT_LE(ref::bound_ratio(zt.download(), relu, 1e-5, 1e-5), 1.0) << H << "x" << W;
   }
-  EXPECT_LE(ref::bound_ratio(yt.download(), want, 1e-5, 1e-5), 1.0);
-  EXPECT_LE(ref::bound_ratio(zt.download(), relu, 1e-5, 1e-5), 1.0);
 }
 
 TEST(Layers, GemmAndFullyConnectedMatchReference) {
@@ -221,19 +226,23 @@ TEST(Layers, GemmAndFullyConnectedMatchReference) {
   const int M = 37, N = 29, K = 41;
   for (bool ta : {false, true})
     for (bool tb : {false, true}) {
-      auto a = ref::random_floats(M * K, 15), b = ref::random_floats(K * N, 16), c = ref::random_floats(N, 17);
+      auto a = ref::random_floats(M * K, 15), b = ref::random_floats(K * N, 16),
+           c = ref::random_floats(N, 17);
       ops::Gemm g(dev, ops::GemmParams{ta, tb, 0.7f, 1.3f, false});
-      Tensor at = make(dev, ta ? Shape{K, M} : Shape{M, K}, a), bt = make(dev, tb ? Shape{N, K} : Shape{K, N}, b);
+      Tensor at = make(dev, ta ? Shape{K, M} : Shape{M, K}, a),
+             bt = make(dev, tb ? Shape{N, K} : Shape{K, N}, b);
       Tensor ct = make(dev, {N}, c), yt(dev, {M, N});
       Sequence seq(dev);
       g.record(seq, at, bt, &ct, yt);
       seq.submit();
       auto cd = ref::to_double(c);
       auto want = ref::gemm(M, N, K, ref::to_double(a), ta, ref::to_double(b), tb, &cd, 1, N, 0.7, 1.3);
-      EXPECT_LE(ref::bound_ratio(yt.download(), want, 1e-4, 1e-4), 1.0) << "transA " << ta << " transB " << tb;
+      EXPECT_LE(ref::bound_ratio(yt.download(), want, 1e-4, 1e-4), 1.0)
+          << "transA " << ta << " transB " << tb;
     }
   const int B = 3, IN = 53, OUT = 19;
-  auto x = ref::random_floats(B * IN, 18), w = ref::random_floats(OUT * IN, 19), bias = ref::random_floats(OUT, 20);
+  auto x = ref::random_floats(B * IN, 18), w = ref::random_floats(OUT * IN, 19),
+       bias = ref::random_floats(OUT, 20);
   ops::FullyConnected fc(dev, IN, OUT, w, bias);
   Tensor xt = make(dev, {B, IN, 1, 1}, x), yt(dev, {B, OUT});
   Sequence seq(dev);
@@ -256,7 +265,9 @@ TEST(Layers, SoftmaxAndArgmaxOverChannels) {
   ops::Softmax(dev, 1).record(seq, xt, yt);
   am.record(seq, xt, it);
   seq.submit();
-  EXPECT_LE(ref::bound_ratio(yt.download(), ref::softmax_channels(N, C, H * W, ref::to_double(x)), 1e-5, 1e-7), 1.0);
+  EXPECT_LE(
+      ref::bound_ratio(yt.download(), ref::softmax_channels(N, C, H * W, ref::to_double(x)), 1e-5, 1e-7),
+      1.0);
   auto idx = ops::Argmax::download_indices(it);
   for (int n = 0; n < N; ++n)
     for (int p = 0; p < H * W; ++p) {
