@@ -1,6 +1,6 @@
 #version 450
 // 2-D max pooling for training: as maxpool.comp, and also stores the winning input cell (iy * W + ix within
-// the plane, -1 for an all-padding window) for maxpool_grad.comp. The first maximum in window order wins.
+// the plane, -1 for an all-padding window) for maxpool_scatter.comp. The first maximum in window order wins.
 layout(local_size_x_id = 0, local_size_y_id = 1, local_size_z_id = 2) in;
 // The window (kernel, stride, top/left pads, dilation): specialization constants, so that loops unroll and
 // divisions by the stride fold (by a push constant they are scalar divisions per lane on lavapipe).

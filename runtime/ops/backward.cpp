@@ -102,6 +102,8 @@ namespace {
 // The local size and the pooling window as specialization constants (3..10: kh, kw, sh, sw, ph, pw, dh, dw):
 // the loops unroll and the backward's divisions by the stride become shifts (a division by a push constant
 // is a scalar division per lane on lavapipe).
+int extent(int kernel, int dilation) { return (kernel - 1) * dilation + 1; }
+
 std::vector<uint32_t> window_spec(const MaxPoolParams& p) {
   auto u = [](int v) { return static_cast<uint32_t>(v); };
   return {8, 8, 1, u(p.kernel_h), u(p.kernel_w), u(p.stride_h), u(p.stride_w), u(p.pad_top), u(p.pad_left),
@@ -113,17 +115,22 @@ MaxPool2dTrain::MaxPool2dTrain(Device& device, const MaxPoolParams& p)
     : device_(device),
       p_(p),
       shape_(device, p),
-      forward_(&device.pipeline("maxpool_train.comp", 3, sizeof(Push) - 4, window_spec(p))),
-      backward_(&device.pipeline("maxpool_grad.comp", 3, sizeof(Push), window_spec(p))) {}
+      forward_(&device.pipeline("maxpool_train.comp", 3, sizeof(Push), window_spec(p))) {
+  // Classes of outputs whose windows cannot overlap: every RY-th row and RX-th column.
+  const int ry = (extent(p.kernel_h, p.dilation_h) + p.stride_h - 1) / p.stride_h,
+            rx = (extent(p.kernel_w, p.dilation_w) + p.stride_w - 1) / p.stride_w;
+  scatter_classes_ = {ry, rx};
+  scatter_ = &device.pipeline("maxpool_scatter.comp", 3, sizeof(ScatterPush),
+                              {8, 8, 1, static_cast<uint32_t>(ry), static_cast<uint32_t>(rx)});
+}
 
-MaxPool2dTrain::Push MaxPool2dTrain::push(const Shape& in, bool accumulate) const {
+MaxPool2dTrain::Push MaxPool2dTrain::push(const Shape& in) const {
   Shape o = output_shape(in);
   return Push{to_i32(in.n() * in.c(), "NC"),
               to_i32(in.h(), "H"),
               to_i32(in.w(), "W"),
               to_i32(o.h(), "OH"),
-              to_i32(o.w(), "OW"),
-              accumulate ? 1 : 0};
+              to_i32(o.w(), "OW")};
 }
 
 void MaxPool2dTrain::record_forward(Sequence& seq, const Tensor& x, Tensor& y) {
@@ -135,9 +142,8 @@ void MaxPool2dTrain::record_forward(Sequence& seq, const Tensor& x, Tensor& y) {
     indices_ = std::make_unique<Buffer>(device_, bytes);
   }
   indexed_input_ = x.shape();
-  Push p = push(x.shape(), false);
-  // The forward shader's push block is the same without the trailing accumulate flag.
-  seq.dispatch(*forward_, {&x.buffer(), &y.buffer(), indices_.get()}, &p, sizeof(p) - 4, groups_for(o.w(), 8),
+  Push p = push(x.shape());
+  seq.dispatch(*forward_, {&x.buffer(), &y.buffer(), indices_.get()}, &p, sizeof(p), groups_for(o.w(), 8),
                groups_for(o.h(), 8), static_cast<uint32_t>(p.NC));
 }
 
@@ -146,9 +152,16 @@ void MaxPool2dTrain::record_backward(Sequence& seq, const Tensor& dy, Tensor& dx
               "backward for input " + dx.shape().str() + " without a recorded forward of that shape");
   Shape o = output_shape(dx.shape());
   check_output(dy, o, "MaxPool2dTrain backward (dy)");
-  Push p = push(dx.shape(), accumulate);
-  seq.dispatch(*backward_, {&dy.buffer(), indices_.get(), &dx.buffer()}, &p, sizeof(p),
-               groups_for(dx.shape().w(), 8), groups_for(dx.shape().h(), 8), static_cast<uint32_t>(p.NC));
+  Push p = push(dx.shape());
+  if (!accumulate) seq.fill_zero(dx.buffer());
+  const auto [ry, rx] = scatter_classes_;
+  for (int cy = 0; cy < ry; ++cy)
+    for (int cx = 0; cx < rx; ++cx) {
+      ScatterPush sp{p.NC, p.H, p.W, p.OH, p.OW, cy, cx};
+      seq.dispatch(*scatter_, {&dy.buffer(), indices_.get(), &dx.buffer()}, &sp, sizeof(sp),
+                   groups_for((p.OW + rx - 1) / rx, 8), groups_for((p.OH + ry - 1) / ry, 8),
+                   static_cast<uint32_t>(p.NC));
+    }
 }
 
 namespace {

@@ -5,6 +5,7 @@
 // are gathered per output cell: no float atomics, deterministic.
 #pragma once
 #include <memory>
+#include <utility>
 #include <vector>
 
 #include "runtime/ops/gemm.h"
@@ -72,9 +73,12 @@ class MaxPool2dTrain {
 
  private:
   struct Push {
-    int32_t NC, H, W, OH, OW, accumulate;  // the window, stride, pads and dilation: specialization constants
+    int32_t NC, H, W, OH, OW;  // the window, stride, pads and dilation: specialization constants
   };
-  Push push(const Shape& in, bool accumulate) const;
+  struct ScatterPush {
+    int32_t NC, H, W, OH, OW, cy, cx;  // shaders/maxpool_scatter.comp: the output class (oy % RY, ox % RX)
+  };
+  Push push(const Shape& in) const;
   Device& device_;
   MaxPoolParams p_;
   MaxPool2d shape_;  // the forward layer, for its output-shape rules (ceil mode)
@@ -83,7 +87,8 @@ class MaxPool2dTrain {
       retired_;  // outgrown index buffers that recorded sequences may still use
   Shape indexed_input_;
   const ComputePipeline* forward_;
-  const ComputePipeline* backward_;
+  const ComputePipeline* scatter_;  // the backward: one dispatch per class of non-overlapping windows
+  std::pair<int, int> scatter_classes_{1, 1};
 };
 
 // Bilinear resize (half_pixel, as ResizeBilinear, any scale): each input cell gathers the output cells that

@@ -267,10 +267,14 @@ TEST(GradMaxPool, MatchesFiniteDifferences) {
     ops::MaxPool2dTrain pool(test_device(), c.p);
     const Shape ys = pool.output_shape(c.xs);
     auto x = ref::random_floats(c.xs.numel(), seed++), r = ref::random_floats(ys.numel(), seed++);
-    Tensor xt = make(c.xs, x), rt = make(ys, r), yt(test_device(), ys), dx(test_device(), c.xs);
+    // dx starts random: the backward must overwrite it; a second backward then adds to it.
+    const auto dx0 = ref::random_floats(c.xs.numel(), seed++);
+    Tensor xt = make(c.xs, x), rt = make(ys, r), yt(test_device(), ys), dx = make(c.xs, dx0),
+           dx2 = make(c.xs, dx0);
     Sequence seq(test_device());
     pool.record_forward(seq, xt, yt);
     pool.record_backward(seq, rt, dx);
+    pool.record_backward(seq, rt, dx2, true);
     seq.submit();
     const int NC = static_cast<int>(c.xs.n() * c.xs.c()), H = static_cast<int>(c.xs.h()),
               W = static_cast<int>(c.xs.w());
@@ -288,8 +292,12 @@ TEST(GradMaxPool, MatchesFiniteDifferences) {
     EXPECT_LT(ref::bound_ratio(yt.download(), grad::maxpool(NC, H, W, gp, d(x)), 0, 1e-7), 1.0) << c.name;
     Vec g = grad::numeric([&](const Vec& v) { return grad::dot(R, grad::maxpool(NC, H, W, gp, v)); }, d(x));
     double e = grad::rel_error(dx.download(), g);
-    std::printf("[grad] maxpool %-33s dx %.2e\n", c.name, e);
+    Vec g2 = g;
+    for (size_t i = 0; i < g2.size(); ++i) g2[i] += dx0[i];
+    double e2 = grad::rel_error(dx2.download(), g2);
+    std::printf("[grad] maxpool %-33s dx %.2e  accumulated %.2e\n", c.name, e, e2);
     EXPECT_LT(e, kBound) << c.name;
+    EXPECT_LT(e2, kBound) << c.name;
   }
 }
 
