@@ -13,7 +13,9 @@ layout(constant_id = 5) const int SW = 1;  // stride along x
 layout(constant_id = 6) const int DW = 1;  // dilation along x
 const int PB = 4;
 const int SEG = (PB - 1) * SW + (KW - 1) * DW + 1;
-const int LOCAL = 64;  // the host dispatches local_size_x = 64 (a power of two, for the tree)
+// The workgroup size (local_size_x, a power of two for the tree, at least KH x KW): 64, or 16-32 for small
+// maps, where a channel has few blocks and the tree would be most of the work.
+layout(constant_id = 7) const int LOCAL = 64;
 
 layout(std430, binding = 0) readonly buffer Input { float x[]; };
 layout(std430, binding = 1) readonly buffer Dy { float dy[]; };

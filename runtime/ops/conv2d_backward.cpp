@@ -41,10 +41,17 @@ Conv2dTrain::Conv2dTrain(Device& device, const Conv2dParams& p)
     // Its pipeline is chosen in record_input_grad, its workgroup shaped to the map.
     depthwise_grad_input_ = p.depthwise();
     // Its shared-memory tree holds KH x KW x 64 partial sums: up to 5x5 kernels (6.4 KB).
-    if (p.depthwise() && p.kernel_h * p.kernel_w <= 25)
-      depthwise_grad_weight_ = &device.pipeline("depthwise_grad_weight.comp", 3, sizeof(Push),
-                                                {64, 1, 1, uint32_t(p.kernel_h), uint32_t(p.kernel_w),
-                                                 uint32_t(p.stride_w), uint32_t(p.dilation_w)});
+    if (p.depthwise() && p.kernel_h * p.kernel_w <= 25) {
+      auto dw = [&](uint32_t local) {
+        return &device.pipeline("depthwise_grad_weight.comp", 3, sizeof(Push),
+                                {local, 1, 1, uint32_t(p.kernel_h), uint32_t(p.kernel_w), uint32_t(p.stride_w),
+                                 uint32_t(p.dilation_w), local});
+      };
+      depthwise_grad_weight_ = dw(64);
+      // Small maps (few 4-pixel blocks per channel): a workgroup of 16 (32 for kernels past 4x4), whose tree
+      // of KH x KW partial sums costs a quarter (half).
+      depthwise_grad_weight_small_ = dw(p.kernel_h * p.kernel_w <= 16 ? 16 : 32);
+    }
     const uint32_t sg = device.info().subgroup_size;
     if (p.groups == 1 && device.info().fixed_subgroup_kernels())
       grad_weight_sg_ =
@@ -182,7 +189,10 @@ void Conv2dTrain::record_weight_grad(Sequence& seq, const Tensor& x, const Tenso
   check_output(dw, weight_shape(), "Conv2dTrain weight grad");
   Push ps = push(x.shape(), accumulate ? 1 : 0);
   if (depthwise_grad_weight_) {
-    seq.dispatch(*depthwise_grad_weight_, {&x.buffer(), &dy.buffer(), &dw.buffer()}, &ps, sizeof(ps), 1,
+    const Shape o = output_shape(x.shape());
+    const int64_t blocks = o.n() * o.h() * ((o.w() + 3) / 4);  // the shader's 4-pixel blocks per channel
+    const ComputePipeline& pl = blocks < 256 ? *depthwise_grad_weight_small_ : *depthwise_grad_weight_;
+    seq.dispatch(pl, {&x.buffer(), &dy.buffer(), &dw.buffer()}, &ps, sizeof(ps), 1,
                  static_cast<uint32_t>(p_.out_channels), 1);
     return;
   }

@@ -60,6 +60,7 @@ class Conv2dTrain {
   const ComputePipeline* grad_weight_sg_ = nullptr;         // shaders/conv2d_grad_weight_sg.comp (one group)
   bool depthwise_grad_input_ = false;                       // shaders/depthwise_grad_input.comp
   const ComputePipeline* depthwise_grad_weight_ = nullptr;  // shaders/depthwise_grad_weight.comp
+  const ComputePipeline* depthwise_grad_weight_small_ = nullptr;  // ... in workgroups of 16-32
 };
 
 // Records out[c] (+)= alpha * sum over n and the spatial axes of x[n, c, ...] (shaders/channel_sum.comp): the

@@ -72,6 +72,9 @@ TEST(GradConv2d, InputWeightAndBiasMatchFiniteDifferences) {
       // shaders.
       {"2x3x5x37 depthwise k3 s1 p1", {2, 3, 5, 37, 3, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 3}},
       {"1x4x6x41 depthwise k3 s2 pads 0,0,1,1", {1, 4, 6, 41, 4, 3, 3, 2, 2, 0, 0, 1, 1, 1, 1, 4}},
+      // 256 blocks of 4 output pixels per channel: the weight gradient's 64-lane workgroups (the cases above
+      // take the 16-lane ones of small maps).
+      {"1x2x64x16 depthwise k3 s1 p1", {1, 2, 64, 16, 2, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 2}},
   };
   uint32_t seed = 10;
   for (const auto& c : cases) {
