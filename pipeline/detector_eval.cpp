@@ -73,11 +73,17 @@ std::vector<pose::Correspondences> DetectorEvalSource::correspondences(const Eva
     objs.push_back({models_->gpu(im.gts[k].obj_id), im.gts[k].R, im.gts[k].t,
                     uint16_t(c == class_of_.end() ? 0 : c->second), uint16_t(k + 1)});
   }
-  const GtMaps gt = render_gt_maps(*renderer_, Camera::from_K(K, W, H), objs, detector_->stride());
+  // The zoom's correspondences sit on its crops' grids, finer than the first network's heads: checked at
+  // the original image's pixels (a head cell of the first network is 4 x 4 of LM-O's, so looking them up
+  // there added up to 2 px of error and counted pixels near the edge as off the object).
+  const bool fine = zoom_ != nullptr;
+  const int stride = fine ? 1 : detector_->stride();
+  const Camera camera = fine ? Camera::from_K(im.K, bgr.cols, bgr.rows) : Camera::from_K(K, W, H);
+  const GtMaps gt = render_gt_maps(*renderer_, camera, objs, stride);
   for (size_t i = 0; i < im.gts.size(); ++i)
     if (given[i])
-      check_correspondences(gt, int(i + 1), given[i]->correspondences, r.scale_x, r.scale_y,
-                            detector_->stride(), figures_.corr[im.gts[i].obj_id]);
+      check_correspondences(gt, int(i + 1), given[i]->correspondences, fine ? 1.0 : r.scale_x,
+                            fine ? 1.0 : r.scale_y, stride, figures_.corr[im.gts[i].obj_id]);
   return out;
 }
 

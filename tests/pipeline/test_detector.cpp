@@ -39,13 +39,14 @@ cv::Mat to_bgr(const SynthBatch& b) {
 }
 
 // The maps a perfect network would give for the first image of a batch (instance k + 1 is its k-th object).
-GtMaps gt_maps(Fixture& fx, const SynthBatch& b, int stride) {
+// The GT maps of the batch's first image, seen by `camera` (default: the batch's own).
+GtMaps gt_maps(Fixture& fx, const SynthBatch& b, int stride, const Camera* camera = nullptr) {
   std::vector<Object> objs;
   for (size_t k = 0; k < b.info[0].instances.size(); ++k) {
     const SynthInstance& si = b.info[0].instances[k];
     objs.push_back({fx.synth[si.object].mesh, si.R, si.t, si.class_id, uint16_t(k + 1)});
   }
-  return render_gt_maps(fx.renderer, b.camera, objs, stride);
+  return render_gt_maps(fx.renderer, camera ? *camera : b.camera, objs, stride);
 }
 
 void expect_well_formed(const DetectionResult& r, const Detector& det) {
@@ -146,16 +147,24 @@ TEST(Detector, PerfectMapsGiveCorrectPoses) {
       // eval --model's correspondence check: a region's correspondences, looked up at their head pixels in
       // the GT maps, lie on one instance and next to its surface (the table's cell size). A wrong pixel
       // mapping (e.g. at scale 2) would put them on other pixels.
+      // The same at every pixel of the image the poses are for (eval --zoom's check, whose correspondences
+      // are finer than these heads): GT rendered at that size, the pixels looked up as they are.
+      const Camera full = Camera::from_K(scale_intrinsics(b.camera.K(), scale, scale), size.width, size.height);
+      const GtMaps fine = gt_maps(fx, b, 1, &full);
       for (const auto& d : r.instances) {
-        CorrespondenceCheck best;
+        CorrespondenceCheck best, best_fine;
         for (size_t k = 0; k < b.info[0].instances.size(); ++k) {
-          CorrespondenceCheck c;
+          CorrespondenceCheck c, f;
           check_correspondences(gt, int(k + 1), d.correspondences, r.scale_x, r.scale_y, det.stride(), c);
+          check_correspondences(fine, int(k + 1), d.correspondences, 1, 1, 1, f);
           if (c.errors.size() > best.errors.size()) best = c;
+          if (f.errors.size() > best_fine.errors.size()) best_fine = f;
         }
         ASSERT_GT(d.correspondences.size(), 0u);
         EXPECT_GT(best.errors.size(), 0.9 * double(d.correspondences.size()));
         EXPECT_LT(pose::error_stats(best.errors).median, 5.0);
+        EXPECT_GT(best_fine.errors.size(), 0.9 * double(d.correspondences.size()));
+        EXPECT_LT(pose::error_stats(best_fine.errors).median, 5.0);
       }
     }
   }
