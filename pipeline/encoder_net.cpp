@@ -121,6 +121,77 @@ std::vector<std::string> frozen_layers(const Description& d) {
                                        : std::vector<std::string>{};
 }
 
+std::vector<std::string> layers_needed(const Description& enc, const std::vector<std::string>& outputs) {
+  std::set<std::string> needed(outputs.begin(), outputs.end());
+  for (auto it = enc.layers.rbegin(); it != enc.layers.rend(); ++it)
+    if (needed.count(it->name))
+      for (const auto& in : it->inputs) needed.insert(in);
+  std::vector<std::string> out;
+  for (size_t i = 1; i < enc.layers.size(); ++i)
+    if (needed.count(enc.layers[i].name)) out.push_back(enc.layers[i].name);
+  return out;
+}
+
+void append_encoder(Builder& b, const Description& enc, const std::vector<std::string>& needed,
+                    const std::string& input, const std::string& prefix) {
+  Description& d = b.description();
+  const InputConvention conv = InputConvention::of(enc);
+  // [0, 1] RGB -> (255 x - mean) / std in the encoder's channel order.
+  Layer norm{prefix + "enc_input", "scale_shift", {input}, nlohmann::json::object(), {}};
+  const bool bgr = conv.channels == "BGR";
+  for (int k = 0; k < 3; ++k) {
+    norm.weights["scale"].push_back(255.0f / conv.std[k]);
+    norm.weights["shift"].push_back(-conv.mean[k] / conv.std[k]);
+  }
+  if (bgr) {  // the normalisation in RGB order
+    std::swap(norm.weights["scale"][0], norm.weights["scale"][2]);
+    std::swap(norm.weights["shift"][0], norm.weights["shift"][2]);
+  }
+  d.layers.push_back(norm);
+  const std::string enc_input = enc.layers[0].name;
+  const std::set<std::string> wanted(needed.begin(), needed.end());
+  for (size_t i = 1; i < enc.layers.size(); ++i) {
+    Layer l = enc.layers[i];
+    if (!wanted.count(l.name)) continue;
+    l.name = prefix + l.name;
+    for (auto& in : l.inputs) {
+      if (in != enc_input) {
+        in = prefix + in;
+        continue;
+      }
+      in = norm.name;
+      // BGR encoders: the first convolution's input channels reordered, so the network input stays RGB.
+      if (bgr) {
+        if (l.type != "conv2d" || l.params.value("groups", 1) != 1)
+          throw std::runtime_error("a BGR encoder must start with a convolution");
+        auto& w = l.weights.at("weight");
+        const size_t per = w.size() / l.params.at("out").get<size_t>() / 3;
+        for (size_t o = 0; o < w.size(); o += 3 * per)
+          std::swap_ranges(w.begin() + o, w.begin() + o + per, w.begin() + o + 2 * per);
+      }
+    }
+    d.layers.push_back(std::move(l));
+  }
+}
+
+std::vector<std::string> frozen_through(const Description& enc, const std::vector<std::string>& needed,
+                                        const std::string& through) {
+  if (std::find(needed.begin(), needed.end(), through) == needed.end())
+    throw std::runtime_error("the encoder has no layer '" + through +
+                             "' before its taps (--freeze-through names one of the layers the taps read)");
+  std::vector<std::string> frozen;
+  for (const auto& name : needed) {
+    const auto l = std::find_if(enc.layers.begin(), enc.layers.end(), [&](const Layer& x) { return x.name == name; });
+    if (l->type == "batchnorm")  // the trainer would run it on batch statistics, drifting
+      throw std::runtime_error("frozen batch normalization ('" + name +
+                               "') is not supported: export the encoder with batch norm folded into its "
+                               "convolutions (PyTorch's eval-mode export does), or freeze less");
+    frozen.push_back(name);
+    if (name == through) break;
+  }
+  return frozen;
+}
+
 Description dpod_network_on_encoder(const Description& enc, const EncoderNetConfig& cfg, uint32_t seed) {
   const DpodNetConfig& c = cfg.net;
   if (c.height % 16 || c.width % 16 || c.height <= 0 || c.width <= 0)
@@ -150,65 +221,21 @@ Description dpod_network_on_encoder(const Description& enc, const EncoderNetConf
       throw std::runtime_error("tap '" + taps[k] + "' is not at stride " + std::to_string(2 << k));
     ch[k] = int(d[1]);
   }
-  // The encoder's layers the taps need, in order.
-  std::set<std::string> needed(taps.begin(), taps.end());
-  for (auto it = enc.layers.rbegin(); it != enc.layers.rend(); ++it)
-    if (needed.count(it->name))
-      for (const auto& in : it->inputs) needed.insert(in);
-  const std::string enc_input = enc.layers[0].name;
+  const std::vector<std::string> needed = layers_needed(enc, {taps.begin(), taps.end()});
 
   Builder b("dpod-encoder");
   Description& d = b.description();
-  const InputConvention conv = InputConvention::of(enc);
   const int w0 = c.width_base > 0 ? c.width_base : 16;
   d.metadata = {{"architecture", "dpod"}, {"preset", "encoder"},
                 {"objects", c.objects},   {"height", c.height},
                 {"width", c.width},       {"width_base", w0},
-                {"taps", taps},           {"encoder_input", conv.to_json()}};
+                {"taps", taps},           {"encoder_input", InputConvention::of(enc).to_json()}};
   if (c.head_width > 0) d.metadata["head_width"] = c.head_width;
   auto x = b.input("image", {-1, 3, c.height, c.width});
-  // [0, 1] RGB -> (255 x - mean) / std in the encoder's channel order.
-  Layer norm{"enc_input", "scale_shift", {x}, nlohmann::json::object(), {}};
-  const bool bgr = conv.channels == "BGR";
-  for (int k = 0; k < 3; ++k) {
-    norm.weights["scale"].push_back(255.0f / conv.std[k]);
-    norm.weights["shift"].push_back(-conv.mean[k] / conv.std[k]);
-  }
-  d.layers.push_back(norm);
-  std::vector<std::string> frozen;
-  bool freezing = !cfg.freeze_through.empty();
+  append_encoder(b, enc, needed, x, "");
   const std::string freeze_at = cfg.freeze_through == "auto" ? taps[2] : cfg.freeze_through;
-  if (freezing && !needed.count(freeze_at))
-    throw std::runtime_error("the encoder has no layer '" + freeze_at +
-                             "' before its taps (--freeze-through names one of the layers the taps read)");
-  for (size_t i = 1; i < enc.layers.size(); ++i) {
-    Layer l = enc.layers[i];
-    if (!needed.count(l.name)) continue;
-    for (auto& in : l.inputs)
-      if (in == enc_input) {
-        in = "enc_input";
-        // BGR encoders: the first convolution's input channels reordered, so the network input stays RGB.
-        if (bgr) {
-          if (l.type != "conv2d" || l.params.value("groups", 1) != 1)
-            throw std::runtime_error("a BGR encoder must start with a convolution");
-          auto& w = l.weights.at("weight");
-          const size_t per = w.size() / l.params.at("out").get<size_t>() / 3;
-          for (size_t o = 0; o < w.size(); o += 3 * per)
-            std::swap_ranges(w.begin() + o, w.begin() + o + per, w.begin() + o + 2 * per);
-        }
-      }
-    if (freezing && l.type == "batchnorm")  // the trainer would run it on batch statistics, drifting
-      throw std::runtime_error("frozen batch normalization ('" + l.name +
-                               "') is not supported: export the encoder with batch norm folded into its "
-                               "convolutions (PyTorch's eval-mode export does), or freeze less");
-    if (freezing) frozen.push_back(l.name);
-    if (l.name == freeze_at) freezing = false;
-    d.layers.push_back(std::move(l));
-  }
-  if (bgr) {  // the normalisation in RGB order
-    std::swap(d.layers[1].weights["scale"][0], d.layers[1].weights["scale"][2]);
-    std::swap(d.layers[1].weights["shift"][0], d.layers[1].weights["shift"][2]);
-  }
+  const std::vector<std::string> frozen =
+      cfg.freeze_through.empty() ? std::vector<std::string>{} : frozen_through(enc, needed, freeze_at);
   d.metadata["frozen"] = frozen;
   d.metadata["freeze_through"] = cfg.freeze_through.empty() ? "" : freeze_at;
   DpodNetConfig dc = c;

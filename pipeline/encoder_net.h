@@ -41,6 +41,18 @@ struct EncoderNetConfig {
 Description dpod_network_on_encoder(const Description& encoder, const EncoderNetConfig& config,
                                     uint32_t seed = 1);
 
+// The encoder's layers (after its input) that `outputs` need, in the encoder's order.
+std::vector<std::string> layers_needed(const Description& encoder, const std::vector<std::string>& outputs);
+// Appends the encoder's input convention as a scale_shift layer "<prefix>enc_input" reading `input` (RGB in
+// [0, 1]; a BGR encoder's first convolution gets its input channels reordered) and then the `needed` layers,
+// each named prefix + its name (the dpod network uses no prefix; the refiner one per branch).
+void append_encoder(Builder& b, const Description& encoder, const std::vector<std::string>& needed,
+                    const std::string& input, const std::string& prefix);
+// Of `needed` (in order), the layers up to and including `through`: the ones to freeze. Throws when
+// `through` is not among them or a batch norm is (the trainers would run it on batch statistics).
+std::vector<std::string> frozen_through(const Description& encoder, const std::vector<std::string>& needed,
+                                        const std::string& through);
+
 // The layers of `network` that are frozen: metadata["frozen"] (names), empty when it records none.
 std::vector<std::string> frozen_layers(const Description& network);
 
