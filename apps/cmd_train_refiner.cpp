@@ -73,7 +73,14 @@ nlohmann::json new_refiner(const cli::Args& a, uint64_t seed, render::RefinerMod
   nc.rotation_input = a.str("rotation-input", nc.rotation_input);
   model.crop_scale = a.number("crop-scale", model.crop_scale);
   if (!(model.crop_scale > 0.5 && model.crop_scale < 5)) throw cli::UsageError("--crop-scale in (0.5, 5)");
-  model.network = net::refiner_network(nc, static_cast<uint32_t>(seed));  // checks the config
+  // --encoder: both branches frozen copies of an imported ImageNet encoder (pipeline/refiner_net.h).
+  if (a.has("encoder")) {
+    model.network = net::refiner_network_on_encoder(train_loop::load_encoder(a), nc, a.str("encoder-tap"),
+                                                    static_cast<uint32_t>(seed));
+  } else {
+    if (a.has("encoder-tap")) throw cli::UsageError("--encoder-tap needs --encoder");
+    model.network = net::refiner_network(nc, static_cast<uint32_t>(seed));  // checks the config
+  }
   // With --dataset the objects default to the dataset's models.
   const std::string models = a.has("dataset") && !a.has("models")
                                  ? (fs::path(tc.bop.dataset) / "models").string()
@@ -93,6 +100,7 @@ nlohmann::json new_refiner(const cli::Args& a, uint64_t seed, render::RefinerMod
       std::erase_if(src.layers, [](const net::Layer& l) { return l.name == "rot"; });
     training["init"] = train_loop::init_from(model.network, src, a.str("init"));
   }
+  if (a.has("encoder")) training["encoder"] = a.str("encoder");
   training["seed"] = seed;
   training["lr"] = a.number("lr", 3e-4);
   training["step"] = 0;
@@ -160,7 +168,9 @@ const std::vector<std::string> kOptions = {"models",
                                            "images",
                                            "skip-images",
                                            "min-visib",
-                                           "jitter"};
+                                           "jitter",
+                                           "encoder",
+                                           "encoder-tap"};
 
 // The steps from `start` to `steps`: the progress line, a checkpoint every `ckpt_minutes`, the end (the
 // model and its checkpoint, `training` recording the step).
@@ -215,7 +225,8 @@ int run_train_refiner(const cli::Args& a) {
       a, {"models",          "batch",    "rot-noise",   "trans-noise",       "crop",           "width",
           "hidden",          "size",     "backgrounds", "objects-per-image", "points",         "crop-scale",
           "crops-per-image", "distance", "init",        "rotation",          "rotation-input", "dataset",
-          "split",           "images",   "skip-images", "min-visib",         "jitter"},
+          "split",           "images",   "skip-images", "min-visib",         "jitter",         "encoder",
+          "encoder-tap"},
       "--lr");
   const std::string ckpt_path = train_loop::checkpoint_path(a, out);
   const bool resume = a.has("resume");
@@ -244,6 +255,7 @@ DPOD_COMMAND(
     "--models DIR|FILES --out MODEL [--steps N] [--batch B] [--seed S] [--resume] [--rot-noise DEG] "
     "[--trans-noise FRAC] [--crop PX] [--width C] [--hidden H] [--crop-scale K] [--lr LR] [--size WxH] "
     "[--init REFINER] [--rotation delta|absolute] [--rotation-input spatial|pooled] "
+    "[--encoder NET.dpod|MODEL.onnx [--encoder-tap LAYER]] "
     "[--distance MIN:MAX] "
     "[--backgrounds DIR] [--objects-per-image N] [--crops-per-image N] [--points N] [--checkpoint-minutes M] "
     "[--dataset DIR [--split test] [--images N] [--skip-images N] [--min-visib V] [--jitter on|off]] "

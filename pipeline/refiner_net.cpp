@@ -1,11 +1,14 @@
 #include "pipeline/refiner_net.h"
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <random>
 #include <stdexcept>
 
 #include "pipeline/architectures.h"
+#include "pipeline/encoder_net.h"
+#include "runtime/onnx_import.h"
 #include "runtime/graph_layers.h"
 #include "runtime/layer_params.h"
 #include "runtime/ops/backward.h"
@@ -36,7 +39,9 @@ RefinerNetConfig RefinerNetConfig::from_json(const nlohmann::json& j) {
   return c;
 }
 
-Description refiner_network(const RefinerNetConfig& c, uint32_t seed) {
+namespace {
+
+void check_config(const RefinerNetConfig& c) {
   if (c.crop < 32 || c.crop % 16 || c.width_base < 4 || c.hidden < 4)
     throw std::runtime_error(
         "refiner network: crop must be a multiple of 16 and >= 32, width >= 4, hidden >= 4");
@@ -50,13 +55,30 @@ Description refiner_network(const RefinerNetConfig& c, uint32_t seed) {
     throw std::runtime_error(
         "refiner network: the spatial rotation input needs a crop that is a multiple of 32 (or the pooled "
         "input)");
-  const int w = c.width_base, H = c.hidden, F = 2 * w;
+}
+
+// The trunk and the heads on the branches' feature maps (`channels` x crop/4 x crop/4 each): their
+// difference "diff", the residual block "trunk_l2_0" to stride 8, the three heads and the outputs. The
+// graph inputs "q0" and "p0" must exist.
+void refiner_trunk_and_heads(Builder& b, const RefinerNetConfig& c, const std::string& image_features,
+                             const std::string& render_features, int channels, uint32_t seed);
+
+// The graph's four inputs.
+void refiner_inputs(Builder& b, int crop) {
+  b.input("image", {-1, 3, crop, crop});
+  b.input("render", {-1, 3, crop, crop});
+  b.input("q0", {-1, 4});
+  b.input("p0", {-1, 2});
+}
+
+}  // namespace
+
+Description refiner_network(const RefinerNetConfig& c, uint32_t seed) {
+  check_config(c);
+  const int w = c.width_base;
   Builder b("dpod-refiner");
   b.description().metadata = {{"architecture", "dpod-refiner"}, {"config", c.to_json()}};
-  auto image = b.input("image", {-1, 3, c.crop, c.crop});
-  auto render = b.input("render", {-1, 3, c.crop, c.crop});
-  auto q0 = b.input("q0", {-1, 4});
-  auto p0 = b.input("p0", {-1, 2});
+  refiner_inputs(b, c.crop);
   // The first layers of the ResNet-like backbone, one copy per input (they see different images: a
   // photo with background and lighting, and a clean rendering).
   auto branch = [&](const std::string& x, const std::string& p) {
@@ -65,10 +87,54 @@ Description refiner_network(const RefinerNetConfig& c, uint32_t seed) {
     y = basic_block(b, y, w, w, 1, seed, p + "_l1_0");
     return basic_block(b, y, w, w, 1, seed, p + "_l1_1");
   };
-  auto fi = branch(image, "img"), fr = branch(render, "ren");
-  Layer sub{"diff", "sub", {fi, fr}, nlohmann::json::object(), {}};
+  auto fi = branch("image", "img"), fr = branch("render", "ren");
+  refiner_trunk_and_heads(b, c, fi, fr, w, seed);
+  return b.description();
+}
+
+Description refiner_network_on_encoder(const Description& encoder, const RefinerNetConfig& c,
+                                       const std::string& tap_name, uint32_t seed) {
+  check_config(c);
+  if (encoder.layers.empty() || encoder.layers[0].type != "input")
+    throw std::runtime_error("the encoder has no input layer");
+  const std::string tap = tap_name.empty() ? find_taps(encoder, c.crop, c.crop, false)[1] : tap_name;
+  if (tap.empty())
+    throw std::runtime_error("the encoder has no feature map at stride 4 for a " + std::to_string(c.crop) +
+                             "-pixel crop (name it)");
+  const auto shapes = layer_shapes(encoder, c.crop, c.crop);
+  const auto it = shapes.find(tap);
+  if (it == shapes.end()) throw std::runtime_error("the encoder has no layer '" + tap + "'");
+  if (it->second.size() != 4 || it->second[2] * 4 != c.crop || it->second[3] * 4 != c.crop)
+    throw std::runtime_error("layer '" + tap + "' is not at stride 4");
+  const std::vector<std::string> needed = layers_needed(encoder, {tap});
+  Builder b("dpod-refiner");
+  refiner_inputs(b, c.crop);
+  // Both branches are copies of the encoder, frozen: ImageNet features for the photo and the rendering
+  // alike (the paper's refiner starts both from one pretrained encoder).
+  std::vector<std::string> frozen;
+  for (const std::string prefix : {"img/", "ren/"}) {
+    append_encoder(b, encoder, needed, prefix == std::string("img/") ? "image" : "render", prefix);
+    for (const auto& n : needed) frozen.push_back(prefix + n);
+  }
+  b.description().metadata = {{"architecture", "dpod-refiner"},
+                              {"config", c.to_json()},
+                              {"encoder_tap", tap},
+                              {"encoder_input", InputConvention::of(encoder).to_json()},
+                              {"frozen", frozen}};
+  refiner_trunk_and_heads(b, c, "img/" + tap, "ren/" + tap, int(it->second[1]), seed);
+  return b.description();
+}
+
+namespace {
+
+void refiner_trunk_and_heads(Builder& b, const RefinerNetConfig& c, const std::string& image_features,
+                             const std::string& render_features, int channels, uint32_t seed) {
+  const bool spatial = c.rotation_input == "spatial";
+  const int H = c.hidden, F = 2 * c.width_base;
+  Layer sub{"diff", "sub", {image_features, render_features}, nlohmann::json::object(), {}};
   b.description().layers.push_back(sub);
-  const auto map = basic_block(b, "diff", w, F, 2, seed, "trunk_l2_0");  // F x crop/8 x crop/8
+  const auto map = basic_block(b, "diff", channels, F, 2, seed, "trunk_l2_0");  // F x crop/8 x crop/8
+  const auto q0 = std::string("q0"), p0 = std::string("p0");
   const auto f = b.global_avgpool(map, "gap");
 
   std::mt19937 rng(seed);
@@ -109,8 +175,9 @@ Description refiner_network(const RefinerNetConfig& c, uint32_t seed) {
   b.output(rot);
   b.output(z);
   b.output(xy);
-  return b.description();
 }
+
+}  // namespace
 
 }  // namespace dpod::net
 
@@ -123,6 +190,10 @@ namespace ops = vk::ops;
 struct PoseGraph::Impl : graph::GraphView {
   struct Node : graph::Node {  // inputs: node indices, input layers included
     Shape input_shape;         // input layers: the shape without the batch
+    bool frozen = false;       // listed in the description's metadata "frozen" (an imported encoder)
+    // Some parameter at or before this node trains: its output needs a gradient. Frozen branches (and the
+    // graph inputs) get none, so their layers run forward only.
+    bool requires_grad = false;
   };
 
   vk::Device& dev;
@@ -135,13 +206,14 @@ struct PoseGraph::Impl : graph::GraphView {
   Impl(vk::Device& d, const net::Description& description, ops::AdamParams ap)
       : dev(d), desc(description), adam(d, ap) {}
 
-  // graph::GraphView: every input is a node (graph inputs too); they need no gradient; nothing is frozen.
+  // graph::GraphView: every input is a node (graph inputs too); graph inputs and frozen branches need no
+  // gradient.
   vk::Device& device() const override { return dev; }
   const Tensor& input(const graph::Node& n, size_t k) const override { return *nodes[n.inputs[k]].out; }
   void into_input(Sequence&, graph::Node& n, size_t k,
                   const std::function<void(Tensor&, bool)>& record) override {
     Node& m = nodes[n.inputs[k]];
-    if (m.layer->type == "input") return;
+    if (!m.requires_grad) return;
     record(*m.grad, m.grad_written);
     m.grad_written = true;
   }
@@ -149,14 +221,12 @@ struct PoseGraph::Impl : graph::GraphView {
     std::vector<graph::InputGrad> out;
     for (int src : n.inputs) {
       Node& m = nodes[src];
-      // Concatenation writes every slice: a graph input's gradient is written and never read.
-      const bool is_input = m.layer->type == "input";
-      out.push_back({m.grad->view(m.grad->shape()), !is_input && m.grad_written, true});
-      if (!is_input) m.grad_written = true;
+      out.push_back({m.grad->view(m.grad->shape()), m.grad_written, m.requires_grad});
+      if (m.requires_grad) m.grad_written = true;
     }
     return out;
   }
-  bool trains(const graph::Node&) const override { return true; }
+  bool trains(const graph::Node& n) const override { return !static_cast<const Node&>(n).frozen; }
 
   void record_forward(Sequence& s, bool training) {
     for (auto& n : nodes)
@@ -192,8 +262,13 @@ PoseGraph::PoseGraph(vk::Device& dev, const net::Description& d, ops::AdamParams
     if (it == index.end()) throw std::runtime_error("pose graph: output '" + o + "' is not a layer");
     m.outputs.push_back(it->second);
   }
-  for (auto& n : m.nodes)
-    for (auto& prm : n.params) m.adam.add(*prm.value, *prm.grad);
+  const std::vector<std::string> frozen = net::frozen_layers(m.desc);
+  for (auto& n : m.nodes) {
+    n.frozen = std::find(frozen.begin(), frozen.end(), n.layer->name) != frozen.end();
+    for (auto& prm : n.params) m.adam.add(*prm.value, *prm.grad, n.frozen);
+    n.requires_grad = !n.frozen && !n.params.empty();
+    for (int src : n.inputs) n.requires_grad = n.requires_grad || m.nodes[src].requires_grad;
+  }
 }
 
 PoseGraph::~PoseGraph() = default;

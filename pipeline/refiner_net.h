@@ -48,6 +48,13 @@ struct RefinerNetConfig {
 // layers, the x-y head p0 and the refined z in both layers.
 Description refiner_network(const RefinerNetConfig& config, uint32_t seed = 1);
 
+// The same refiner with both branches copies of an imported encoder (runtime/onnx_import.h), frozen, up to
+// its stride-4 feature map (`tap`; "" = found by stride as find_taps does), each behind the encoder's input
+// convention: the photo and the rendering seen through ImageNet features, as in the paper. The trunk reads
+// their difference. metadata: "encoder_tap", "encoder_input", "frozen" (the copies' layers).
+Description refiner_network_on_encoder(const Description& encoder, const RefinerNetConfig& config,
+                                       const std::string& tap = "", uint32_t seed = 1);
+
 }  // namespace dpod::net
 
 namespace dpod::train {

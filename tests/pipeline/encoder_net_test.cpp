@@ -3,10 +3,12 @@
 // the frozen layers untouched (running them forward only) while the rest learns.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "support/reference_ops.h"
 #include "pipeline/encoder_net.h"
+#include "pipeline/refiner_net.h"
 #include "runtime/network.h"
 #include "runtime/onnx_import.h"
 #include "pipeline/trainer.h"
@@ -220,4 +222,96 @@ TEST(EncoderNet, FrozenLayersStayAndTheRestLearns) {
   for (const auto& name : {std::string("s16_dw"), std::string("dec_conv2"), std::string("mask")})
     EXPECT_NE(after.find(name)->weights.at("weight"), d.find(name)->weights.at("weight"))
         << name << " did not learn";
+}
+
+// The refiner on an imported encoder: both branches are copies of the encoder up to its stride-4 map, with
+// its weights, frozen; the untrained network returns zero corrections; a training step leaves the copies
+// as they were and moves the trunk, whose gradient (through the difference of the frozen branches) agrees
+// with central differences.
+TEST(EncoderNet, RefinerBranchesAreFrozenCopiesOfTheEncoder) {
+  net::RefinerNetConfig c;
+  c.crop = 32, c.width_base = 4, c.hidden = 8;
+  const net::Description enc = tiny_encoder();
+  net::Description d = net::refiner_network_on_encoder(enc, c, "", 3);
+  EXPECT_EQ(d.metadata.at("encoder_tap"), "s4_add");
+  const std::vector<std::string> frozen = net::frozen_layers(d);
+  const std::vector<std::string> needed = net::layers_needed(enc, {"s4_add"});
+  ASSERT_EQ(frozen.size(), 2 * needed.size());
+  for (const auto& n : needed) {
+    EXPECT_NE(std::find(frozen.begin(), frozen.end(), "img/" + n), frozen.end()) << n;
+    EXPECT_NE(std::find(frozen.begin(), frozen.end(), "ren/" + n), frozen.end()) << n;
+  }
+  net::Description e = enc;
+  EXPECT_EQ(weight_of(d, "img/stem"), weight_of(e, "stem"));
+  EXPECT_EQ(weight_of(d, "ren/s4_project"), weight_of(e, "s4_project"));
+  EXPECT_THROW(net::refiner_network_on_encoder(enc, c, "s8_add"), std::runtime_error);  // not at stride 4
+
+  auto fill = [](train::PoseGraph& g, int N) {
+    g.input("image").upload(ref::random_floats(size_t(N) * 3 * 32 * 32, 41, 0.0f, 1.0f));
+    g.input("render").upload(ref::random_floats(size_t(N) * 3 * 32 * 32, 42, 0.0f, 1.0f));
+    g.input("q0").upload(std::vector<float>{1, 0, 0, 0, 0.6f, 0.8f, 0, 0});
+    g.input("p0").upload(ref::random_floats(size_t(N) * 2, 43, -0.3f, 0.3f));
+  };
+  {
+    train::PoseGraph g(test_device(), d);
+    g.bind(2);
+    fill(g, 2);
+    g.forward(true);
+    for (size_t k = 0; k < 3; ++k)
+      for (float v : g.output(k).download()) EXPECT_EQ(v, 0.0f) << "output " << k;
+  }
+  for (auto& l : d.layers)
+    if (l.name == "rot" || l.name == "z" || l.name == "xy")
+      l.weights["weight"] = ref::random_floats(l.weights["weight"].size(), 5, -0.3f, 0.3f);
+  const std::vector<std::vector<float>> r = {ref::random_floats(8, 31, -1.0f, 1.0f),
+                                             ref::random_floats(2, 32, -1.0f, 1.0f),
+                                             ref::random_floats(4, 33, -1.0f, 1.0f)};
+  vk::ops::AdamParams still;  // lr 0: the step computes gradients and moves nothing
+  still.lr = 0, still.weight_decay = 0;
+  train::PoseGraph g(test_device(), d, still);
+  g.bind(2);
+  fill(g, 2);
+  auto loss = [&] {
+    g.forward(true);
+    double L = 0;
+    for (size_t k = 0; k < 3; ++k) {
+      const auto o = g.output(k).download();
+      for (size_t i = 0; i < o.size(); ++i) L += double(r[k][i]) * o[i];
+    }
+    return L;
+  };
+  loss();
+  for (size_t k = 0; k < 3; ++k) g.output_grad(k).upload(r[k]);
+  g.backward_update();
+  vk::Tensor* p = g.parameter("trunk_l2_0_conv1", "weight");
+  ASSERT_NE(p, nullptr);
+  const auto analytic = g.gradient("trunk_l2_0_conv1", "weight")->download();
+  std::vector<float> w = p->download();
+  double worst = 0, scale = 0;
+  for (size_t j = 0; j < w.size(); j += w.size() / 6) {
+    const float w0 = w[j], h = 2.5e-4f * std::max(1.0f, std::abs(w0));
+    w[j] = w0 + h, p->upload(w);
+    const double lp = loss();
+    w[j] = w0 - h, p->upload(w);
+    const double lm = loss();
+    w[j] = w0, p->upload(w);
+    const double numeric = (lp - lm) / (2.0 * h);
+    worst = std::max(worst, std::abs(numeric - analytic[j]));
+    scale = std::max(scale, std::abs(numeric));
+  }
+  std::printf("[grad] refiner on an encoder, trunk_l2_0_conv1: worst %.2e of %.2e\n", worst, scale);
+  EXPECT_GT(scale, 1e-6);
+  EXPECT_LT(worst, 0.02 * scale + 1e-5);
+
+  // A real step: the frozen copies stay, the trunk moves.
+  train::PoseGraph t(test_device(), d);
+  t.bind(2);
+  fill(t, 2);
+  const auto stem0 = t.parameter("img/stem", "weight")->download();
+  const auto trunk0 = t.parameter("trunk_l2_0_conv1", "weight")->download();
+  t.forward(true);
+  for (size_t k = 0; k < 3; ++k) t.output_grad(k).upload(r[k]);
+  t.backward_update();
+  EXPECT_EQ(t.parameter("img/stem", "weight")->download(), stem0);
+  EXPECT_NE(t.parameter("trunk_l2_0_conv1", "weight")->download(), trunk0);
 }
