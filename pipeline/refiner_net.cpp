@@ -107,6 +107,7 @@ Description refiner_network_on_encoder(const Description& encoder, const Refiner
   if (it->second.size() != 4 || it->second[2] * 4 != c.crop || it->second[3] * 4 != c.crop)
     throw std::runtime_error("layer '" + tap + "' is not at stride 4");
   const std::vector<std::string> needed = layers_needed(encoder, {tap});
+  frozen_through(encoder, needed, tap);  // all of them; refuses a batch norm, as for the detector
   Builder b("dpod-refiner");
   refiner_inputs(b, c.crop);
   // Both branches are copies of the encoder, frozen: ImageNet features for the photo and the rendering
