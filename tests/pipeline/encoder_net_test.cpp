@@ -13,6 +13,7 @@
 #include "runtime/onnx_import.h"
 #include "pipeline/trainer.h"
 #include "support/test_device.h"
+#include "tiny_refiner.h"
 
 using namespace dpod;
 
@@ -271,18 +272,9 @@ TEST(EncoderNet, RefinerBranchesAreFrozenCopiesOfTheEncoder) {
   train::PoseGraph g(test_device(), d, still);
   g.bind(2);
   fill(g, 2);
-  auto loss = [&] {
-    g.forward(true);
-    double L = 0;
-    for (size_t k = 0; k < 3; ++k) {
-      const auto o = g.output(k).download();
-      for (size_t i = 0; i < o.size(); ++i) L += double(r[k][i]) * o[i];
-    }
-    return L;
-  };
+  auto loss = [&] { return render::test::weighted_outputs(g, r); };
   loss();
-  for (size_t k = 0; k < 3; ++k) g.output_grad(k).upload(r[k]);
-  g.backward_update();
+  render::test::backward_of_weighted(g, r);
   vk::Tensor* p = g.parameter("trunk_l2_0_conv1", "weight");
   ASSERT_NE(p, nullptr);
   const auto analytic = g.gradient("trunk_l2_0_conv1", "weight")->download();
@@ -309,9 +301,8 @@ TEST(EncoderNet, RefinerBranchesAreFrozenCopiesOfTheEncoder) {
   fill(t, 2);
   const auto stem0 = t.parameter("img/stem", "weight")->download();
   const auto trunk0 = t.parameter("trunk_l2_0_conv1", "weight")->download();
-  t.forward(true);
-  for (size_t k = 0; k < 3; ++k) t.output_grad(k).upload(r[k]);
-  t.backward_update();
+  render::test::weighted_outputs(t, r);
+  render::test::backward_of_weighted(t, r);
   EXPECT_EQ(t.parameter("img/stem", "weight")->download(), stem0);
   EXPECT_NE(t.parameter("trunk_l2_0_conv1", "weight")->download(), trunk0);
 }

@@ -10,6 +10,7 @@
 
 #include "pipeline/refiner_net.h"
 #include "support/test_device.h"
+#include "tiny_refiner.h"
 
 using namespace dpod;
 
@@ -84,18 +85,9 @@ TEST_P(RefinerNetGradients, MatchFiniteDifferences) {
   fill_inputs(g, N, c.crop, 21);
   std::vector<std::vector<float>> r = {random_values(4 * N, 31, -1, 1), random_values(N, 32, -1, 1),
                                        random_values(2 * N, 33, -1, 1)};
-  auto loss = [&] {
-    g.forward(true);
-    double L = 0;
-    for (size_t k = 0; k < 3; ++k) {
-      const auto o = g.output(k).download();
-      for (size_t i = 0; i < o.size(); ++i) L += double(r[k][i]) * o[i];
-    }
-    return L;
-  };
+  auto loss = [&] { return render::test::weighted_outputs(g, r); };
   loss();
-  for (size_t k = 0; k < 3; ++k) g.output_grad(k).upload(r[k]);
-  g.backward_update();
+  render::test::backward_of_weighted(g, r);
 
   const std::pair<const char*, const char*> params[] = {{"img_conv1", "weight"},
                                                         {"ren_conv1", "weight"},
