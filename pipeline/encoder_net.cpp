@@ -181,7 +181,8 @@ std::vector<std::string> frozen_through(const Description& enc, const std::vecto
                              "' before its taps (--freeze-through names one of the layers the taps read)");
   std::vector<std::string> frozen;
   for (const auto& name : needed) {
-    const auto l = std::find_if(enc.layers.begin(), enc.layers.end(), [&](const Layer& x) { return x.name == name; });
+    const auto l =
+        std::find_if(enc.layers.begin(), enc.layers.end(), [&](const Layer& x) { return x.name == name; });
     if (l->type == "batchnorm")  // the trainer would run it on batch statistics, drifting
       throw std::runtime_error("frozen batch normalization ('" + name +
                                "') is not supported: export the encoder with batch norm folded into its "

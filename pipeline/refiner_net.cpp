@@ -113,7 +113,8 @@ Description refiner_network_on_encoder(const Description& encoder, const Refiner
   // Both branches are copies of the encoder, frozen: ImageNet features for the photo and the rendering
   // alike (the paper's refiner starts both from one pretrained encoder).
   std::vector<std::string> frozen;
-  for (const auto& [input, prefix] : {std::pair<std::string, std::string>{"image", "img/"}, {"render", "ren/"}}) {
+  using Branch = std::pair<std::string, std::string>;  // graph input, layer name prefix
+  for (const auto& [input, prefix] : {Branch{"image", "img/"}, Branch{"render", "ren/"}}) {
     append_encoder(b, encoder, needed, input, prefix);
     for (const auto& n : needed) frozen.push_back(prefix + n);
   }

@@ -149,7 +149,8 @@ TEST(Detector, PerfectMapsGiveCorrectPoses) {
       // mapping (e.g. at scale 2) would put them on other pixels.
       // The same at every pixel of the image the poses are for (eval --zoom's check, whose correspondences
       // are finer than these heads): GT rendered at that size, the pixels looked up as they are.
-      const Camera full = Camera::from_K(scale_intrinsics(b.camera.K(), scale, scale), size.width, size.height);
+      const Camera full =
+          Camera::from_K(scale_intrinsics(b.camera.K(), scale, scale), size.width, size.height);
       const GtMaps fine = gt_maps(fx, b, 1, &full);
       for (const auto& d : r.instances) {
         CorrespondenceCheck best, best_fine;
