@@ -35,16 +35,20 @@ std::pair<int, int> parse_size(const std::string& s) {
   return {w, h};
 }
 
+// BOP's models_info.json in `folder`, when there is one.
+std::map<int, pose::ModelInfo> models_info_in(const fs::path& folder) {
+  const fs::path info_path = folder / "models_info.json";
+  if (!fs::exists(info_path)) return {};
+  return pose::read_models_info(info_path.string());
+}
+
 // Builds the objects (correspondence models and tables) from the CAD models.
 std::vector<render::ModelObject> build_objects(const std::string& models,
                                                const render::CorrespondenceOptions& co,
                                                std::vector<render::CorrespondenceModel>& cms) {
   auto sources = render::list_model_sources(models);
-  std::map<int, pose::ModelInfo> info;
-  fs::path info_path =
-      (fs::is_directory(models) ? fs::path(models) : fs::path(sources[0].path).parent_path()) /
-      "models_info.json";
-  if (fs::exists(info_path)) info = pose::read_models_info(info_path.string());
+  const std::map<int, pose::ModelInfo> info =
+      models_info_in(fs::is_directory(models) ? fs::path(models) : fs::path(sources[0].path).parent_path());
   std::vector<render::ModelObject> objs;
   for (size_t i = 0; i < sources.size(); ++i) {
     std::printf("\rpreparing correspondence models %zu/%zu: %s   ", i + 1, sources.size(),
@@ -64,6 +68,7 @@ std::vector<render::ModelObject> build_objects(const std::string& models,
     if (it != info.end()) {
       o.diameter = it->second.diameter;
       o.symmetric = it->second.symmetric();
+      o.symmetries = it->second.symmetries_discrete;
     }
     objs.push_back(std::move(o));
   }
@@ -90,6 +95,8 @@ constexpr Changeable kChangeable[] = {{"lr", "lr"},
                                       {"distractors", "distractors", true},
                                       // Real occluders per image from --occluders (SynthConfig::max_occluders).
                                       {"max-occluders", "max_occluders", true},
+                                      // Symmetric objects at their canonical pose (SynthConfig); 0 or 1.
+                                      {"canonical-symmetries", "canonical_symmetries", true},
                                       // Whole-image augmentations (SynthConfig): off unless given.
                                       {"scale-jitter", "scale_jitter"},
                                       {"hue", "hue"},
@@ -132,6 +139,7 @@ render::DetectorModel resume_model(const cli::Args& a, const std::string& ckpt_p
   nlohmann::json& training = model.network.metadata.at("training");
   const int64_t start = train_loop::resume_step(a, training, seed);
   if (!training.contains("uv_pixels")) training["uv_pixels"] = 0;  // before the option: dense U/V heads
+  if (!training.contains("canonical_symmetries")) training["canonical_symmetries"] = 0;  // as it drew them
   const nlohmann::json defaults = render::DetectorTrainingSettings{}.to_json();
   for (const auto& s : kChangeable)
     if (a.has(s.flag)) {
@@ -150,8 +158,13 @@ render::DetectorModel resume_model(const cli::Args& a, const std::string& ckpt_p
   // The same (deterministic) construction as the first run, so the renders match the stored tables.
   render::CorrespondenceOptions co;
   co.projection = render::parse_projection(training.value("projection", std::string("auto")));
-  for (const auto& o : model.objects)
+  for (auto& o : model.objects) {
     cms.push_back(render::make_correspondence_model(render::load_model(o.source), co));
+    if (o.symmetric && o.symmetries.empty()) {  // a model from before they were stored: models_info's
+      const auto info = models_info_in(fs::path(o.source).parent_path());
+      if (auto it = info.find(o.obj_id); it != info.end()) o.symmetries = it->second.symmetries_discrete;
+    }
+  }
   std::printf("resuming %s at step %lld\n", ckpt_path.c_str(), static_cast<long long>(start));
   return model;
 }
@@ -243,7 +256,7 @@ const std::vector<std::string> kOptions = {
     "head-lr-scale", "uv-pixels",      "init",              "head-width",    "dataset",      "split",
     "images",        "skip-images",    "jitter",            "real-fraction", "distractors",  "encoder",
     "taps",          "freeze-through", "occluders",         "max-occluders", "scale-jitter", "hue",
-    "blur",          "motion-blur",    "view-scale",        "fill"};
+    "blur",          "motion-blur",    "view-scale",        "fill",          "canonical-symmetries"};
 
 void print_setup(render::DetectorTraining& run, const render::DetectorModel& model, const std::string& out,
                  const vk::Device& dev) {
@@ -255,6 +268,13 @@ void print_setup(render::DetectorTraining& run, const render::DetectorModel& mod
   std::printf("%s: %zu objects, preset %s, %dx%d, batch %d, %zu parameters, device %s\n", out.c_str(),
               model.objects.size(), st.preset.c_str(), st.width, st.height, st.batch,
               run.trainer().parameter_count(), dev.info().name.c_str());
+  std::string symmetric;
+  for (const auto& o : model.objects)
+    if (!o.symmetries.empty()) symmetric += (symmetric.empty() ? "" : ", ") + std::to_string(o.obj_id);
+  if (!symmetric.empty())
+    std::printf("objects with discrete symmetries: %s, drawn %s\n", symmetric.c_str(),
+                st.canonical_symmetries ? "at their canonical poses"
+                                        : "as sampled (--canonical-symmetries 0)");
 }
 
 // The steps from the checkpoint's (0 for a new run) to `steps`: the progress line with the loss terms'
@@ -334,7 +354,7 @@ DPOD_COMMAND(
     "[--dataset DIR [--split test] [--images N] [--skip-images N] [--real-fraction F] [--jitter on|off]] "
     "[--encoder NET.dpod|MODEL.onnx [--taps S2,S4,S8,S16] [--freeze-through LAYER|auto|none]] "
     "[--occluders DIR [--max-occluders 3]] [--scale-jitter S] [--hue H] [--blur P] [--motion-blur P] "
-    "[--view-scale S] [--fill MIN:MAX] [--resume] [--checkpoint-minutes M] "
+    "[--view-scale S] [--fill MIN:MAX] [--canonical-symmetries 1|0] [--resume] [--checkpoint-minutes M] "
     "[--projection auto|spherical|cylindrical] [--device D]",
     "Train the DPOD correspondence network on synthetic renders of the models; with --dataset, a fraction "
     "(default 0.5) of every batch are real images of a BOP dataset with targets rendered from their GT poses "
@@ -343,5 +363,6 @@ DPOD_COMMAND(
     "does, so eval --skip-images N holds out what --images N trained on); --view-scale 2 trains on --size "
     "windows of views twice as large, and detect then runs the network at twice --size; --fill 0.45:0.85 "
     "trains a zoom model on object crops (each object's diameter that fraction of the crop's side), for "
-    "detect/eval --zoom",
+    "detect/eval --zoom; --canonical-symmetries 1 (default of new runs) renders objects with BOP "
+    "symmetries_discrete at one canonical pose of each look, so that a look has one (u, v) target",
     run_train);

@@ -190,6 +190,7 @@ std::vector<SynthObject> synth_objects_of(Renderer& renderer, const DetectorMode
       throw std::runtime_error("object " + o.name + ": " + path +
                                " no longer gives the model's correspondence table (file changed?)");
     out.push_back(make_synth_object(renderer, cm, uint16_t(o.class_id)));
+    out.back().symmetries = o.symmetries;
     if (models) models->push_back(std::move(cm));
   }
   return out;

@@ -23,6 +23,15 @@ net::Description detector_description(const DetectorModel& m) {
     objs.push_back({{"class_id", o.class_id}, {"obj_id", o.obj_id}, {"name", o.name}, {"source", o.source},
                     {"diameter", o.diameter}, {"symmetric", o.symmetric},
                     {"projection", projection_name(o.projection)}, {"table_size", o.table.size}});
+    if (!o.symmetries.empty()) {
+      nlohmann::json& sym = objs.back()["symmetries_discrete"];
+      for (const Eigen::Matrix4d& S : o.symmetries) {
+        std::vector<double> row_major;
+        for (int r = 0; r < 4; ++r)
+          for (int c = 0; c < 4; ++c) row_major.push_back(S(r, c));
+        sym.push_back(row_major);
+      }
+    }
     const std::string key = "table/" + std::to_string(o.class_id);
     std::vector<float> pts, valid;
     pts.reserve(o.table.points.size() * 3);
@@ -48,6 +57,15 @@ DetectorModel detector_model_from(net::Description d, const std::string& what) {
       o.source = j.value("source", std::string());
       o.diameter = j.at("diameter").get<double>();
       o.symmetric = j.value("symmetric", false);
+      for (const auto& s : j.value("symmetries_discrete", nlohmann::json::array())) {
+        const std::vector<double> v = s.get<std::vector<double>>();
+        if (v.size() != 16)
+          throw std::runtime_error("a symmetry of object " + std::to_string(o.obj_id) + " is not 4x4");
+        Eigen::Matrix4d S;
+        for (int r = 0; r < 4; ++r)
+          for (int c = 0; c < 4; ++c) S(r, c) = v[size_t(4 * r + c)];
+        o.symmetries.push_back(S);
+      }
       o.projection = parse_projection(j.value("projection", std::string("spherical")));
       const int size = j.value("table_size", 256);
       const std::string key = "table/" + std::to_string(o.class_id);

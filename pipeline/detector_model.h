@@ -4,6 +4,7 @@
 // format (versioned, CRC-checked, written atomically); metadata "format" = "dpod-model" tells it apart
 // from other network files, and loading anything else fails with a clear message.
 #pragma once
+#include <Eigen/Core>
 #include <string>
 #include <vector>
 
@@ -20,6 +21,9 @@ struct ModelObject {
   std::string source;  // path of the CAD model it was made from
   double diameter = 0;  // mm
   bool symmetric = false;
+  // BOP's symmetries_discrete: model-frame transforms (mm) that leave the object's look unchanged, the
+  // identity left out; empty for asymmetric objects and for continuous symmetries only.
+  std::vector<Eigen::Matrix4d> symmetries;
   Projection projection = Projection::Spherical;
   pose::CorrespondenceTable table;
 };

@@ -50,6 +50,8 @@ DetectorTrainingSettings DetectorTrainingSettings::from_json(const nlohmann::jso
   if (t.contains("objects_per_image")) s.objects_per_image = int(t["objects_per_image"].get<double>());
   if (t.contains("distractors")) s.distractors = int(t["distractors"].get<double>());
   if (t.contains("max_occluders")) s.max_occluders = int(t["max_occluders"].get<double>());
+  if (t.contains("canonical_symmetries"))
+    s.canonical_symmetries = int(t["canonical_symmetries"].get<double>());
   read(t, "scale_jitter", s.scale_jitter);
   read(t, "hue", s.hue);
   read(t, "blur", s.blur);
@@ -71,7 +73,7 @@ nlohmann::json DetectorTrainingSettings::to_json() const {
   t["distance"] = {min_distance, max_distance};
   t["lr"] = lr, t["uv_sigma"] = uv_sigma, t["head_lr_scale"] = head_lr_scale, t["uv_pixels"] = uv_pixels;
   t["objects_per_image"] = objects_per_image, t["distractors"] = distractors;
-  t["max_occluders"] = max_occluders;
+  t["max_occluders"] = max_occluders, t["canonical_symmetries"] = canonical_symmetries;
   t["scale_jitter"] = scale_jitter, t["hue"] = hue, t["blur"] = blur, t["motion_blur"] = motion_blur;
   t["view_scale"] = view_scale;
   if (max_fill > 0) t["fill"] = {min_fill, max_fill};
@@ -90,6 +92,7 @@ void DetectorTrainingSettings::resolve() {
           "--objects-per-image expects a whole number in 1..255");
   require(distractors >= 0 && distractors <= 64, "--distractors expects 0..64 per image");
   require(max_occluders >= 0 && max_occluders <= 64, "--max-occluders expects 0..64 per image");
+  require(canonical_symmetries == 0 || canonical_symmetries == 1, "--canonical-symmetries expects 0 or 1");
   require(lr > 0 && std::isfinite(lr), "--lr expects a positive number");
   require(uv_sigma >= 0 && uv_sigma <= 64, "--uv-sigma expects 0..64 classes");
   require(head_lr_scale > 0 && head_lr_scale <= 1000, "--head-lr-scale expects (0, 1000]");
@@ -124,6 +127,7 @@ SynthConfig DetectorTrainingSettings::synth_config(int object_count) const {
   sc.motion_blur = float(motion_blur);
   sc.min_distance = float(min_distance), sc.max_distance = float(max_distance);
   sc.min_fill = float(min_fill), sc.max_fill = float(max_fill);
+  sc.canonical_symmetries = canonical_symmetries == 1;
   return sc;
 }
 
@@ -159,8 +163,10 @@ DetectorTraining::DetectorTraining(vk::Device& device, Renderer& renderer, const
   settings_ = DetectorTrainingSettings::from_json(model.network.metadata["training"]);
   settings_.resolve();
   model_.network.metadata["training"] = settings_.to_json();
-  for (size_t i = 0; i < cms.size(); ++i)
+  for (size_t i = 0; i < cms.size(); ++i) {
     synth_.push_back(make_synth_object(renderer, cms[i], static_cast<uint16_t>(model.objects[i].class_id)));
+    synth_.back().symmetries = model.objects[i].symmetries;
+  }
   synth_config_ = settings_.synth_config(int(model.objects.size()));
   if (synth_config_.max_distractors > 0) distractors_ = make_distractors(renderer);
   const int B = settings_.batch, W = settings_.width, H = settings_.height;

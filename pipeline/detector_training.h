@@ -44,6 +44,9 @@ struct DetectorTrainingSettings {
   double view_scale = 1;
   // Object crops for the zoom stage (SynthConfig::min_fill/max_fill; pipeline/zoom.h): 0 = whole images.
   double min_fill = 0, max_fill = 0;
+  // 1: symmetric objects at their canonical pose (SynthConfig::canonical_symmetries); 0: as sampled (every
+  // model trained before the setting: its --resume keeps 0 unless given).
+  int canonical_symmetries = 1;
   BopTrainingSource bop;     // real images; disabled = synthetic only
   double real_fraction = 0.5;  // of each batch, with bop
   int64_t step = 0, steps = 0;  // steps done; the run's step limit

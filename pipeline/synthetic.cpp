@@ -53,6 +53,19 @@ SynthObject make_synth_object(Renderer& renderer, const CorrespondenceModel& mod
   return o;
 }
 
+Pose canonical_pose(const Pose& p, const std::vector<Eigen::Matrix4d>& symmetries) {
+  // Compared on the members' traces (all members rather than the move from p), so that every member of
+  // the class picks the same one.
+  Pose best = p;
+  for (const Eigen::Matrix4d& S : symmetries) {
+    Pose q;
+    q.R = p.R * S.topLeftCorner<3, 3>();
+    q.t = p.t + p.R * S.topRightCorner<3, 1>();
+    if (q.R.trace() > best.R.trace()) best = q;
+  }
+  return best;
+}
+
 std::vector<SynthObject> make_distractors(Renderer& renderer, int count, uint32_t seed) {
   std::vector<SynthObject> out;
   for (Mesh& m : build_distractors(count, seed)) {
@@ -225,7 +238,8 @@ SynthImageInfo SyntheticGenerator::sample_image() {
       if (s > best) best = s, pixel = candidate;
     }
     placed.emplace_back(pixel, r_px);
-    const Pose p = viewpoint_pose(o.centre.cast<double>(), dir, distance, inplane, pixel, K);
+    Pose p = viewpoint_pose(o.centre.cast<double>(), dir, distance, inplane, pixel, K);
+    if (c.canonical_symmetries) p = canonical_pose(p, o.symmetries);
     info.instances.push_back({order[i], o.class_id, p.R, p.t});
   }
   // Lights around the camera, in front of and a little behind it, 1-3 m away; colours near white.

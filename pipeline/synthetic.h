@@ -32,6 +32,9 @@ struct SynthObject {
   uint16_t class_id = 0;                // mask value: 1..255; 0 = take index in the list + 1
   Eigen::Vector3f centre = Eigen::Vector3f::Zero();  // bbox centre of the model (mm): the look-at point
   float radius = 0;  // mm, bounding sphere about `centre`: keeps the projection inside the image
+  // Model-frame transforms that leave the object's look unchanged (BOP's symmetries_discrete, without the
+  // identity), for SynthConfig::canonical_symmetries.
+  std::vector<Eigen::Matrix4d> symmetries;
 };
 // From a correspondence model: uploads its mesh and takes centre and radius from its bounding box.
 SynthObject make_synth_object(Renderer& renderer, const CorrespondenceModel& model, uint16_t class_id);
@@ -88,7 +91,16 @@ struct SynthConfig {
   // side), the others anywhere, cut by the frame as in a crop of a photograph; distractors at 0.7-1.4 times
   // the first object's distance. K is then crop_K(width, height) unless given.
   float min_fill = 0, max_fill = 0;
+  // Symmetric objects (SynthObject::symmetries) drawn at canonical_pose() of their sampled pose: a view and
+  // its symmetric twin look the same, so without it the same image has two (u, v) targets, and the network
+  // learns their blur. Off = the pose as sampled.
+  bool canonical_symmetries = false;
 };
+
+// Of the poses that look alike (p, and p composed with each model-frame symmetry S: R S, t + R s), the one
+// whose rotation is closest to the identity (largest trace; p on a tie): the same pose for every member of
+// the class, so every look of a symmetric object has one (u, v) target.
+Pose canonical_pose(const Pose& p, const std::vector<Eigen::Matrix4d>& symmetries);
 
 // The intrinsics of an object crop of width x height (SynthConfig::max_fill): square pixels, the principal
 // point at the centre, a focal length of 5 widths (an 11-degree field of view, as a crop of ~115 px of a

@@ -200,6 +200,9 @@ add_test(NAME train.SplitOptionNeedsDataset
 add_test(NAME train.DistractorsAreBounded
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--distractors expects 0..64 per image" $<TARGET_FILE:dpod> train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
                  --size 64x48 --distractors 65)
+add_test(NAME train.CanonicalSymmetriesIsZeroOrOne
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--canonical-symmetries expects 0 or 1" $<TARGET_FILE:dpod> train --models ${CMAKE_SOURCE_DIR}/assets/objects --out ${CMAKE_BINARY_DIR}/no_model.dpod
+                 --size 64x48 --canonical-symmetries 2)
 
 add_test(NAME eval_corr.DistractorsAreSynthetic
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.sh fail "--seed and --distractors go with --synthetic" $<TARGET_FILE:dpod> eval-corr --model ${CMAKE_SOURCE_DIR}/assets/demo.dpod --dataset ${CMAKE_BINARY_DIR} --distractors 2)

@@ -1,6 +1,7 @@
 // The detector pipeline (pipeline/detector.h): an untrained tiny network on a synthetic image gives a
 // well-formed result; ground-truth head maps in place of the network's (a perfect network) give correct
-// poses, also when the image the poses refer to is larger than the network input; and the drawing helpers.
+// poses, also when the image the poses refer to is larger than the network input; the drawing helpers; and
+// the objects' symmetries in the model file.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -247,6 +248,37 @@ TEST(Detector, BoxCornersAndDrawing) {
   EXPECT_EQ(vis.at<cv::Vec3b>(0, 0), cv::Vec3b(0, 0, 0));
   EXPECT_NE(vis.at<cv::Vec3b>(0, 19), cv::Vec3b(0, 0, 0));
   EXPECT_EQ(class_map_image(cls, cls, cv::Size(20, 20)).type(), CV_8UC3);
+}
+
+// A model's objects keep BOP's discrete symmetries through the model file's description, and a symmetry
+// that is not 4 x 4 is refused, naming the object.
+TEST(Detector, ModelKeepsTheObjectsSymmetries) {
+  DetectorModel m;
+  for (int k = 0; k < 2; ++k) {
+    ModelObject o;
+    o.class_id = k + 1, o.obj_id = 10 + k, o.diameter = 100, o.symmetric = k == 0;
+    o.table = pose::CorrespondenceTable::empty(4);
+    m.objects.push_back(o);
+  }
+  Eigen::Matrix4d S = Eigen::Matrix4d::Identity();
+  S.topLeftCorner<2, 2>() = -Eigen::Matrix2d::Identity();
+  S(0, 3) = 0.25, S(1, 3) = 0.75, S(3, 0) = 0;
+  m.objects[0].symmetries = {S, S.transpose()};
+  const DetectorModel back = detector_model_from(detector_description(m), "model");
+  ASSERT_EQ(back.objects.size(), 2u);
+  ASSERT_EQ(back.objects[0].symmetries.size(), 2u);
+  EXPECT_EQ(back.objects[0].symmetries[0], S);
+  EXPECT_EQ(back.objects[0].symmetries[1], S.transpose());
+  EXPECT_TRUE(back.objects[1].symmetries.empty());
+
+  net::Description d = detector_description(m);
+  d.metadata["objects"][0]["symmetries_discrete"][0].erase(15);
+  try {
+    detector_model_from(d, "model");
+    FAIL() << "a 15-number symmetry was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("object 10 is not 4x4"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace

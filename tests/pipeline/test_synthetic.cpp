@@ -1,11 +1,13 @@
 // Synthetic training data: determinism, targets against a plain render of the sampled scene, background
-// pasting, jitter range, viewpoints on the upper hemisphere, background folders (BGR -> RGB) and LM-O.
+// pasting, jitter range, viewpoints on the upper hemisphere, background folders (BGR -> RGB), LM-O, and the
+// canonical poses of symmetric objects.
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
 #include <cstring>
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
+#include <random>
 
 #include "renderer/bop_scene.h"
 #include "pipeline/synthetic.h"
@@ -439,6 +441,87 @@ TEST(Synthetic, CropsSizeObjectsByFillAndCentreTheFirst) {
   EXPECT_EQ(n.uv, 0);
   cfg.min_fill = 0;  // refused: a fill range must be positive
   EXPECT_THROW(SyntheticGenerator(device(), fx.renderer, fx.objects, cfg, 5), std::invalid_argument);
+}
+
+// A half turn about the z axis through `c` (as BOP's symmetries_discrete of LM-O's eggbox and glue, whose
+// axes pass a little off the origin): S(X) = Rz(pi) (X - c) + c.
+Eigen::Matrix4d half_turn_z(const Eigen::Vector3d& c) {
+  Eigen::Matrix4d S = Eigen::Matrix4d::Identity();
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  S.topLeftCorner<3, 3>() = R;
+  S.topRightCorner<3, 1>() = c - R * c;
+  return S;
+}
+
+// The pose that shows model point S(X) where p shows X: p composed with S.
+Pose compose(const Pose& p, const Eigen::Matrix4d& S) {
+  return {p.R * S.topLeftCorner<3, 3>(), p.t + p.R * S.topRightCorner<3, 1>()};
+}
+
+bool same_pose(const Pose& a, const Pose& b) {
+  return (a.R - b.R).norm() < 1e-9 && (a.t - b.t).norm() < 1e-6;
+}
+
+TEST(Synthetic, CanonicalPoseIsOneForEveryLookAlike) {
+  std::mt19937 rng(5);
+  std::normal_distribution<double> n01;
+  const Eigen::Matrix4d S = half_turn_z({0.1, 0.35, 0});
+  // A four-fold symmetry: quarter turns about x, all three non-identity members listed, as BOP does.
+  std::vector<Eigen::Matrix4d> quarter(3, Eigen::Matrix4d::Identity());
+  for (int k = 0; k < 3; ++k)
+    quarter[size_t(k)].topLeftCorner<3, 3>() =
+        Eigen::AngleAxisd((k + 1) * M_PI / 2, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  int turned = 0;
+  const int kPoses = 200;
+  for (int i = 0; i < kPoses; ++i) {
+    Pose p;
+    p.R = Eigen::Quaterniond(n01(rng), n01(rng), n01(rng), n01(rng)).normalized().toRotationMatrix();
+    p.t = Eigen::Vector3d(50 * n01(rng), 50 * n01(rng), 800 + 100 * n01(rng));
+    const Pose twin = compose(p, S);
+    const Pose a = canonical_pose(p, {S}), b = canonical_pose(twin, {S});
+    EXPECT_TRUE(same_pose(a, b)) << "pose " << i << ": the look-alikes disagree";
+    EXPECT_TRUE(same_pose(a, p) || same_pose(a, twin)) << "pose " << i << ": not one of the look-alikes";
+    EXPECT_GE(a.R.trace(), std::max(p.R.trace(), twin.R.trace()) - 1e-12);
+    turned += !same_pose(a, p);
+    EXPECT_TRUE(same_pose(canonical_pose(p, {}), p));  // asymmetric objects keep their pose
+    const Pose q = canonical_pose(p, quarter);
+    for (const Eigen::Matrix4d& Q : quarter)
+      EXPECT_TRUE(same_pose(canonical_pose(compose(p, Q), quarter), q));
+  }
+  // Random rotations are turned about half of the time: both branches are taken.
+  EXPECT_GT(turned, kPoses / 4);
+  EXPECT_LT(turned, 3 * kPoses / 4);
+}
+
+TEST(Synthetic, SymmetricObjectsAreDrawnAtTheirCanonicalPoses) {
+  Fixture fx;
+  const std::vector<Eigen::Matrix4d> syms = {half_turn_z({1, -2, 0})};
+  fx.objects[1].symmetries = syms;  // the box; the spheres have none
+  std::vector<SynthBatch> batches;
+  for (bool canonical : {false, true}) {
+    SynthConfig cfg = small_config();
+    cfg.canonical_symmetries = canonical;
+    SyntheticGenerator g(device(), fx.renderer, fx.objects, cfg, 11);
+    batches.push_back(g.next_batch(24));
+  }
+  int boxes = 0, turned = 0;
+  for (size_t b = 0; b < batches[0].info.size(); ++b) {
+    const auto &off = batches[0].info[b].instances, &on = batches[1].info[b].instances;
+    ASSERT_EQ(off.size(), on.size());  // the same draws: only the symmetric object's pose differs
+    for (size_t i = 0; i < off.size(); ++i) {
+      ASSERT_EQ(off[i].object, on[i].object);
+      const Pose as_sampled{off[i].R, off[i].t}, drawn{on[i].R, on[i].t};
+      if (off[i].object != 1) {
+        EXPECT_TRUE(same_pose(drawn, as_sampled));
+        continue;
+      }
+      ++boxes;
+      EXPECT_TRUE(same_pose(drawn, canonical_pose(as_sampled, syms)));
+      turned += !same_pose(drawn, as_sampled);
+    }
+  }
+  EXPECT_GT(boxes, 8);
+  EXPECT_GT(turned, 0);  // some sampled poses were not canonical, and were turned
 }
 
 }  // namespace
