@@ -265,9 +265,10 @@ void print_setup(render::DetectorTraining& run, const render::DetectorModel& mod
     std::printf("real images: %s (%s), %zu images with %zu instances of the objects%s; %d of %d per batch\n",
                 st.bop.dataset.c_str(), st.bop.split.c_str(), real->images().size(), real->instance_count(),
                 st.bop.jitter ? ", jittered" : "", run.real_per_batch(), st.batch);
-  std::printf("%s: %zu objects, preset %s, %dx%d, batch %d, %zu parameters, device %s\n", out.c_str(),
-              model.objects.size(), st.preset.c_str(), st.width, st.height, st.batch,
-              run.trainer().parameter_count(), dev.info().name.c_str());
+  const size_t all = run.trainer().parameter_count(), trained = run.trainer().trained_parameter_count();
+  std::printf("%s: %zu objects, preset %s, %dx%d, batch %d, %zu parameters (%zu trained), device %s\n",
+              out.c_str(), model.objects.size(), st.preset.c_str(), st.width, st.height, st.batch, all, trained,
+              dev.info().name.c_str());
   std::string symmetric;
   for (const auto& o : model.objects)
     if (!o.symmetries.empty()) symmetric += (symmetric.empty() ? "" : ", ") + std::to_string(o.obj_id);

@@ -129,11 +129,12 @@ void print_setup(const std::string& out, const render::RefinerModel& model,
                  const render::RefinerTrainConfig& tc, render::RefinerTrainer& trainer,
                  const vk::Device& dev) {
   const auto nc = model.config();
+  const auto& graph = trainer.refiner().graph();
   std::printf(
       "%s: %zu objects, crop %d (x%.2f diameter), width %d, batch %d, prior %.1f deg / %.0f%%, %zu "
-      "parameters, device %s\n",
+      "parameters (%zu trained), device %s\n",
       out.c_str(), model.objects.size(), nc.crop, model.crop_scale, nc.width_base, tc.batch, tc.rot_deg,
-      100 * tc.trans_frac, trainer.refiner().graph().parameter_count(), dev.info().name.c_str());
+      100 * tc.trans_frac, graph.parameter_count(), graph.trained_parameter_count(), dev.info().name.c_str());
   if (const render::BopRefinerData* d = trainer.bop_data())
     std::printf("real images: %s (%s), %zu images, %zu instances with visib_fract >= %.2f%s\n",
                 tc.bop.dataset.c_str(), tc.bop.split.c_str(), d->image_count(), d->instance_count(),

@@ -363,6 +363,10 @@ size_t PoseGraph::parameter_count() const {
   return graph::count_parameters(impl_->nodes);
 }
 
+size_t PoseGraph::trained_parameter_count() const {
+  return graph::count_trained_parameters(impl_->nodes);
+}
+
 // nodes[i] is layer i: input layers have nodes too.
 net::Description PoseGraph::export_description(bool optimizer) const {
   return graph::export_weights_and_adam(impl_->nodes, 0, impl_->desc, impl_->adam, optimizer);

@@ -84,6 +84,7 @@ class PoseGraph {
 
   int steps_done() const;
   size_t parameter_count() const;
+  size_t trained_parameter_count() const;  // those not in frozen layers
   // A parameter of a layer ("weight", "bias", "scale") and its gradient after backward_update(), for
   // tests; nullptr when absent.
   vk::Tensor* parameter(const std::string& layer, const std::string& name);

@@ -419,6 +419,10 @@ size_t GraphTrainer::parameter_count() const {
   return graph::count_parameters(impl_->nodes);
 }
 
+size_t GraphTrainer::trained_parameter_count() const {
+  return graph::count_trained_parameters(impl_->nodes);
+}
+
 // nodes[i] is layer i + 1: the input layer has no node.
 net::Description GraphTrainer::export_description(bool optimizer) const {
   return graph::export_weights_and_adam(impl_->nodes, 1, impl_->desc, impl_->adam, optimizer);

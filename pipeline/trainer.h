@@ -63,6 +63,7 @@ class GraphTrainer {
   // Restores Adam's moments and step from a description exported with optimizer = true.
   void restore_optimizer(const net::Description& d);
   size_t parameter_count() const;
+  size_t trained_parameter_count() const;  // those not in frozen layers
   // Device time of the last step per shader (requires profiling = true at bind), largest first.
   std::vector<std::pair<std::string, double>> profile() const;
   // The same per dispatch, with the bytes each bound (Sequence::timing_details).

@@ -90,6 +90,16 @@ size_t count_parameters(const std::vector<N>& nodes) {
   return n;
 }
 
+// The parameters of the nodes that train: all but those of frozen nodes (N::frozen).
+template <typename N>
+size_t count_trained_parameters(const std::vector<N>& nodes) {
+  size_t n = 0;
+  for (const auto& node : nodes)
+    if (!node.frozen)
+      for (const auto& p : node.params) n += static_cast<size_t>(p.value->numel());
+  return n;
+}
+
 // `desc` with the nodes' current weights and running statistics; with optimizer = true also Adam's moments
 // (slot k is the k-th parameter of the nodes in order) and step. nodes[i] is desc.layers[first_layer + i].
 // Optimizer state `desc` was restored from is replaced (or dropped).

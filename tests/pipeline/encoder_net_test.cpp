@@ -203,11 +203,20 @@ TEST(EncoderNet, FrozenLayersStayAndTheRestLearns) {
   adam.lr = 1e-2f;
   train::GraphTrainer t(dev, d, {}, adam, frozen);
   t.bind(image, mask, u, v);
+  // What does not train: the frozen layers' weights and biases, counted from the description.
+  size_t frozen_params = 0;
+  for (const auto& name : frozen)
+    for (const auto& [key, w] : d.find(name)->weights)
+      if (key == "weight" || key == "bias") frozen_params += w.size();
+  EXPECT_GT(frozen_params, 0u);
+  EXPECT_EQ(t.parameter_count() - t.trained_parameter_count(), frozen_params);
   {
     // The frozen prefix runs forward only, its ReLU6s fused into the convolutions: the same forward as the
     // unfrozen network's.
     train::GraphTrainer all(dev, d, {}, adam);
     all.bind(image, mask, u, v);
+    EXPECT_EQ(all.trained_parameter_count(), all.parameter_count());
+    EXPECT_EQ(all.parameter_count(), t.parameter_count());
     const auto a = all.evaluate(), f = t.evaluate();
     EXPECT_NEAR(a.mask, f.mask, 1e-5 * a.mask);
     EXPECT_NEAR(a.u, f.u, 1e-5 * a.u);
@@ -246,6 +255,16 @@ TEST(EncoderNet, RefinerBranchesAreFrozenCopiesOfTheEncoder) {
   EXPECT_EQ(weight_of(d, "img/stem"), weight_of(e, "stem"));
   EXPECT_EQ(weight_of(d, "ren/s4_project"), weight_of(e, "s4_project"));
   EXPECT_THROW(net::refiner_network_on_encoder(enc, c, "s8_add"), std::runtime_error);  // not at stride 4
+  {
+    // The two copies' weights and biases are all that does not train.
+    size_t copies = 0;
+    for (const auto& name : frozen)
+      for (const auto& [key, w] : d.find(name)->weights)
+        if (key == "weight" || key == "bias") copies += w.size();
+    train::PoseGraph g(test_device(), d);
+    EXPECT_GT(copies, 0u);
+    EXPECT_EQ(g.parameter_count() - g.trained_parameter_count(), copies);
+  }
 
   auto fill = [](train::PoseGraph& g, int N) {
     g.input("image").upload(ref::random_floats(size_t(N) * 3 * 32 * 32, 41, 0.0f, 1.0f));
