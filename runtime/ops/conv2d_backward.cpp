@@ -1,5 +1,6 @@
 #include "runtime/ops/conv2d_backward.h"
 
+#include <algorithm>
 #include <cstdlib>
 #include <string>
 
@@ -158,12 +159,27 @@ void Conv2dTrain::record_input_grad(Sequence& seq, const Tensor& dy, const Tenso
 }
 
 // A scratch tensor of another shape replaces the old one, which stays alive (retired_) as long as this op:
-// a sequence recorded before may still read it when it is submitted.
+// a sequence recorded before may still read it when it is submitted. A tensor this slot retired at the
+// wanted shape comes back rather than a new one, so shapes that alternate (batches of two sizes) hold one
+// tensor per slot and shape; sequences that share it run one after another, as with an unchanged shape.
 void Conv2dTrain::replace_if_other_shape(std::unique_ptr<Tensor>& t, Device& device,
                                          const Shape& shape) const {
   if (t && t->shape() == shape) return;
-  if (t) retired_.push_back(std::move(t));
-  t = std::make_unique<Tensor>(device, shape);
+  auto same = std::find_if(retired_.begin(), retired_.end(),
+                           [&](const Retired& r) { return r.slot == &t && r.tensor->shape() == shape; });
+  std::unique_ptr<Tensor> next;
+  if (same != retired_.end()) {
+    next = std::move(same->tensor);
+    retired_.erase(same);
+  } else {
+    next = std::make_unique<Tensor>(device, shape);
+  }
+  if (t) retired_.push_back({&t, std::move(t)});
+  t = std::move(next);
+}
+
+size_t Conv2dTrain::scratch_tensors() const {
+  return size_t(scratch_ != nullptr) + size_t(spread_ != nullptr) + retired_.size();
 }
 
 // dy (N x K x OH x OW) spread to the stride-1 grid: dy[oy, ox] at (oy * sh, ox * sw), zeros elsewhere, in

@@ -31,6 +31,9 @@ class Conv2dTrain {
   void record_weight_grad(Sequence& seq, const Tensor& x, const Tensor& dy, Tensor& dw,
                           bool accumulate = false) const;
   void record_bias_grad(Sequence& seq, const Tensor& dy, Tensor& db, bool accumulate = false) const;
+  // Scratch tensors held, in use and retired (for tests: one per slot and input shape seen, however often
+  // the shapes alternate).
+  size_t scratch_tensors() const;
 
  private:
   struct Push {
@@ -52,7 +55,12 @@ class Conv2dTrain {
   const ComputePipeline* zero_insert_ = nullptr;
   mutable std::unique_ptr<Tensor> scratch_;               // input gradient to be added to an existing one
   mutable std::unique_ptr<Tensor> spread_;                // dy with zeros inserted
-  mutable std::vector<std::unique_ptr<Tensor>> retired_;  // replaced scratch tensors (replace_if_other_shape)
+  // Replaced scratch tensors with the slot they came from (replace_if_other_shape).
+  struct Retired {
+    const std::unique_ptr<Tensor>* slot;
+    std::unique_ptr<Tensor> tensor;
+  };
+  mutable std::vector<Retired> retired_;
   Buffer dummy_bias_;
   const ComputePipeline* forward_;
   const ComputePipeline* grad_input_;

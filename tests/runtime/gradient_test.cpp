@@ -143,6 +143,32 @@ TEST(GradConv2d, AccumulateAddsToTheExistingGradient) {
 // The bias gradient's per-channel sum (ops::record_channel_sum, channel_sum.comp) against a double-precision
 // sum, with and without accumulate and alpha, from one pixel per plane (a fully connected layer's) to a U/V
 // head's 8192 gathered pixels, and planes shorter and longer than the workgroup.
+// Batches of two sizes in turn (stride 2 and accumulating, so both scratch slots, spread dy and the
+// gradient to add, are used): each slot keeps one tensor per shape rather than one more per switch, and
+// each shape's gradient is what it was the first time.
+TEST(GradConv2d, AlternatingShapesReuseTheirScratch) {
+  ops::Conv2dParams p;
+  p.in_channels = 3, p.out_channels = 4, p.pad_top = p.pad_left = p.pad_bottom = p.pad_right = 1;
+  p.stride_h = p.stride_w = 2;
+  ops::Conv2dTrain conv(test_device(), p);
+  const Tensor wt = make(conv.weight_shape(), ref::random_floats(108, 4));
+  std::vector<float> first[2];
+  for (int round = 0; round < 8; ++round) {
+    const Shape xs{2 + round % 2, 3, 7, 9}, ys = conv.output_shape(xs);
+    const Tensor rt = make(ys, ref::random_floats(ys.numel(), 5));
+    Tensor dx = filled(xs, 0.0f);
+    Sequence seq(test_device());
+    conv.record_input_grad(seq, rt, wt, dx, true);
+    seq.submit();
+    const std::vector<float> got = dx.download();
+    if (round < 2)
+      first[round] = got;
+    else
+      EXPECT_EQ(got, first[round % 2]) << "round " << round;
+  }
+  EXPECT_EQ(conv.scratch_tensors(), 4u);  // 2 slots x 2 shapes
+}
+
 TEST(ChannelSum, MatchesADoubleSum) {
   struct Case {
     Shape s;
