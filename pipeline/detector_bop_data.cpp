@@ -91,9 +91,11 @@ BopDetectorData::Cached BopDetectorData::cached(size_t index) {
     const auto it = std::find(obj_ids_.begin(), obj_ids_.end(), gt.obj_id);
     std::shared_ptr<const GpuMesh> mesh;
     uint16_t class_id = 0;
+    Pose pose{gt.R, gt.t};
     if (it != obj_ids_.end()) {
       const SynthObject& o = objects_[size_t(it - obj_ids_.begin())];
       mesh = o.mesh, class_id = o.class_id;
+      pose = canonical_pose(pose, o.symmetries);  // targets as the synthetic images draw them
     } else {
       if (!occluders_)
         occluders_ = std::make_unique<ModelCache>(
@@ -104,7 +106,7 @@ BopDetectorData::Cached BopDetectorData::cached(size_t index) {
       if (masks && !std::filesystem::exists(occluders_->path(gt.obj_id))) continue;
       mesh = occluders_->gpu(gt.obj_id);
     }
-    drawn.push_back({mesh, gt.R, gt.t, class_id, uint16_t(k + 1)});
+    drawn.push_back({mesh, pose.R, pose.t, class_id, uint16_t(k + 1)});
   }
   RenderOptions opt;
   opt.rgb = opt.depth = false;

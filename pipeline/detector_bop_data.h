@@ -28,8 +28,10 @@ namespace dpod::render {
 class BopDetectorData {
  public:
   // `objects` (class ids and correspondence meshes) with their BOP ids `obj_ids`, in the same order; the
-  // targets are made at width x height (the network's input). Throws std::runtime_error naming the problem:
-  // missing dataset files, or no image with an instance of the detector's objects.
+  // targets are made at width x height (the network's input), objects with symmetries at the canonical_pose
+  // of their GT pose (SynthObject::symmetries: give them only where the training draws canonical poses).
+  // Throws std::runtime_error naming the problem: missing dataset files, or no image with an instance of
+  // the detector's objects.
   BopDetectorData(Renderer& renderer, const BopTrainingSource& source, std::vector<SynthObject> objects,
                   std::vector<int> obj_ids, int width, int height);
 

@@ -165,7 +165,8 @@ DetectorTraining::DetectorTraining(vk::Device& device, Renderer& renderer, const
   model_.network.metadata["training"] = settings_.to_json();
   for (size_t i = 0; i < cms.size(); ++i) {
     synth_.push_back(make_synth_object(renderer, cms[i], static_cast<uint16_t>(model.objects[i].class_id)));
-    synth_.back().symmetries = model.objects[i].symmetries;
+    // Only where canonical poses are drawn: the synthetic generator and the real images' targets alike.
+    if (settings_.canonical_symmetries == 1) synth_.back().symmetries = model.objects[i].symmetries;
   }
   synth_config_ = settings_.synth_config(int(model.objects.size()));
   if (synth_config_.max_distractors > 0) distractors_ = make_distractors(renderer);

@@ -276,6 +276,50 @@ TEST(DetectorBopData, MaskVisibCutsWhatItsMaskHides) {
 }
 
 // Other BOP splits than test/ (--split): PBR renders come as train_pbr/SCENE/rgb/IM.jpg.
+// A symmetric object's targets (SynthObject::symmetries given) are rendered at the canonical pose of its GT
+// pose, as the synthetic images draw it: the plane (symmetric under a half turn about its normal) turned
+// by that half turn gives the unturned plane's (u, v), where without the symmetry they differ.
+TEST(DetectorBopData, SymmetricObjectsTargetsAtTheirCanonicalPoses) {
+  PlaneDataset d;
+  write_obj4_model(d);  // the unknown object behind
+  const CorrespondenceModel cm = make_correspondence_model(d.mesh, CorrespondenceOptions{});
+  Eigen::Matrix4d half_turn = Eigen::Matrix4d::Identity();
+  half_turn(0, 0) = half_turn(1, 1) = -1;
+  auto targets = [&](bool symmetric) {
+    SynthObject o = make_synth_object(d.renderer, cm, kClass);
+    if (symmetric) o.symmetries = {half_turn};
+    BopDetectorData data(d.renderer, d.source(), {o}, {3}, kNetW, kNetH);
+    Batch b(d.dev, 3);
+    std::mt19937_64 rng(9);
+    data.fill(3, 0, b.image, b.mask, b.u, b.v, rng);
+    std::vector<float> uv = b.u.download(), v = b.v.download(), mask = b.mask.download();
+    uv.insert(uv.end(), v.begin(), v.end());
+    return std::make_pair(mask, uv);
+  };
+  const auto [mask0, uv0] = targets(false);  // the fixture's poses: tilts of a few tenths of a radian
+  const fs::path path = d.dir / "test" / "000001" / "scene_gt.json";
+  nlohmann::json gt = nlohmann::json::parse(std::ifstream(path));
+  for (auto& [key, list] : gt.items())
+    for (auto& g : list)
+      if (g["obj_id"] == 3)
+        for (int r = 0; r < 3; ++r)  // R -> R * Rz(pi): the first two columns negated
+          for (int c = 0; c < 2; ++c) g["cam_R_m2c"][3 * r + c] = -g["cam_R_m2c"][3 * r + c].get<double>();
+  std::ofstream(path) << gt.dump();
+  const auto [mask_turned, uv_turned] = targets(false);
+  const auto [mask_canonical, uv_canonical] = targets(true);
+  EXPECT_EQ(mask_turned, mask0);  // the plane looks the same turned
+  EXPECT_EQ(mask_canonical, mask0);
+  size_t on = 0, turned_differs = 0, canonical_differs = 0;
+  for (size_t k = 0; k < uv0.size(); ++k) {
+    on += uv0[k] != 0;
+    turned_differs += std::abs(uv_turned[k] - uv0[k]) > 1;
+    canonical_differs += std::abs(uv_canonical[k] - uv0[k]) > 1;
+  }
+  ASSERT_GT(on, 500u);
+  EXPECT_GT(turned_differs, on / 4);        // the half turn moves the (u, v) of the plane's points
+  EXPECT_LT(canonical_differs, on / 100);   // the canonical pose takes them back (edge pixels aside)
+}
+
 TEST(DetectorBopData, ReadsOtherSplitsAndJpegImages) {
   PlaneDataset d("train_pbr", ".jpg");
   write_obj4_model(d);
